@@ -1,0 +1,1 @@
+//! The pure editing pipeline: arrays in, arrays out, no HTTP.
