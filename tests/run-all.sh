@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Runs every test of facedit: Rust (unit, router, end-to-end on a real port), Python (models/ and
+# the deployment checks) and the browser tests of the web editor. Every suite runs even when an
+# earlier one fails; the exit status is non-zero if any failed.
+set -uo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+cd "$root"
+export FACEDIT_DATA=${FACEDIT_DATA:-$root/../shared/data}
+
+failed=()
+suite() {
+  local name=$1; shift
+  echo "=== $name: $*"
+  if "$@"; then echo "=== $name: ok"; else echo "=== $name: FAILED"; failed+=("$name"); fi
+}
+
+py=$(bash tests/setup-python.sh) || { echo "python setup failed"; exit 1; }
+suite rust cargo test --release --workspace
+suite python "$py" -m pytest -q models/tests tests/deploy
+suite browser bash tests/browser/run.sh
+
+if [ ${#failed[@]} -gt 0 ]; then
+  echo "failed suites: ${failed[*]}"
+  exit 1
+fi
+echo "all suites passed"
