@@ -1,2 +1,38 @@
 //! Wire types of the facedit service: REST bodies and WebSocket messages under `/v1`.
-//! No logic lives here; the service converts these at its HTTP edge.
+//!
+//! No logic lives here beyond (de)serialisation; the service converts these types to its pipeline
+//! types at the HTTP edge, and tests build their requests from them.
+//!
+//! # Layout
+//! - [`anim`]: animations (blendshape weights per frame) and control curves.
+//! - [`edit`]: edit operations, presets, locks and the edit / clean request bodies.
+//! - [`info`]: model description, version, health and readiness bodies.
+//! - [`error`]: the one error body every 4xx / 5xx answer carries.
+//! - [`ws`]: the WebSocket session messages and the binary frame layout.
+//! - [`schema`]: builds the OpenAPI document and the WebSocket JSON Schema from these types;
+//!   the committed `openapi.json` and `ws.schema.json` are checked against it by tests.
+
+pub mod anim;
+pub mod edit;
+pub mod error;
+pub mod info;
+pub mod schema;
+pub mod ws;
+
+#[cfg(test)]
+mod tests;
+
+pub use anim::{Animation, ControlCurves};
+pub use edit::{CleanQuery, EditOp, EditRequest, Lock, Mode};
+pub use error::{ErrorBody, ErrorCode, ErrorDetail};
+pub use info::{BundleVersion, ControlInfo, Health, ModelInfo, Readiness, RegionInfo, VersionInfo};
+pub use ws::{BinaryFrames, ClientMessage, ExportFormat, ServerMessage, SessionOptions};
+
+/// The API version every route is mounted under (`/v1/...`).
+pub const API_VERSION: &str = "v1";
+
+/// The media type of JSON bodies.
+pub const JSON: &str = "application/json";
+
+/// The media type of Live Link Face CSV bodies.
+pub const CSV: &str = "text/csv";

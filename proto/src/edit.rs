@@ -1,0 +1,110 @@
+//! Edit operations and the request bodies of `POST /v1/edit` and `POST /v1/clean`.
+//!
+//! Frame indices are the caller's frames (the animation's own rate); ranges are `start..end`,
+//! end exclusive. `ramp` is an ease-in/out of that many frames on each side of the range.
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+use crate::anim::Animation;
+
+/// One edit: an operation on one control over a frame range, or a preset built on those.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(tag = "op", rename_all = "snake_case", deny_unknown_fields)]
+pub enum EditOp {
+    /// Set the control to `value` on every frame, or to `values` (one per frame of the range).
+    Set {
+        control: String,
+        start: usize,
+        end: usize,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        value: Option<f32>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        values: Option<Vec<f32>>,
+        #[serde(default)]
+        ramp: usize,
+    },
+    /// Add `amount` (in the control's unit) to the control.
+    Offset { control: String, start: usize, end: usize, amount: f32, #[serde(default)] ramp: usize },
+    /// Multiply the control by `factor`.
+    Scale { control: String, start: usize, end: usize, factor: f32, #[serde(default)] ramp: usize },
+    /// Smooth the control with a moving average of `radius` frames each side.
+    Smooth { control: String, start: usize, end: usize, radius: usize, #[serde(default)] ramp: usize },
+    /// Preset: close the mouth over the range.
+    CloseMouth { start: usize, end: usize, #[serde(default)] ramp: usize },
+    /// Preset: open the mouth to `value` cm (inner lip distance).
+    OpenMouth { start: usize, end: usize, value: f32, #[serde(default)] ramp: usize },
+    /// Preset: insert a blink whose apex is at the middle of the range.
+    InsertBlink { start: usize, end: usize, #[serde(default)] ramp: usize },
+    /// Preset: smile by `amount` (cm added to the mouth-corner controls).
+    Smile { start: usize, end: usize, amount: f32, #[serde(default)] ramp: usize },
+    /// Preset: raise the brows by `amount` (cm).
+    RaiseBrows { start: usize, end: usize, amount: f32, #[serde(default)] ramp: usize },
+}
+
+/// Freezes channels, frames, or channels on frames: locked weights are returned unchanged.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Lock {
+    /// Channel names to freeze; empty means every channel.
+    #[serde(default)]
+    pub channels: Vec<String>,
+    /// First locked frame; with `end`. Both absent means every frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start: Option<usize>,
+    /// One past the last locked frame; with `start`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub end: Option<usize>,
+}
+
+/// How edited regions are produced.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// original + f(edited) − f(original): detail the networks cannot reproduce survives, frames
+    /// far from every edit are bit-identical, no edits returns the input exactly.
+    #[default]
+    Preserve,
+    /// The networks' output for the edited controls (the paper's system).
+    Regenerate,
+}
+
+/// Body of `POST /v1/edit`: exactly one of `animation` or `animation_csv`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct EditRequest {
+    /// The animation to edit, as JSON.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub animation: Option<Animation>,
+    /// The animation to edit, as Live Link Face CSV text.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub animation_csv: Option<String>,
+    /// Edits, applied in order (each acts on the result of the previous ones).
+    #[serde(default)]
+    pub edits: Vec<EditOp>,
+    /// Locks, applied after every edit.
+    #[serde(default)]
+    pub locks: Vec<Lock>,
+    /// `preserve` (default) or `regenerate`.
+    #[serde(default)]
+    pub mode: Mode,
+}
+
+/// Query of `POST /v1/clean` (`?strength=0.5`); the body is the animation, JSON or CSV.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CleanQuery {
+    /// 0 returns the input, 1 (default) the fully cleaned animation; in between blends.
+    #[serde(default = "full_strength")]
+    pub strength: f32,
+}
+
+impl Default for CleanQuery {
+    fn default() -> Self {
+        Self { strength: full_strength() }
+    }
+}
+
+fn full_strength() -> f32 {
+    1.0
+}
