@@ -89,3 +89,27 @@ class Rig:
                 for l, v, n, ds in zip(self.landmarks, self.vertices, self.neutral, self.deltas)
             ],
         }
+
+
+class TorchRig:
+    """Differentiable controls on the rig, for the distance loss: (B, 52, T) weights -> (B, K, T) cm."""
+
+    def __init__(self, rig: Rig, controls: tuple[str, ...]):
+        import torch
+
+        self.controls = tuple(controls)
+        rows = sorted({rig._row(p) for c in self.controls for pair in CONTROL_PAIRS[c] for p in pair})
+        self._pos = {int(rig.landmarks[r]): i for i, r in enumerate(rows)}
+        self.neutral = torch.as_tensor(rig.neutral[rows], dtype=torch.float32)  # (L, 3)
+        self.deltas = torch.as_tensor(rig.deltas[rows], dtype=torch.float32)    # (L, 51, 3)
+
+    def __call__(self, w):
+        import torch
+
+        g = w[:, : self.deltas.shape[1]]                                        # (B, 51, T)
+        p = self.neutral[None, :, :, None] + torch.einsum("bjt,ljk->blkt", g, self.deltas)  # (B, L, 3, T)
+        out = []
+        for c in self.controls:
+            d = [torch.linalg.vector_norm(p[:, self._pos[a]] - p[:, self._pos[b]], dim=1) for a, b in CONTROL_PAIRS[c]]
+            out.append(torch.stack(d).mean(0))                                  # (B, T)
+        return torch.stack(out, dim=1)                                          # (B, K, T)

@@ -1,0 +1,396 @@
+"""Training: corpus assembly, per-region regressor, autoencoder, Holden baseline and ridge floor.
+
+`train(cfg)` writes a run directory (config.json, train.log, checkpoint.pt, metrics.json) that
+`export` turns into a bundle. Real and generated takes are kept apart: generated material only
+ever enters the *train* split; validation and test are real takes.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import logging
+import math
+import platform
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn as nn
+from tqdm import tqdm
+
+from . import data as D
+from .arkit import CHANNEL_INDEX, CONTROLS, REGION_CONTROLS, REGION_OUTPUTS
+from .config import Config, region_inputs
+from .model import AutoEncoder, HoldenAE, HoldenRegressor, Regressor, Stacked, l2_penalty
+from .rig import Rig, TorchRig
+
+log = logging.getLogger(__name__)
+MODELS_DIR = Path(__file__).resolve().parents[2]  # models/
+
+
+# ----------------------------------------------------------------------------------------------
+# corpus
+# ----------------------------------------------------------------------------------------------
+
+
+def data_root(cfg: Config) -> Path:
+    return Path(cfg.data.data_root) if cfg.data.data_root else D.default_data_root()
+
+
+def take_controls(take: D.Take, rig: Rig) -> np.ndarray:
+    """(T, 12) control curves in cm, cached on the take."""
+    if "controls" not in take.meta or len(take.meta["controls"]) != take.frames:
+        take.meta["controls"] = rig.controls(take.weights).astype(np.float32)
+    return take.meta["controls"]
+
+
+def region_arrays(take: D.Take, rig: Rig, region: str, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+    """(n_in, T) raw inputs and (n_out, T) target weights of one take for one region."""
+    c = take_controls(take, rig)
+    cols = []
+    for name in region_inputs(region, cfg.model):
+        cols.append(c[:, CONTROLS.index(name)] if name in CONTROLS else take.weights[:, CHANNEL_INDEX[name]])
+    x = np.stack(cols, axis=0).astype(np.float32)
+    y = take.weights[:, [CHANNEL_INDEX[n] for n in REGION_OUTPUTS[region]]].T.astype(np.float32)
+    return x, y
+
+
+def build_corpus(cfg: Config, rig: Rig, real: list[D.Take]) -> tuple[list[D.Take], list[dict]]:
+    """Train-split real takes plus the switched-on generated material; returns (takes, report)."""
+    train = D.split_takes(real, "train")
+    out = list(train)
+    report: list[dict] = []
+    if cfg.data.mirror:
+        from . import augment
+        m = [augment.mirror(t) for t in train]
+        out += m
+        report.append({"kind": D.MIRRORED, "seconds": round(sum(t.seconds for t in m), 1), "seed": None})
+    if cfg.data.warp:
+        from . import augment
+        rng = np.random.default_rng(cfg.train.seed + 1)
+        w = [augment.warp(t, rng) for t in train for _ in range(cfg.data.warp_copies)]
+        out += w
+        report.append({"kind": D.WARPED, "seconds": round(sum(t.seconds for t in w), 1), "seed": cfg.train.seed + 1})
+    if cfg.data.procedural_seconds > 0:
+        from . import speech
+        p = speech.generate_corpus(cfg.data.procedural_seconds, cfg.train.seed, train, rig, fps=cfg.data.fps)
+        out += p
+        report.append({"kind": D.PROCEDURAL, "seconds": round(sum(t.seconds for t in p), 1), "seed": cfg.train.seed})
+    if cfg.data.facegood:
+        from . import facegood
+        f = [D.resample(t, cfg.data.fps) for t in facegood.load_takes(data_root(cfg), rig, fps=cfg.data.fps)]
+        out += f
+        report.append({"kind": D.FACEGOOD, "seconds": round(sum(t.seconds for t in f), 1), "seed": None})
+    for t in out:
+        t.meta.setdefault("split", "train")
+    return out, report
+
+
+def windows(takes: list[D.Take], rig: Rig, region: str, cfg: Config) -> dict[str, torch.Tensor]:
+    """Windows of `cfg.data.window` frames, stride window*(1-overlap), never across a take.
+
+    Returns x (N, n_in, W), y (N, n_out, W), w (N, 52, W) full weights (for the distance loss).
+    Windows touching a tracking gap are skipped; takes shorter than a window are edge-padded.
+    """
+    W = cfg.data.window
+    stride = max(1, int(round(W * (1 - cfg.data.overlap))))
+    xs, ys, ws = [], [], []
+    for t in takes:
+        x, y = region_arrays(t, rig, region, cfg)
+        full = t.weights.T.astype(np.float32)
+        valid = np.asarray(t.meta.get("valid", np.ones(t.frames, bool)), dtype=bool)
+        if t.frames < W:
+            pad = W - t.frames
+            x, y, full = (np.pad(a, ((0, 0), (0, pad)), mode="edge") for a in (x, y, full))
+            valid = np.pad(valid, (0, pad), mode="edge")
+        for s in range(0, x.shape[1] - W + 1, stride):
+            if valid[s:s + W].all():
+                xs.append(x[:, s:s + W]); ys.append(y[:, s:s + W]); ws.append(full[:, s:s + W])
+    return {"x": torch.from_numpy(np.stack(xs)), "y": torch.from_numpy(np.stack(ys)), "w": torch.from_numpy(np.stack(ws))}
+
+
+def input_stats(takes: list[D.Take], rig: Rig, region: str, cfg: Config) -> dict[str, np.ndarray]:
+    """Per-input mean, std, min, max over the real train takes (raw units)."""
+    x = np.concatenate([region_arrays(t, rig, region, cfg)[0] for t in takes if t.kind == D.REAL], axis=1)
+    return {"mean": x.mean(1), "std": np.maximum(x.std(1), 1e-3), "min": x.min(1), "max": x.max(1)}
+
+
+# ----------------------------------------------------------------------------------------------
+# losses and noise
+# ----------------------------------------------------------------------------------------------
+
+
+def salt_and_pepper(x: torch.Tensor, n_controls: int, lo: torch.Tensor, hi: torch.Tensor, rate: float,
+                    gen: torch.Generator) -> torch.Tensor:
+    """Replace a share of control samples by their train minimum or maximum.
+
+    The share is drawn per window, uniform in [0, 2*rate] (mean `rate`), so the autoencoder also
+    sees nearly clean windows. Conditioning channels (gaze) are left alone.
+    """
+    B, _, T = x.shape
+    x = x.clone()
+    share = torch.rand(B, 1, 1, generator=gen) * 2 * rate
+    hit = torch.rand(B, n_controls, T, generator=gen) < share
+    salt = torch.rand(B, n_controls, T, generator=gen) < 0.5
+    val = torch.where(salt, hi.view(1, -1, 1), lo.view(1, -1, 1))
+    x[:, :n_controls] = torch.where(hit, val, x[:, :n_controls])
+    return x
+
+
+class DistanceLoss:
+    """Squared control error (cm^2) on the rig between target and predicted faces.
+
+    The prediction only replaces the region's channels; the rest of the face keeps its target
+    weights, so the distances measure exactly what the region changes.
+    """
+
+    def __init__(self, rig: Rig, region: str):
+        self.rig = TorchRig(rig, REGION_CONTROLS[region])
+        self.idx = torch.as_tensor([CHANNEL_INDEX[n] for n in REGION_OUTPUTS[region]])
+
+    def __call__(self, pred: torch.Tensor, full: torch.Tensor) -> torch.Tensor:
+        face = full.clone()
+        face[:, self.idx] = pred
+        return ((self.rig(face) - self.rig(full)) ** 2).mean()
+
+
+# ----------------------------------------------------------------------------------------------
+# generic fitting loop
+# ----------------------------------------------------------------------------------------------
+
+
+def fit(model: nn.Module, params, loss_fn, train: dict, val: dict, epochs: int, cfg: Config, desc: str,
+        train_mode=None) -> tuple[nn.Module, list[dict]]:
+    """Adam, batch `cfg.train.batch`, lr x`lr_decay` after `patience` epochs without improvement;
+    returns the model at its best validation epoch and the per-epoch history.
+
+    loss_fn(model, batch: dict, gen) -> scalar; the validation loss uses gen=None (no noise).
+    """
+    tc = cfg.train
+    opt = torch.optim.Adam(params, lr=tc.lr)
+    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=tc.lr_decay, patience=tc.patience)
+    gen = torch.Generator().manual_seed(tc.seed)
+    n = train["x"].shape[0]
+    best, best_state, hist = math.inf, copy.deepcopy(model.state_dict()), []
+    bar = tqdm(range(epochs), desc=desc, leave=False)
+    for ep in bar:
+        (train_mode or model.train)()
+        perm = torch.randperm(n, generator=gen)
+        tot = 0.0
+        for i in range(0, n, tc.batch):
+            b = {k: v[perm[i:i + tc.batch]] for k, v in train.items()}
+            loss = loss_fn(model, b, gen)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            tot += float(loss.detach()) * b["x"].shape[0]
+        model.eval()
+        with torch.no_grad():
+            v = float(loss_fn(model, val, None))
+        sched.step(v)
+        hist.append({"epoch": ep, "train": tot / n, "val": v, "lr": opt.param_groups[0]["lr"]})
+        if v < best:
+            best, best_state = v, copy.deepcopy(model.state_dict())
+        bar.set_postfix(train=f"{tot / n:.5f}", val=f"{v:.5f}", best=f"{best:.5f}")
+    model.load_state_dict(best_state)
+    model.eval()
+    log.info("%s: best val %.6f after %d epochs", desc, best, epochs)
+    return model, hist
+
+
+# ----------------------------------------------------------------------------------------------
+# the three trainers
+# ----------------------------------------------------------------------------------------------
+
+
+def train_regressor(region: str, tr: dict, va: dict, stats: dict, cfg: Config, epochs: int | None = None):
+    m = cfg.model
+    n_in, n_out = tr["x"].shape[1], tr["y"].shape[1]
+    reg = Regressor(n_in, n_out, stats["mean"], stats["std"], m.width, m.depth, m.blocks)
+    beta = cfg.train.beta
+
+    def loss_fn(model, b, gen):
+        mse = ((model(b["x"]) - b["y"]) ** 2).mean()
+        return mse + beta * l2_penalty(model) if gen is not None else mse
+
+    return fit(reg, reg.parameters(), loss_fn, tr, va, cfg.train.reg_epochs if epochs is None else epochs,
+               cfg, f"{region} regressor")
+
+
+def train_autoencoder(region: str, reg: Regressor, tr: dict, va: dict, stats: dict, rig: Rig, cfg: Config,
+                      epochs: int | None = None):
+    """The regressor is frozen except its batch-norm statistics (paper 4.3); the stacked system is
+    trained as a denoiser from salt-and-pepper controls to the clean target weights."""
+    m, tc = cfg.model, cfg.train
+    reg = copy.deepcopy(reg)
+    for p in reg.parameters():
+        p.requires_grad_(False)
+    ae = AutoEncoder(tr["y"].shape[1], m.ae_width, m.depth, m.blocks)
+    stacked = Stacked(reg, ae)
+    dist = DistanceLoss(rig, region)
+    n_c = len(REGION_CONTROLS[region])
+    lo = torch.as_tensor(stats["min"][:n_c], dtype=torch.float32)
+    hi = torch.as_tensor(stats["max"][:n_c], dtype=torch.float32)
+
+    def loss_fn(model, b, gen):
+        x = b["x"] if gen is None else salt_and_pepper(b["x"], n_c, lo, hi, tc.noise, gen)
+        out = model(x)
+        loss = ((out - b["y"]) ** 2).mean() + tc.alpha * dist(out, b["w"])
+        if gen is None:  # validation: clean and noisy objectives, equally weighted
+            g = torch.Generator().manual_seed(1234)
+            xn = salt_and_pepper(b["x"], n_c, lo, hi, tc.noise, g)
+            outn = model(xn)
+            loss = 0.5 * loss + 0.5 * (((outn - b["y"]) ** 2).mean() + tc.alpha * dist(outn, b["w"]))
+        else:
+            loss = loss + tc.beta * l2_penalty(ae)
+        return loss
+
+    return fit(stacked, ae.parameters(), loss_fn, tr, va, tc.ae_epochs if epochs is None else epochs, cfg,
+               f"{region} autoencoder", train_mode=stacked.train)
+
+
+def train_holden(region: str, tr: dict, va: dict, stats: dict, cfg: Config, epochs: int | None = None):
+    """Holden et al.: autoencoder on weights first, then the regressor into its latent."""
+    m = cfg.model
+    n_in, n_out = tr["x"].shape[1], tr["y"].shape[1]
+    ep = cfg.train.holden_epochs if epochs is None else epochs
+    ae = HoldenAE(n_out, m.holden_latent, m.holden_kernel)
+
+    def ae_loss(model, b, gen):
+        return ((model(b["y"]) - b["y"]) ** 2).mean()
+
+    ae, h1 = fit(ae, ae.parameters(), ae_loss, tr, va, ep, cfg, f"{region} holden-ae")
+    for p in ae.parameters():
+        p.requires_grad_(False)
+    reg = HoldenRegressor(n_in, ae, stats["mean"], stats["std"], m.holden_latent, m.holden_kernel)
+
+    def reg_loss(model, b, gen):
+        with torch.no_grad():
+            target = model.ae.encode(b["y"])
+        return ((model.latent(b["x"]) - target) ** 2).mean() + ((model(b["x"]) - b["y"]) ** 2).mean()
+
+    params = [p for n, p in reg.named_parameters() if not n.startswith("ae.")]
+    reg, h2 = fit(reg, params, reg_loss, tr, va, ep, cfg, f"{region} holden-regressor")
+    return reg, h1 + h2
+
+
+# ----------------------------------------------------------------------------------------------
+# ridge floor: controls over +-8 frames -> channels
+# ----------------------------------------------------------------------------------------------
+
+
+def lagged(x: np.ndarray, mean: np.ndarray, std: np.ndarray, lags: int = 8) -> np.ndarray:
+    """(n_in, T) -> (T, n_in * (2*lags+1) + 1) normalised, edge-padded lag features plus a bias."""
+    z = (x - mean[:, None]) / std[:, None]
+    zp = np.pad(z, ((0, 0), (lags, lags)), mode="edge")
+    T = x.shape[1]
+    feats = [zp[:, k:k + T] for k in range(2 * lags + 1)]
+    return np.concatenate([np.concatenate(feats, 0).T, np.ones((T, 1))], axis=1)
+
+
+def fit_ridge(takes: list[D.Take], rig: Rig, region: str, cfg: Config, stats: dict, lam: float = 1.0) -> np.ndarray:
+    A, B = [], []
+    for t in takes:
+        x, y = region_arrays(t, rig, region, cfg)
+        A.append(lagged(x, stats["mean"], stats["std"]))
+        B.append(y.T)
+    A, B = np.concatenate(A), np.concatenate(B)
+    reg = lam * np.eye(A.shape[1])
+    reg[-1, -1] = 0.0
+    return np.linalg.solve(A.T @ A + reg, A.T @ B)  # (F, n_out)
+
+
+# ----------------------------------------------------------------------------------------------
+# the whole run
+# ----------------------------------------------------------------------------------------------
+
+
+def run_dir(cfg: Config) -> Path:
+    p = Path(cfg.train.run_dir)
+    return p if p.is_absolute() else MODELS_DIR / p
+
+
+def device_string() -> str:
+    return f"cpu ({torch.get_num_threads()} threads, {platform.processor() or platform.machine()})"
+
+
+def train(cfg: Config) -> Path:
+    """Train every region of `cfg` and write the run directory; returns its path."""
+    out = run_dir(cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    handler = logging.FileHandler(out / "train.log", mode="w")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    logging.getLogger("facedit_models").addHandler(handler)
+    logging.getLogger("facedit_models").setLevel(logging.INFO)
+    (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
+    torch.manual_seed(cfg.train.seed)
+    np.random.seed(cfg.train.seed)
+    torch.set_num_threads(cfg.train.threads)
+    t0 = time.time()
+
+    root = data_root(cfg)
+    rig = Rig.load(root / "rig")
+    real = D.load_real_takes(root, cfg.data.fps)
+    corpus, generated = build_corpus(cfg, rig, real)
+    val_takes = D.split_takes(real, "val")
+    train_real = D.split_takes(real, "train")
+    log.info("corpus: %d train takes (%.0f s real, %.0f s generated), %d val takes", len(corpus),
+             sum(t.seconds for t in train_real), sum(t.seconds for t in corpus if t.kind != D.REAL), len(val_takes))
+
+    ckpt: dict = {"config": cfg.to_dict(), "regions": {}}
+    metrics: dict = {"history": {}}
+    for region in cfg.train.regions:
+        torch.manual_seed(cfg.train.seed)
+        stats = input_stats(train_real, rig, region, cfg)
+        tr = windows(corpus, rig, region, cfg)
+        va = windows(val_takes, rig, region, cfg)
+        log.info("%s: %d train windows, %d val windows, inputs %s", region, tr["x"].shape[0], va["x"].shape[0],
+                 region_inputs(region, cfg.model))
+        reg, h_reg = train_regressor(region, tr, va, stats, cfg)
+        stacked, h_ae = train_autoencoder(region, reg, tr, va, stats, rig, cfg)
+        entry = {
+            "inputs": list(region_inputs(region, cfg.model)), "outputs": list(REGION_OUTPUTS[region]),
+            "stats": {k: v.tolist() for k, v in stats.items()},
+            "regressor": reg.state_dict(), "stacked": stacked.state_dict(),
+            "ridge": fit_ridge(train_real, rig, region, cfg, stats).tolist(),
+        }
+        metrics["history"][region] = {"regressor": h_reg, "autoencoder": h_ae}
+        if cfg.train.holden:
+            torch.manual_seed(cfg.train.seed)
+            hol, h_hol = train_holden(region, tr, va, stats, cfg)
+            entry["holden"] = hol.state_dict()
+            metrics["history"][region]["holden"] = h_hol
+        ckpt["regions"][region] = entry
+    seconds = time.time() - t0
+    ckpt["training"] = {"device": device_string(), "seed": cfg.train.seed, "seconds": round(seconds, 1),
+                        "generated": generated}
+    torch.save(ckpt, out / "checkpoint.pt")
+    metrics["seconds"] = seconds
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
+    log.info("trained in %.1f s -> %s", seconds, out)
+    logging.getLogger("facedit_models").removeHandler(handler)
+    return out
+
+
+def load_models(ckpt: dict, region: str) -> dict[str, nn.Module]:
+    """Rebuild the trained modules of one region from a checkpoint (eval mode)."""
+    cfg = Config.from_dict(ckpt["config"])
+    e = ckpt["regions"][region]
+    m = cfg.model
+    n_in, n_out = len(e["inputs"]), len(e["outputs"])
+    mean, std = np.asarray(e["stats"]["mean"]), np.asarray(e["stats"]["std"])
+    reg = Regressor(n_in, n_out, mean, std, m.width, m.depth, m.blocks)
+    reg.load_state_dict(e["regressor"])
+    stacked = Stacked(Regressor(n_in, n_out, mean, std, m.width, m.depth, m.blocks),
+                      AutoEncoder(n_out, m.ae_width, m.depth, m.blocks))
+    stacked.load_state_dict(e["stacked"])
+    out = {"regressor": reg.eval(), "full": stacked.eval()}
+    if "holden" in e:
+        hol = HoldenRegressor(n_in, HoldenAE(n_out, m.holden_latent, m.holden_kernel), mean, std,
+                              m.holden_latent, m.holden_kernel)
+        hol.load_state_dict(e["holden"])
+        out["holden"] = hol.eval()
+    return out
