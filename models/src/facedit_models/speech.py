@@ -29,7 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import ndimage, optimize, signal
+from scipy import ndimage, signal
 
 from .arkit import CHANNEL_INDEX, CHANNELS, CONTROLS, ROTATIONS, mirror_name
 from .data import PROCEDURAL, Take
@@ -290,7 +290,7 @@ _VISEME_TEXT = {
 # Dominance alpha per group by phoneme class; unnamed groups get "rest".
 _DOMINANCE: dict[str, dict[str, float]] = {
     "vowel": {"jaw": 1.0, "round": 0.8, "spread": 0.8, "lower": 0.8, "upper": 0.8, "press": 0.3, "closure": 1.0},
-    "bilabial": {"jaw": 0.5, "round": 0.15, "spread": 0.2, "lower": 2.0, "upper": 1.0, "press": 5.0, "closure": 10.0},
+    "bilabial": {"jaw": 1.2, "round": 0.15, "spread": 0.2, "lower": 2.0, "upper": 1.0, "press": 5.0, "closure": 10.0},
     "labiodental": {"jaw": 0.6, "round": 0.15, "spread": 0.2, "lower": 5.0, "upper": 2.0, "press": 0.5, "closure": 3.0},
     "dental": {"jaw": 0.8, "round": 0.15, "spread": 0.2, "lower": 0.5, "upper": 0.2, "press": 0.3, "closure": 0.5},
     "alveolar": {"jaw": 0.8, "round": 0.1, "spread": 0.15, "lower": 0.1, "upper": 0.1, "press": 0.1, "closure": 0.3},
@@ -311,7 +311,7 @@ _CLASS: dict[str, str] = {
 }
 BILABIALS = ("P", "B", "M")
 # Time constants (s) of the dominance decay per group: closure is sharp, rounding spreads far.
-_WIDTH_S = {"jaw": 0.07, "round": 0.10, "spread": 0.09, "lower": 0.06, "upper": 0.06, "press": 0.04, "closure": 0.025}
+_WIDTH_S = {"jaw": 0.07, "round": 0.10, "spread": 0.09, "lower": 0.06, "upper": 0.06, "press": 0.05, "closure": 0.04}
 _PLATEAU = {"vowel": 0.35, "pause": 0.4, "bilabial": 0.45}
 _REST_DOMINANCE = 1e-3
 
@@ -443,6 +443,23 @@ CLOSERS: dict[str, float] = {"mouthClose": 0.05, "mouthShrugLower": 0.3, "mouthR
                              "mouthPressRight": 0.6}
 
 
+def _nonneg_ridge(gram: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Batched min |A x - r|^2 + |L x|^2 over x >= 0, given gram = A'A + L'L and b = A'r (F, k).
+
+    Active-set iterations: solve on the free variables, drop those that went negative, repeat.
+    """
+    k = gram.shape[0]
+    free = np.ones(b.shape, dtype=bool)
+    for _ in range(k):
+        g = gram[None] * (free[:, :, None] & free[:, None, :]) + np.eye(k)[None] * ~free[:, :, None]
+        x = np.linalg.solve(g, (b * free)[..., None])[..., 0]
+        neg = (x < 0.0) & free
+        if not neg.any():
+            break
+        free &= ~neg
+    return np.maximum(x, 0.0)
+
+
 def close_lips(weights: np.ndarray, kappa: np.ndarray, rig: Rig, closed_gap_cm: float = 0.05) -> np.ndarray:
     """Adds closing weights so that the inner-lip gap becomes (1-kappa)*gap + kappa*closed_gap_cm.
 
@@ -453,16 +470,19 @@ def close_lips(weights: np.ndarray, kappa: np.ndarray, rig: Rig, closed_gap_cm: 
     w = np.array(weights, dtype=np.float64)
     v0, dv = _lip_gap_model(rig)
     cols = [CHANNEL_INDEX[c] for c in CLOSERS]
-    system = np.vstack([dv[cols].T, np.diag(list(CLOSERS.values()))])   # (3 + k, k)
+    a_mat = dv[cols].T                                     # (3, k)
+    gram = a_mat.T @ a_mat + np.diag(np.square(list(CLOSERS.values())))
     gap = np.linalg.norm(v0[None] + w[:, : dv.shape[0]] @ dv, axis=1)
     want = (1.0 - kappa) * gap + kappa * closed_gap_cm
     for _ in range(3):  # later passes close what the ridge and the [0, 1] clip left open
         v = v0[None] + w[:, : dv.shape[0]] @ dv            # (T, 3)
         gap = np.linalg.norm(v, axis=1)
-        for f in np.flatnonzero(gap > want + 1e-4):
-            rhs = np.concatenate([v[f] * (want[f] / gap[f] - 1.0), np.zeros(len(cols))])
-            a, _ = optimize.nnls(system, rhs)
-            w[f, cols] = np.clip(w[f, cols] + a, 0.0, 1.0)
+        todo = np.flatnonzero(gap > want + 1e-4)
+        if todo.size == 0:
+            break
+        rhs = v[todo] * (want[todo] / gap[todo] - 1.0)[:, None]   # wanted change of the vector
+        a = _nonneg_ridge(gram, rhs @ a_mat)
+        w[np.ix_(todo, cols)] = np.clip(w[np.ix_(todo, cols)] + a, 0.0, 1.0)
     return w
 
 
