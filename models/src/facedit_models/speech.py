@@ -657,13 +657,17 @@ _LEFT = np.asarray([c.endswith("Left") for c in CHANNELS])
 _LIP_COLS = [CHANNEL_INDEX[n] for g in ("round", "spread", "lower", "upper", "press") for n in GROUPS[g]]
 
 
-def generate_take(seed_seq: np.random.SeedSequence, seconds: float, real_takes: list[Take], rig: Rig,
-                  blinks: BlinkStats, fps: float = 30.0, index: int = 0) -> Take:
-    """One procedural speech take of `seconds` (see the module docstring for the steps)."""
-    rng = np.random.default_rng(seed_seq)
-    style = draw_style(rng)
-    n = int(round(seconds * fps))
-    phones, sentences = plan_phones(rng, seconds, style.rate)
+# Lower-face expression channels that follow the real segment's slow expression (emotional speech).
+EXPRESSION: tuple[str, ...] = ("mouthSmileLeft", "mouthSmileRight", "mouthFrownLeft", "mouthFrownRight",
+                               "mouthDimpleLeft", "mouthDimpleRight", "cheekSquintLeft", "cheekSquintRight",
+                               "noseSneerLeft", "noseSneerRight")
+_EXPR_COLS = [CHANNEL_INDEX[c] for c in EXPRESSION]
+_LOWER = np.asarray([c in _REST_CHANNELS for c in CHANNELS])
+
+
+def speech_curves(rng: np.random.Generator, style: Style, n: int, fps: float) -> tuple[np.ndarray, np.ndarray, list[Phone], list[list[str]]]:
+    """Styled speech weights (T, 52) (speech channels only, no rest pose), kappa (T,), phones, text."""
+    phones, sentences = plan_phones(rng, n / fps, style.rate)
     art = coarticulate(phones, n, fps, style)
     kappa = closure_strength(art[:, -1])
     speech = art[:, : len(CHANNELS)]
@@ -675,24 +679,49 @@ def generate_take(seed_seq: np.random.SeedSequence, seconds: float, real_takes: 
     for side in ("Left", "Right"):
         speech[:, CHANNEL_INDEX[f"mouthSmile{side}"]] += smile * sided_gain[CHANNEL_INDEX[f"mouthSmile{side}"]]
         speech[:, CHANNEL_INDEX[f"cheekSquint{side}"]] += 0.5 * smile
-    # Capture-like jitter: small, smooth over ~2 frames, on every lower-face channel.
-    jitter = ndimage.gaussian_filter1d(rng.normal(0.0, 0.01, speech.shape), 1.0, axis=0)
-    lower = np.asarray([c in _REST_CHANNELS for c in CHANNELS])
+    # Capture-like jitter: small, smooth over ~2 frames.
+    speech += ndimage.gaussian_filter1d(rng.normal(0.0, 0.01, speech.shape), 1.0, axis=0)
+    return speech, kappa, phones, sentences
+
+
+def _segment_expression(rng: np.random.Generator, segment: np.ndarray, fps: float) -> np.ndarray:
+    """(T, 52) the real segment's expression channels, slowed (> ~1 s) and scaled 0.2-0.8 (or 0)."""
+    out = np.zeros_like(segment)
+    if rng.random() < 0.7:
+        slow = ndimage.gaussian_filter1d(segment[:, _EXPR_COLS], 0.4 * fps, axis=0, mode="nearest")
+        out[:, _EXPR_COLS] = slow * rng.uniform(0.2, 0.8)
+    return out
+
+
+def _with_blinks(rng: np.random.Generator, weights: np.ndarray, fps: float, stats: BlinkStats, from_real: bool) -> tuple[np.ndarray, list[float]]:
+    """eyeBlink = the segment's slow lid level (blinks removed) + blinks drawn from the stats."""
+    n = weights.shape[0]
+    blink, times = synth_blinks(rng, n, fps, stats)
+    base = _blink_signal(Take("segment", PROCEDURAL, fps, weights))[1] if from_real else np.full(n, 0.05)
+    for side in ("Left", "Right"):
+        amp = float(np.clip(rng.normal(1.0, 0.04), 0.9, 1.0))
+        weights[:, CHANNEL_INDEX[f"eyeBlink{side}"]] = np.clip(base + (1.0 - base) * blink * amp, 0.0, 1.0)
+    return weights, times
+
+
+def generate_take(seed_seq: np.random.SeedSequence, seconds: float, real_takes: list[Take], rig: Rig,
+                  blinks: BlinkStats, fps: float = 30.0, index: int = 0) -> Take:
+    """One procedural speech take of `seconds` (see the module docstring for the steps)."""
+    rng = np.random.default_rng(seed_seq)
+    style = draw_style(rng)
+    n = int(round(seconds * fps))
+    speech, kappa, phones, sentences = speech_curves(rng, style, n, fps)
     weights, rotations, used = real_segments(rng, real_takes, n, fps)
     rest = _rest_pose(rng, real_takes)
-    weights[:, lower] = np.clip(rest[lower] + speech[:, lower] + jitter[:, lower], 0.0, 1.0)
+    rest[_EXPR_COLS] *= 0.5
+    lower = rest + speech + _segment_expression(rng, weights, fps)
+    weights[:, _LOWER] = np.clip(lower[:, _LOWER], 0.0, 1.0)
     weights[:, CHANNEL_INDEX["mouthClose"]] = 0.0
     weights[:, CHANNEL_INDEX["tongueOut"]] = 0.0
     weights = close_lips(suppress_openers(weights, kappa), kappa, rig, style.closed_gap_cm)
-    # Lids: the real segment's slow lid level, blinks from the fitted statistics on top.
-    blink, blink_times = synth_blinks(rng, n, fps, blinks)
-    base = _blink_signal(Take("segment", PROCEDURAL, fps, weights))[1] if real_takes else np.full(n, 0.05)
-    for side in ("Left", "Right"):
-        col = CHANNEL_INDEX[f"eyeBlink{side}"]
-        amp = float(np.clip(rng.normal(1.0, 0.04), 0.9, 1.0))
-        weights[:, col] = np.clip(base + (1.0 - base) * blink * amp, 0.0, 1.0)
-    meta = {"style": style.__dict__, "sentences": [" ".join(s) for s in sentences],
-            "phones": len(phones), "bilabial_times": [p.centre for p in phones if p.symbol in BILABIALS and p.centre < (n - 1) / fps],
+    weights, blink_times = _with_blinks(rng, weights, fps, blinks, bool(real_takes))
+    meta = {"style": style.__dict__, "sentences": [" ".join(s) for s in sentences], "phones": len(phones),
+            "bilabial_times": [p.centre for p in phones if p.symbol in BILABIALS and p.centre < (n - 1) / fps],
             "blink_times": blink_times, "upper_face_from": used}
     return Take(id=f"procedural/{index:04d}", kind=PROCEDURAL, fps=fps, weights=weights.astype(np.float32),
                 rotations=rotations.astype(np.float32), source=GENERATOR, license="generated (project)", meta=meta)
