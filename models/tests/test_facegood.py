@@ -77,3 +77,17 @@ def test_gain_fit_recovers_a_known_jaw_gain(fg_root, rig):
     gains, fitted = facegood.fit_gains(frames, names, fake_real, rig, max_frames=400, maxiter=40, groups=("jaw", "oh"))
     assert fitted < loss(facegood.NAME_ONLY_GAINS)
     assert gains["jaw"] == pytest.approx(0.6, abs=0.15) and gains["funnel"] == 1.0
+
+
+def test_upper_face_can_be_filled_from_real_takes(fg_takes):
+    n = 600
+    w = np.zeros((n, len(CHANNELS)), dtype=np.float32)
+    w[:, CHANNEL_INDEX["browInnerUp"]] = 0.6
+    real = Take("test/real", REAL, 30.0, w, np.full((n, 9), 0.1, dtype=np.float32))
+    filled = speech.with_real_upper_face(fg_takes[0], [real], seed=0)
+    assert filled.kind == FACEGOOD and filled.id == fg_takes[0].id
+    np.testing.assert_allclose(filled.weights[:, CHANNEL_INDEX["browInnerUp"]], 0.6, atol=1e-6)
+    np.testing.assert_allclose(filled.rotations, 0.1, atol=1e-6)
+    mouth = [CHANNEL_INDEX[c] for c in CHANNELS if c.startswith(("jaw", "mouth"))]
+    np.testing.assert_array_equal(filled.weights[:, mouth], fg_takes[0].weights[:, mouth])
+    assert filled.weights[:, CHANNEL_INDEX["eyeBlinkLeft"]].max() > 0.3  # blinks were added

@@ -17,8 +17,9 @@ timing of real speech (openings, closures, rounding), not its shapes. The mappin
    changes from each side's own rest, match those of real ARKit train takes. `DEFAULT_GAINS` were
    fitted that way on alexdjulin/S07-001, S88-001 and apfel (train split; never on test takes).
 
-Eyes, brows, gaze and head rotation are left neutral (zeros, rotations None): the trainer should
-only use these takes for the lower-face region, or fill the rest. Kind FACEGOOD, license MIT.
+Eyes, brows, gaze and head rotation are left neutral (zeros, rotations None): use these takes for
+the lower-face region only, or fill the rest with `speech.with_real_upper_face` (real train
+segments + fitted blinks). Kind FACEGOOD, license MIT.
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ Everything is tagged kind PROCEDURAL and is deterministic for a seed. `describe`
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import ndimage, signal
@@ -727,6 +727,24 @@ def generate_take(seed_seq: np.random.SeedSequence, seconds: float, real_takes: 
                 rotations=rotations.astype(np.float32), source=GENERATOR, license="generated (project)", meta=meta)
 
 
+def with_real_upper_face(take: Take, real_takes: list[Take], seed: int) -> Take:
+    """A copy of a mouth-only take (e.g. FACEGOOD) with brows, squint/wide, gaze and head rotation
+    from random real (TRAIN) segments and blinks fitted on them, as the procedural takes get.
+
+    The lower face is kept as it is; kind and id are kept, meta records the fill.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence([seed, *map(ord, take.id)]))
+    upper, rotations, used = real_segments(rng, real_takes, take.frames, take.fps)
+    weights = np.array(take.weights, dtype=np.float64)
+    cols = [CHANNEL_INDEX[c] for c in UPPER_FROM_REAL]
+    weights[:, cols] = upper[:, cols]
+    for side in ("Left", "Right"):  # the lid baseline comes from the real segment
+        weights[:, CHANNEL_INDEX[f"eyeBlink{side}"]] = upper[:, CHANNEL_INDEX[f"eyeBlink{side}"]]
+    weights, blink_times = _with_blinks(rng, weights, take.fps, fit_blink_stats(real_takes), bool(real_takes))
+    meta = dict(take.meta, upper_face_from=used, blink_times=blink_times, upper_face="real segments + fitted blinks")
+    return replace(take, weights=weights.astype(np.float32), rotations=rotations.astype(np.float32), meta=meta)
+
+
 def generate_corpus(seconds: float, seed: int, real_takes: list[Take], rig: Rig, fps: float = 30.0) -> list[Take]:
     """Procedural speech takes of 10-40 s each totalling about `seconds`, deterministic for a seed.
 
@@ -801,3 +819,24 @@ def format_description(desc: dict[str, dict]) -> str:
         rows.append(f"| {kind} | {s['takes']} | {s['seconds']} | {s['closures_per_s@0.15']} | {s['closures_per_s@0.25']} "
                     f"| {q[0.05]} | {q[0.5]} | {q[0.95]} | {s['opening_peaks_per_s']} | {s['hf_share_above_3hz']} |")
     return "\n".join(rows)
+
+
+def report(data_root: str | None = None, seconds: float = 600.0, seed: int = 0) -> str:
+    """The comparison table for the model card: real train speech-like takes, all real train
+    takes, procedural speech and FACEGOOD, each its own row (`python -m facedit_models.speech`)."""
+    from . import data, facegood  # facegood imports this module
+
+    root = data.default_data_root() if data_root is None else data_root
+    rig = Rig.load(f"{root}/rig")
+    train = data.split_takes(data.load_real_takes(root), "train")
+    speechy = [replace(t, kind="real (train utterances)") for t in train
+               if t.id in ("alexdjulin/S07-001", "alexdjulin/S88-001", "alexdjulin/apfel")]
+    takes = speechy + [replace(t, kind="real (all train)") for t in train]
+    takes += generate_corpus(seconds, seed, train, rig) + facegood.load_takes(root, rig)
+    return format_description(describe(takes, rig))
+
+
+if __name__ == "__main__":
+    import sys
+
+    print(report(*sys.argv[1:2]))
