@@ -1,0 +1,114 @@
+//! Atomic output files: write a temporary file in the destination's directory, fsync it, rename
+//! it over the destination, fsync the directory. A reader (or a re-run after a crash) sees either
+//! the old file, no file, or the complete new one — never a prefix.
+
+use std::fs::{self, File, OpenOptions};
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Suffix of temporary files; the tree walk ignores them (they are also dot-files).
+pub const TMP_SUFFIX: &str = ".facedit-tmp";
+
+/// Writes `bytes` to `path` atomically, creating parent directories as needed.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    let dir = parent_dir(path);
+    fs::create_dir_all(dir)?;
+    let guard = TempFile { path: temp_path(path) };
+    let mut file = OpenOptions::new().write(true).create_new(true).open(&guard.path)?;
+    file.write_all(bytes)?;
+    file.sync_all()?;
+    drop(file);
+    fs::rename(&guard.path, path)?;
+    guard.disarm();
+    sync_dir(dir)
+}
+
+/// The directory a file lives in (`.` for a bare file name).
+fn parent_dir(path: &Path) -> &Path {
+    match path.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => dir,
+        _ => Path::new("."),
+    }
+}
+
+/// A unique temporary name beside `path`: `.<name>.<pid>.<n>.facedit-tmp`.
+fn temp_path(path: &Path) -> PathBuf {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let name = path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default();
+    let tmp = format!(".{name}.{}.{n}{TMP_SUFFIX}", std::process::id());
+    parent_dir(path).join(tmp)
+}
+
+/// Makes the rename durable (the directory entry itself). A no-op where directories cannot be
+/// opened for syncing.
+fn sync_dir(dir: &Path) -> io::Result<()> {
+    #[cfg(unix)]
+    File::open(dir)?.sync_all()?;
+    #[cfg(not(unix))]
+    let _ = dir;
+    Ok(())
+}
+
+/// Removes the temporary file on every early return (error or panic) unless disarmed.
+struct TempFile {
+    path: PathBuf,
+}
+
+impl TempFile {
+    fn disarm(self) {
+        std::mem::forget(self);
+    }
+}
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        let _ = fs::remove_file(&self.path);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testutil::TempDir;
+
+    #[test]
+    fn writes_creates_dirs_and_replaces() {
+        let dir = TempDir::new("atomic");
+        let target = dir.path().join("a/b/take.csv");
+        write_atomic(&target, b"first").unwrap();
+        write_atomic(&target, b"second").unwrap();
+        assert_eq!(fs::read(&target).unwrap(), b"second");
+        let names: Vec<_> = fs::read_dir(target.parent().unwrap()).unwrap().collect();
+        assert_eq!(names.len(), 1, "no temporary file left behind");
+    }
+
+    #[test]
+    fn failure_leaves_old_file_and_no_temp() {
+        let dir = TempDir::new("atomic-fail");
+        let target = dir.path().join("out");
+        write_atomic(&target, b"old").unwrap();
+        // Renaming a file over a non-empty directory fails: the old content must survive.
+        let blocked = dir.path().join("blocked");
+        fs::create_dir_all(blocked.join("inner")).unwrap();
+        assert!(write_atomic(&blocked, b"new").is_err());
+        assert_eq!(fs::read(&target).unwrap(), b"old");
+        let leftovers: Vec<_> = fs::read_dir(dir.path())
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().ends_with(TMP_SUFFIX))
+            .collect();
+        assert!(leftovers.is_empty(), "temporary file removed on failure");
+    }
+
+    #[test]
+    fn temp_names_are_unique_hidden_and_local() {
+        let a = temp_path(Path::new("/x/y/take.json"));
+        let b = temp_path(Path::new("/x/y/take.json"));
+        assert_ne!(a, b);
+        assert_eq!(a.parent(), Some(Path::new("/x/y")));
+        let name = a.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(name.starts_with('.') && name.ends_with(TMP_SUFFIX));
+    }
+}

@@ -1,0 +1,86 @@
+//! The seam between the batch runner and whatever processes one take: the in-process pipeline
+//! ([`crate::local`]) or a running service ([`crate::remote`]). Both take the input file's bytes
+//! and return the output file's bytes, so the runner owns all file handling.
+
+use facedit_proto::EditRequest;
+
+use crate::tree::{Job, TakeFormat};
+
+/// What to do to each take.
+#[derive(Debug, Clone)]
+pub enum Operation {
+    /// Clean tracked animation through controls → regressor → autoencoder; strength in [0, 1].
+    Clean { strength: f32 },
+    /// Apply an edit script (the `POST /v1/edit` body without its animation).
+    Edit(Box<EditRequest>),
+    /// Extract the control curves of an animation.
+    Controls,
+    /// Turn control curves into an animation.
+    Synthesize,
+}
+
+impl Operation {
+    /// The subcommand's name, for logs and the summary.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Clean { .. } => "clean",
+            Self::Edit(_) => "edit",
+            Self::Controls => "controls",
+            Self::Synthesize => "synthesize",
+        }
+    }
+
+    /// Whether this operation reads takes of `format` (control curves only come as JSON).
+    pub fn accepts(&self, format: TakeFormat) -> bool {
+        !matches!((self, format), (Self::Synthesize, TakeFormat::Csv))
+    }
+
+    /// The output format when none is asked for: control curves are JSON; an animation keeps its
+    /// input's format; `synthesize` writes JSON.
+    pub fn default_output(&self, input: TakeFormat) -> TakeFormat {
+        match self {
+            Self::Controls | Self::Synthesize => TakeFormat::Json,
+            Self::Clean { .. } | Self::Edit(_) => input,
+        }
+    }
+
+    /// Whether `format` is a possible output (control curves have no CSV layout).
+    pub fn can_write(&self, format: TakeFormat) -> bool {
+        !matches!((self, format), (Self::Controls, TakeFormat::Csv))
+    }
+}
+
+/// The output of one take.
+#[derive(Debug)]
+pub struct Produced {
+    /// The output file's content.
+    pub bytes: Vec<u8>,
+    /// Frames processed, when the backend knows (for the frames/s figure).
+    pub frames: Option<usize>,
+}
+
+/// Why one take failed; the take is reported and the batch goes on.
+#[derive(Debug, thiserror::Error)]
+pub enum JobError {
+    /// Reading the input or writing the output.
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    /// The input does not parse or is invalid (the field is named where known).
+    #[error("invalid input: {0}")]
+    Input(String),
+    /// The pipeline failed on a valid input.
+    #[error("pipeline error: {0}")]
+    Pipeline(String),
+    /// The service answered with an error status.
+    #[error("server answered {status}: {message}")]
+    Remote { status: u16, message: String },
+    /// The service could not be reached (after the retries).
+    #[error("cannot reach the server: {0}")]
+    Transport(String),
+}
+
+/// Processes one take; shared by the worker threads.
+pub trait Backend: Sync {
+    /// Runs `op` on `input` (the bytes of `job.input`), producing `job.out_format`.
+    fn process(&self, op: &Operation, job: &Job, input: &[u8]) -> Result<Produced, JobError>;
+}

@@ -1,0 +1,138 @@
+//! What the operator sees: a progress bar with throughput and ETA while the batch runs (only on a
+//! terminal), one log line per take otherwise (farm pods log to files), and the summary at the end.
+
+use std::fmt::Write as _;
+use std::io::IsTerminal;
+use std::time::Duration;
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+use crate::tree::{Failure, Job};
+
+const TEMPLATE: &str = "{spinner} {elapsed_precise} [{wide_bar}] {binary_bytes}/{binary_total_bytes} \
+                        {binary_bytes_per_sec} ETA {eta} {msg}";
+
+/// Live progress over the jobs that actually run (skipped ones are not counted in).
+pub struct Progress {
+    bar: ProgressBar,
+    total: usize,
+}
+
+impl Progress {
+    /// A bar over `jobs` (measured in input bytes, so the ETA follows take lengths); drawn on
+    /// stderr when it is a terminal and `enabled`, hidden otherwise.
+    pub fn new(jobs: &[Job], enabled: bool) -> Self {
+        let bytes = jobs.iter().map(|j| j.bytes).sum();
+        let target = if enabled && std::io::stderr().is_terminal() {
+            ProgressDrawTarget::stderr()
+        } else {
+            ProgressDrawTarget::hidden()
+        };
+        let bar = ProgressBar::with_draw_target(Some(bytes), target);
+        if let Ok(style) = ProgressStyle::with_template(TEMPLATE) {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar.enable_steady_tick(Duration::from_millis(200));
+        let progress = Self { bar, total: jobs.len() };
+        progress.set_counts(0, 0);
+        progress
+    }
+
+    /// Whether the bar is drawn (then per-take lines would garble it).
+    pub fn visible(&self) -> bool {
+        !self.bar.is_hidden()
+    }
+
+    /// Records one finished job (`finished` so far, `failed` of them).
+    pub fn advance(&self, job: &Job, finished: usize, failed: usize) {
+        self.bar.inc(job.bytes);
+        self.set_counts(finished, failed);
+    }
+
+    /// Prints a line above the bar (or to stderr when hidden) — for per-take failures.
+    pub fn note(&self, line: &str) {
+        if self.visible() {
+            self.bar.println(line);
+        }
+    }
+
+    /// Removes the bar before the summary is printed.
+    pub fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+
+    fn set_counts(&self, finished: usize, failed: usize) {
+        let failed = if failed > 0 { format!(", {failed} failed") } else { String::new() };
+        self.bar.set_message(format!("{finished}/{} takes{failed}", self.total));
+    }
+}
+
+/// The end-of-run report.
+#[derive(Debug, Default)]
+pub struct Summary {
+    /// The subcommand.
+    pub op: &'static str,
+    /// Takes in this shard (written + up to date + failed).
+    pub takes: usize,
+    /// Outputs written.
+    pub written: usize,
+    /// Outputs already complete and newer than their input (not redone).
+    pub up_to_date: usize,
+    /// Takes (or directories) that failed, with the reason.
+    pub failures: Vec<Failure>,
+    /// Frames processed, where the backend reports them.
+    pub frames: u64,
+    /// Input bytes processed.
+    pub bytes: u64,
+    /// Wall time of the processing phase.
+    pub elapsed: Duration,
+}
+
+impl Summary {
+    /// Human-readable report: one counts line, one throughput line, then each failed file.
+    pub fn render(&self) -> String {
+        let mut out = format!(
+            "facedit {}: {} takes: {} written, {} up to date, {} failed\n",
+            self.op,
+            self.takes,
+            self.written,
+            self.up_to_date,
+            self.failures.len()
+        );
+        let secs = self.elapsed.as_secs_f64().max(1e-9);
+        let _ = write!(out, "  {:.2} s, {:.2} takes/s, {:.2} MiB/s", secs, self.written as f64 / secs,
+            self.bytes as f64 / secs / (1024.0 * 1024.0));
+        if self.frames > 0 {
+            let _ = write!(out, ", {} frames ({:.0} frames/s)", self.frames, self.frames as f64 / secs);
+        }
+        out.push('\n');
+        for failure in &self.failures {
+            let _ = writeln!(out, "  FAILED {}: {}", failure.path.display(), failure.reason);
+        }
+        out
+    }
+
+    /// The process exit status: 0 when nothing failed, 1 otherwise.
+    pub fn exit_code(&self) -> u8 {
+        u8::from(!self.failures.is_empty())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn summary_names_each_failure_and_sets_exit_code() {
+        let mut summary = Summary { op: "clean", takes: 3, written: 1, up_to_date: 1, ..Default::default() };
+        summary.elapsed = Duration::from_secs(2);
+        summary.frames = 600;
+        assert_eq!(summary.exit_code(), 0);
+        summary.failures.push(Failure { path: "lib/bad.csv".into(), reason: "invalid input: x".into() });
+        let text = summary.render();
+        assert!(text.starts_with("facedit clean: 3 takes: 1 written, 1 up to date, 1 failed"), "{text}");
+        assert!(text.contains("300 frames/s"), "{text}");
+        assert!(text.contains("FAILED lib/bad.csv: invalid input: x"), "{text}");
+        assert_eq!(summary.exit_code(), 1);
+    }
+}

@@ -1,0 +1,175 @@
+//! `--server` mode: send each take to a running facedit service over HTTP (plain HTTP; put TLS in
+//! front of the service, e.g. an ingress, for traffic that leaves the cluster), with retries.
+//!
+//! CSV takes travel as `text/csv` so the service keeps their timecodes and rotation columns; the
+//! `Accept` header asks for the output format. An `edit` sends the script with the animation
+//! filled in (`animation` for JSON takes, `animation_csv` for CSV ones).
+
+use std::time::Duration;
+
+use facedit_proto::{Animation, EditRequest, ErrorBody};
+use ureq::Agent;
+
+use crate::backend::{Backend, JobError, Operation, Produced};
+use crate::retry::{is_transient_status, parse_retry_after, Attempt, RetryPolicy};
+use crate::tree::{Job, TakeFormat};
+
+/// Largest response accepted (a long take as CSV is tens of MB).
+const MAX_RESPONSE_BYTES: u64 = 1 << 30;
+
+/// A client of one service.
+pub struct Remote {
+    agent: Agent,
+    base: String,
+    api_key: Option<String>,
+    policy: RetryPolicy,
+}
+
+/// One HTTP request, built once and re-sent on every retry.
+#[derive(Debug, PartialEq)]
+struct Request {
+    path: String,
+    content_type: &'static str,
+    accept: &'static str,
+    body: Vec<u8>,
+}
+
+impl Remote {
+    /// A client of the service at `base` (`http://host:port`, no trailing path needed).
+    pub fn new(base: &str, api_key: Option<String>, policy: RetryPolicy, timeout: Duration) -> Result<Self, String> {
+        let base = base.trim_end_matches('/').to_string();
+        if !base.starts_with("http://") {
+            return Err(format!("--server must be an http:// URL (this build has no TLS client), got {base:?}"));
+        }
+        Ok(Self { agent: agent(timeout), base, api_key, policy })
+    }
+
+    fn send(&self, req: &Request) -> Result<Vec<u8>, JobError> {
+        self.policy.run(|_| self.attempt(req), std::thread::sleep)
+    }
+
+    fn attempt(&self, req: &Request) -> Result<Vec<u8>, Attempt<JobError>> {
+        let mut builder = self
+            .agent
+            .post(format!("{}{}", self.base, req.path))
+            .header("content-type", req.content_type)
+            .header("accept", req.accept);
+        if let Some(key) = &self.api_key {
+            builder = builder.header("authorization", format!("Bearer {key}"));
+        }
+        let mut response = builder.send(&req.body[..]).map_err(classify_transport)?;
+        let status = response.status().as_u16();
+        let retry_after = header(&response, "retry-after").and_then(|v| parse_retry_after(&v));
+        let body = response
+            .body_mut()
+            .with_config()
+            .limit(MAX_RESPONSE_BYTES)
+            .read_to_vec()
+            .map_err(classify_transport)?;
+        match status {
+            200..=299 => Ok(body),
+            s if is_transient_status(s) => Err(Attempt::Transient(remote_error(s, &body), retry_after)),
+            s => Err(Attempt::Permanent(remote_error(s, &body))),
+        }
+    }
+}
+
+impl Backend for Remote {
+    fn process(&self, op: &Operation, job: &Job, input: &[u8]) -> Result<Produced, JobError> {
+        let bytes = self.send(&request(op, job, input)?)?;
+        let frames = match job.out_format {
+            TakeFormat::Csv => Some(bytecount_lines(&bytes).saturating_sub(1)),
+            TakeFormat::Json => None,
+        };
+        Ok(Produced { bytes, frames })
+    }
+}
+
+fn agent(timeout: Duration) -> Agent {
+    Agent::config_builder()
+        .timeout_global(Some(timeout))
+        .timeout_connect(Some(Duration::from_secs(10)))
+        .http_status_as_error(false)
+        .build()
+        .new_agent()
+}
+
+fn header(response: &ureq::http::Response<ureq::Body>, name: &str) -> Option<String> {
+    response.headers().get(name).and_then(|v| v.to_str().ok()).map(str::to_owned)
+}
+
+/// Network-level failures: the ones a restarting or briefly unreachable service gives are retried.
+fn classify_transport(err: ureq::Error) -> Attempt<JobError> {
+    use ureq::Error as E;
+    let transient = matches!(err, E::ConnectionFailed | E::HostNotFound | E::Io(_) | E::Timeout(_));
+    let err = JobError::Transport(err.to_string());
+    if transient {
+        Attempt::Transient(err, None)
+    } else {
+        Attempt::Permanent(err)
+    }
+}
+
+/// The service's JSON error body as a message (`code: message (field)`), or the raw text.
+fn remote_error(status: u16, body: &[u8]) -> JobError {
+    let message = match serde_json::from_slice::<ErrorBody>(body) {
+        Ok(ErrorBody { error }) => {
+            let code = serde_json::to_value(error.code).ok().and_then(|v| v.as_str().map(str::to_owned));
+            let field = error.field.map(|f| format!(" (field {f})")).unwrap_or_default();
+            format!("{}: {}{field}", code.unwrap_or_default(), error.message)
+        }
+        Err(_) => String::from_utf8_lossy(&body[..body.len().min(300)]).into_owned(),
+    };
+    JobError::Remote { status, message }
+}
+
+/// The request for one take.
+fn request(op: &Operation, job: &Job, input: &[u8]) -> Result<Request, JobError> {
+    let accept = job.out_format.media_type();
+    let plain = |path: String| Request { path, content_type: job.format.media_type(), accept, body: input.to_vec() };
+    Ok(match op {
+        Operation::Clean { strength } => plain(format!("/v1/clean?strength={strength}")),
+        Operation::Controls => plain("/v1/controls".into()),
+        Operation::Synthesize => plain("/v1/synthesize".into()),
+        Operation::Edit(script) => {
+            let body = edit_body(script, job.format, input)?;
+            let body = serde_json::to_vec(&body).map_err(|e| JobError::Input(e.to_string()))?;
+            Request { path: "/v1/edit".into(), content_type: facedit_proto::JSON, accept, body }
+        }
+    })
+}
+
+/// The edit script with this take's animation filled in.
+fn edit_body(script: &EditRequest, format: TakeFormat, input: &[u8]) -> Result<EditRequest, JobError> {
+    let mut body = script.clone();
+    match format {
+        TakeFormat::Csv => {
+            let text = std::str::from_utf8(input).map_err(|_| JobError::Input("CSV is not UTF-8".into()))?;
+            body.animation_csv = Some(text.to_owned());
+        }
+        TakeFormat::Json => {
+            let anim: Animation = serde_json::from_slice(input).map_err(|e| JobError::Input(e.to_string()))?;
+            body.animation = Some(anim);
+        }
+    }
+    Ok(body)
+}
+
+fn bytecount_lines(bytes: &[u8]) -> usize {
+    bytes.iter().filter(|b| **b == b'\n').count()
+}
+
+/// `facedit health URL`: true when a GET answers 2xx within `timeout`.
+pub fn probe(url: &str, timeout: Duration) -> bool {
+    match agent(timeout).get(url).call() {
+        Ok(response) => response.status().is_success(),
+        Err(err) => {
+            tracing::debug!(cause = %err, "health probe failed");
+            false
+        }
+    }
+}
+
+#[cfg(test)]
+#[path = "remote/tests.rs"]
+mod tests;

@@ -1,0 +1,111 @@
+//! Tests of the remote backend against a scripted HTTP/1.1 server on a loopback port.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpListener;
+use std::sync::mpsc;
+use std::thread;
+
+use super::*;
+
+/// Serves `answers` in order (status, extra header lines, body), one per connection, and sends
+/// each request's first line and body back on the channel.
+fn scripted(answers: Vec<(u16, &'static str, &'static str)>) -> (String, mpsc::Receiver<(String, String)>) {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let base = format!("http://{}", listener.local_addr().unwrap());
+    let (tx, rx) = mpsc::channel();
+    thread::spawn(move || {
+        for (status, headers, body) in answers {
+            let Ok((stream, _)) = listener.accept() else { return };
+            let mut reader = BufReader::new(stream);
+            let (line, sent) = read_request(&mut reader);
+            let _ = tx.send((line, sent));
+            let reply = format!(
+                "HTTP/1.1 {status} X\r\ncontent-length: {}\r\nconnection: close\r\n{headers}\r\n{body}",
+                body.len()
+            );
+            let _ = reader.get_mut().write_all(reply.as_bytes());
+        }
+    });
+    (base, rx)
+}
+
+fn read_request(reader: &mut BufReader<std::net::TcpStream>) -> (String, String) {
+    let mut first = String::new();
+    reader.read_line(&mut first).unwrap();
+    let mut length = 0;
+    loop {
+        let mut line = String::new();
+        reader.read_line(&mut line).unwrap();
+        if let Some(v) = line.to_ascii_lowercase().strip_prefix("content-length:") {
+            length = v.trim().parse().unwrap();
+        }
+        if line == "\r\n" || line.is_empty() {
+            break;
+        }
+    }
+    let mut body = vec![0; length];
+    reader.read_exact(&mut body).unwrap();
+    (first.trim().to_string(), String::from_utf8_lossy(&body).into_owned())
+}
+
+fn quick() -> RetryPolicy {
+    RetryPolicy { max_retries: 3, base: Duration::from_millis(1), cap: Duration::from_millis(5) }
+}
+
+fn job(format: TakeFormat, out_format: TakeFormat) -> Job {
+    Job { input: "t".into(), output: "o".into(), rel: "t".into(), format, out_format, bytes: 1 }
+}
+
+#[test]
+fn retries_503_then_succeeds_and_sends_csv_with_strength() {
+    let (base, rx) = scripted(vec![(503, "retry-after: 0\r\n", "{}"), (200, "", "a\nb\nc\n")]);
+    let remote = Remote::new(&base, Some("k".into()), quick(), Duration::from_secs(5)).unwrap();
+    let out = remote
+        .process(&Operation::Clean { strength: 0.5 }, &job(TakeFormat::Csv, TakeFormat::Csv), b"csv,body")
+        .unwrap();
+    assert_eq!((out.bytes, out.frames), (b"a\nb\nc\n".to_vec(), Some(2)));
+    let (first, body) = rx.recv().unwrap();
+    assert_eq!(first, "POST /v1/clean?strength=0.5 HTTP/1.1");
+    assert_eq!(body, "csv,body");
+    assert!(rx.recv().is_ok(), "the retry reached the server");
+}
+
+#[test]
+fn client_error_is_not_retried_and_names_the_field() {
+    let error = r#"{"error":{"code":"invalid","message":"NaN","field":"frames[3][1]"}}"#;
+    let (base, rx) = scripted(vec![(422, "", error), (200, "", "{}")]);
+    let remote = Remote::new(&base, None, quick(), Duration::from_secs(5)).unwrap();
+    let err = remote.process(&Operation::Controls, &job(TakeFormat::Json, TakeFormat::Json), b"{}").unwrap_err();
+    assert_eq!(err.to_string(), "server answered 422: invalid: NaN (field frames[3][1])");
+    assert_eq!(rx.recv().unwrap().0, "POST /v1/controls HTTP/1.1");
+    assert!(rx.recv_timeout(Duration::from_millis(200)).is_err(), "no second attempt");
+}
+
+#[test]
+fn connection_refused_is_retried_then_reported() {
+    let port = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port(); // now closed
+    let remote = Remote::new(&format!("http://127.0.0.1:{port}"), None, quick(), Duration::from_secs(2)).unwrap();
+    let err = remote.process(&Operation::Controls, &job(TakeFormat::Json, TakeFormat::Json), b"{}").unwrap_err();
+    assert!(matches!(err, JobError::Transport(_)), "{err}");
+}
+
+#[test]
+fn edit_fills_in_the_animation() {
+    let script: EditRequest =
+        serde_json::from_str(r#"{"edits":[{"op":"close_mouth","start":0,"end":4}],"mode":"regenerate"}"#).unwrap();
+    let csv_body = edit_body(&script, TakeFormat::Csv, b"Timecode\n").unwrap();
+    assert_eq!(csv_body.animation_csv.as_deref(), Some("Timecode\n"));
+    assert_eq!(csv_body.edits, script.edits);
+    let json = br#"{"fps":30.0,"names":["jawOpen"],"frames":[[0.5]]}"#;
+    let json_body = edit_body(&script, TakeFormat::Json, json).unwrap();
+    assert_eq!(json_body.animation.map(|a| a.names), Some(vec!["jawOpen".to_string()]));
+    assert!(edit_body(&script, TakeFormat::Json, b"not json").is_err());
+}
+
+#[test]
+fn rejects_non_http_urls_and_probes() {
+    assert!(Remote::new("https://x", None, quick(), Duration::from_secs(1)).is_err());
+    let (base, _rx) = scripted(vec![(200, "", "ok"), (503, "", "no")]);
+    assert!(probe(&format!("{base}/readyz"), Duration::from_secs(2)));
+    assert!(!probe(&format!("{base}/readyz"), Duration::from_secs(2)));
+}

@@ -1,0 +1,207 @@
+//! The batch itself: set aside takes whose output is already complete, run the rest on `-j`
+//! worker threads, write each output atomically, and gather the summary. One take failing (bad
+//! input, server error, even a panic in the backend) never stops the others.
+
+use std::fs;
+use std::panic::{self, AssertUnwindSafe};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::thread;
+use std::time::{Instant, SystemTime};
+
+use crate::atomic::write_atomic;
+use crate::backend::{Backend, JobError, Operation};
+use crate::progress::{Progress, Summary};
+use crate::tree::{up_to_date, Failure, Job};
+
+/// How to run a batch.
+pub struct Batch<'a> {
+    /// What to do to each take.
+    pub op: &'a Operation,
+    /// Who does it.
+    pub backend: &'a dyn Backend,
+    /// Worker threads (`-j`), at least 1.
+    pub workers: usize,
+    /// Redo takes whose output is up to date.
+    pub force: bool,
+    /// An extra input every output must be newer than (the edit script).
+    pub newer_than: Option<SystemTime>,
+    /// Draw the progress bar (when stderr is a terminal).
+    pub progress: bool,
+}
+
+/// The result of one take: frames processed (if known) or the error.
+type Outcome = Result<Option<usize>, JobError>;
+
+/// Runs `jobs`; `failures` are takes that already failed while planning (unreadable directories,
+/// output collisions) and are reported with the rest.
+pub fn run(batch: &Batch<'_>, jobs: Vec<Job>, failures: Vec<Failure>) -> Summary {
+    let takes = jobs.len() + failures.len();
+    let (pending, done): (Vec<Job>, Vec<Job>) =
+        jobs.into_iter().partition(|job| batch.force || !up_to_date(job, batch.newer_than));
+    let progress = Progress::new(&pending, batch.progress);
+    let started = Instant::now();
+    let outcomes = execute(batch, &pending, &progress);
+    progress.finish();
+    let mut summary = Summary { op: batch.op.name(), takes, up_to_date: done.len(), failures, ..Default::default() };
+    summary.elapsed = started.elapsed();
+    for (job, outcome) in pending.iter().zip(outcomes) {
+        record(&mut summary, job, outcome);
+    }
+    summary
+}
+
+fn record(summary: &mut Summary, job: &Job, outcome: Outcome) {
+    match outcome {
+        Ok(frames) => {
+            summary.written += 1;
+            summary.bytes += job.bytes;
+            summary.frames += frames.unwrap_or(0) as u64;
+        }
+        Err(err) => summary.failures.push(Failure { path: job.input.clone(), reason: err.to_string() }),
+    }
+}
+
+/// Runs every job on the worker pool; outcomes come back in `jobs` order.
+fn execute(batch: &Batch<'_>, jobs: &[Job], progress: &Progress) -> Vec<Outcome> {
+    let pool = Pool { next: AtomicUsize::new(0), finished: AtomicUsize::new(0), failed: AtomicUsize::new(0) };
+    let slots: Vec<Mutex<Option<Outcome>>> = jobs.iter().map(|_| Mutex::new(None)).collect();
+    let workers = batch.workers.clamp(1, jobs.len().max(1));
+    thread::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|| pool.work(batch, jobs, &slots, progress));
+        }
+    });
+    slots
+        .into_iter()
+        .map(|slot| {
+            let taken = slot.into_inner().unwrap_or_else(|poisoned| poisoned.into_inner());
+            taken.unwrap_or_else(|| Err(JobError::Pipeline("worker stopped before this take".into())))
+        })
+        .collect()
+}
+
+/// Shared counters of the worker threads.
+struct Pool {
+    next: AtomicUsize,
+    finished: AtomicUsize,
+    failed: AtomicUsize,
+}
+
+impl Pool {
+    /// One worker: take the next job until none is left.
+    fn work(&self, batch: &Batch<'_>, jobs: &[Job], slots: &[Mutex<Option<Outcome>>], progress: &Progress) {
+        loop {
+            let index = self.next.fetch_add(1, Ordering::Relaxed);
+            let Some(job) = jobs.get(index) else { return };
+            let started = Instant::now();
+            let outcome = guarded(batch, job);
+            self.report(job, &outcome, started, progress);
+            *slots[index].lock().unwrap_or_else(|poisoned| poisoned.into_inner()) = Some(outcome);
+        }
+    }
+
+    fn report(&self, job: &Job, outcome: &Outcome, started: Instant, progress: &Progress) {
+        let failed = self.failed.load(Ordering::Relaxed) + usize::from(outcome.is_err());
+        if outcome.is_err() {
+            self.failed.fetch_add(1, Ordering::Relaxed);
+        }
+        let finished = self.finished.fetch_add(1, Ordering::Relaxed) + 1;
+        progress.advance(job, finished, failed);
+        let (take, ms) = (job.rel.display(), started.elapsed().as_millis() as u64);
+        match outcome {
+            Ok(frames) if !progress.visible() => tracing::info!(%take, ?frames, ms, "written"),
+            Ok(_) => {}
+            Err(err) => {
+                progress.note(&format!("FAILED {}: {err}", job.input.display()));
+                if !progress.visible() {
+                    tracing::warn!(%take, error = %err, "failed");
+                }
+            }
+        }
+    }
+}
+
+/// [`process`], with a panic in the backend turned into this take's failure.
+fn guarded(batch: &Batch<'_>, job: &Job) -> Outcome {
+    panic::catch_unwind(AssertUnwindSafe(|| process(batch, job)))
+        .unwrap_or_else(|_| Err(JobError::Pipeline("internal error (panic) on this take".into())))
+}
+
+/// Read, process, write atomically.
+fn process(batch: &Batch<'_>, job: &Job) -> Outcome {
+    let input = fs::read(&job.input)?;
+    let produced = batch.backend.process(batch.op, job, &input)?;
+    write_atomic(&job.output, &produced.bytes)?;
+    Ok(produced.frames)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::backend::Produced;
+    use crate::testutil::TempDir;
+    use crate::tree::{discover, plan, TakeFormat};
+    use std::path::Path;
+    use std::sync::atomic::AtomicUsize;
+
+    /// Upper-cases the input; fails on inputs containing "bad", panics on "boom".
+    struct Upper {
+        calls: AtomicUsize,
+    }
+
+    impl Backend for Upper {
+        fn process(&self, _: &Operation, _: &Job, input: &[u8]) -> Result<Produced, JobError> {
+            self.calls.fetch_add(1, Ordering::Relaxed);
+            let text = String::from_utf8_lossy(input);
+            assert!(!text.contains("boom"), "backend bug");
+            if text.contains("bad") {
+                return Err(JobError::Input("bad take".into()));
+            }
+            Ok(Produced { bytes: text.to_uppercase().into_bytes(), frames: Some(10) })
+        }
+    }
+
+    fn batch<'a>(op: &'a Operation, backend: &'a Upper, force: bool) -> Batch<'a> {
+        Batch { op, backend, workers: 3, force, newer_than: None, progress: false }
+    }
+
+    fn jobs(root: &Path) -> (Vec<Job>, Vec<Failure>) {
+        let found = discover(&root.join("in"), None, |_| true);
+        plan(&root.join("in"), &root.join("out"), found.takes, |f| f)
+    }
+
+    #[test]
+    fn runs_all_reports_failures_then_skips_on_rerun() {
+        let dir = TempDir::new("runner");
+        for (name, text) in [("a.csv", "ok a"), ("s/b.csv", "ok b"), ("c.csv", "bad c"), ("d.json", "boom")] {
+            let path = dir.path().join("in").join(name);
+            fs::create_dir_all(path.parent().unwrap()).unwrap();
+            fs::write(path, text).unwrap();
+        }
+        let (op, backend) = (Operation::Controls, Upper { calls: AtomicUsize::new(0) });
+        let (planned, early) = jobs(dir.path());
+        let summary = run(&batch(&op, &backend, false), planned, early);
+        assert_eq!((summary.takes, summary.written, summary.failures.len()), (4, 2, 2));
+        assert_eq!(summary.frames, 20);
+        assert!(summary.failures[0].path.ends_with("c.csv") && summary.failures[1].path.ends_with("d.json"));
+        assert_eq!(fs::read_to_string(dir.path().join("out/s/b.csv")).unwrap(), "OK B");
+        assert!(!dir.path().join("out/c.csv").exists(), "no output for a failed take");
+
+        let (planned, early) = jobs(dir.path());
+        let again = run(&batch(&op, &backend, false), planned, early);
+        assert_eq!((again.written, again.up_to_date, again.failures.len()), (0, 2, 2), "only failures retried");
+        let (planned, early) = jobs(dir.path());
+        let forced = run(&batch(&op, &backend, true), planned, early);
+        assert_eq!((forced.written, forced.up_to_date), (2, 0));
+        assert_eq!(backend.calls.load(Ordering::Relaxed), 4 + 2 + 4);
+    }
+
+    #[test]
+    fn empty_batch_is_fine() {
+        let (op, backend) = (Operation::Controls, Upper { calls: AtomicUsize::new(0) });
+        let summary = run(&batch(&op, &backend, false), Vec::new(), Vec::new());
+        assert_eq!((summary.takes, summary.exit_code()), (0, 0));
+        let _ = TakeFormat::Csv;
+    }
+}

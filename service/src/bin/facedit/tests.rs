@@ -1,0 +1,176 @@
+//! End-to-end tests of the `facedit` command: each runs the CLI as a separate process (this test
+//! executable re-run with the arguments in an environment variable, so exit codes and stderr are
+//! real) on a take tree generated in a temporary directory, with the synthetic bundle of the
+//! service library so no trained model is needed.
+
+use std::fs;
+use std::path::Path;
+use std::process::Command as Process;
+
+use facedit_service::pipeline::testutil::{synthetic_bundle, synthetic_models};
+
+use crate::backend::Backend;
+use crate::testutil::{livelink_csv, TempDir};
+
+const CHILD_ARGS: &str = "FACEDIT_TEST_CHILD_ARGS";
+const SYNTHETIC: &str = "FACEDIT_TEST_SYNTHETIC";
+
+/// In a child process started by [`facedit`], the in-process backend on the synthetic bundle.
+pub fn synthetic_backend() -> Option<Box<dyn Backend>> {
+    std::env::var_os(SYNTHETIC)?;
+    let bundle = synthetic_bundle();
+    let models = synthetic_models(&bundle);
+    Some(Box::new(crate::local::Local::new(bundle, models).expect("synthetic engine")))
+}
+
+/// The child side: runs the CLI with the given arguments and exits with its status. A no-op
+/// test when run normally.
+#[test]
+fn cli_child_process() {
+    let Ok(args) = std::env::var(CHILD_ARGS) else { return };
+    let argv = std::iter::once("facedit".to_string()).chain(args.split('\u{1f}').map(str::to_owned));
+    std::process::exit(i32::from(crate::run_cli(argv.map(Into::into))));
+}
+
+/// Runs `facedit <args>` in a child process; returns its exit status and stderr.
+fn facedit(args: &[&str]) -> (i32, String) {
+    let exe = std::env::current_exe().expect("test executable");
+    let output = Process::new(exe)
+        .args(["tests::cli_child_process", "--exact", "--nocapture", "--test-threads=1"])
+        .env(CHILD_ARGS, args.join("\u{1f}"))
+        .env(SYNTHETIC, "1")
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("spawn the CLI");
+    (output.status.code().unwrap_or(-1), String::from_utf8_lossy(&output.stderr).into_owned())
+}
+
+/// Three good CSV takes in a nested tree, one JSON take, one broken CSV.
+fn library(root: &Path) {
+    for (rel, frames, seed) in [("s1/a.csv", 90, 1), ("s1/deep/b.csv", 61, 2), ("s2/c.csv", 30, 3)] {
+        write(&root.join(rel), &livelink_csv(frames, seed));
+    }
+    let json = r#"{"fps": 30.0, "names": ["jawOpen", "eyeBlinkLeft", "custom"], "frames": [[0.1, 0.2, 7.0], [0.3, 0.1, 7.0], [0.2, 0.0, 7.0]]}"#;
+    write(&root.join("s2/j.json"), json);
+    write(&root.join("s2/broken.csv"), "Timecode,BlendShapeCount,JawOpen\n00:00:00:00.000,1,zero\n");
+}
+
+fn write(path: &Path, text: &str) {
+    fs::create_dir_all(path.parent().unwrap()).unwrap();
+    fs::write(path, text).unwrap();
+}
+
+fn files_under(root: &Path) -> Vec<String> {
+    let mut found: Vec<String> = walkdir::WalkDir::new(root)
+        .into_iter()
+        .filter_map(Result::ok)
+        .filter(|e| e.file_type().is_file())
+        .map(|e| e.path().strip_prefix(root).unwrap().to_string_lossy().into_owned())
+        .collect();
+    found.sort();
+    found
+}
+
+#[test]
+fn clean_tree_reports_failure_resumes_and_forces() {
+    let dir = TempDir::new("e2e-clean");
+    let (input, output) = (dir.path().join("in"), dir.path().join("out"));
+    library(&input);
+    let (input, output) = (input.to_str().unwrap(), output.to_str().unwrap());
+    let (code, stderr) = facedit(&["clean", input, "-o", output, "-j", "2", "--strength", "0.8"]);
+    assert_eq!(code, 1, "one take fails: {stderr}");
+    assert!(stderr.contains("5 takes: 4 written, 0 up to date, 1 failed"), "{stderr}");
+    assert!(stderr.contains("FAILED") && stderr.contains("broken.csv"), "{stderr}");
+    let outs = files_under(Path::new(output));
+    assert_eq!(outs, ["s1/a.csv", "s1/deep/b.csv", "s2/c.csv", "s2/j.json"], "mirrored, nothing partial");
+    let cleaned = fs::read_to_string(Path::new(output).join("s1/a.csv")).unwrap();
+    assert_eq!(cleaned.lines().count(), 91, "same length");
+    assert!(cleaned.lines().nth(1).unwrap().starts_with("10:00:00:00.000,61,"), "timecodes kept");
+
+    let (code, stderr) = facedit(&["clean", input, "-o", output]);
+    assert_eq!(code, 1);
+    assert!(stderr.contains("4 up to date, 1 failed"), "re-run skips finished work: {stderr}");
+    fs::remove_file(Path::new(input).join("s2/broken.csv")).unwrap();
+    let (code, stderr) = facedit(&["clean", input, "-o", output, "--force", "--no-progress"]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stderr.contains("4 takes: 4 written, 0 up to date, 0 failed"), "{stderr}");
+}
+
+#[test]
+fn shards_split_the_library_exactly() {
+    let dir = TempDir::new("e2e-shard");
+    let (input, output) = (dir.path().join("in"), dir.path().join("out"));
+    library(&input);
+    fs::remove_file(input.join("s2/broken.csv")).unwrap();
+    let (input_s, output_s) = (input.to_str().unwrap(), output.to_str().unwrap());
+    let mut written = 0;
+    for shard in ["0/3", "1/3", "2/3"] {
+        let (code, stderr) = facedit(&["controls", input_s, "-o", output_s, "--shard", shard]);
+        assert_eq!(code, 0, "{stderr}");
+        let line = stderr.lines().find(|l| l.starts_with("facedit controls:")).unwrap().to_string();
+        written += line.split(": ").nth(2).unwrap().split(' ').next().unwrap().parse::<usize>().unwrap();
+    }
+    assert_eq!(written, 4, "every take once");
+    assert_eq!(files_under(&output), ["s1/a.json", "s1/deep/b.json", "s2/c.json", "s2/j.json"]);
+    let curves: facedit_proto::ControlCurves =
+        serde_json::from_str(&fs::read_to_string(output.join("s1/a.json")).unwrap()).unwrap();
+    assert_eq!((curves.names.len(), curves.frames.len()), (12, 90));
+}
+
+#[test]
+fn edit_then_synthesize_and_script_changes_redo() {
+    let dir = TempDir::new("e2e-edit");
+    let (input, output) = (dir.path().join("in"), dir.path().join("out"));
+    write(&input.join("t.csv"), &livelink_csv(120, 9));
+    let script = dir.path().join("close.json");
+    write(&script, r#"{"edits": [{"op": "close_mouth", "start": 20, "end": 60, "ramp": 4}], "mode": "preserve"}"#);
+    let args = |s: &Path| {
+        ["edit", input.to_str().unwrap(), "-o", output.to_str().unwrap(), "-e", s.to_str().unwrap()].map(String::from)
+    };
+    let run = |a: [String; 7]| facedit(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let (code, stderr) = run(args(&script));
+    assert_eq!(code, 0, "{stderr}");
+    assert!(run(args(&script)).1.contains("1 up to date"), "unchanged script: skipped");
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    write(&script, r#"{"edits": [{"op": "insert_blink", "start": 30, "end": 34}]}"#);
+    assert!(run(args(&script)).1.contains("1 written"), "a newer script redoes the take");
+
+    let bad = dir.path().join("bad.json");
+    write(&bad, r#"{"edits": [{"op": "teleport"}]}"#);
+    let (code, stderr) = run(args(&bad));
+    assert_eq!(code, 2, "a bad script is a setup error: {stderr}");
+
+    let (curves, synth) = (dir.path().join("curves"), dir.path().join("synth"));
+    assert_eq!(facedit(&["controls", output.to_str().unwrap(), "-o", curves.to_str().unwrap()]).0, 0);
+    let (code, stderr) = facedit(&["synthesize", curves.to_str().unwrap(), "-o", synth.to_str().unwrap(), "--format", "csv"]);
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(files_under(&synth), ["t.csv"]);
+}
+
+#[test]
+fn usage_errors_exit_2() {
+    let dir = TempDir::new("e2e-usage");
+    let missing = dir.path().join("nope");
+    assert_eq!(facedit(&["clean", missing.to_str().unwrap(), "-o", "x"]).0, 2);
+    let input = dir.path().join("t.csv");
+    write(&input, &livelink_csv(10, 0));
+    let (code, stderr) = facedit(&["controls", input.to_str().unwrap(), "-o", "x.csv"]);
+    assert_eq!(code, 2, "controls have no CSV layout: {stderr}");
+    assert_eq!(facedit(&["clean", input.to_str().unwrap(), "-o", "y", "--strength", "2"]).0, 2);
+}
+
+/// The real Live Link Face takes (skipped when the data directory is absent): every take cleans,
+/// and the output tree mirrors the library.
+#[test]
+fn cleans_the_real_take_library() {
+    let takes = facedit_service::pipeline::data_dir().join("takes");
+    if !takes.is_dir() {
+        eprintln!("skipping: no takes at {} (set FACEDIT_DATA)", takes.display());
+        return;
+    }
+    let dir = TempDir::new("e2e-real");
+    let (code, stderr) = facedit(&["clean", takes.to_str().unwrap(), "-o", dir.path().to_str().unwrap(), "-j", "2"]);
+    assert_eq!(code, 0, "{stderr}");
+    let expected = files_under(&takes).into_iter().filter(|f| f.ends_with(".csv")).count();
+    assert_eq!(files_under(dir.path()).len(), expected, "{stderr}");
+}

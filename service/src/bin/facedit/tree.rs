@@ -1,0 +1,313 @@
+//! Finding takes and planning outputs: walk a file or directory tree for Live Link Face CSV and
+//! JSON takes, mirror each into the output tree, and decide what is already done.
+//!
+//! The walk is sorted, so every run (and every shard of an Indexed Job) sees the same order.
+//! Dot-files and dot-directories are skipped (this covers the atomic writer's temporary files),
+//! and so is the output tree when it lies inside the input tree.
+
+use std::collections::HashMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::time::SystemTime;
+
+use walkdir::WalkDir;
+
+/// The two take formats the CLI reads and writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum TakeFormat {
+    /// Live Link Face CSV (`Timecode,BlendShapeCount,<names>...`).
+    Csv,
+    /// The service's JSON bodies (`{"fps", "names", "frames"}`).
+    Json,
+}
+
+impl TakeFormat {
+    /// The format a file name implies, by extension (case-insensitive).
+    pub fn from_path(path: &Path) -> Option<Self> {
+        let ext = path.extension()?.to_str()?.to_ascii_lowercase();
+        match ext.as_str() {
+            "csv" => Some(Self::Csv),
+            "json" => Some(Self::Json),
+            _ => None,
+        }
+    }
+
+    /// The file extension written for this format.
+    pub fn extension(self) -> &'static str {
+        match self {
+            Self::Csv => "csv",
+            Self::Json => "json",
+        }
+    }
+
+    /// The HTTP media type of this format.
+    pub fn media_type(self) -> &'static str {
+        match self {
+            Self::Csv => facedit_proto::CSV,
+            Self::Json => facedit_proto::JSON,
+        }
+    }
+}
+
+/// A file that could not be processed, and why; reported in the summary.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Failure {
+    /// The input (or directory) concerned.
+    pub path: PathBuf,
+    /// What went wrong, for a human.
+    pub reason: String,
+}
+
+/// One unit of work: one input take and the output it produces.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Job {
+    /// Input file.
+    pub input: PathBuf,
+    /// Output file (its directories may not exist yet).
+    pub output: PathBuf,
+    /// Input path relative to the input root (the file name for a single-file input).
+    pub rel: PathBuf,
+    /// Format of the input.
+    pub format: TakeFormat,
+    /// Format of the output.
+    pub out_format: TakeFormat,
+    /// Input size in bytes (the progress bar's unit of work).
+    pub bytes: u64,
+}
+
+/// A take found by [`discover`], relative to the input root.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Found {
+    pub rel: PathBuf,
+    pub format: TakeFormat,
+    pub bytes: u64,
+}
+
+/// What [`discover`] found: takes in sorted order, plus entries that could not be read.
+#[derive(Debug, Default)]
+pub struct Discovery {
+    pub takes: Vec<Found>,
+    pub errors: Vec<Failure>,
+}
+
+/// Walks `input` (a file or a directory) for takes whose format `accepts` allows.
+///
+/// A single file is taken as given (its format must be known and accepted). `exclude` (the output
+/// root) is never entered.
+pub fn discover(input: &Path, exclude: Option<&Path>, accepts: impl Fn(TakeFormat) -> bool) -> Discovery {
+    let mut found = Discovery::default();
+    if input.is_file() {
+        single_file(input, &accepts, &mut found);
+        return found;
+    }
+    let exclude = exclude.and_then(|p| fs::canonicalize(p).ok());
+    let walk = WalkDir::new(input).follow_links(true).sort_by_file_name();
+    let entries = walk.into_iter().filter_entry(|e| keep_entry(e, exclude.as_deref()));
+    for entry in entries {
+        match entry {
+            Ok(entry) if entry.file_type().is_file() => add_file(input, &entry, &accepts, &mut found),
+            Ok(_) => {}
+            Err(err) => found.errors.push(walk_failure(input, err)),
+        }
+    }
+    found
+}
+
+fn single_file(input: &Path, accepts: &impl Fn(TakeFormat) -> bool, found: &mut Discovery) {
+    let format = TakeFormat::from_path(input).filter(|f| accepts(*f));
+    let bytes = fs::metadata(input).map(|m| m.len()).unwrap_or(0);
+    match (format, input.file_name()) {
+        (Some(format), Some(name)) => found.takes.push(Found { rel: name.into(), format, bytes }),
+        _ => found.errors.push(Failure {
+            path: input.to_path_buf(),
+            reason: "not a take this command reads (by extension)".into(),
+        }),
+    }
+}
+
+/// Skips dot-entries below the root and the excluded (output) directory.
+fn keep_entry(entry: &walkdir::DirEntry, exclude: Option<&Path>) -> bool {
+    if entry.depth() > 0 && entry.file_name().to_string_lossy().starts_with('.') {
+        return false;
+    }
+    match exclude {
+        Some(ex) if entry.file_type().is_dir() => fs::canonicalize(entry.path()).map_or(true, |p| p != ex),
+        _ => true,
+    }
+}
+
+fn add_file(root: &Path, entry: &walkdir::DirEntry, accepts: &impl Fn(TakeFormat) -> bool, found: &mut Discovery) {
+    let Some(format) = TakeFormat::from_path(entry.path()).filter(|f| accepts(*f)) else {
+        return;
+    };
+    let rel = entry.path().strip_prefix(root).unwrap_or(entry.path()).to_path_buf();
+    let bytes = entry.metadata().map(|m| m.len()).unwrap_or(0);
+    found.takes.push(Found { rel, format, bytes });
+}
+
+fn walk_failure(root: &Path, err: walkdir::Error) -> Failure {
+    let path = err.path().unwrap_or(root).to_path_buf();
+    Failure { path, reason: format!("cannot read: {err}") }
+}
+
+/// Mirrors found takes into jobs: `<output>/<rel>` with the extension of `out_format(format)`.
+///
+/// For a single-file input, `output` is the output file itself unless it is an existing
+/// directory. Two inputs that would write the same output (`a.csv` and `a.json` both giving
+/// `a.json`) both fail rather than overwrite each other.
+pub fn plan(
+    input: &Path,
+    output: &Path,
+    takes: Vec<Found>,
+    out_format: impl Fn(TakeFormat) -> TakeFormat,
+) -> (Vec<Job>, Vec<Failure>) {
+    let single = input.is_file();
+    let jobs: Vec<Job> = takes
+        .into_iter()
+        .map(|found| {
+            let out_format = out_format(found.format);
+            let output = output_path(single, output, &found.rel, out_format);
+            let input = if single { input.to_path_buf() } else { input.join(&found.rel) };
+            Job { input, output, rel: found.rel, format: found.format, out_format, bytes: found.bytes }
+        })
+        .collect();
+    split_collisions(jobs)
+}
+
+fn output_path(single: bool, output: &Path, rel: &Path, format: TakeFormat) -> PathBuf {
+    if single && !output.is_dir() {
+        return output.to_path_buf();
+    }
+    output.join(rel).with_extension(format.extension())
+}
+
+fn split_collisions(jobs: Vec<Job>) -> (Vec<Job>, Vec<Failure>) {
+    let mut count: HashMap<PathBuf, usize> = HashMap::new();
+    for job in &jobs {
+        *count.entry(job.output.clone()).or_default() += 1;
+    }
+    let (ok, clashing): (Vec<Job>, Vec<Job>) = jobs.into_iter().partition(|j| count[&j.output] == 1);
+    let failures = clashing
+        .into_iter()
+        .map(|job| Failure {
+            reason: format!("another input also writes {}", job.output.display()),
+            path: job.input,
+        })
+        .collect();
+    (ok, failures)
+}
+
+/// True when `job`'s output exists and is at least as new as its input and as `also_newer_than`
+/// (the edit script, for `edit`). Outputs are only ever renamed into place once complete, so an
+/// existing output is a complete one.
+pub fn up_to_date(job: &Job, also_newer_than: Option<SystemTime>) -> bool {
+    let modified = |p: &Path| fs::metadata(p).and_then(|m| m.modified()).ok();
+    let (Some(out), Some(inp)) = (modified(&job.output), modified(&job.input)) else {
+        return false;
+    };
+    out >= inp && also_newer_than.is_none_or(|dep| out >= dep)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testutil::TempDir;
+    use std::time::Duration;
+
+    fn touch(path: &Path, text: &str) {
+        fs::create_dir_all(path.parent().unwrap()).unwrap();
+        fs::write(path, text).unwrap();
+    }
+
+    fn library(root: &Path) {
+        for rel in ["b/take2.csv", "a/take1.CSV", "a/deep/x.json", "notes.txt", ".hidden/h.csv", "a/.tmp.csv"] {
+            touch(&root.join(rel), "x");
+        }
+    }
+
+    #[test]
+    fn walk_is_sorted_filtered_and_relative() {
+        let dir = TempDir::new("walk");
+        library(dir.path());
+        let found = discover(dir.path(), None, |_| true);
+        let rels: Vec<_> = found.takes.iter().map(|f| f.rel.to_string_lossy().into_owned()).collect();
+        assert_eq!(rels, ["a/deep/x.json", "a/take1.CSV", "b/take2.csv"]);
+        assert!(found.errors.is_empty());
+        let csv_only = discover(dir.path(), None, |f| f == TakeFormat::Csv);
+        assert_eq!(csv_only.takes.len(), 2);
+    }
+
+    #[test]
+    fn output_inside_input_is_not_walked() {
+        let dir = TempDir::new("walk-out");
+        library(dir.path());
+        touch(&dir.path().join("out/a/take1.csv"), "x");
+        let found = discover(dir.path(), Some(&dir.path().join("out")), |_| true);
+        assert!(found.takes.iter().all(|f| !f.rel.starts_with("out")));
+    }
+
+    #[test]
+    fn plan_mirrors_tree_and_changes_extension() {
+        let dir = TempDir::new("plan");
+        library(dir.path());
+        let found = discover(dir.path(), None, |_| true);
+        let out = dir.path().join("out");
+        let (jobs, failures) = plan(dir.path(), &out, found.takes, |_| TakeFormat::Json);
+        assert!(failures.is_empty());
+        let outs: Vec<_> = jobs.iter().map(|j| j.output.strip_prefix(&out).unwrap().to_path_buf()).collect();
+        assert_eq!(outs, [PathBuf::from("a/deep/x.json"), "a/take1.json".into(), "b/take2.json".into()]);
+        assert_eq!(jobs[1].input, dir.path().join("a/take1.CSV"));
+    }
+
+    #[test]
+    fn colliding_outputs_fail_both() {
+        let dir = TempDir::new("collide");
+        touch(&dir.path().join("t.csv"), "x");
+        touch(&dir.path().join("t.json"), "x");
+        let found = discover(dir.path(), None, |_| true);
+        let (jobs, failures) = plan(dir.path(), &dir.path().join("o"), found.takes, |_| TakeFormat::Json);
+        assert!(jobs.is_empty());
+        assert_eq!(failures.len(), 2);
+    }
+
+    #[test]
+    fn single_file_to_file_or_directory() {
+        let dir = TempDir::new("single");
+        let take = dir.path().join("in/take.csv");
+        touch(&take, "x");
+        let found = discover(&take, None, |_| true);
+        let (jobs, _) = plan(&take, &dir.path().join("res.csv"), found.takes.clone(), |f| f);
+        assert_eq!(jobs[0].output, dir.path().join("res.csv"));
+        let (jobs, _) = plan(&take, dir.path(), found.takes, |_| TakeFormat::Json);
+        assert_eq!(jobs[0].output, dir.path().join("take.json"));
+        assert!(!discover(&dir.path().join("in/../in/take.txt"), None, |_| true).errors.is_empty());
+    }
+
+    #[test]
+    fn skip_needs_existing_newer_output_and_newer_than_script() {
+        let dir = TempDir::new("skip");
+        let (input, output) = (dir.path().join("in.csv"), dir.path().join("out.csv"));
+        touch(&input, "x");
+        let job = Job {
+            input: input.clone(),
+            output: output.clone(),
+            rel: "in.csv".into(),
+            format: TakeFormat::Csv,
+            out_format: TakeFormat::Csv,
+            bytes: 1,
+        };
+        assert!(!up_to_date(&job, None), "missing output is not done");
+        touch(&output, "y");
+        let now = SystemTime::now();
+        set_mtime(&input, now - Duration::from_secs(60));
+        set_mtime(&output, now - Duration::from_secs(30));
+        assert!(up_to_date(&job, None));
+        assert!(!up_to_date(&job, Some(now)), "script edited after the output");
+        set_mtime(&input, now);
+        assert!(!up_to_date(&job, None), "input changed after the output");
+    }
+
+    fn set_mtime(path: &Path, when: SystemTime) {
+        fs::File::options().write(true).open(path).unwrap().set_modified(when).unwrap();
+    }
+}
