@@ -86,3 +86,14 @@ def test_warp_is_deterministic_and_leaves_gaze_unscaled():
     for name in ("eyeLookInLeft", "eyeLookUpRight"):
         src, out = take.weights[:, CHANNEL_INDEX[name]], a.weights[:, CHANNEL_INDEX[name]]
         assert src.min() - 1e-6 <= out.min() and out.max() <= src.max() + 1e-6
+
+
+def test_warp_carries_the_tracking_gap_mask():
+    take = _synthetic_take(300)
+    valid = np.ones(take.frames, dtype=bool)
+    valid[100:120] = False
+    take.meta["valid"] = valid
+    w = augment.warp(take, np.random.default_rng(3))
+    assert w.meta["valid"].shape == (w.frames,)
+    assert 10 <= (~w.meta["valid"]).sum() <= 30
+    assert augment.mirror(take).meta["valid"] is valid

@@ -122,7 +122,12 @@ def warp(take: Take, rng: np.random.Generator) -> Take:
         rot = np.asarray(take.rotations)
         rotations = _resample_rows(rot.astype(np.float64), pos).astype(rot.dtype)
     tag = int(rng.integers(0, 1_000_000))
-    meta = dict(take.meta, augment="warp", parent=take.id, parent_kind=take.kind,
+    meta = dict(take.meta)
+    if "valid" in meta:  # the tracking-gap mask (data.resample) follows the warp: both neighbours valid
+        valid = np.asarray(meta["valid"], dtype=bool)
+        i0 = np.floor(pos).astype(int)
+        meta["valid"] = valid[i0] & valid[np.minimum(i0 + 1, len(valid) - 1)]
+    meta = dict(meta, augment="warp", parent=take.id, parent_kind=take.kind,
                 mean_rate=float(pos[-1] / max(len(pos) - 1, 1)),
                 gains={g: float(gains[CHANNEL_INDEX[n[0]]]) for g, n in JITTER_GROUPS.items()})
     return replace(take, id=f"{take.id}~warp{tag:06d}", kind=WARPED, weights=weights, rotations=rotations, meta=meta)

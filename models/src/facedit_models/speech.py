@@ -603,6 +603,18 @@ def _resample(x: np.ndarray, fps_in: float, fps_out: float) -> np.ndarray:
     return np.stack([np.interp(t_out, t_in, x[:, k]) for k in range(x.shape[1])], axis=1)
 
 
+def _valid_start(rng: np.random.Generator, take: Take, n: int, seg: int, fps: float, tries: int = 20) -> int:
+    """A random segment start, avoiding the take's tracking gaps (meta["valid"]) when it can."""
+    valid = take.meta.get("valid")
+    ok = None if valid is None or abs(take.fps - fps) > 1e-6 else np.asarray(valid, dtype=bool)
+    start = int(rng.integers(0, n - seg + 1))
+    for _ in range(tries if ok is not None and len(ok) == n else 0):
+        if ok[start : start + seg].all():
+            break
+        start = int(rng.integers(0, n - seg + 1))
+    return start
+
+
 def real_segments(rng: np.random.Generator, real_takes: list[Take], n_frames: int, fps: float) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """(T, 52) weights and (T, 9) rotations spliced from random real segments (3-12 s), crossfaded."""
     w_out, r_out = np.zeros((n_frames, len(CHANNELS))), np.zeros((n_frames, len(ROTATIONS)))
@@ -616,7 +628,7 @@ def real_segments(rng: np.random.Generator, real_takes: list[Take], n_frames: in
         w = _resample(np.asarray(take.weights), take.fps, fps)
         r = _resample(np.asarray(take.rotations), take.fps, fps) if take.rotations is not None else np.zeros((w.shape[0], 9))
         seg = min(w.shape[0], int(rng.uniform(3.0, 12.0) * fps), n_frames - filled + fade)
-        start = int(rng.integers(0, w.shape[0] - seg + 1))
+        start = _valid_start(rng, take, w.shape[0], seg, fps)
         used.append(f"{take.id}@{start / fps:.1f}s+{seg / fps:.1f}s")
         ws, rs = w[start : start + seg], r[start : start + seg]
         overlap = min(fade, filled, seg)
