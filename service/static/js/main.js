@@ -1,0 +1,588 @@
+// The editor page: wires the model, the session, the document, the timeline, the tools and the
+// face preview together. Everything the end-to-end tests inspect is reachable as `window.facedit`.
+
+import { BadFile, frameCount, parseFile, toRows } from './anim.js';
+import { loadModel } from './model.js';
+import { Session } from './session.js';
+import { Doc } from './state.js';
+import { Timeline } from './timeline.js';
+import { FacePreview } from './face.js';
+import { Brush, preset, rangeOp } from './tools.js';
+import { DEMOS, generateDemo } from '../demo/generate.js';
+import { ICONS } from './icons.js';
+
+const $ = (id) => document.getElementById(id);
+
+const app = {
+  model: null,
+  anim: null, // the animation as loaded (the original)
+  name: '',
+  doc: null,
+  session: null,
+  brush: null,
+  playing: false,
+  ab: 'B',
+  stats: { sent: 0, frames: 0, done: 0, lastDone: null },
+};
+window.facedit = app;
+
+const timeline = new Timeline($('curves'), $('lane-labels'));
+const face = new FacePreview($('face'));
+app.timeline = timeline;
+app.face = face;
+
+// Messages ---------------------------------------------------------------------------------------
+/** Shows a message to the user; errors stay until dismissed by the next few messages or 12 s. */
+function say(text, kind = 'info', ms = kind === 'error' ? 12000 : 4000) {
+  const el = document.createElement('div');
+  el.className = `msg ${kind}`;
+  el.textContent = text;
+  el.title = 'Click to dismiss';
+  el.addEventListener('click', () => el.remove());
+  const box = $('messages');
+  box.append(el);
+  while (box.children.length > 4) box.firstChild.remove();
+  setTimeout(() => el.remove(), ms);
+  if (kind === 'error') console.warn('facedit:', text);
+}
+app.say = say;
+
+function setConn(state, text) {
+  const el = $('conn');
+  el.dataset.state = state;
+  el.textContent = text;
+}
+
+// Loading ----------------------------------------------------------------------------------------
+async function ensureModel() {
+  if (app.model) return app.model;
+  try {
+    app.model = await loadModel();
+  } catch (e) {
+    setConn('lost', 'service unreachable');
+    throw new Error(`Cannot reach the facedit service (${e.message}). Is it running?`);
+  }
+  return app.model;
+}
+
+/** Opens an animation in a new session. `csv` is the file's text when it came from a CSV. */
+async function openAnimation(anim, name, csv = null) {
+  const model = await ensureModel();
+  if (app.session) app.session.close();
+  stop();
+  app.anim = anim;
+  app.name = name;
+  app.pendingOpen = true;
+  $('take-name').textContent = `${name} — ${frameCount(anim)} frames at ${+anim.fps.toFixed(3)} fps`;
+  const url = `${location.protocol === 'https:' ? 'wss' : 'ws'}://${location.host}/v1/session`;
+  const session = new Session(url, {
+    pending: () => (app.doc ? app.doc.takePending() : null),
+    restore: () => app.doc.replay(),
+    requeue: () => app.doc?.requeue(),
+  });
+  app.session = session;
+  session.addEventListener('state', (e) => onState(e.detail));
+  session.addEventListener('opened', (e) => onOpened(e.detail, model));
+  session.addEventListener('frames', (e) => onFrames(e.detail));
+  session.addEventListener('done', (e) => onDone(e.detail));
+  session.addEventListener('error', (e) => onServerError(e.detail));
+  session.addEventListener('busy', () => { app.stats.busy = (app.stats.busy ?? 0) + 1; });
+  session.addEventListener('sent', () => { app.stats.sent++; });
+  // CSV goes as text (the service reads timecodes and rates itself) unless it is larger than the
+  // service's body limit is likely to allow; JSON with timecodes is about half the size.
+  const json = () => ({ fps: anim.fps, names: anim.names, frames: toRows(anim), ...(anim.timecodes ? { timecodes: anim.timecodes } : {}) });
+  session.open(csv !== null && csv.length < 12e6 ? { csv } : { animation: json() });
+}
+
+function onState({ state, retryIn, code }) {
+  if (state === 'connecting') setConn('connecting', app.doc ? 'reconnecting…' : 'connecting…');
+  else if (state === 'open') setConn('open', 'connected');
+  else if (state === 'lost') {
+    setConn('lost', `connection lost — retrying in ${Math.round(retryIn / 1000)} s`);
+    if (app.doc) say(`Lost the connection to the service (code ${code}). Reconnecting; your edits are kept and will be re-applied.`, 'warn');
+  } else setConn('idle', 'not connected');
+  updateButtons();
+}
+
+function onOpened(msg, model) {
+  if (msg.replay && app.doc) {
+    say('Reconnected: session re-opened and edits re-applied.', 'info');
+    return;
+  }
+  app.pendingOpen = false;
+  for (const m of document.querySelectorAll('.msg.error')) m.remove(); // stale now
+  const anim = app.anim;
+  // The service keeps the caller's names and order; its fps is authoritative (read from timecodes).
+  if (msg.names && msg.names.join() !== anim.names.join()) {
+    say('The service reordered the channels; the page follows its order.', 'warn');
+  }
+  anim.fps = msg.fps ?? anim.fps;
+  const c = msg.controls;
+  const T = frameCount(anim);
+  const K = c.names.length;
+  const frames = new Float32Array(T * K);
+  for (let t = 0; t < T; t++) for (let k = 0; k < K; k++) frames[t * K + k] = c.frames[t][k];
+  app.doc = new Doc(anim, model, { names: c.names, frames });
+  app.doc.windowFrames = msg.window_frames;
+  // Edited weights measured from the geometry; without it the page shows the requested curves.
+  if (!model.geometry) app.doc.measured = app.doc.target;
+  $('drop-hint').hidden = true;
+  $('timeline').hidden = false;
+  timeline.setDoc(app.doc);
+  timeline.setActive(Math.max(0, app.doc.ids.indexOf('lips_inner_vertical')));
+  face.setGeometry(model.geometry);
+  if (!model.geometry) say('The service does not expose the rig geometry: the face preview is off.', 'warn');
+  updateButtons();
+  refreshChannels();
+  render();
+}
+
+function onFrames({ start, end, rows, flat, channels }) {
+  const doc = app.doc;
+  if (!doc) return;
+  const C = doc.C;
+  if (rows) doc.applyFrames(start, end, (i, c) => rows[i][c]);
+  else if (channels === C) doc.applyFrames(start, end, (i, c) => flat[i * C + c]);
+  app.stats.frames += end - start;
+  timeline.invalidate();
+  channelsDirty = true;
+}
+
+function onDone(msg) {
+  app.stats.done++;
+  app.stats.lastDone = msg;
+  channelsDirty = true;
+}
+
+function onServerError({ seq, error }) {
+  const where = error?.field ? ` (${error.field})` : '';
+  if (app.pendingOpen) {
+    say(`The service refused this animation: ${error?.message ?? 'unknown error'}${where}`, 'error');
+    setConn('idle', 'not connected');
+    return;
+  }
+  say(`The service refused edit ${seq ?? ''}: ${error?.message ?? 'unknown error'}${where}`, 'error');
+}
+
+async function loadFile(file) {
+  try {
+    const text = await file.text();
+    const anim = parseFile(text);
+    if (anim.dropped) say(`${file.name}: ${anim.dropped} frame(s) without values (tracking lost) were left out.`, 'warn', 8000);
+    await openAnimation(anim, file.name, anim.csv ?? null);
+  } catch (e) {
+    if (e instanceof BadFile) say(`Cannot open ${file.name}: ${e.message}`, 'error');
+    else say(e.message, 'error');
+  }
+}
+
+async function loadDemo(id) {
+  const demo = DEMOS.find((d) => d.id === id) ?? DEMOS[0];
+  try {
+    await openAnimation(generateDemo(demo), `demo: ${demo.label}`);
+  } catch (e) {
+    say(e.message, 'error');
+  }
+}
+
+// Editing ----------------------------------------------------------------------------------------
+let sendTimer = null;
+/** Sends pending edits at most every 30 ms (the session also waits for the previous `done`). */
+function scheduleSend() {
+  if (sendTimer) return;
+  sendTimer = setTimeout(() => {
+    sendTimer = null;
+    app.session?.flush();
+  }, 30);
+  timeline.invalidate();
+  updateButtons();
+}
+
+timeline.addEventListener('brush-start', ({ detail: { k, f, v } }) => {
+  const doc = app.doc;
+  if (doc.lockedControls.has(doc.ids[k])) {
+    say(`${doc.ids[k]} is locked: unlock it to edit.`, 'warn');
+    return;
+  }
+  stop();
+  // Grab the curve where it is (the requested value at that frame), not where the pointer is.
+  const v0 = doc.target[f * doc.K + k];
+  app.brush = new Brush(doc, k, f, v0, Number($('brush-width').value));
+  app.brush.offset = v - v0;
+  timeline.setCursor(f);
+});
+timeline.addEventListener('brush-move', ({ detail: { v } }) => {
+  if (!app.brush) return;
+  app.brush.move(v - app.brush.offset);
+  scheduleSend();
+});
+timeline.addEventListener('brush-end', () => {
+  if (!app.brush) return;
+  app.brush.finish();
+  app.brush = null;
+  scheduleSend();
+});
+timeline.addEventListener('selection', ({ detail }) => updateSelection(detail));
+timeline.addEventListener('active', ({ detail: { k } }) => {
+  $('active-control').textContent = app.doc.ids[k];
+});
+timeline.addEventListener('cursor', () => render());
+timeline.addEventListener('view', () => syncScroll());
+timeline.addEventListener('lock-control', ({ detail: { k } }) => {
+  const id = app.doc.ids[k];
+  const set = app.doc.lockedControls;
+  if (set.has(id)) set.delete(id);
+  else set.add(id);
+  say(set.has(id) ? `Locked ${id}: the tools leave it alone.` : `Unlocked ${id}.`, 'info', 2000);
+  timeline.refreshLabels();
+  timeline.invalidate();
+});
+
+function needSelection() {
+  const sel = timeline.selection;
+  if (!sel || sel.end - sel.start < 1) {
+    say('Select a range first: shift+drag on the curves, or use the Select tool.', 'warn');
+    return null;
+  }
+  return sel;
+}
+
+function updateSelection(sel) {
+  const fps = app.doc.anim.fps;
+  $('selection-info').textContent = sel
+    ? `Frames ${sel.start}–${sel.end - 1} (${((sel.end - sel.start) / fps).toFixed(2)} s)`
+    : 'No selection (shift+drag on the curves)';
+}
+
+/** Runs a tool that returns change records, as one undo step. */
+function act(label, fn) {
+  if (!app.doc) return;
+  stop();
+  const changes = fn();
+  if (!changes || changes.length === 0) return;
+  if (!app.doc.commit(changes, label)) {
+    say(`${label}: nothing changed (locked, or already there).`, 'warn', 2500);
+    return;
+  }
+  scheduleSend();
+}
+app.act = act;
+
+$('apply-op').addEventListener('click', () => {
+  const sel = needSelection();
+  if (!sel) return;
+  const k = timeline.active;
+  if (app.doc.lockedControls.has(app.doc.ids[k])) return say(`${app.doc.ids[k]} is locked.`, 'warn');
+  const op = $('op').value;
+  const value = Number($('op-value').value);
+  if (!Number.isFinite(value)) return say('Enter a number for the operation.', 'warn');
+  act(op, () => [rangeOp(app.doc, k, sel, op, value, Number($('ramp').value) || 0)]);
+});
+$('op').addEventListener('change', () => {
+  const defaults = { set: 0.5, offset: 0.2, scale: 1.5, smooth: 4 };
+  $('op-value').value = defaults[$('op').value];
+  $('op-value').step = $('op').value === 'smooth' ? '1' : '0.05';
+});
+for (const btn of document.querySelectorAll('[data-preset]')) {
+  btn.addEventListener('click', () => {
+    const sel = needSelection();
+    if (!sel) return;
+    const name = btn.dataset.preset;
+    const p = { ramp: Number($('ramp').value) || 0, value: Number($('open-value').value), amount: Number($('amount').value) };
+    act(name, () => preset(app.doc, name, sel, p));
+  });
+}
+$('lock-range').addEventListener('click', () => {
+  const sel = needSelection();
+  if (!sel) return;
+  app.doc.lockedRanges.push({ start: sel.start, end: sel.end });
+  app.doc.locksDirty = true;
+  say(`Locked frames ${sel.start}–${sel.end - 1}: they keep their original weights.`, 'info', 2500);
+  lockInfo();
+  scheduleSend();
+});
+$('clear-locks').addEventListener('click', () => {
+  const d = app.doc;
+  if (!d) return;
+  d.lockedRanges = [];
+  d.lockedControls.clear();
+  d.lockedChannels.clear();
+  d.locksDirty = true;
+  lockInfo();
+  timeline.refreshLabels();
+  refreshChannels();
+  scheduleSend();
+});
+function lockInfo() {
+  const d = app.doc;
+  const parts = [];
+  if (d.lockedRanges.length) parts.push(d.lockedRanges.map((r) => `frames ${r.start}–${r.end - 1}`).join(', '));
+  if (d.lockedChannels.size) parts.push(`${d.lockedChannels.size} blendshape(s)`);
+  if (d.lockedControls.size) parts.push(`${d.lockedControls.size} control(s)`);
+  $('lock-info').textContent = parts.length ? `Locked: ${parts.join('; ')}` : 'Lock a control with the padlock beside its name; lock a blendshape in the list below.';
+}
+
+function undo() {
+  const label = app.doc?.undo();
+  if (label) { say(`Undid ${label}`, 'info', 1500); scheduleSend(); }
+}
+function redo() {
+  const label = app.doc?.redo();
+  if (label) { say(`Redid ${label}`, 'info', 1500); scheduleSend(); }
+}
+$('undo').addEventListener('click', undo);
+$('redo').addEventListener('click', redo);
+
+// Export -----------------------------------------------------------------------------------------
+async function exportAs(format) {
+  if (!app.session || app.session.state !== 'open') return say('Not connected to the service: cannot export now.', 'error');
+  try {
+    await waitIdle();
+    const msg = await app.session.export(format);
+    const base = app.name.replace(/^demo: /, 'demo-').replace(/[^\w.-]+/g, '_').replace(/\.(csv|json)$/i, '');
+    const text = format === 'csv' ? msg.csv : JSON.stringify(msg.animation);
+    const blob = new Blob([text], { type: format === 'csv' ? 'text/csv' : 'application/json' });
+    const a = document.createElement('a');
+    a.href = URL.createObjectURL(blob);
+    a.download = `${base}-edited.${format}`;
+    document.body.append(a);
+    a.click();
+    a.remove();
+    setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+    say(`Exported ${a.download}`, 'info', 2500);
+  } catch (e) {
+    say(`Export failed: ${e.message}`, 'error');
+  }
+}
+/** Resolves once every edit has been sent and answered (so an export includes them). */
+function waitIdle(timeoutMs = 20000) {
+  const t0 = performance.now();
+  return new Promise((resolve, reject) => {
+    const check = () => {
+      const s = app.session;
+      if (s.state === 'open' && s.inFlight === null && app.doc.dirty.size === 0 && !app.doc.locksDirty && !sendTimer) resolve();
+      else if (performance.now() - t0 > timeoutMs) reject(new Error('the service did not finish the last edit'));
+      else {
+        s.flush();
+        setTimeout(check, 20);
+      }
+    };
+    check();
+  });
+}
+app.waitIdle = waitIdle;
+$('export-csv').addEventListener('click', () => exportAs('csv'));
+$('export-json').addEventListener('click', () => exportAs('json'));
+
+// Playback ---------------------------------------------------------------------------------------
+let lastTick = 0;
+function play() {
+  if (!app.doc || app.playing) return;
+  app.playing = true;
+  lastTick = performance.now();
+  $('play').innerHTML = ICONS.pause;
+  $('play').setAttribute('aria-label', 'Pause');
+}
+function stop() {
+  if (!app.playing) return;
+  app.playing = false;
+  $('play').innerHTML = ICONS.play;
+  $('play').setAttribute('aria-label', 'Play');
+  timeline.setCursor(Math.round(timeline.cursor));
+}
+$('play').addEventListener('click', () => (app.playing ? stop() : play()));
+
+function tick(now) {
+  if (app.playing && app.doc) {
+    const dt = (now - lastTick) / 1000;
+    const sel = $('loop-sel').checked ? timeline.selection : null;
+    const [a, b] = sel ? [sel.start, sel.end] : [0, app.doc.T];
+    let f = timeline.cursor + dt * app.doc.anim.fps;
+    if (f >= b || f < a) f = a;
+    timeline.cursor = f;
+    timeline.follow(f);
+    timeline.invalidate();
+    render();
+  }
+  lastTick = now;
+  if (channelsDirty && now - lastChannels > 250) refreshChannels();
+  timeline.draw();
+  requestAnimationFrame(tick);
+}
+requestAnimationFrame(tick);
+
+// A/B and rendering ------------------------------------------------------------------------------
+function setAB(which) {
+  app.ab = which;
+  $('ab-a').setAttribute('aria-pressed', String(which === 'A'));
+  $('ab-b').setAttribute('aria-pressed', String(which === 'B'));
+  render();
+}
+$('ab-a').addEventListener('click', () => setAB('A'));
+$('ab-b').addEventListener('click', () => setAB('B'));
+
+function render() {
+  const doc = app.doc;
+  if (!doc) return;
+  const t = Math.min(doc.T - 1, Math.max(0, Math.round(timeline.cursor)));
+  const src = app.ab === 'A' ? doc.anim.frames : doc.weights;
+  face.draw(src, doc.C, t, doc.binding, app.ab === 'A' ? 'A · original' : 'B · edited');
+  const fps = doc.anim.fps;
+  const s = t / fps;
+  $('time').textContent = `frame ${t} / ${doc.T - 1} · ${Math.floor(s / 60)}:${(s % 60).toFixed(2).padStart(5, '0')}`;
+  timeline.refreshLabels();
+  channelsDirty = true;
+}
+
+let channelsDirty = false;
+let lastChannels = 0;
+/** The blendshape list: channels sorted by how much they changed, each with a lock box. */
+function refreshChannels() {
+  channelsDirty = false;
+  lastChannels = performance.now();
+  const doc = app.doc;
+  if (!doc) return;
+  const t = Math.min(doc.T - 1, Math.round(timeline.cursor));
+  const rows = doc.changes(t).filter((r) => !/^(head|lefteye|righteye)/i.test(r.name));
+  rows.sort((a, b) => b.max - a.max || a.c - b.c);
+  const changedOnly = $('changed-only').checked;
+  const changed = rows.filter((r) => r.max > 1e-4);
+  $('changed-summary').textContent = changed.length
+    ? `${changed.length} channel(s) changed (largest: ${changed[0].name}, ${changed[0].max.toFixed(3)}); values at frame ${t}: original → edited`
+    : 'No channel changed yet.';
+  const list = $('channels');
+  const shown = changedOnly ? rows.filter((r) => r.max > 1e-4 || doc.lockedChannels.has(r.name)) : rows;
+  list.replaceChildren(...shown.map((r) => channelRow(r)));
+}
+function channelRow(r) {
+  const li = document.createElement('li');
+  const box = document.createElement('input');
+  box.type = 'checkbox';
+  box.checked = app.doc.lockedChannels.has(r.name);
+  box.title = `Lock ${r.name}: the service returns it unchanged`;
+  box.setAttribute('aria-label', `Lock blendshape ${r.name}`);
+  box.addEventListener('change', () => {
+    if (box.checked) app.doc.lockedChannels.add(r.name);
+    else app.doc.lockedChannels.delete(r.name);
+    app.doc.locksDirty = true;
+    lockInfo();
+    scheduleSend();
+  });
+  const name = document.createElement('span');
+  name.textContent = r.name;
+  const bar = document.createElement('span');
+  bar.className = 'bar';
+  bar.title = `largest change ${r.max.toFixed(3)}`;
+  const fill = document.createElement('span');
+  fill.style.width = `${Math.min(100, r.max * 100)}%`;
+  bar.append(fill);
+  const vals = document.createElement('span');
+  vals.className = 'vals';
+  vals.textContent = `${r.orig.toFixed(2)} → ${r.edited.toFixed(2)}`;
+  li.append(box, name, bar, vals);
+  return li;
+}
+$('changed-only').addEventListener('change', refreshChannels);
+
+// View controls ----------------------------------------------------------------------------------
+function syncScroll() {
+  const doc = app.doc;
+  if (!doc) return;
+  const span = timeline.view.end - timeline.view.start;
+  const max = doc.T - span;
+  $('scroll').disabled = max <= 0;
+  $('scroll').value = max > 0 ? String(Math.round((timeline.view.start / max) * 1000)) : '0';
+}
+$('scroll').addEventListener('input', () => {
+  const span = timeline.view.end - timeline.view.start;
+  timeline.scrollTo((Number($('scroll').value) / 1000) * (app.doc.T - span));
+});
+$('zoom-in').addEventListener('click', () => timeline.zoom(0.5, timeline.cursor));
+$('zoom-out').addEventListener('click', () => timeline.zoom(2, timeline.cursor));
+$('zoom-fit').addEventListener('click', () => timeline.zoom(Infinity));
+$('clear-sel').addEventListener('click', () => { timeline.setSelection(null); if (app.doc) updateSelection(null); });
+for (const r of document.querySelectorAll('input[name="tool"]')) {
+  r.addEventListener('change', () => { timeline.tool = document.querySelector('input[name="tool"]:checked').value; });
+}
+timeline.tool = 'brush';
+$('brush-width').addEventListener('input', () => {
+  $('brush-width-out').textContent = `${$('brush-width').value} frames`;
+});
+
+function updateButtons() {
+  const open = !!app.doc;
+  for (const id of ['play', 'zoom-in', 'zoom-out', 'zoom-fit']) $(id).disabled = !open;
+  const connected = app.session?.state === 'open' && open;
+  $('export-csv').disabled = !connected;
+  $('export-json').disabled = !connected;
+  $('undo').disabled = !(app.doc?.undoStack.length);
+  $('redo').disabled = !(app.doc?.redoStack.length);
+  syncScroll();
+}
+
+// Keyboard ---------------------------------------------------------------------------------------
+document.addEventListener('keydown', (e) => {
+  const tag = e.target.tagName;
+  const typing = tag === 'INPUT' && !['checkbox', 'radio', 'range', 'file'].includes(e.target.type) || tag === 'SELECT' || tag === 'TEXTAREA';
+  const mod = e.ctrlKey || e.metaKey;
+  if (mod && e.key.toLowerCase() === 'z') {
+    if (typing) return;
+    e.preventDefault();
+    if (e.shiftKey) redo();
+    else undo();
+    return;
+  }
+  if (mod && e.key.toLowerCase() === 'y' && !typing) { e.preventDefault(); redo(); return; }
+  if (typing || mod || e.altKey || !app.doc) return;
+  switch (e.key) {
+    case ' ':
+      if (tag === 'BUTTON') return; // space activates the focused button
+      e.preventDefault();
+      app.playing ? stop() : play();
+      break;
+    case 'ArrowLeft':
+    case 'ArrowRight': {
+      e.preventDefault();
+      const step = (e.shiftKey ? 10 : 1) * (e.key === 'ArrowLeft' ? -1 : 1);
+      stop();
+      timeline.setCursor(Math.max(0, Math.min(app.doc.T - 1, Math.round(timeline.cursor) + step)));
+      timeline.follow(timeline.cursor);
+      break;
+    }
+    case 'Home': timeline.setCursor(0); timeline.follow(0); break;
+    case 'End': timeline.setCursor(app.doc.T - 1); timeline.follow(app.doc.T - 1); break;
+    case '+': case '=': timeline.zoom(0.5, timeline.cursor); break;
+    case '-': timeline.zoom(2, timeline.cursor); break;
+    case '0': timeline.zoom(Infinity); break;
+    case 'b': case 'B': setAB(app.ab === 'A' ? 'B' : 'A'); break;
+    case 'Escape': timeline.setSelection(null); updateSelection(null); break;
+    default: break;
+  }
+});
+
+// Files: picker and drag-and-drop anywhere on the page ------------------------------------------
+$('file-input').addEventListener('change', (e) => {
+  const f = e.target.files[0];
+  if (f) loadFile(f);
+  e.target.value = '';
+});
+document.addEventListener('dragover', (e) => { e.preventDefault(); $('drop-hint').classList.add('dragover'); });
+document.addEventListener('dragleave', () => $('drop-hint').classList.remove('dragover'));
+document.addEventListener('drop', (e) => {
+  e.preventDefault();
+  $('drop-hint').classList.remove('dragover');
+  const f = e.dataTransfer?.files?.[0];
+  if (f) loadFile(f);
+});
+
+$('play').innerHTML = ICONS.play;
+for (const d of DEMOS) $('demo-select').append(new Option(d.label, d.id));
+$('demo-load').addEventListener('click', () => loadDemo($('demo-select').value));
+
+// Start: the model description, so a missing service is reported before the user picks a file.
+ensureModel()
+  .then((m) => setConn('idle', `service ready · ${m.info.name ?? 'model'} @ ${m.fps} fps`))
+  .catch((e) => say(e.message, 'error'));
+app.loadDemo = loadDemo;
+app.loadFile = loadFile;
+app.exportAs = exportAs;

@@ -1,0 +1,221 @@
+// The editor's document: original and edited weights, the three kinds of control curves, locks,
+// undo/redo, and the bookkeeping of what still has to be sent to the service.
+//
+// Curves, each T × K row-major (frame t, control k at t*K + k):
+//   original  — the controls of the loaded animation (from `opened`);
+//   target    — what the user asked for: every edit tool writes here, and the page sends the
+//               changed stretch as a `set` with per-frame `values` (absolute, so undo, redo and a
+//               replay after a reconnect reproduce exactly the same server state);
+//   measured  — the controls of the edited weights the service streamed back (what the face does).
+
+import { frameCount } from './anim.js';
+
+export class Doc {
+  constructor(anim, model, controls) {
+    this.anim = anim;
+    this.model = model;
+    this.T = frameCount(anim);
+    this.C = anim.names.length;
+    this.ids = controls.names;
+    this.K = this.ids.length;
+    this.original = controls.frames; // Float32Array T × K
+    this.target = this.original.slice();
+    this.measured = this.original.slice();
+    this.weights = anim.frames.slice(); // edited weights, T × C
+    this.binding = model.geometry ? model.geometry.bind(anim.names) : null;
+    this.lockedControls = new Set(); // control ids the tools leave alone
+    this.lockedChannels = new Set(); // blendshape names the service freezes
+    this.lockedRanges = []; // [{start, end}] frozen for every channel
+    this.locksDirty = false;
+    this.hadLocks = false;
+    this.undoStack = [];
+    this.redoStack = [];
+    this.dirty = new Map(); // control index → [start, end) not yet sent
+    this.lastSent = null;
+    this.version = 0; // bumped on every change, for redraw throttling
+  }
+
+  control(k) {
+    return this.model.controls.find((c) => c.id === this.ids[k]) ?? { id: this.ids[k], region: 'lower_face' };
+  }
+
+  /** Is frame t of control k protected by a lock? */
+  locked(k, t) {
+    if (this.lockedControls.has(this.ids[k])) return true;
+    return this.lockedRanges.some((r) => t >= r.start && t < r.end);
+  }
+
+  /**
+   * Starts an undoable change of control k over [start, end): returns the values before it, to be
+   * passed to `commit` once the tool is done (a drag calls `write` many times, `commit` once).
+   */
+  snapshot(k, start, end) {
+    const out = new Float32Array(end - start);
+    for (let t = start; t < end; t++) out[t - start] = this.target[t * this.K + k];
+    return out;
+  }
+
+  /** Writes target values of control k from `start` (skipping locked frames) and marks them dirty. */
+  write(k, start, values) {
+    let lo = Infinity, hi = -Infinity;
+    for (let i = 0; i < values.length; i++) {
+      const t = start + i;
+      if (t < 0 || t >= this.T || this.locked(k, t)) continue;
+      const v = values[i];
+      if (!Number.isFinite(v)) continue;
+      this.target[t * this.K + k] = v;
+      lo = Math.min(lo, t);
+      hi = Math.max(hi, t + 1);
+    }
+    if (lo < hi) this.markDirty(k, lo, hi);
+    this.version++;
+  }
+
+  markDirty(k, start, end) {
+    const d = this.dirty.get(k);
+    this.dirty.set(k, d ? [Math.min(d[0], start), Math.max(d[1], end)] : [start, end]);
+  }
+
+  /** Records a finished change (one entry per user action, possibly several controls). */
+  commit(changes, label) {
+    const entry = changes
+      .map(({ k, start, before }) => ({ k, start, before, after: this.snapshot(k, start, start + before.length) }))
+      .filter((c) => c.before.some((v, i) => v !== c.after[i]));
+    if (entry.length === 0) return false;
+    this.undoStack.push({ label, entry });
+    if (this.undoStack.length > 200) this.undoStack.shift();
+    this.redoStack = [];
+    return true;
+  }
+
+  restoreValues(entry, which) {
+    for (const c of entry) {
+      const vals = c[which];
+      for (let i = 0; i < vals.length; i++) this.target[(c.start + i) * this.K + c.k] = vals[i];
+      this.markDirty(c.k, c.start, c.start + vals.length);
+    }
+    this.version++;
+  }
+
+  undo() {
+    const e = this.undoStack.pop();
+    if (!e) return null;
+    this.restoreValues(e.entry, 'before');
+    this.redoStack.push(e);
+    return e.label;
+  }
+
+  redo() {
+    const e = this.redoStack.pop();
+    if (!e) return null;
+    this.restoreValues(e.entry, 'after');
+    this.undoStack.push(e);
+    return e.label;
+  }
+
+  /** The service's lock list (see proto Lock); an empty list cannot clear locks, so a no-op lock does. */
+  wireLocks() {
+    const locks = [];
+    if (this.lockedChannels.size) locks.push({ channels: [...this.lockedChannels] });
+    for (const r of this.lockedRanges) locks.push({ channels: [], start: r.start, end: r.end });
+    if (locks.length === 0 && this.hadLocks) {
+      const noop = this.anim.names.find((n) => (this.model.info.pass_through ?? ['tongueOut']).includes(n[0].toLowerCase() + n.slice(1)));
+      if (noop) locks.push({ channels: [noop], start: 0, end: 1 });
+    }
+    return locks;
+  }
+
+  setOp(k, start, end) {
+    const values = [];
+    for (let t = start; t < end; t++) values.push(round6(this.target[t * this.K + k]));
+    return { op: 'set', control: this.ids[k], start, end, values };
+  }
+
+  /** Ops + locks waiting to be sent (and clears them), or null. */
+  takePending() {
+    if (this.dirty.size === 0 && !this.locksDirty) return null;
+    const ops = [...this.dirty].map(([k, [s, e]]) => this.setOp(k, s, e));
+    this.lastSent = { dirty: new Map(this.dirty), locksDirty: this.locksDirty };
+    this.dirty.clear();
+    const locks = this.wireLocks();
+    this.hadLocks = locks.length > 0 && (this.lockedChannels.size > 0 || this.lockedRanges.length > 0);
+    this.locksDirty = false;
+    return { ops, locks };
+  }
+
+  /** The last sent edit was refused (busy): mark its stretch dirty again. */
+  requeue() {
+    if (!this.lastSent) return;
+    for (const [k, [s, e]] of this.lastSent.dirty) this.markDirty(k, s, e);
+    if (this.lastSent.locksDirty) this.locksDirty = true;
+    this.lastSent = null;
+  }
+
+  /** Ops that rebuild the current state on a freshly opened session (after a reconnect). */
+  replay() {
+    const ops = [];
+    for (let k = 0; k < this.K; k++) {
+      let s = -1;
+      for (let t = 0; t <= this.T; t++) {
+        const diff = t < this.T && this.target[t * this.K + k] !== this.original[t * this.K + k];
+        if (diff && s < 0) s = t;
+        if (!diff && s >= 0) {
+          ops.push(this.setOp(k, s, t));
+          s = -1;
+        }
+      }
+    }
+    this.dirty.clear();
+    this.hadLocks = false;
+    return { ops, locks: this.wireLocks() };
+  }
+
+  /** Applies streamed weights for frames [start, end) and re-measures their controls. */
+  applyFrames(start, end, get) {
+    const { C, K } = this;
+    for (let t = start; t < end; t++) for (let c = 0; c < C; c++) this.weights[t * C + c] = get(t - start, c);
+    if (this.binding) {
+      const p = new Float64Array(this.model.geometry.ids.length * 3);
+      const vals = new Float64Array(this.model.controls.length);
+      const map = this.ids.map((id) => this.model.index(id));
+      for (let t = start; t < end; t++) {
+        this.model.geometry.points(this.weights, C, t, this.binding, p);
+        this.model.controlsAt(p, vals);
+        for (let k = 0; k < K; k++) if (map[k] >= 0) this.measured[t * K + k] = vals[map[k]];
+      }
+    }
+    this.version++;
+  }
+
+  /** Per channel: largest |edited − original| over the take, and at frame t. */
+  changes(t) {
+    const { C, T } = this;
+    const max = new Float32Array(C);
+    const src = this.anim.frames, w = this.weights;
+    for (let i = 0; i < T * C; i++) {
+      const d = Math.abs(w[i] - src[i]);
+      const c = i % C;
+      if (d > max[c]) max[c] = d;
+    }
+    return this.anim.names.map((name, c) => ({
+      name, c, max: max[c], now: w[t * C + c] - src[t * C + c], orig: src[t * C + c], edited: w[t * C + c],
+    }));
+  }
+
+  /** Frames where any weight differs from the input (for the summary line). */
+  changedFrames() {
+    const { C, T } = this;
+    let n = 0;
+    for (let t = 0; t < T; t++) {
+      for (let c = 0; c < C; c++) {
+        if (this.weights[t * C + c] !== this.anim.frames[t * C + c]) {
+          n++;
+          break;
+        }
+      }
+    }
+    return n;
+  }
+}
+
+const round6 = (v) => Math.round(v * 1e6) / 1e6;

@@ -1,0 +1,414 @@
+// End-to-end tests of the web editor in headless Chromium against the real service.
+//
+//   node tests/browser/e2e.mjs            starts the service itself on a free loopback port
+//   BASE_URL=http://127.0.0.1:8080 node …  uses a running service (the reconnect test is skipped)
+//
+// Screenshots go to tests/artifacts/ (gitignored). Prints `N passed, N failed` last; exits 1 on failure.
+
+import fs from 'node:fs';
+import path from 'node:path';
+import { ARTIFACTS, ROOT, Service, check, freePort, launch, newPage, runTests, sleep } from './harness.mjs';
+import { controlCurve, differingFrames, loadBundle, readCSV } from './checks.mjs';
+import { generateDemo, DEMOS } from '../../service/static/demo/generate.js';
+
+const BUNDLE_DIR = process.env.FACEDIT_BUNDLE ?? path.join(ROOT, 'models/default');
+const DATA = process.env.FACEDIT_DATA ?? path.join(ROOT, '../shared/data');
+const REAL_TAKE = process.env.REAL_TAKE ?? path.join(DATA, 'takes/neurosync-trainer/testset.csv');
+
+fs.mkdirSync(ARTIFACTS, { recursive: true });
+const bundle = loadBundle(BUNDLE_DIR);
+const closure = bundle.json.closure;
+
+// Page helpers -----------------------------------------------------------------------------------
+const shot = (page, name) => page.screenshot({ path: path.join(ARTIFACTS, name) });
+const idle = (page) => page.evaluate(() => window.facedit.waitIdle());
+
+async function waitOpen(page, timeout = 60000) {
+  await page.waitForFunction(() => window.facedit.doc && window.facedit.session?.state === 'open', null, { timeout });
+}
+
+async function loadDemo(page, id) {
+  await page.selectOption('#demo-select', id);
+  await page.click('#demo-load');
+  await waitOpen(page);
+}
+
+/** Page coordinates of control `id` at frame f on its lane (on the requested curve). */
+function lanePoint(page, id, f, dy = 0) {
+  return page.evaluate(({ id, f, dy }) => {
+    const { timeline: tl, doc } = window.facedit;
+    const k = doc.ids.indexOf(id);
+    const lane = tl.lanes.find((l) => l.k === k);
+    const r = tl.canvas.getBoundingClientRect();
+    return { x: r.left + tl.xOf(f), y: r.top + tl.yOf(lane, doc.target[f * doc.K + k]) + dy };
+  }, { id, f, dy });
+}
+
+async function drag(page, from, to, { shift = false, steps = 10 } = {}) {
+  await page.mouse.move(from.x, from.y);
+  if (shift) await page.keyboard.down('Shift');
+  await page.mouse.down();
+  for (let i = 1; i <= steps; i++) {
+    await page.mouse.move(from.x + ((to.x - from.x) * i) / steps, from.y + ((to.y - from.y) * i) / steps);
+    await sleep(16);
+  }
+  await page.mouse.up();
+  if (shift) await page.keyboard.up('Shift');
+}
+
+/** One curve of the page's document: 'original' | 'target' | 'measured'. */
+function curve(page, id, which) {
+  return page.evaluate(({ id, which }) => {
+    const { doc } = window.facedit;
+    const k = doc.ids.indexOf(id);
+    return Array.from({ length: doc.T }, (_, t) => doc[which][t * doc.K + k]);
+  }, { id, which });
+}
+
+/** Frames where the page's edited weights differ from the loaded animation. */
+function pageChangedFrames(page) {
+  return page.evaluate(() => {
+    const { doc } = window.facedit;
+    const out = [];
+    for (let t = 0; t < doc.T; t++) {
+      for (let c = 0; c < doc.C; c++) {
+        if (doc.weights[t * doc.C + c] !== doc.anim.frames[t * doc.C + c]) { out.push(t); break; }
+      }
+    }
+    return out;
+  });
+}
+
+async function exportCSV(page, name) {
+  const [dl] = await Promise.all([page.waitForEvent('download', { timeout: 30000 }), page.click('#export-csv')]);
+  const file = path.join(ARTIFACTS, name);
+  await dl.saveAs(file);
+  return readCSV(fs.readFileSync(file, 'utf8'));
+}
+
+/** A window of `len` frames inside [lo, hi) where the mouth is open the most (mean opening). */
+function openestWindow(lips, len, lo, hi) {
+  let best = lo, bestSum = -1;
+  for (let s = lo; s + len <= hi; s += 5) {
+    let sum = 0;
+    for (let t = s; t < s + len; t++) sum += lips[t];
+    if (sum > bestSum) { bestSum = sum; best = s; }
+  }
+  return { start: best, end: best + len };
+}
+
+/** Frames farther than `reach` from every edited range. */
+const farFrames = (T, ranges, reach) => Array.from({ length: T }, (_, t) => t)
+  .filter((t) => ranges.every(([a, b]) => t < a - reach || t >= b + reach));
+
+/** Receptive field (plus the padding grid) in the take's frames, plus one for resampling. */
+const reachAt = (fps) => Math.ceil(((bundle.json.receptive_field + bundle.json.padding_multiple) * fps) / bundle.json.fps) + 1;
+
+/** Shift+drags a selection over [start, end) on the lips lane, then applies a preset button. */
+async function selectRange(page, start, end) {
+  const a = await lanePoint(page, 'lips_inner_vertical', start);
+  const b = await lanePoint(page, 'lips_inner_vertical', end - 1);
+  await drag(page, a, { x: b.x, y: a.y }, { shift: true });
+  return page.evaluate(() => window.facedit.timeline.selection);
+}
+
+// Tests ------------------------------------------------------------------------------------------
+const tests = [
+  {
+    name: 'the service serves the editor and its model',
+    fn: async (ctx) => {
+      const page = await newPage(ctx.context, ctx.base);
+      ctx.page = page;
+      await page.waitForFunction(() => window.facedit?.model, null, { timeout: 20000 });
+      const info = await page.evaluate(() => ({
+        controls: window.facedit.model.controls.length, geometry: !!window.facedit.model.geometry,
+        title: document.title, conn: document.getElementById('conn').textContent,
+      }));
+      check(info.controls === bundle.json.controls.length, `page sees ${info.controls} controls`);
+      check(info.geometry, 'no geometry in GET /v1/model');
+      check(/facedit/.test(info.title), `title ${info.title}`);
+      check(/ready/.test(info.conn), `status pill says ${info.conn}`);
+      // Every control has an accessible name.
+      const unlabeled = await page.evaluate(() => [...document.querySelectorAll('button, input, select')]
+        .filter((el) => !(el.getAttribute('aria-label') || el.labels?.length || el.textContent.trim())).map((el) => el.id || el.outerHTML.slice(0, 60)));
+      check(unlabeled.length === 0, `controls without a label: ${unlabeled}`);
+    },
+  },
+  {
+    name: 'a bad file gets a clear message',
+    fn: async ({ page }) => {
+      await page.setInputFiles('#file-input', { name: 'notes.csv', mimeType: 'text/csv', buffer: Buffer.from('hello,world\n1,2\n3,4\n') });
+      const msg = await page.waitForSelector('.msg.error', { timeout: 5000 });
+      const text = await msg.textContent();
+      check(/Cannot open notes\.csv/.test(text) && /Live Link Face/.test(text), `message: ${text}`);
+      await page.setInputFiles('#file-input', { name: 'broken.json', mimeType: 'application/json', buffer: Buffer.from('{"fps": 30, "names": ["jawOpen"], "frames": [[0.1], [0.2, 0.3]]}') });
+      await page.waitForFunction(() => [...document.querySelectorAll('.msg.error')].some((m) => /frame 1 has 2 values/.test(m.textContent)), null, { timeout: 5000 });
+    },
+  },
+  {
+    name: 'demo take: drag a curve, edits stream back',
+    fn: async (ctx) => {
+      const { page } = ctx;
+      await loadDemo(page, 'talk-30s');
+      await sleep(300);
+      await shot(page, 'demo-before.png');
+      const T = await page.evaluate(() => window.facedit.doc.T);
+      const demo = DEMOS.find((d) => d.id === 'talk-30s');
+      check(T === Math.round(demo.seconds * demo.fps), `T = ${T}`);
+      const before = await page.evaluate(() => ({ ...window.facedit.stats }));
+      const f = 100;
+      const from = await lanePoint(page, 'lip_corner_left', f);
+      await drag(page, from, { x: from.x, y: from.y - 30 }, { steps: 12 });
+      await idle(page);
+      const after = await page.evaluate(() => ({ ...window.facedit.stats }));
+      const orig = await curve(page, 'lip_corner_left', 'original');
+      const target = await curve(page, 'lip_corner_left', 'target');
+      const measured = await curve(page, 'lip_corner_left', 'measured');
+      check(target[f] - orig[f] > 0.05, `target moved by ${target[f] - orig[f]} cm`);
+      check(measured[f] - orig[f] > 0.02, `the face followed by only ${measured[f] - orig[f]} cm`);
+      check(after.sent - before.sent >= 2, `only ${after.sent - before.sent} edit(s) sent while dragging`);
+      check(after.frames > before.frames, 'no frames streamed back');
+      const width = await page.evaluate(() => Number(document.getElementById('brush-width').value));
+      ctx.edits = [[f - width, f + width + 1]];
+      // The brush is soft: the middle moved most, the edges of its width hardly.
+      check(Math.abs(target[f - width] - orig[f - width]) < 0.01 * Math.abs(target[f] - orig[f]) + 1e-6, 'brush edge moved');
+      await shot(page, 'demo-after-drag.png');
+    },
+  },
+  {
+    name: 'select a range and close the mouth (page state)',
+    fn: async (ctx) => {
+      const { page } = ctx;
+      const T = await page.evaluate(() => window.facedit.doc.T);
+      const lips = await curve(page, 'lips_inner_vertical', 'original');
+      const want = openestWindow(lips, 45, Math.floor(T * 0.55), Math.floor(T * 0.8));
+      const sel = await selectRange(page, want.start, want.end);
+      check(sel && Math.abs(sel.start - want.start) <= 1 && Math.abs(sel.end - want.end) <= 1, `selection ${JSON.stringify(sel)} for ${JSON.stringify(want)}`);
+      ctx.sel = sel;
+      const openBefore = lips.slice(sel.start, sel.end).filter((v) => v > closure.mouth_threshold_cm).length;
+      check(openBefore > (sel.end - sel.start) / 2, `the demo's mouth is open on only ${openBefore} frames of the selection`);
+      await page.click('button[data-preset="close_mouth"]');
+      await idle(page);
+      const ramp = await page.evaluate(() => Number(document.getElementById('ramp').value));
+      ctx.edits.push([sel.start - ramp, sel.end + ramp]);
+      // Screenshot with the cursor in the closed stretch, zoomed around it.
+      await page.evaluate(({ start: s, end: e }) => {
+        const tl = window.facedit.timeline;
+        tl.view = { start: Math.max(0, s - 150), end: Math.min(tl.doc.T, e + 150) };
+        tl.emitView();
+        tl.setCursor(Math.round((s + e) / 2));
+      }, sel);
+      await sleep(400);
+      await shot(page, 'demo-after-close-mouth.png');
+      const target = await curve(page, 'lips_inner_vertical', 'target');
+      const measured = await curve(page, 'lips_inner_vertical', 'measured');
+      const n = sel.end - sel.start;
+      check(target.slice(sel.start, sel.end).every((v) => Math.abs(v - closure.mouth_closed_cm) < 1e-6), 'target is not the closed value');
+      const closed = measured.slice(sel.start, sel.end).filter((v) => v < closure.mouth_threshold_cm).length;
+      check(closed >= 0.95 * n, `page: mouth closed on ${closed}/${n} frames`);
+      // Nothing changed far from the edits, as the page sees it.
+      const fps = await page.evaluate(() => window.facedit.doc.anim.fps);
+      const far = new Set(farFrames(T, ctx.edits, reachAt(fps)));
+      const changed = (await pageChangedFrames(page)).filter((t) => far.has(t));
+      check(changed.length === 0, `page: far frames changed: ${changed.slice(0, 10)}`);
+    },
+  },
+  {
+    name: 'undo and redo (ctrl+z, ctrl+shift+z)',
+    fn: async (ctx) => {
+      const { page, sel } = ctx;
+      await page.locator('body').click({ position: { x: 5, y: 5 } }).catch(() => {});
+      await page.keyboard.press('Control+z');
+      await idle(page);
+      const orig = await curve(page, 'lips_inner_vertical', 'original');
+      let target = await curve(page, 'lips_inner_vertical', 'target');
+      check(target.slice(sel.start, sel.end).every((v, i) => v === orig[sel.start + i]), 'undo did not restore the curve');
+      let measured = await curve(page, 'lips_inner_vertical', 'measured');
+      const reopened = measured.slice(sel.start, sel.end).filter((v) => v > closure.mouth_threshold_cm).length;
+      check(reopened > (sel.end - sel.start) / 2, `after undo the mouth is open on only ${reopened} frames`);
+      await page.keyboard.press('Control+Shift+z');
+      await idle(page);
+      target = await curve(page, 'lips_inner_vertical', 'target');
+      measured = await curve(page, 'lips_inner_vertical', 'measured');
+      check(target.slice(sel.start, sel.end).every((v) => Math.abs(v - closure.mouth_closed_cm) < 1e-6), 'redo did not re-apply');
+      const closed = measured.slice(sel.start, sel.end).filter((v) => v < closure.mouth_threshold_cm).length;
+      check(closed >= 0.95 * (sel.end - sel.start), `after redo closed on ${closed} frames`);
+    },
+  },
+  {
+    name: 'exported CSV: mouth closed on the selection, input elsewhere',
+    fn: async (ctx) => {
+      const { page, sel } = ctx;
+      const out = await exportCSV(page, 'demo-edited.csv');
+      const demo = generateDemo(DEMOS.find((d) => d.id === 'talk-30s'));
+      const C = demo.names.length;
+      const inRows = Array.from({ length: demo.frames.length / C }, (_, t) => Array.from(demo.frames.subarray(t * C, (t + 1) * C)));
+      check(out.rows.length === inRows.length, `exported ${out.rows.length} frames, input has ${inRows.length}`);
+      const lips = controlCurve(bundle, out.names, out.rows, 'lips_inner_vertical');
+      const n = sel.end - sel.start;
+      const closed = lips.slice(sel.start, sel.end).filter((v) => v < closure.mouth_threshold_cm).length;
+      check(closed >= 0.95 * n, `CSV: mouth closed on ${closed}/${n} frames (threshold ${closure.mouth_threshold_cm} cm)`);
+      const far = new Set(farFrames(inRows.length, ctx.edits, reachAt(demo.fps)));
+      const diff = differingFrames(demo.names, inRows, out.names, out.rows, 1e-6).filter((t) => far.has(t));
+      check(far.size > inRows.length / 2, `only ${far.size} far frames to compare`);
+      check(diff.length === 0, `CSV: ${diff.length} far frames differ from the input, first ${diff.slice(0, 8)}`);
+      // The edit is real: frames inside the selection differ from the input.
+      const inside = differingFrames(demo.names, inRows, out.names, out.rows, 1e-6).filter((t) => t >= sel.start && t < sel.end);
+      check(inside.length >= 0.9 * n, 'the selection is unchanged in the export');
+    },
+  },
+  {
+    name: 'A/B toggle, play/pause with space, blendshape list',
+    fn: async ({ page, sel }) => {
+      await page.evaluate((f) => window.facedit.timeline.setCursor(f), Math.round((sel.start + sel.end) / 2));
+      await page.click('#ab-a');
+      await sleep(100);
+      await shot(page, 'demo-ab-original.png');
+      check(await page.evaluate(() => window.facedit.ab) === 'A', 'A/B did not switch to A');
+      await page.keyboard.press('b');
+      check(await page.evaluate(() => window.facedit.ab) === 'B', 'b key did not switch back to B');
+      await page.locator('#time').click();
+      await page.keyboard.press(' ');
+      await sleep(300);
+      const playing = await page.evaluate(() => ({ playing: window.facedit.playing, cursor: window.facedit.timeline.cursor }));
+      check(playing.playing, 'space did not start playback');
+      await sleep(300);
+      const later = await page.evaluate(() => window.facedit.timeline.cursor);
+      check(later > playing.cursor, 'cursor does not advance while playing');
+      await page.keyboard.press(' ');
+      check(!(await page.evaluate(() => window.facedit.playing)), 'space did not pause');
+      await sleep(400);
+      const names = await page.$$eval('#channels li span:nth-child(2)', (els) => els.map((e) => e.textContent));
+      check(names.length > 0, 'the blendshape list shows no changed channel');
+      check(names.some((n) => /jaw|mouth/i.test(n)), `changed channels: ${names}`);
+    },
+  },
+  {
+    name: 'lost connection: reconnects, re-opens and re-applies the edits',
+    skip: process.env.BASE_URL ? 'needs the service started by the test' : null,
+    fn: async (ctx) => {
+      const { page, sel, service } = ctx;
+      await service.stop();
+      await page.waitForFunction(() => document.getElementById('conn').dataset.state === 'lost', null, { timeout: 20000 });
+      const msg = await page.waitForSelector('.msg.warn', { timeout: 5000 });
+      check(/Lost the connection/.test(await msg.textContent()), 'no lost-connection message');
+      await shot(page, 'reconnect-lost.png');
+      await service.start();
+      await page.waitForFunction(() => document.getElementById('conn').dataset.state === 'open', null, { timeout: 30000 });
+      await idle(page);
+      const out = await exportCSV(page, 'demo-after-reconnect.csv');
+      const lips = controlCurve(bundle, out.names, out.rows, 'lips_inner_vertical');
+      const closed = lips.slice(sel.start, sel.end).filter((v) => v < closure.mouth_threshold_cm).length;
+      check(closed >= 0.95 * (sel.end - sel.start), `after reconnect: closed on ${closed} frames`);
+    },
+  },
+  {
+    name: 'real take from ../shared/data: close the mouth, export',
+    skip: fs.existsSync(REAL_TAKE) ? null : `${REAL_TAKE} not found`,
+    fn: async (ctx) => {
+      const { page } = ctx;
+      await page.setInputFiles('#file-input', REAL_TAKE);
+      await page.waitForFunction((n) => window.facedit.name === n && window.facedit.doc?.anim.names && window.facedit.session?.state === 'open' && !window.facedit.pendingOpen,
+        path.basename(REAL_TAKE), { timeout: 60000 });
+      const input = readCSV(fs.readFileSync(REAL_TAKE, 'utf8'));
+      const T = await page.evaluate(() => window.facedit.doc.T);
+      check(T === input.rows.length, `page has ${T} frames, file ${input.rows.length}`);
+      const lips = await curve(page, 'lips_inner_vertical', 'original');
+      const fps = await page.evaluate(() => window.facedit.doc.anim.fps);
+      const len = Math.round(fps * 1.2);
+      const want = openestWindow(lips, len, Math.floor(T * 0.3), Math.floor(T * 0.7));
+      const sel = await selectRange(page, want.start, want.end);
+      await page.click('button[data-preset="close_mouth"]');
+      await idle(page);
+      await page.evaluate(({ start: s, end: e }) => {
+        const tl = window.facedit.timeline;
+        tl.view = { start: Math.max(0, s - 4 * (e - s)), end: Math.min(tl.doc.T, e + 4 * (e - s)) };
+        tl.emitView();
+        tl.setCursor(Math.round((s + e) / 2));
+      }, sel);
+      await sleep(400);
+      await shot(page, 'real-take-after-close-mouth.png');
+      const out = await exportCSV(page, 'real-take-edited.csv');
+      check(out.rows.length === input.rows.length, 'frame count changed');
+      if (input.timecodes && out.timecodes) check(out.timecodes.join() === input.timecodes.join(), 'timecodes changed');
+      const n = sel.end - sel.start;
+      const outLips = controlCurve(bundle, out.names, out.rows, 'lips_inner_vertical');
+      const closed = outLips.slice(sel.start, sel.end).filter((v) => v < closure.mouth_threshold_cm).length;
+      check(closed >= 0.95 * n, `real take CSV: closed on ${closed}/${n} frames`);
+      const ramp = await page.evaluate(() => Number(document.getElementById('ramp').value));
+      const far = new Set(farFrames(T, [[sel.start - ramp, sel.end + ramp]], reachAt(fps)));
+      const diff = differingFrames(input.names, input.rows, out.names, out.rows, 1e-6).filter((t) => far.has(t));
+      check(diff.length === 0, `real take: ${diff.length} far frames differ, first ${diff.slice(0, 8)}`);
+    },
+  },
+  {
+    name: '10-minute 60 fps take stays responsive',
+    fn: async (ctx) => {
+      const { page } = ctx;
+      const t0 = Date.now();
+      await loadDemo(page, 'long-10min');
+      const openMs = Date.now() - t0;
+      const T = await page.evaluate(() => window.facedit.doc.T);
+      check(T === 36000, `T = ${T}`);
+      // Whole-take redraw cost (decimated curves).
+      const drawMs = await page.evaluate(() => {
+        const tl = window.facedit.timeline;
+        const t = performance.now();
+        for (let i = 0; i < 10; i++) { tl.invalidate(); tl.draw(); }
+        return (performance.now() - t) / 10;
+      });
+      // A drag zoomed in on the middle: longest gap between animation frames while it streams.
+      await page.evaluate(() => {
+        const tl = window.facedit.timeline;
+        tl.view = { start: 18000, end: 18600 };
+        tl.emitView();
+        window.__gaps = [];
+        let last = performance.now();
+        const loop = (now) => { window.__gaps.push(now - last); last = now; if (window.__gaps.length < 100000) window.__raf = requestAnimationFrame(loop); };
+        window.__raf = requestAnimationFrame(loop);
+      });
+      await sleep(100);
+      const from = await lanePoint(page, 'lips_inner_vertical', 18300);
+      const t1 = Date.now();
+      await drag(page, from, { x: from.x, y: from.y - 25 }, { steps: 15 });
+      await idle(page);
+      const dragMs = Date.now() - t1;
+      const gaps = await page.evaluate(() => { cancelAnimationFrame(window.__raf); return window.__gaps; });
+      const worst = Math.max(...gaps.slice(1));
+      await sleep(200);
+      await shot(page, 'long-take.png');
+      console.log(`    long take: open ${openMs} ms, full redraw ${drawMs.toFixed(1)} ms, drag+stream ${dragMs} ms, worst frame gap ${worst.toFixed(0)} ms`);
+      check(openMs < 45000, `opening took ${openMs} ms`);
+      check(drawMs < 60, `a full redraw takes ${drawMs.toFixed(1)} ms`);
+      check(worst < 250, `the page froze for ${worst.toFixed(0)} ms during the drag`);
+      const d = await page.evaluate(() => { const { doc } = window.facedit; const k = doc.ids.indexOf('lips_inner_vertical'); return doc.measured[18300 * doc.K + k] - doc.original[18300 * doc.K + k]; });
+      check(Math.abs(d) > 0.01, `the drag did not reach the face (${d})`);
+    },
+  },
+];
+
+// Main -------------------------------------------------------------------------------------------
+let service = null;
+let browser = null;
+let result = { passed: 0, failed: 1 };
+try {
+  let base = process.env.BASE_URL;
+  if (!base) {
+    service = new Service({ port: await freePort(), bundle: BUNDLE_DIR });
+    await service.start();
+    base = service.url;
+  }
+  browser = await launch();
+  const ctx = { context: browser.context, base: `${base}/`, service };
+  result = await runTests(tests, ctx);
+  if (ctx.page?.errors.length) {
+    console.log(`page errors:\n  ${ctx.page.errors.join('\n  ')}`);
+  }
+} catch (e) {
+  console.log(`FAIL setup: ${e.stack ?? e}`);
+} finally {
+  await browser?.close().catch(() => {});
+  await service?.stop();
+}
+console.log(`${result.passed} passed, ${result.failed} failed`);
+process.exit(result.failed === 0 ? 0 : 1);

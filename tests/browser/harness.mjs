@@ -1,0 +1,139 @@
+// Test harness of the browser tests: starts the real service on a free loopback port, launches
+// Debian's Chromium through playwright-core, runs named tests and prints `N passed, N failed`.
+
+import { spawn } from 'node:child_process';
+import fs from 'node:fs';
+import net from 'node:net';
+import os from 'node:os';
+import path from 'node:path';
+import { fileURLToPath } from 'node:url';
+import { chromium } from 'playwright-core';
+
+export const ROOT = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '../..');
+export const ARTIFACTS = path.join(ROOT, 'tests/artifacts');
+export const CHROMIUM = process.env.CHROMIUM ?? '/usr/bin/chromium';
+
+// Flags known to work on these machines (see the rust machine notes): no sandbox as root, no GPU,
+// nothing that phones home (the network is closed and Chromium would retry for ever).
+const CHROMIUM_FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+  '--disable-background-networking', '--disable-component-update', '--disable-sync'];
+
+/** A free TCP port on 127.0.0.1. */
+export function freePort() {
+  return new Promise((resolve, reject) => {
+    const srv = net.createServer();
+    srv.once('error', reject);
+    srv.listen(0, '127.0.0.1', () => {
+      const { port } = srv.address();
+      srv.close(() => resolve(port));
+    });
+  });
+}
+
+/** The service process: `cargo run --release -p facedit-service -- --bind … --bundle …`. */
+export class Service {
+  constructor({ port, bundle = path.join(ROOT, 'models/default'), log = path.join(ARTIFACTS, 'service.log') }) {
+    this.port = port;
+    this.bundle = bundle;
+    this.logPath = log;
+    this.url = `http://127.0.0.1:${port}`;
+  }
+
+  async start(timeoutMs = 120000) {
+    const args = ['run', '--quiet', '--release', '-p', 'facedit-service', '--', '--bind', `127.0.0.1:${this.port}`, '--bundle', this.bundle];
+    const log = fs.openSync(this.logPath, 'a');
+    // Own process group, so that stopping it stops cargo's child (the service) too.
+    this.proc = spawn('cargo', args, { cwd: ROOT, stdio: ['ignore', log, log], detached: true });
+    this.exited = new Promise((resolve) => this.proc.once('exit', (code, sig) => resolve({ code, sig })));
+    const t0 = Date.now();
+    while (Date.now() - t0 < timeoutMs) {
+      const done = await Promise.race([this.exited, sleep(250).then(() => null)]);
+      if (done) throw new Error(`service exited (${done.code ?? done.sig}) before it was ready; see ${this.logPath}`);
+      try {
+        const res = await fetch(`${this.url}/readyz`);
+        if (res.ok) return;
+      } catch {
+        /* not listening yet */
+      }
+    }
+    throw new Error(`service not ready after ${timeoutMs} ms; see ${this.logPath}`);
+  }
+
+  /** SIGTERM to the process group, then SIGKILL after `graceMs`. */
+  async stop(graceMs = 15000) {
+    if (!this.proc || this.proc.exitCode !== null) return;
+    try {
+      process.kill(-this.proc.pid, 'SIGTERM');
+    } catch {
+      return;
+    }
+    const done = await Promise.race([this.exited, sleep(graceMs).then(() => null)]);
+    if (!done) {
+      try {
+        process.kill(-this.proc.pid, 'SIGKILL');
+      } catch {
+        /* gone */
+      }
+      await this.exited;
+    }
+  }
+}
+
+/** Launches Chromium with a fresh profile directory. */
+export async function launch() {
+  const profile = fs.mkdtempSync(path.join(os.tmpdir(), 'facedit-chromium-'));
+  const context = await chromium.launchPersistentContext(profile, {
+    executablePath: CHROMIUM,
+    headless: true,
+    args: CHROMIUM_FLAGS,
+    viewport: { width: 1440, height: 960 },
+    acceptDownloads: true,
+  });
+  const close = async () => {
+    await context.close();
+    fs.rmSync(profile, { recursive: true, force: true });
+  };
+  return { context, close };
+}
+
+/** Opens a page that records console errors and uncaught exceptions. */
+export async function newPage(context, url) {
+  const page = await context.newPage();
+  page.errors = [];
+  page.on('pageerror', (e) => page.errors.push(`pageerror: ${e.stack ?? e.message}`));
+  page.on('console', (m) => {
+    if (m.type() === 'error') page.errors.push(`console: ${m.text()}`);
+  });
+  await page.goto(url);
+  return page;
+}
+
+export const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+export class AssertionError extends Error {}
+export function check(cond, message) {
+  if (!cond) throw new AssertionError(message);
+}
+
+/** Runs tests in order; each is `{name, fn}`; prints one line per test and the summary. */
+export async function runTests(tests, ctx) {
+  let passed = 0, failed = 0;
+  const only = process.env.ONLY ? new RegExp(process.env.ONLY) : null;
+  for (const { name, fn, skip } of tests) {
+    if (only && !only.test(name)) continue;
+    if (skip) {
+      console.log(`SKIP ${name}: ${skip}`);
+      continue;
+    }
+    const t0 = Date.now();
+    try {
+      await fn(ctx);
+      passed++;
+      console.log(`PASS ${name} (${((Date.now() - t0) / 1000).toFixed(1)} s)`);
+    } catch (e) {
+      failed++;
+      console.log(`FAIL ${name} (${((Date.now() - t0) / 1000).toFixed(1)} s): ${e.stack ?? e}`);
+    }
+  }
+  return { passed, failed };
+}

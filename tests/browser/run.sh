@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Browser end-to-end tests of the web editor: setup, build the service, run the tests (they start
+# the service on a free loopback port with the committed bundle and stop it). The last line is
+# `N passed, N failed`; the exit status is non-zero on any failure. Screenshots: tests/artifacts/.
+set -uo pipefail
+here=$(cd "$(dirname "$0")" && pwd)
+root=$(cd "$here/../.." && pwd)
+cd "$root"
+mkdir -p tests/artifacts
+
+if ! bash "$here/setup.sh"; then
+  echo "setup failed"
+  echo "0 passed, 1 failed"
+  exit 1
+fi
+bundle=${FACEDIT_BUNDLE:-$root/models/default}
+if [ ! -f "$bundle/bundle.json" ]; then
+  echo "no bundle at $bundle (models/default is written by the training)"
+  echo "0 passed, 1 failed"
+  exit 1
+fi
+if [ -z "${BASE_URL:-}" ] && ! cargo build --release -p facedit-service; then
+  echo "cargo build failed"
+  echo "0 passed, 1 failed"
+  exit 1
+fi
+FACEDIT_BUNDLE=$bundle node "$here/e2e.mjs"
