@@ -156,3 +156,20 @@ def test_describe_reports_per_kind(rig):
     assert p["closures_per_s@0.15"] > 0.3 and desc[REAL]["closures_per_s@0.15"] == 0.0
     assert p["opening_quantiles_cm"][0.05] < p["opening_quantiles_cm"][0.95]
     assert "procedural-speech" in speech.format_description(desc)
+
+
+@pytest.mark.parametrize("seconds", [5.0, 10.0, 45.0, 50.0, 75.0, 600.0])
+def test_take_lengths_sum_and_bounds(seconds):
+    for seed in range(50):
+        lengths = speech.take_lengths(np.random.default_rng(seed), seconds)
+        assert sum(lengths) == pytest.approx(seconds)
+        if seconds >= speech.MIN_TAKE_S:
+            assert all(speech.MIN_TAKE_S - 1e-9 <= d <= speech.MAX_TAKE_S + 1e-9 for d in lengths)
+
+
+def test_other_frame_rates(rig):
+    take = speech.generate_corpus(12.0, seed=2, real_takes=[_upper_face_take(30.0)], rig=rig, fps=59.88)[0]
+    assert take.fps == 59.88 and take.frames == round(12.0 * 59.88)
+    liv = rig.controls(take.weights)[:, 0]
+    frames = np.rint(np.asarray(take.meta["bilabial_times"]) * take.fps).astype(int)
+    assert frames.size and liv[frames].max() < 0.15

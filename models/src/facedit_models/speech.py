@@ -757,6 +757,21 @@ def with_real_upper_face(take: Take, real_takes: list[Take], seed: int) -> Take:
     return replace(take, weights=weights.astype(np.float32), rotations=rotations.astype(np.float32), meta=meta)
 
 
+def take_lengths(rng: np.random.Generator, seconds: float) -> list[float]:
+    """Take durations in [MIN_TAKE_S, MAX_TAKE_S] summing to `seconds` (one shorter take if
+    `seconds` itself is below MIN_TAKE_S)."""
+    lengths, left = [], float(seconds)
+    while left > 1e-9:
+        d = float(rng.uniform(MIN_TAKE_S, MAX_TAKE_S))
+        if left <= MAX_TAKE_S and left < d + MIN_TAKE_S:
+            d = left                      # the last take takes the rest
+        elif left - d < MIN_TAKE_S:
+            d = left - MIN_TAKE_S         # leave enough for a full last take
+        lengths.append(d)
+        left -= d
+    return lengths
+
+
 def generate_corpus(seconds: float, seed: int, real_takes: list[Take], rig: Rig, fps: float = 30.0) -> list[Take]:
     """Procedural speech takes of 10-40 s each totalling about `seconds`, deterministic for a seed.
 
@@ -765,13 +780,7 @@ def generate_corpus(seconds: float, seed: int, real_takes: list[Take], rig: Rig,
     """
     root = np.random.SeedSequence(seed)
     rng = np.random.default_rng(root.spawn(1)[0])
-    lengths, total = [], 0.0
-    while total < seconds - 1e-9:
-        d = float(rng.uniform(MIN_TAKE_S, MAX_TAKE_S))
-        left = seconds - total
-        d = left if left < d + MIN_TAKE_S and left <= MAX_TAKE_S else d
-        lengths.append(max(d, min(MIN_TAKE_S, seconds)))
-        total += d
+    lengths = take_lengths(rng, seconds)
     blinks = fit_blink_stats(real_takes)
     children = root.spawn(len(lengths) + 1)[1:]
     return [generate_take(children[k], d, real_takes, rig, blinks, fps, k) for k, d in enumerate(lengths)]
