@@ -272,25 +272,33 @@ _KEYS: dict[str, tuple[str, ...]] = {
     "PR": ("mouthPressLeft", "mouthPressRight"), "C": ("kappa",),
 }
 # Viseme targets (ARKit weights at a nominal style; kappa is the closure strength). Diphthongs have
-# two targets, each over half the segment.
+# two targets, each over half the segment. The mixes follow what real ARKit captures use (measured
+# on the train takes, binned by inner-lip gap): openings of 1-2 cm come with mouthLowerDown ~0.3,
+# stretch ~0.2 and mouthClose ~0.4 x jawOpen; closed lips with jawOpen ~0, mouthShrugLower ~0.3,
+# mouthRollLower ~0.2, mouthShrugUpper ~0.2 and little mouthPress or mouthClose.
 _VISEME_TEXT = {
-    "AA": "J .42 LD .15 S .04", "AE": "J .32 S .2 UU .1 LD .12", "AH": "J .26 LD .06", "AO": "J .34 F .3 P .1",
-    "AW": "J .38 LD .1 / J .12 P .45 F .25", "AY": "J .38 LD .1 / J .1 S .25 M .1",
-    "EH": "J .22 S .15 LD .06", "ER": "J .12 F .3 P .25", "EY": "J .2 S .15 / J .1 S .25 M .1",
-    "IH": "J .13 S .2", "IY": "J .08 S .3 M .12", "OW": "J .28 F .35 P .15 / J .14 F .3 P .45",
-    "OY": "J .3 F .35 P .15 / J .1 S .25", "UH": "J .13 F .2 P .25", "UW": "J .09 P .6 F .25",
-    "P": "J .04 C 1 PR .35 RL .15 SL .25", "B": "J .04 C 1 PR .25 RL .15 SL .2", "M": "J .04 C 1 PR .2 RL .12 SL .2",
-    "F": "J .06 RL .55 UU .15 SL .1 C .35", "V": "J .06 RL .5 UU .12 SL .1 C .3",
-    "TH": "J .1 LD .08", "DH": "J .09 LD .06", "T": "J .08", "D": "J .08", "N": "J .08", "L": "J .12",
-    "S": "J .05 S .18", "Z": "J .05 S .15", "SH": "J .08 F .45 P .2 UU .1", "ZH": "J .08 F .4 P .2 UU .1",
-    "CH": "J .08 F .45 P .25 UU .1", "JH": "J .08 F .4 P .2 UU .1", "K": "J .13", "G": "J .13", "NG": "J .12",
-    "HH": "J .15", "R": "J .1 P .3 F .25", "W": "J .06 P .65 F .3", "Y": "J .07 S .25 M .1",
-    "sil": "J .03 C .5",
+    "AA": "J .38 LD .35 UU .08 S .15", "AE": "J .3 LD .3 UU .18 S .28", "AH": "J .25 LD .25 UU .08 S .1",
+    "AO": "J .32 LD .2 F .3 P .05", "AW": "J .34 LD .3 S .1 / J .12 P .35 F .25 LD .05",
+    "AY": "J .34 LD .3 S .12 / J .1 LD .12 S .3 M .08", "EH": "J .2 LD .25 UU .1 S .2",
+    "ER": "J .12 LD .1 F .3 P .15", "EY": "J .18 LD .22 S .2 / J .1 LD .12 S .3 M .08",
+    "IH": "J .12 LD .15 UU .05 S .25", "IY": "J .08 LD .1 UU .05 S .32 M .1",
+    "OW": "J .26 LD .15 F .35 P .08 / J .14 LD .05 F .3 P .35", "OY": "J .28 LD .15 F .35 P .1 / J .1 LD .12 S .28",
+    "UH": "J .13 LD .1 F .25 P .15", "UW": "J .09 LD .04 P .45 F .25",
+    "P": "J .01 C 1 PR .12 RL .22 SL .3 SU .15", "B": "J .01 C 1 PR .08 RL .2 SL .28 SU .15",
+    "M": "J .01 C 1 PR .06 RL .2 SL .26 SU .12",
+    "F": "J .05 RL .45 UU .18 SL .15 SU .1 C .35", "V": "J .05 RL .4 UU .15 SL .15 SU .1 C .3",
+    "TH": "J .1 LD .15", "DH": "J .09 LD .12", "T": "J .08 LD .1", "D": "J .08 LD .1", "N": "J .07 LD .08",
+    "L": "J .12 LD .12", "S": "J .04 LD .1 UU .05 S .22", "Z": "J .04 LD .1 UU .05 S .18",
+    "SH": "J .07 LD .12 UU .12 F .4 P .12", "ZH": "J .07 LD .12 UU .12 F .35 P .12",
+    "CH": "J .07 LD .12 UU .12 F .4 P .15", "JH": "J .07 LD .12 UU .12 F .35 P .12",
+    "K": "J .12 LD .1", "G": "J .12 LD .1", "NG": "J .11 LD .08", "HH": "J .15 LD .12",
+    "R": "J .1 LD .05 P .2 F .25", "W": "J .06 P .5 F .3", "Y": "J .07 LD .08 S .28 M .08",
+    "sil": "J .02 C .5",
 }
 # Dominance alpha per group by phoneme class; unnamed groups get "rest".
 _DOMINANCE: dict[str, dict[str, float]] = {
     "vowel": {"jaw": 1.0, "round": 0.8, "spread": 0.8, "lower": 0.8, "upper": 0.8, "press": 0.3, "closure": 1.0},
-    "bilabial": {"jaw": 1.2, "round": 0.15, "spread": 0.2, "lower": 2.0, "upper": 1.0, "press": 5.0, "closure": 10.0},
+    "bilabial": {"jaw": 2.0, "round": 0.15, "spread": 0.2, "lower": 2.0, "upper": 1.0, "press": 5.0, "closure": 10.0},
     "labiodental": {"jaw": 0.6, "round": 0.15, "spread": 0.2, "lower": 5.0, "upper": 2.0, "press": 0.5, "closure": 3.0},
     "dental": {"jaw": 0.8, "round": 0.15, "spread": 0.2, "lower": 0.5, "upper": 0.2, "press": 0.3, "closure": 0.5},
     "alveolar": {"jaw": 0.8, "round": 0.1, "spread": 0.15, "lower": 0.1, "upper": 0.1, "press": 0.1, "closure": 0.3},
@@ -356,7 +364,7 @@ class Style:
 def draw_style(rng: np.random.Generator) -> Style:
     return Style(
         rate=float(np.exp(rng.uniform(np.log(0.8), np.log(1.25)))),
-        jaw_gain=float(np.exp(rng.uniform(np.log(0.6), np.log(1.5)))),
+        jaw_gain=float(np.exp(rng.uniform(np.log(0.7), np.log(1.7)))),
         lip_gain=float(np.exp(rng.uniform(np.log(0.6), np.log(1.4)))),
         asymmetry=float(rng.uniform(-0.15, 0.15)),
         smile_bias=float(rng.uniform(0.0, 0.35) if rng.random() < 0.6 else rng.uniform(0.0, 0.05)),
@@ -436,11 +444,14 @@ def suppress_openers(weights: np.ndarray, kappa: np.ndarray) -> np.ndarray:
     return w
 
 
-# Channels that close the inner-lip gap, with the ridge penalty that makes mouthClose the first
-# choice: mouthClose closes along (y, z) = (-4.0, -1.7) cm, the others have other y/z ratios, so
-# together they cancel a gap that lip rolls, stretch or smile have tilted.
-CLOSERS: dict[str, float] = {"mouthClose": 0.05, "mouthShrugLower": 0.3, "mouthRollUpper": 0.4, "mouthPressLeft": 0.6,
-                             "mouthPressRight": 0.6}
+# Channels that close the inner-lip gap, with ridge penalties that favour the real captures' mix
+# (shrug and roll of the lower lip first, mouthClose where the jaw is open). Their (y, z) directions
+# differ (mouthClose (-4.0, -1.7) cm, mouthShrugLower (-0.6, -0.4), mouthRollLower (-0.6, +0.6)),
+# so together they cancel a gap that lip rolls, stretch or smile have tilted.
+CLOSERS: dict[str, float] = {"mouthShrugLower": 0.1, "mouthRollLower": 0.15, "mouthClose": 0.2,
+                             "mouthRollUpper": 0.4, "mouthPressLeft": 0.6, "mouthPressRight": 0.6}
+# ARKit captures carry mouthClose with an open jaw (~0.3-0.4 x jawOpen), the tracker's own mix.
+JAW_CLOSE_COUPLING = 0.3
 
 
 def _nonneg_ridge(gram: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -728,7 +739,7 @@ def generate_take(seed_seq: np.random.SeedSequence, seconds: float, real_takes: 
     rest[_EXPR_COLS] *= 0.5
     lower = rest + speech + _segment_expression(rng, weights, fps)
     weights[:, _LOWER] = np.clip(lower[:, _LOWER], 0.0, 1.0)
-    weights[:, CHANNEL_INDEX["mouthClose"]] = 0.0
+    weights[:, CHANNEL_INDEX["mouthClose"]] = JAW_CLOSE_COUPLING * weights[:, CHANNEL_INDEX["jawOpen"]]
     weights[:, CHANNEL_INDEX["tongueOut"]] = 0.0
     weights = close_lips(suppress_openers(weights, kappa), kappa, rig, style.closed_gap_cm)
     weights, blink_times = _with_blinks(rng, weights, fps, blinks, bool(real_takes))
