@@ -31,10 +31,10 @@ from typing import Callable
 import numpy as np
 from scipy import optimize
 
-from .arkit import CHANNEL_INDEX, CHANNELS, CONTROLS
+from .arkit import CHANNEL_INDEX, CHANNELS
 from .data import FACEGOOD, Take
 from .rig import Rig
-from .speech import _resample, close_lips, closure_strength, suppress_openers
+from .speech import JAW_CLOSE_COUPLING, _resample, close_lips, closure_strength, suppress_openers
 
 SOURCE = "FACEGOOD/FACEGOOD-Audio2Face@e6d41b6e (code/train/bs_value)"
 LICENSE = "MIT"
@@ -87,13 +87,13 @@ OPENERS: tuple[str, ...] = ("mouth_stretch_c", "mouth_oh_c", "tooth_d_d", "mouth
 OPEN_AT = 0.12   # summed opener activity above which the lips are fully apart
 
 # Fitted by `fit_gains(max_frames=3000, seed=0, maxiter=400)` on alexdjulin/S07-001, S88-001 and
-# apfel at 30 fps (train split): `gain_loss` 0.054 against 0.079 for the pure name mapping (all
-# gains 1); against the held-out alexdjulin/facial (val split) 0.31 against 0.55.
-# The fit shrinks funnel (FACEGOOD's corner funnels overlap its oh_c) and jaw, and raises the
-# corner and upper-lip shapes, whose FACEGOOD ranges are small.
+# apfel at 30 fps (train split): `gain_loss` 0.029 against 0.040 for the pure name mapping (all
+# gains 1); against the held-out alexdjulin/facial (val split) 0.27 against 0.36. The fit shrinks
+# funnel (FACEGOOD's corner funnels overlap its oh_c) and raises lower-lip depression, corner pull
+# and upper-lip raise, which real ARKit captures use far more than FACEGOOD's solve does.
 DEFAULT_GAINS: dict[str, float] = {
-    "jaw": 0.7453, "oh": 0.8391, "funnel": 0.4183, "pucker": 0.9124, "lower": 1.0452, "upper": 1.7403,
-    "stretch": 1.3611, "smile": 1.5084, "press": 1.0, "roll": 1.0, "fixed": 1.0,
+    "jaw": 0.8496, "oh": 1.2541, "funnel": 0.397, "pucker": 0.8134, "lower": 3.9176, "upper": 1.7608,
+    "stretch": 0.7926, "smile": 2.1901, "press": 1.0, "roll": 1.0, "fixed": 1.0,
 }
 NAME_ONLY_GAINS: dict[str, float] = {g: 1.0 for g in DEFAULT_GAINS}
 
@@ -130,6 +130,8 @@ def closure_kappa(raw: np.ndarray, names: list[str]) -> np.ndarray:
 def map_weights(raw: np.ndarray, names: list[str], rig: Rig, gains: dict[str, float] | None = None) -> np.ndarray:
     """(T, 116) FACEGOOD weights -> (T, 52) ARKit weights in [0, 1], closures solved on the rig."""
     w = np.clip(raw @ _mapping_matrix(names, gains or DEFAULT_GAINS), 0.0, 1.0)
+    # The tracker's jaw/mouthClose mix of real ARKit captures, as in the procedural speech.
+    w[:, CHANNEL_INDEX["mouthClose"]] += JAW_CLOSE_COUPLING * w[:, CHANNEL_INDEX["jawOpen"]]
     kappa = closure_kappa(raw, names)
     w = close_lips(suppress_openers(w, kappa), kappa, rig, CLOSED_GAP_CM)
     return np.clip(w, 0.0, 1.0)
@@ -202,7 +204,9 @@ def fit_gains(raw_takes: list[np.ndarray], names: list[str], real_takes: list[Ta
         gains = dict(NAME_ONLY_GAINS) | dict(zip(groups, np.exp(log_g)))
         return loss(gains) + 0.01 * float(np.mean(log_g**2))
 
-    res = optimize.minimize(objective, np.zeros(len(groups)), method="Nelder-Mead",
-                            options={"maxiter": maxiter, "xatol": 1e-3, "fatol": 1e-5})
+    k = len(groups)
+    simplex = np.vstack([np.zeros(k), 0.3 * np.eye(k)])  # steps of ~35% in each gain
+    res = optimize.minimize(objective, np.zeros(k), method="Nelder-Mead",
+                            options={"maxiter": maxiter, "xatol": 1e-3, "fatol": 1e-5, "initial_simplex": simplex})
     gains = dict(NAME_ONLY_GAINS) | {g: round(float(v), 4) for g, v in zip(groups, np.exp(res.x))}
     return gains, loss(gains)

@@ -819,7 +819,8 @@ def _hf_share(x: np.ndarray, fps: float, cutoff_hz: float = 3.0) -> float:
 def describe(takes: list[Take], rig: Rig) -> dict[str, dict]:
     """Per kind: seconds, closure rate per second (inner-lip gap below 0.15 / 0.25 cm), opening
     distribution (quantiles of lips_inner_vertical), opening peaks per second (syllable-like),
-    share of inner-lip energy above 3 Hz, and medians of the other mouth controls (cm)."""
+    share of inner-lip energy above 3 Hz, blink rate and median blink width (30-fps frames), and
+    medians and IQRs of the six mouth controls (cm)."""
     by_kind: dict[str, list[Take]] = {}
     for t in takes:
         by_kind.setdefault(t.kind, []).append(t)
@@ -835,6 +836,10 @@ def describe(takes: list[Take], rig: Rig) -> dict[str, dict]:
         peaks = sum(signal.find_peaks(c[:, 0], prominence=0.3)[0].size for c in ctrls)
         stats["opening_peaks_per_s"] = round(peaks / secs, 3)
         stats["hf_share_above_3hz"] = round(float(np.mean([_hf_share(c[:, 0], t.fps) for c, t in zip(ctrls, group)])), 4)
+        found = [detect_blinks(t) for t in group]
+        stats["blinks_per_s"] = round(sum(f["peak"].size for f in found) / secs, 3)
+        widths = np.concatenate([f["width"] * _BLINK_FPS / t.fps for f, t in zip(found, group)])
+        stats["blink_fwhm_frames30"] = round(float(np.median(widths)), 2) if widths.size else None
         allc = np.concatenate(ctrls)
         stats["median_cm"] = {name: round(float(np.median(allc[:, k])), 3) for k, name in enumerate(CONTROLS[:6])}
         stats["iqr_cm"] = {name: round(float(np.subtract(*np.quantile(allc[:, k], [0.75, 0.25]))), 3) for k, name in enumerate(CONTROLS[:6])}
@@ -844,12 +849,13 @@ def describe(takes: list[Take], rig: Rig) -> dict[str, dict]:
 
 def format_description(desc: dict[str, dict]) -> str:
     """A Markdown table of `describe` output, one row per kind."""
-    head = "| kind | takes | s | closures/s <0.15 | <0.25 | gap q05 | q50 | q95 | peaks/s | HF>3Hz |"
-    rows = [head, "|" + "---|" * 10]
+    head = "| kind | takes | s | closures/s <0.15 | <0.25 | gap q05 | q50 | q95 | peaks/s | HF>3Hz | blinks/s |"
+    rows = [head, "|" + "---|" * 11]
     for kind, s in desc.items():
         q = s["opening_quantiles_cm"]
         rows.append(f"| {kind} | {s['takes']} | {s['seconds']} | {s['closures_per_s@0.15']} | {s['closures_per_s@0.25']} "
-                    f"| {q[0.05]} | {q[0.5]} | {q[0.95]} | {s['opening_peaks_per_s']} | {s['hf_share_above_3hz']} |")
+                    f"| {q[0.05]} | {q[0.5]} | {q[0.95]} | {s['opening_peaks_per_s']} | {s['hf_share_above_3hz']} "
+                    f"| {s['blinks_per_s']} |")
     return "\n".join(rows)
 
 
