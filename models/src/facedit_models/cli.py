@@ -104,6 +104,12 @@ def cmd_synth(a):
     synth_corpus(Path(a.out), a.seconds, a.seed, a.data_root, a.facegood)
 
 
+def cmd_ablate(a):
+    from .ablation import ablate
+    cfg = config_from_args(a)
+    ablate(cfg, Path(a.out), epochs=a.epochs, variants=a.variants or None)
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="facedit_models", description=__doc__.splitlines()[0])
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -128,6 +134,15 @@ def parser() -> argparse.ArgumentParser:
                    help="bundle to update (evaluation in bundle.json, EVALUATION.md, plots/, closure)")
     v.add_argument("--no-write", action="store_true", help="print the tables only; write nothing")
     v.set_defaults(fn=cmd_evaluate)
+
+    ab = sub.add_parser("ablate", help="corpus-extension ablation (regressor only, real test takes)",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    for obj in (DataConfig(), ModelConfig(), TrainConfig()):
+        add_dataclass_args(ab, obj)
+    ab.add_argument("--out", default=str(MODELS_DIR / "runs" / "ablation"), help="where ablation.json goes")
+    ab.add_argument("--epochs", type=int, default=60, help="regressor epochs per variant")
+    ab.add_argument("--variants", nargs="*", default=[], help="subset of variants (default: all)")
+    ab.set_defaults(fn=cmd_ablate)
 
     s = sub.add_parser("synth-corpus", help="write generated training material (tagged by kind) to a directory")
     s.add_argument("--out", required=True, help="output directory (one .npz per take plus index.json)")

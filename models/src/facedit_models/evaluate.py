@@ -34,6 +34,7 @@ LABELS = {"ridge": "Ridge floor (±8 frames)", "holden": "Holden et al. [13]", "
           "full": "Our system (regressor + AE)"}
 THRESHOLDS = np.round(np.arange(0.02, 0.62, 0.02), 3)
 OUT_OF_RANGE = 0.05  # tolerance around [0, 1] before a frame counts as out of range
+CHOICE_RANGE = (0.1, 0.3)  # cm: where a closure threshold may be chosen
 
 
 def predict(system: str, mods: dict, ridge: np.ndarray, stats: dict, x: np.ndarray, multiple: int) -> np.ndarray:
@@ -153,8 +154,10 @@ def evaluate(run: Path, bundle: Path | None = None, write: bool = True) -> dict:
         # TPR >= 0.95 at FPR <= 0.2 with >= 5 closures; else the best TPR - FPR
         c_val = curves("full", val, key)
         vr = [rates(c_val, thr) for thr in THRESHOLDS]
-        ok = [i for i, (tp, fp, n) in enumerate(vr) if n >= 5 and tp >= 0.95 and fp <= 0.2]
-        i = ok[0] if ok else int(np.nanargmax([tp - fp if n >= 5 else -1 for tp, fp, n in vr]))
+        # only thresholds a user would call "closed" on this rig (neutral gap 0.33 cm) qualify
+        allowed = [i for i, t in enumerate(THRESHOLDS) if CHOICE_RANGE[0] <= t <= CHOICE_RANGE[1]]
+        ok = [i for i in allowed if vr[i][2] >= 10 and vr[i][0] >= 0.95 and vr[i][1] <= 0.2]
+        i = ok[0] if ok else max(allowed, key=lambda j: vr[j][0] - vr[j][1] if vr[j][2] >= 10 else -1)
         chosen[key] = float(THRESHOLDS[i])
         fig8[key] = {"thresholds_cm": THRESHOLDS.tolist(), "sweep": sweep, "chosen_threshold_cm": chosen[key],
                      "at_chosen": {s: sweep[s][i] for s in systems},
@@ -328,7 +331,8 @@ def write_bundle(bundle: Path, res: dict, preds: dict, test: list[D.Take], rig: 
     b = json.loads((bundle / "bundle.json").read_text())
     b["evaluation"] = {k: v for k, v in res.items() if k != "fig8"}
     b["evaluation"]["fig8"] = {k: {kk: vv for kk, vv in v.items() if kk != "sweep"} for k, v in res["fig8"].items()}
-    b["closure"] = {**res["closure"], "source": "evaluate: thresholds from the Fig. 8 sweep on the validation takes; "
-                    "targets = median apex of real train-take closures below them"}
+    b["closure"] = dict(res["closure"])
+    b["training"]["closure_fit"] = ("evaluate: thresholds from the Fig. 8 sweep on the validation takes "
+                                    "(0.1-0.3 cm), targets = median apex of real train-take closures below them")
     (bundle / "bundle.json").write_text(json.dumps(b, indent=1))
     write_checksums(bundle)

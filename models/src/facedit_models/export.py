@@ -157,8 +157,8 @@ def blink_duration(takes: list[D.Take], rig: Rig, fps: float) -> tuple[int, str]
     try:
         from . import speech
         return int(round(speech.fit_blink_stats(takes).duration_frames)), "speech.fit_blink_stats"
-    except ImportError:
-        pass
+    except Exception as err:  # the speech module is optional (developed alongside)
+        log.warning("speech.fit_blink_stats unavailable (%s); using the fallback fit", err)
     lens = []
     for t in takes:
         w = t.weights[:, CHANNELS.index("eyeBlinkLeft")]
@@ -202,7 +202,7 @@ def test_vectors(rig: Rig, regions: dict, test_takes: list[D.Take], cfg: Config,
     out = []
     take = max(test_takes, key=lambda t: t.frames)
     for name, mods in regions.items():
-        for T, start in ((64, 96), (208, 400)):
+        for T, start in ((8, 48), (64, 96), (208, 400)):
             x, _ = region_arrays(take, rig, name, cfg)
             x = x[:, start:start + T]
             y = padded_run(mods["full"], x, multiple)
@@ -238,7 +238,6 @@ def export(run: Path, out: Path, name: str = "facedit-default") -> Path:
     old = json.loads((out / "bundle.json").read_text()) if (out / "bundle.json").exists() else {}
     blink, blink_src = blink_duration(train_real, rig, cfg.data.fps)
     closure = closure_defaults(train_real, rig)
-    closure["source"] = "percentiles of the real train takes (export); evaluate refines the thresholds"
     bundle = {
         "format_version": 1,
         "name": name,
@@ -252,11 +251,12 @@ def export(run: Path, out: Path, name: str = "facedit-default") -> Path:
         "pass_through": list(PASS_THROUGH),
         "controls": control_table(rig, train_real),
         "closure": closure,
-        "blink": {"duration_frames": blink, "source": blink_src},
+        "blink": {"duration_frames": blink},
         "geometry": rig.to_bundle(),
         "regions": entries,
         "normalisation": norm,
-        "training": {**ckpt["training"], "config": ckpt["config"],
+        "training": {**ckpt["training"], "config": ckpt["config"], "blink_fit": blink_src,
+                     "closure_fit": "export: 5th percentile / median apex on the real train takes",
                      "takes": [take_record(t) for t in real]},
         "evaluation": {},
     }

@@ -98,14 +98,22 @@ class Regressor(nn.Module):
 
 
 class AutoEncoder(nn.Module):
-    """Weights -> cleaned weights; same U-Net family as the regressor."""
+    """Weights -> cleaned weights; same U-Net family as the regressor.
 
-    def __init__(self, n_out, width=32, depth=3, blocks=2):
+    Residual: w + net(w), with the last layer zero-initialised, so training starts from the
+    identity and only learns the correction (converges in far fewer epochs on a 2-core CPU).
+    """
+
+    def __init__(self, n_out, width=32, depth=3, blocks=2, residual=True):
         super().__init__()
         self.net = UNet1d(n_out, n_out, width, depth, blocks)
+        self.residual = residual
+        if residual:
+            nn.init.zeros_(self.net.head.weight)
+            nn.init.zeros_(self.net.head.bias)
 
     def forward(self, w):  # (B, n_out, T) -> (B, n_out, T)
-        return self.net(w)
+        return w + self.net(w) if self.residual else self.net(w)
 
 
 class Stacked(nn.Module):
