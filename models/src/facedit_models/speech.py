@@ -298,7 +298,7 @@ _VISEME_TEXT = {
 # Dominance alpha per group by phoneme class; unnamed groups get "rest".
 _DOMINANCE: dict[str, dict[str, float]] = {
     "vowel": {"jaw": 1.0, "round": 0.8, "spread": 0.8, "lower": 0.8, "upper": 0.8, "press": 0.3, "closure": 1.0},
-    "bilabial": {"jaw": 2.0, "round": 0.15, "spread": 0.2, "lower": 2.0, "upper": 1.0, "press": 5.0, "closure": 10.0},
+    "bilabial": {"jaw": 4.0, "round": 0.15, "spread": 0.2, "lower": 2.0, "upper": 1.0, "press": 5.0, "closure": 10.0},
     "labiodental": {"jaw": 0.6, "round": 0.15, "spread": 0.2, "lower": 5.0, "upper": 2.0, "press": 0.5, "closure": 3.0},
     "dental": {"jaw": 0.8, "round": 0.15, "spread": 0.2, "lower": 0.5, "upper": 0.2, "press": 0.3, "closure": 0.5},
     "alveolar": {"jaw": 0.8, "round": 0.1, "spread": 0.15, "lower": 0.1, "upper": 0.1, "press": 0.1, "closure": 0.3},
@@ -448,8 +448,8 @@ def suppress_openers(weights: np.ndarray, kappa: np.ndarray) -> np.ndarray:
 # (shrug and roll of the lower lip first, mouthClose where the jaw is open). Their (y, z) directions
 # differ (mouthClose (-4.0, -1.7) cm, mouthShrugLower (-0.6, -0.4), mouthRollLower (-0.6, +0.6)),
 # so together they cancel a gap that lip rolls, stretch or smile have tilted.
-CLOSERS: dict[str, float] = {"mouthShrugLower": 0.1, "mouthRollLower": 0.15, "mouthClose": 0.2,
-                             "mouthRollUpper": 0.4, "mouthPressLeft": 0.6, "mouthPressRight": 0.6}
+CLOSERS: dict[str, float] = {"mouthShrugLower": 0.1, "mouthRollLower": 0.12, "mouthClose": 1.5,
+                             "mouthRollUpper": 0.5, "mouthPressLeft": 0.4, "mouthPressRight": 0.4}
 # ARKit captures carry mouthClose with an open jaw (~0.3-0.4 x jawOpen), the tracker's own mix.
 JAW_CLOSE_COUPLING = 0.3
 
@@ -482,17 +482,19 @@ def close_lips(weights: np.ndarray, kappa: np.ndarray, rig: Rig, closed_gap_cm: 
     v0, dv = _lip_gap_model(rig)
     cols = [CHANNEL_INDEX[c] for c in CLOSERS]
     a_mat = dv[cols].T                                     # (3, k)
-    gram = a_mat.T @ a_mat + np.diag(np.square(list(CLOSERS.values())))
     gap = np.linalg.norm(v0[None] + w[:, : dv.shape[0]] @ dv, axis=1)
     want = (1.0 - kappa) * gap + kappa * closed_gap_cm
-    for _ in range(3):  # later passes close what the ridge and the [0, 1] clip left open
+    # Later passes close what the ridge and the [0, 1] clip left open; the last one lets mouthClose
+    # (strong, but unlike the captures' closures) finish where the lower lip alone cannot.
+    last = [0.05 if c == "mouthClose" else p for c, p in CLOSERS.items()]
+    for penalties in (list(CLOSERS.values()), list(CLOSERS.values()), last):
         v = v0[None] + w[:, : dv.shape[0]] @ dv            # (T, 3)
         gap = np.linalg.norm(v, axis=1)
         todo = np.flatnonzero(gap > want + 1e-4)
         if todo.size == 0:
             break
         rhs = v[todo] * (want[todo] / gap[todo] - 1.0)[:, None]   # wanted change of the vector
-        a = _nonneg_ridge(gram, rhs @ a_mat)
+        a = _nonneg_ridge(a_mat.T @ a_mat + np.diag(np.square(penalties)), rhs @ a_mat)
         w[np.ix_(todo, cols)] = np.clip(w[np.ix_(todo, cols)] + a, 0.0, 1.0)
     return w
 
@@ -661,7 +663,7 @@ def _rest_pose(rng: np.random.Generator, real_takes: list[Take]) -> np.ndarray:
         take = real_takes[int(rng.integers(len(real_takes)))]
         cols = [CHANNEL_INDEX[c] for c in _REST_CHANNELS]
         rest[cols] = np.quantile(np.asarray(take.weights)[:, cols], 0.15, axis=0) * rng.uniform(0.3, 1.0)
-    rest[CHANNEL_INDEX["jawOpen"]] = min(rest[CHANNEL_INDEX["jawOpen"]], 0.08)
+    rest[CHANNEL_INDEX["jawOpen"]] = min(rest[CHANNEL_INDEX["jawOpen"]], 0.03)  # captures rest near 0
     return rest
 
 
