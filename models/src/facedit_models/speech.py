@@ -454,13 +454,14 @@ CLOSERS: dict[str, float] = {"mouthShrugLower": 0.1, "mouthRollLower": 0.12, "mo
 JAW_CLOSE_COUPLING = 0.3
 
 
-def _nonneg_ridge(gram: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _nonneg_ridge(gram: np.ndarray, b: np.ndarray, free: np.ndarray | None = None) -> np.ndarray:
     """Batched min |A x - r|^2 + |L x|^2 over x >= 0, given gram = A'A + L'L and b = A'r (F, k).
 
     Active-set iterations: solve on the free variables, drop those that went negative, repeat.
+    `free` (F, k) masks out variables that may not move at all (saturated channels).
     """
     k = gram.shape[0]
-    free = np.ones(b.shape, dtype=bool)
+    free = np.ones(b.shape, dtype=bool) if free is None else free.copy()
     for _ in range(k):
         g = gram[None] * (free[:, :, None] & free[:, None, :]) + np.eye(k)[None] * ~free[:, :, None]
         x = np.linalg.solve(g, (b * free)[..., None])[..., 0]
@@ -494,7 +495,8 @@ def close_lips(weights: np.ndarray, kappa: np.ndarray, rig: Rig, closed_gap_cm: 
         if todo.size == 0:
             break
         rhs = v[todo] * (want[todo] / gap[todo] - 1.0)[:, None]   # wanted change of the vector
-        a = _nonneg_ridge(a_mat.T @ a_mat + np.diag(np.square(penalties)), rhs @ a_mat)
+        a = _nonneg_ridge(a_mat.T @ a_mat + np.diag(np.square(penalties)), rhs @ a_mat,
+                          free=w[np.ix_(todo, cols)] < 1.0 - 1e-6)
         w[np.ix_(todo, cols)] = np.clip(w[np.ix_(todo, cols)] + a, 0.0, 1.0)
     return w
 
