@@ -96,7 +96,8 @@ def cmd_export(a):
 
 def cmd_evaluate(a):
     from .evaluate import evaluate
-    evaluate(Path(a.run), Path(a.bundle) if a.bundle else None, write=not a.no_write)
+    evaluate(Path(a.run), Path(a.bundle) if a.bundle else None, write=not a.no_write,
+             ablation=Path(a.ablation) if a.ablation else None)
 
 
 def cmd_synth(a):
@@ -133,6 +134,8 @@ def parser() -> argparse.ArgumentParser:
     v.add_argument("--bundle", default=str(MODELS_DIR / "default"),
                    help="bundle to update (evaluation in bundle.json, EVALUATION.md, plots/, closure)")
     v.add_argument("--no-write", action="store_true", help="print the tables only; write nothing")
+    v.add_argument("--ablation", default=str(MODELS_DIR / "runs" / "ablation" / "ablation.json"),
+                   help="ablation.json from `ablate` to include (skipped when missing)")
     v.set_defaults(fn=cmd_evaluate)
 
     ab = sub.add_parser("ablate", help="corpus-extension ablation (regressor only, real test takes)",

@@ -17,7 +17,7 @@ class DataConfig:
     window: int = 64                # training window, frames
     overlap: float = 0.75           # window overlap ratio (stride = window * (1 - overlap))
     # corpus extension switches (the augment / speech / facegood modules); off = real takes only
-    mirror: bool = False            # left/right mirrored copies of the train takes
+    mirror: bool = True             # left/right mirrored copies of the train takes
     warp: bool = False              # time-warped + amplitude-jittered copies of the train takes
     warp_copies: int = 2            # how many warped copies per train take
     procedural_seconds: float = 0.0  # seconds of procedural speech (0 = off)
@@ -40,7 +40,7 @@ class ModelConfig:
 @dataclass
 class TrainConfig:
     seed: int = 0
-    threads: int = 2                # torch.set_num_threads
+    threads: int = 1                # torch.set_num_threads; 1 ran 2-4x faster than 2 on the shared 2-core box
     batch: int = 128
     lr: float = 1e-3
     lr_decay: float = 0.95          # x0.95 after `patience` epochs without validation improvement
@@ -48,9 +48,9 @@ class TrainConfig:
     beta: float = 1e-2              # beta * mean(p**2) over conv weights (the paper's L2 term)
     alpha: float = 1.0              # distance-loss weight for the autoencoder (cm**2)
     noise: float = 0.2              # share of control samples hit by salt-and-pepper noise
-    reg_epochs: int = 150
-    ae_epochs: int = 80
-    holden_epochs: int = 60
+    reg_epochs: int = 100
+    ae_epochs: int = 40
+    holden_epochs: int = 40
     holden: bool = True             # also train the Holden et al. baseline
     regions: tuple[str, ...] = tuple(REGION_OUTPUTS)
     run_dir: str = "runs/default"   # relative to models/ unless absolute

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from . import data as D
-from .arkit import CHANNEL_INDEX, CONTROLS, REGION_CONTROLS, REGION_OUTPUTS
+from .arkit import CHANNEL_INDEX, CONTROLS, EYE_LOOK, REGION_CONTROLS, REGION_OUTPUTS
 from .config import Config
 from .export import padded_run, runs_below, write_checksums
 from .rig import Rig
@@ -99,7 +99,36 @@ def perturb(x: np.ndarray, kind: str, n_c: int, stats: dict, neutral: np.ndarray
     return x
 
 
-def evaluate(run: Path, bundle: Path | None = None, write: bool = True) -> dict:
+PROBE_CANDIDATES = {
+    "upper_face": {"brow controls only": (), "+ eyelid controls": ("eyelid_left", "eyelid_right"),
+                   "+ eyeLook*": EYE_LOOK, "+ eyelid controls + eyeLook*": ("eyelid_left", "eyelid_right") + EYE_LOOK,
+                   "+ mouth corner controls": ("lip_corner_left", "lip_corner_right"),
+                   "+ inner-lip gap": ("lips_inner_vertical",)},
+    "eyelids": {"lid controls only": None, "+ eyeLook*": EYE_LOOK},
+}
+
+
+def conditioning_probe(cfg: Config, rig: Rig, train: list[D.Take], val: list[D.Take]) -> dict:
+    """Ridge (+-8 frames) MSE on the validation takes for candidate conditioning inputs: the
+    measurement behind the choice of each region's extra inputs (test takes are not used)."""
+    from dataclasses import replace
+    from .train import fit_ridge, input_stats
+    out = {}
+    for region, cands in PROBE_CANDIDATES.items():
+        out[region] = {}
+        for name, extra in cands.items():
+            m = replace(cfg.model, upper_face_extra=tuple(extra or ())) if region == "upper_face" else \
+                replace(cfg.model, eyelids_gaze=extra is not None)
+            c = Config(cfg.data, m, cfg.train)
+            st = input_stats(train, rig, region, c)
+            W = fit_ridge(train, rig, region, c, st)
+            se = [((lagged(x, st["mean"], st["std"]) @ W).T - y) ** 2 for x, y in
+                  (region_arrays(t, rig, region, c) for t in val)]
+            out[region][name] = float(np.concatenate([e.ravel() for e in se]).mean())
+    return out
+
+
+def evaluate(run: Path, bundle: Path | None = None, write: bool = True, ablation: Path | None = None) -> dict:
     ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
     cfg = Config.from_dict(ckpt["config"])
     root = data_root(cfg)
@@ -211,6 +240,9 @@ def evaluate(run: Path, bundle: Path | None = None, write: bool = True) -> dict:
     res["closure"] = {"mouth_threshold_cm": chosen["mouth"], "eyelid_threshold_cm": chosen["eyelid"],
                       "mouth_closed_cm": round(targets["mouth"], 4), "eyelid_closed_cm": round(targets["eyelid"], 4)}
     res["targets"] = targets_report(res)
+    res["conditioning_probe"] = conditioning_probe(cfg, rig, train_real, val)
+    if ablation is not None and ablation.exists():
+        res["corpus_ablation"] = json.loads(ablation.read_text())
     print(format_tables(res, systems))
     if write and bundle is not None:
         write_bundle(bundle, res, preds, test, rig, cfg, systems)
@@ -262,6 +294,14 @@ def format_tables(res: dict, systems) -> str:
                          f"jerk {a['jerk_vs_natural']:.2f} -> {b['jerk_vs_natural']:.2f}")
     lines += ["", "HF retention (inner-lip gap energy above 3 Hz kept): " +
               ", ".join(f"{LABELS[s]} {v:.3f}" for s, v in res["hf_retention"].items())]
+    if "corpus_ablation" in res:
+        from .ablation import format_ablation
+        lines += ["", "Corpus ablation (regressor only, shorter training, real test takes):", "",
+                  format_ablation(res["corpus_ablation"])]
+    if "conditioning_probe" in res:
+        lines += ["", "Conditioning probe (ridge, validation takes, MSE):"]
+        for r, rows in res["conditioning_probe"].items():
+            lines.append(f"- {r}: " + ", ".join(f"{k} {v:.5f}" for k, v in rows.items()))
     return "\n".join(lines)
 
 

@@ -41,10 +41,12 @@ def data_root(cfg: Config) -> Path:
 
 
 def take_controls(take: D.Take, rig: Rig) -> np.ndarray:
-    """(T, 12) control curves in cm, cached on the take."""
-    if "controls" not in take.meta or len(take.meta["controls"]) != take.frames:
-        take.meta["controls"] = rig.controls(take.weights).astype(np.float32)
-    return take.meta["controls"]
+    """(T, 12) control curves in cm, cached on the take (keyed by its weights array, because
+    derived takes such as mirrors copy their parent's meta)."""
+    cached = take.meta.get("_controls")
+    if cached is None or cached[0] is not take.weights:
+        take.meta["_controls"] = (take.weights, rig.controls(take.weights).astype(np.float32))
+    return take.meta["_controls"][1]
 
 
 def region_arrays(take: D.Take, rig: Rig, region: str, cfg: Config) -> tuple[np.ndarray, np.ndarray]:

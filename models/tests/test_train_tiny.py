@@ -1,0 +1,47 @@
+"""A whole tiny training run on synthetic takes (no shared data): windows, trainers, ridge."""
+
+import numpy as np
+import torch
+
+from facedit_models import data as D
+from facedit_models.arkit import CHANNELS
+from facedit_models.config import Config
+from facedit_models.train import (fit_ridge, input_stats, train_autoencoder, train_holden, train_regressor,
+                                  windows)
+
+
+def synthetic_takes(rig, n=3, T=200):
+    rng = np.random.default_rng(0)
+    takes = []
+    for i in range(n):
+        t = np.arange(T) / 30
+        w = np.zeros((T, 52), np.float32)
+        w[:, CHANNELS.index("jawOpen")] = 0.3 + 0.3 * np.sin(2 * np.pi * (1 + i) * t)
+        w[:, CHANNELS.index("eyeBlinkLeft")] = (np.sin(2 * np.pi * 0.5 * t) > 0.9).astype(np.float32)
+        w += rng.uniform(0, 0.05, w.shape).astype(np.float32)
+        takes.append(D.Take(id=f"syn/{i}", kind=D.REAL, fps=30.0, weights=np.clip(w, 0, 1), meta={"split": "train"}))
+    return takes
+
+
+def test_tiny_training_run(rig):
+    torch.manual_seed(0)
+    cfg = Config()
+    cfg.model.width, cfg.model.ae_width, cfg.model.blocks = 4, 4, 1
+    cfg.model.holden_latent, cfg.model.holden_kernel = 8, 5
+    takes = synthetic_takes(rig)
+    for region in ("lower_face", "eyelids"):
+        stats = input_stats(takes, rig, region, cfg)
+        tr = windows(takes[:2], rig, region, cfg)
+        va = windows(takes[2:], rig, region, cfg)
+        assert tr["x"].shape[1:] == (len(stats["mean"]), 64) and tr["w"].shape[1] == 52
+        reg, hist = train_regressor(region, tr, va, stats, cfg, epochs=3)
+        assert hist[-1]["train"] < hist[0]["train"]
+        stacked, _ = train_autoencoder(region, reg, tr, va, stats, rig, cfg, epochs=1)
+        assert stacked(tr["x"][:2]).shape == tr["y"][:2].shape
+        # the regressor's weights stay frozen during autoencoder training
+        for (n, p), q in zip(reg.named_parameters(), stacked.regressor.parameters()):
+            assert torch.equal(p, q), n
+        hol, _ = train_holden(region, tr, va, stats, cfg, epochs=1)
+        assert hol(tr["x"][:2]).shape == tr["y"][:2].shape
+        W = fit_ridge(takes, rig, region, cfg, stats)
+        assert W.shape[1] == tr["y"].shape[1]
