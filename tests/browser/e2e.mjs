@@ -106,6 +106,10 @@ const reachAt = (fps) => Math.ceil(((bundle.json.receptive_field + bundle.json.p
 
 /** Shift+drags a selection over [start, end) on the lips lane, then applies a preset button. */
 async function selectRange(page, start, end) {
+  await page.evaluate(({ start, end }) => {
+    const tl = window.facedit.timeline;
+    if (start < tl.view.start || end > tl.view.end) tl.zoom(Infinity);
+  }, { start, end });
   const a = await lanePoint(page, 'lips_inner_vertical', start);
   const b = await lanePoint(page, 'lips_inner_vertical', end - 1);
   await drag(page, a, { x: b.x, y: a.y }, { shift: true });
@@ -300,6 +304,45 @@ const tests = [
       const lips = controlCurve(bundle, out.names, out.rows, 'lips_inner_vertical');
       const closed = lips.slice(sel.start, sel.end).filter((v) => v < closure.mouth_threshold_cm).length;
       check(closed >= 0.95 * (sel.end - sel.start), `after reconnect: closed on ${closed} frames`);
+    },
+  },
+  {
+    name: 'a locked range keeps its weights; insert blink closes the lids',
+    fn: async (ctx) => {
+      const { page } = ctx;
+      // Lock [200, 230), then smile over [180, 260) (away from the earlier edits): the lock holds.
+      const lock = await selectRange(page, 200, 230);
+      await page.click('#lock-range');
+      const sel = await selectRange(page, 180, 260);
+      await page.click('button[data-preset="smile"]');
+      await idle(page);
+      const res = await page.evaluate(({ lock, sel }) => {
+        const { doc } = window.facedit;
+        const k = doc.ids.indexOf('lip_corner_left');
+        let lockedMoved = 0, freeMoved = 0;
+        for (let t = lock.start; t < lock.end; t++) {
+          for (let c = 0; c < doc.C; c++) if (doc.weights[t * doc.C + c] !== doc.anim.frames[t * doc.C + c]) { lockedMoved++; break; }
+        }
+        for (let t = sel.start; t < lock.start; t++) if (doc.target[t * doc.K + k] !== doc.original[t * doc.K + k]) freeMoved++;
+        const targetLocked = Array.from({ length: lock.end - lock.start }, (_, i) => doc.target[(lock.start + i) * doc.K + k] === doc.original[(lock.start + i) * doc.K + k]).every(Boolean);
+        return { lockedMoved, freeMoved, targetLocked };
+      }, { lock, sel });
+      await shot(page, 'demo-locked-range.png');
+      check(res.targetLocked, 'the requested curve moved inside the locked range');
+      check(res.lockedMoved === 0, `${res.lockedMoved} locked frames changed weights`);
+      check(res.freeMoved > 10, 'the smile did not apply outside the lock');
+      await page.click('#clear-locks');
+      // Insert a blink where the eyes are open.
+      const lids = await curve(page, 'eyelid_left', 'original');
+      const T = lids.length;
+      let at = -1;
+      for (let s = Math.floor(T * 0.85); s + 20 < T; s++) if (lids.slice(s, s + 20).every((v) => v > 0.5)) { at = s; break; }
+      check(at > 0, 'no open-eye stretch to blink in');
+      await selectRange(page, at, at + 20);
+      await page.click('button[data-preset="insert_blink"]');
+      await idle(page);
+      const lid = (await curve(page, 'eyelid_left', 'measured')).slice(at, at + 20);
+      check(Math.min(...lid) < closure.eyelid_threshold_cm, `the lid only closed to ${Math.min(...lid).toFixed(3)} cm`);
     },
   },
   {

@@ -40,10 +40,14 @@ export class Service {
   }
 
   async start(timeoutMs = 120000) {
-    const args = ['run', '--quiet', '--release', '-p', 'facedit-service', '--', '--bind', `127.0.0.1:${this.port}`, '--bundle', this.bundle];
+    const flags = ['--bind', `127.0.0.1:${this.port}`, '--bundle', this.bundle];
+    // FACEDIT_SERVICE_BIN runs a prebuilt binary instead (no cargo lock to wait for).
+    const [cmd, args] = process.env.FACEDIT_SERVICE_BIN
+      ? [process.env.FACEDIT_SERVICE_BIN, flags]
+      : ['cargo', ['run', '--quiet', '--release', '-p', 'facedit-service', '--', ...flags]];
     const log = fs.openSync(this.logPath, 'a');
     // Own process group, so that stopping it stops cargo's child (the service) too.
-    this.proc = spawn('cargo', args, { cwd: ROOT, stdio: ['ignore', log, log], detached: true });
+    this.proc = spawn(cmd, args, { cwd: ROOT, stdio: ['ignore', log, log], detached: true });
     this.exited = new Promise((resolve) => this.proc.once('exit', (code, sig) => resolve({ code, sig })));
     const t0 = Date.now();
     while (Date.now() - t0 < timeoutMs) {
@@ -85,7 +89,9 @@ export async function launch() {
   const context = await chromium.launchPersistentContext(profile, {
     executablePath: CHROMIUM,
     headless: true,
-    args: CHROMIUM_FLAGS,
+    // Pages fulfilled by route interception (STATIC_FROM_DISK) have no address space of their own, so
+    // Chromium's local-network checks would block their WebSocket to 127.0.0.1.
+    args: process.env.STATIC_FROM_DISK ? [...CHROMIUM_FLAGS, '--disable-features=LocalNetworkAccessChecks'] : CHROMIUM_FLAGS,
     viewport: { width: 1440, height: 960 },
     acceptDownloads: true,
   });
@@ -104,8 +110,26 @@ export async function newPage(context, url) {
   page.on('console', (m) => {
     if (m.type() === 'error') page.errors.push(`console: ${m.text()}`);
   });
+  if (process.env.STATIC_FROM_DISK) await serveStaticFromDisk(page);
   await page.goto(url);
   return page;
+}
+
+const TYPES = { '.html': 'text/html', '.js': 'text/javascript', '.css': 'text/css', '.json': 'application/json', '.svg': 'image/svg+xml' };
+
+/**
+ * Development aid (STATIC_FROM_DISK=1): answers the page's own files from service/static instead of
+ * the service, for a service build that does not serve them yet. API routes still go to the service.
+ */
+async function serveStaticFromDisk(page) {
+  const root = path.join(ROOT, 'service/static');
+  await page.route(/^http:\/\/127\.0\.0\.1:\d+\/(?!v1\/|healthz|readyz|metrics)/, async (route) => {
+    let rel = decodeURIComponent(new URL(route.request().url()).pathname);
+    if (rel.endsWith('/')) rel += 'index.html';
+    const file = path.join(root, path.normalize(rel));
+    if (!file.startsWith(root) || !fs.existsSync(file)) return route.fulfill({ status: 404, body: 'not found' });
+    return route.fulfill({ status: 200, contentType: TYPES[path.extname(file)] ?? 'application/octet-stream', body: fs.readFileSync(file) });
+  });
 }
 
 export const sleep = (ms) => new Promise((r) => setTimeout(r, ms));

@@ -129,6 +129,9 @@ function onOpened(msg, model) {
   $('drop-hint').hidden = true;
   $('timeline').hidden = false;
   timeline.setDoc(app.doc);
+  timeline.relayout();
+  updateSelection(null);
+  lockInfo();
   timeline.setActive(Math.max(0, app.doc.ids.indexOf('lips_inner_vertical')));
   face.setGeometry(model.geometry);
   if (!model.geometry) say('The service does not expose the rig geometry: the face preview is off.', 'warn');
@@ -146,6 +149,8 @@ function onFrames({ start, end, rows, flat, channels }) {
   app.stats.frames += end - start;
   timeline.invalidate();
   channelsDirty = true;
+  const t = Math.round(timeline.cursor);
+  if (t >= start && t < end) faceDirty = true;
 }
 
 function onDone(msg) {
@@ -220,6 +225,7 @@ timeline.addEventListener('brush-end', () => {
   if (!app.brush) return;
   app.brush.finish();
   app.brush = null;
+  timeline.refit();
   scheduleSend();
 });
 timeline.addEventListener('selection', ({ detail }) => updateSelection(detail));
@@ -264,6 +270,7 @@ function act(label, fn) {
     say(`${label}: nothing changed (locked, or already there).`, 'warn', 2500);
     return;
   }
+  timeline.refit();
   scheduleSend();
 }
 app.act = act;
@@ -324,11 +331,11 @@ function lockInfo() {
 
 function undo() {
   const label = app.doc?.undo();
-  if (label) { say(`Undid ${label}`, 'info', 1500); scheduleSend(); }
+  if (label) { say(`Undid ${label}`, 'info', 1500); timeline.refit(); scheduleSend(); }
 }
 function redo() {
   const label = app.doc?.redo();
-  if (label) { say(`Redid ${label}`, 'info', 1500); scheduleSend(); }
+  if (label) { say(`Redid ${label}`, 'info', 1500); timeline.refit(); scheduleSend(); }
 }
 $('undo').addEventListener('click', undo);
 $('redo').addEventListener('click', redo);
@@ -405,6 +412,10 @@ function tick(now) {
     render();
   }
   lastTick = now;
+  if (faceDirty) {
+    faceDirty = false;
+    render();
+  }
   if (channelsDirty && now - lastChannels > 250) refreshChannels();
   timeline.draw();
   requestAnimationFrame(tick);
@@ -435,6 +446,7 @@ function render() {
 }
 
 let channelsDirty = false;
+let faceDirty = false;
 let lastChannels = 0;
 /** The blendshape list: channels sorted by how much they changed, each with a lock box. */
 function refreshChannels() {
@@ -507,7 +519,9 @@ for (const r of document.querySelectorAll('input[name="tool"]')) {
 timeline.tool = 'brush';
 $('brush-width').addEventListener('input', () => {
   $('brush-width-out').textContent = `${$('brush-width').value} frames`;
+  timeline.brushWidth = Number($('brush-width').value);
 });
+timeline.brushWidth = Number($('brush-width').value);
 
 function updateButtons() {
   const open = !!app.doc;

@@ -43,7 +43,12 @@ export class Session extends EventTarget {
   close() {
     this.openMsg = null;
     clearTimeout(this.retryTimer);
-    if (this.ws) this.ws.close(1000);
+    if (this.ws) {
+      // Nothing more from this socket reaches the page (a new session may already be opening).
+      this.ws.onmessage = null;
+      this.ws.onclose = null;
+      this.ws.close(1000);
+    }
     this.ws = null;
     this.setState('idle');
   }
@@ -98,8 +103,8 @@ export class Session extends EventTarget {
         this.setState('open', { session: msg.session });
         this.emit('opened', { ...msg, replay });
         if (replay) {
-          const ops = this.hooks.restore();
-          if (ops.ops.length) this.sendEdit(ops);
+          const state = this.hooks.restore();
+          if (state.ops.length || state.locks.length) this.sendEdit(state);
         }
         this.flush();
         break;

@@ -8,7 +8,7 @@
 //               replay after a reconnect reproduce exactly the same server state);
 //   measured  — the controls of the edited weights the service streamed back (what the face does).
 
-import { frameCount } from './anim.js';
+import { frameCount, shortF32 } from './anim.js';
 
 export class Doc {
   constructor(anim, model, controls) {
@@ -33,6 +33,25 @@ export class Doc {
     this.dirty = new Map(); // control index → [start, end) not yet sent
     this.lastSent = null;
     this.version = 0; // bumped on every change, for redraw throttling
+    // Largest |edited − original| per block of frames and channel, so the blendshape list costs
+    // O(blocks × C) instead of O(T × C) on a long take.
+    this.blocks = Math.ceil(this.T / BLOCK);
+    this.blockMax = new Float32Array(this.blocks * this.C);
+  }
+
+  updateBlocks(start, end) {
+    const { C } = this;
+    const w = this.weights, src = this.anim.frames;
+    for (let b = Math.floor(start / BLOCK); b * BLOCK < end; b++) {
+      const row = this.blockMax.subarray(b * C, (b + 1) * C);
+      row.fill(0);
+      for (let t = b * BLOCK; t < Math.min(this.T, (b + 1) * BLOCK); t++) {
+        for (let c = 0; c < C; c++) {
+          const d = Math.abs(w[t * C + c] - src[t * C + c]);
+          if (d > row[c]) row[c] = d;
+        }
+      }
+    }
   }
 
   control(k) {
@@ -127,7 +146,7 @@ export class Doc {
 
   setOp(k, start, end) {
     const values = [];
-    for (let t = start; t < end; t++) values.push(round6(this.target[t * this.K + k]));
+    for (let t = start; t < end; t++) values.push(shortF32(this.target[t * this.K + k])); // exact f32: undo restores bit for bit
     return { op: 'set', control: this.ids[k], start, end, values };
   }
 
@@ -174,6 +193,7 @@ export class Doc {
   applyFrames(start, end, get) {
     const { C, K } = this;
     for (let t = start; t < end; t++) for (let c = 0; c < C; c++) this.weights[t * C + c] = get(t - start, c);
+    this.updateBlocks(start, end);
     if (this.binding) {
       const p = new Float64Array(this.model.geometry.ids.length * 3);
       const vals = new Float64Array(this.model.controls.length);
@@ -189,13 +209,11 @@ export class Doc {
 
   /** Per channel: largest |edited − original| over the take, and at frame t. */
   changes(t) {
-    const { C, T } = this;
+    const { C } = this;
     const max = new Float32Array(C);
     const src = this.anim.frames, w = this.weights;
-    for (let i = 0; i < T * C; i++) {
-      const d = Math.abs(w[i] - src[i]);
-      const c = i % C;
-      if (d > max[c]) max[c] = d;
+    for (let b = 0; b < this.blocks; b++) {
+      for (let c = 0; c < C; c++) if (this.blockMax[b * C + c] > max[c]) max[c] = this.blockMax[b * C + c];
     }
     return this.anim.names.map((name, c) => ({
       name, c, max: max[c], now: w[t * C + c] - src[t * C + c], orig: src[t * C + c], edited: w[t * C + c],
@@ -218,4 +236,4 @@ export class Doc {
   }
 }
 
-const round6 = (v) => Math.round(v * 1e6) / 1e6;
+const BLOCK = 256;

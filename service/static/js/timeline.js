@@ -10,7 +10,9 @@ import { ICONS } from './icons.js';
 
 export const RULER = 26; // px
 export const HEADER = 20; // region header row
-export const LANE = 50; // one control
+export const LANE = 50; // one control: the smallest height; lanes grow to fill the window
+
+const TARGET = '#7048e8'; // the requested curve: distinct from every region colour
 
 const COLORS = {
   lower_face: '#d9480f',
@@ -37,17 +39,40 @@ export class Timeline extends EventTarget {
     canvas.addEventListener('pointermove', (e) => this.onMove(e));
     canvas.addEventListener('pointerup', (e) => this.onUp(e));
     canvas.addEventListener('pointercancel', (e) => this.onUp(e));
+    canvas.addEventListener('pointerleave', () => { this.hover = null; this.invalidate(); });
     canvas.addEventListener('wheel', (e) => this.onWheel(e), { passive: false });
     new ResizeObserver(() => this.resize()).observe(canvas.parentElement);
+    window.addEventListener('resize', () => this.relayout());
+  }
+
+  /** Lane height that fits every lane in the window (between LANE and 1.8 × LANE). */
+  fitLaneHeight() {
+    if (!this.doc) return LANE;
+    const top = this.canvas.parentElement.getBoundingClientRect().top + window.scrollY;
+    const regions = new Set(this.doc.ids.map((_, k) => this.doc.control(k).region)).size;
+    const room = window.innerHeight - top - 110 - RULER - regions * HEADER;
+    return Math.max(LANE, Math.min(Math.round(LANE * 1.8), Math.floor(room / this.doc.K)));
   }
 
   setDoc(doc) {
     this.doc = doc;
+    this.laneH = LANE;
     this.view = { start: 0, end: doc.T };
     this.cursor = 0;
     this.selection = null;
     this.layout();
     this.ranges = this.computeRanges();
+    this.resize();
+  }
+
+  /** Window resized: lanes may grow or shrink. */
+  relayout() {
+    const h = this.fitLaneHeight();
+    if (h === this.laneH) return;
+    this.laneH = h;
+    this.layout();
+    this.setActive(this.active);
+    this.refreshLabels();
     this.resize();
   }
 
@@ -74,9 +99,9 @@ export class Timeline extends EventTarget {
       this.headers.push({ y, label: region.label, region: region.id });
       y += HEADER;
       for (const k of ks) {
-        this.lanes.push({ k, y, h: LANE, region: region.id });
+        this.lanes.push({ k, y, h: this.laneH, region: region.id });
         this.labels.append(this.laneLabel(k));
-        y += LANE;
+        y += this.laneH;
       }
     }
     this.height = y + 4;
@@ -87,7 +112,7 @@ export class Timeline extends EventTarget {
     const c = doc.control(k);
     const row = document.createElement('div');
     row.className = 'lane-label';
-    row.style.height = `${LANE}px`;
+    row.style.height = `${this.laneH}px`;
     row.dataset.control = c.id;
     const name = document.createElement('button');
     name.type = 'button';
@@ -136,26 +161,37 @@ export class Timeline extends EventTarget {
     }
   }
 
-  /** Per lane: the vertical value range (typical range widened to the take's own values). */
+  /**
+   * Per lane: the vertical value range, from the take's own values (original and requested) so that
+   * small motions stay readable; closing controls always show 0 so "closed" is on the lane.
+   */
   computeRanges() {
     const doc = this.doc;
     return doc.ids.map((_, k) => {
       const c = doc.control(k);
       let lo = Infinity, hi = -Infinity;
-      for (let t = 0; t < doc.T; t++) {
-        const v = doc.original[t * doc.K + k];
-        if (v < lo) lo = v;
-        if (v > hi) hi = v;
+      for (const data of [doc.original, doc.target]) {
+        for (let t = 0; t < doc.T; t++) {
+          const v = data[t * doc.K + k];
+          if (v < lo) lo = v;
+          if (v > hi) hi = v;
+        }
       }
-      if (c.range) {
-        lo = Math.min(lo, c.range[0]);
-        hi = Math.max(hi, c.range[1]);
-      }
-      // Closing controls (mouth, lids) always show their closed end.
       if (c.id === 'lips_inner_vertical' || c.id.startsWith('eyelid')) lo = 0;
-      const span = Math.max(hi - lo, 0.3);
-      return [lo - span * 0.06, hi + span * 0.12];
+      const span = Math.max(hi - lo, 0.4);
+      const mid = (hi + lo) / 2;
+      return [Math.max(0, mid - span * 0.58), mid + span * 0.62];
     });
+  }
+
+  /** Re-fits the lanes after an edit that went outside them (not during a drag: the lane would move). */
+  refit() {
+    const next = this.computeRanges();
+    const grew = next.some(([lo, hi], k) => lo < this.ranges[k][0] || hi > this.ranges[k][1]);
+    if (grew) {
+      this.ranges = next;
+      this.invalidate();
+    }
   }
 
   resize() {
@@ -247,13 +283,16 @@ export class Timeline extends EventTarget {
       this.setSelection({ start: f, end: f + 1 });
       return;
     }
-    this.drag = { kind: 'brush', lane };
+    this.drag = { kind: 'brush', lane, footprint: { x, y } };
     this.dispatchEvent(new CustomEvent('brush-start', { detail: { k: lane.k, f, v: this.valueAt(lane, y) } }));
   }
 
   onMove(e) {
     if (!this.drag) {
-      if (this.doc) this.hover = this.pos(e);
+      if (this.doc) {
+        this.hover = this.pos(e);
+        this.invalidate();
+      }
       return;
     }
     const { x, y } = this.pos(e);
@@ -269,6 +308,7 @@ export class Timeline extends EventTarget {
 
   onUp(e) {
     if (!this.drag) return;
+    this.invalidate();
     if (this.drag.kind === 'brush') this.dispatchEvent(new CustomEvent('brush-end'));
     if (this.drag.kind === 'select') this.dispatchEvent(new CustomEvent('selection', { detail: this.selection }));
     this.drag = null;
@@ -329,6 +369,7 @@ export class Timeline extends EventTarget {
       ctx.lineWidth = 1;
       ctx.strokeRect(x0 + 0.5, 0.5, Math.max(1, x1 - x0 - 1), RULER - 1);
     }
+    this.drawBrushFootprint();
     const xc = this.xOf(this.cursor);
     ctx.strokeStyle = '#e03131';
     ctx.lineWidth = 1.5;
@@ -336,6 +377,29 @@ export class Timeline extends EventTarget {
     ctx.moveTo(xc, 0);
     ctx.lineTo(xc, this.height);
     ctx.stroke();
+  }
+
+  /** Where the brush would act: its falloff over ±width frames under the pointer. */
+  drawBrushFootprint() {
+    const h = this.drag?.kind === 'brush' ? this.drag.footprint : this.hover;
+    if (!h || this.tool !== 'brush' || (this.drag && this.drag.kind !== 'brush')) return;
+    const lane = this.drag?.lane ?? this.laneAt(h.y);
+    if (!lane) return;
+    const { ctx } = this;
+    const f = this.frameAt(h.x), w = this.brushWidth ?? 20;
+    const x0 = this.xOf(f - w), x1 = this.xOf(f + w);
+    ctx.save();
+    ctx.fillStyle = 'rgba(112, 72, 232, 0.10)';
+    ctx.beginPath();
+    ctx.moveTo(x0, lane.y + lane.h);
+    for (let i = 0; i <= 40; i++) {
+      const u = -1 + i / 20;
+      ctx.lineTo(this.xOf(f + u * w), lane.y + lane.h - (lane.h - 6) * 0.5 * (1 + Math.cos(Math.PI * u)));
+    }
+    ctx.lineTo(x1, lane.y + lane.h);
+    ctx.closePath();
+    ctx.fill();
+    ctx.restore();
   }
 
   drawRuler(ctx, fg, muted, grid) {
@@ -411,7 +475,7 @@ export class Timeline extends EventTarget {
     }
     // Original dashed, requested (target) thin, edited (measured) solid on top.
     this.curve(lane, doc.original, muted, 1.2, [5, 4]);
-    if (this.showTarget) this.curve(lane, doc.target, 'rgba(230, 119, 0, 0.95)', 1.6, [3, 3], doc.original);
+    if (this.showTarget) this.curve(lane, doc.target, TARGET, 1.6, [3, 3], doc.original);
     this.curve(lane, doc.measured, color, 1.8, []);
     ctx.restore();
   }
