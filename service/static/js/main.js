@@ -87,7 +87,10 @@ async function openAnimation(anim, name, csv = null) {
   session.addEventListener('done', (e) => onDone(e.detail));
   session.addEventListener('error', (e) => onServerError(e.detail));
   session.addEventListener('busy', () => { app.stats.busy = (app.stats.busy ?? 0) + 1; });
-  session.addEventListener('sent', () => { app.stats.sent++; });
+  session.addEventListener('sent', () => {
+    app.stats.sent++;
+    if (session.state === 'open') setConn('open', 'connected · updating…');
+  });
   // CSV goes as text (the service reads timecodes and rates itself) unless it is larger than the
   // service's body limit is likely to allow; JSON with timecodes is about half the size.
   const json = () => ({ fps: anim.fps, names: anim.names, frames: toRows(anim), ...(anim.timecodes ? { timecodes: anim.timecodes } : {}) });
@@ -155,6 +158,7 @@ function onFrames({ start, end, rows, flat, channels }) {
 
 function onDone(msg) {
   app.stats.done++;
+  if (app.session?.state === 'open' && app.session.inFlight === null) setConn('open', 'connected');
   app.stats.lastDone = msg;
   channelsDirty = true;
 }
@@ -561,6 +565,22 @@ document.addEventListener('keydown', (e) => {
       stop();
       timeline.setCursor(Math.max(0, Math.min(app.doc.T - 1, Math.round(timeline.cursor) + step)));
       timeline.follow(timeline.cursor);
+      break;
+    }
+    case 'ArrowUp':
+    case 'ArrowDown': {
+      // Keyboard editing: nudge the active control at the cursor with the brush.
+      e.preventDefault();
+      const doc = app.doc, k = timeline.active, f = Math.round(timeline.cursor);
+      if (doc.lockedControls.has(doc.ids[k])) { say(`${doc.ids[k]} is locked.`, 'warn', 2000); break; }
+      stop();
+      const step = (e.shiftKey ? 0.2 : 0.05) * (e.key === 'ArrowUp' ? 1 : -1);
+      const v0 = doc.target[f * doc.K + k];
+      const brush = new Brush(doc, k, f, v0, Number($('brush-width').value));
+      brush.move(v0 + step);
+      brush.finish();
+      timeline.refit();
+      scheduleSend();
       break;
     }
     case 'Home': timeline.setCursor(0); timeline.follow(0); break;

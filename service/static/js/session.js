@@ -113,8 +113,8 @@ export class Session extends EventTarget {
         this.emit('frames', { seq: msg.seq, start: msg.start, end: msg.end, rows: msg.weights });
         break;
       case 'done':
+        if (this.inFlight !== null && msg.seq >= this.inFlight) this.inFlight = null;
         this.emit('done', msg);
-        if (this.inFlight !== null && (msg.seq === this.inFlight || msg.seq > this.inFlight)) this.inFlight = null;
         this.flush();
         break;
       case 'exported': {
