@@ -34,7 +34,8 @@ VARIANTS = {
 }
 
 
-def ablate(cfg: Config, out: Path, epochs: int = 60, variants: list[str] | None = None) -> dict:
+def ablate(cfg: Config, out: Path, epochs: int = 60, variants: list[str] | None = None,
+           regions: tuple[str, ...] = ("lower_face", "eyelids")) -> dict:
     torch.set_num_threads(cfg.train.threads)
     root = data_root(cfg)
     rig = Rig.load(root / "rig")
@@ -54,11 +55,11 @@ def ablate(cfg: Config, out: Path, epochs: int = 60, variants: list[str] | None 
             res[name] = {"error": str(err)}
             continue
         row = {"generated": gen}
-        for region in ("lower_face", "eyelids"):
+        for region in regions:
             torch.manual_seed(c.train.seed)
             stats = input_stats(train_real, rig, region, c)
             reg, _ = train_regressor(region, windows(corpus, rig, region, c), windows(val, rig, region, c), stats, c,
-                                     epochs=epochs)
+                                     epochs=epochs, rig=rig)
             for t in test:
                 x, y = region_arrays(t, rig, region, c)
                 p = padded_run(reg, x, 2 ** c.model.depth)
@@ -88,7 +89,7 @@ def format_ablation(res: dict) -> str:
         if "error" in r:
             lines.append(f"| {name} | failed: {r['error'][:60]} | | | |")
             continue
-        sp = r["lower_face"].get("neurosync-trainer/testset", float("nan"))
+        sp = r.get("lower_face", {}).get("neurosync-trainer/testset", float("nan"))
         g = sum(x["seconds"] for x in r["generated"])
-        lines.append(f"| {name} | {r['lower_face_mean']:.5f} | {sp:.5f} | {r['eyelids_mean']:.5f} | {g:.0f} |")
+        lines.append(f"| {name} | {r.get('lower_face_mean', float('nan')):.5f} | {sp:.5f} | {r.get('eyelids_mean', float('nan')):.5f} | {g:.0f} |")
     return "\n".join(lines)

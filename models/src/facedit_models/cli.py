@@ -42,6 +42,8 @@ HELP = {
     "beta": "weight of the L2 penalty (mean squared conv weight)",
     "alpha": "weight of the rig distance loss for the autoencoder",
     "noise": "mean share of control samples replaced by salt-and-pepper noise (autoencoder training)",
+    "reg_alpha": "weight of the rig distance loss for the regressor (0 = paper)",
+    "early_stop": "stop after this many epochs without validation improvement (0 = never)",
     "reg_epochs": "regressor epochs (the best validation epoch is kept)",
     "ae_epochs": "autoencoder epochs (the best validation epoch is kept)",
     "holden_epochs": "epochs for each half of the Holden baseline",
@@ -108,7 +110,7 @@ def cmd_synth(a):
 def cmd_ablate(a):
     from .ablation import ablate
     cfg = config_from_args(a)
-    ablate(cfg, Path(a.out), epochs=a.epochs, variants=a.variants or None)
+    ablate(cfg, Path(a.out), epochs=a.epochs, variants=a.variants or None, regions=tuple(a.regions))
 
 
 def parser() -> argparse.ArgumentParser:

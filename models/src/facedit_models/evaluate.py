@@ -5,7 +5,7 @@
 - Fig. 8: mouth and eyelid closure TPR / FPR against the detection threshold. Closures are events
   (runs of frames with the gap below the threshold); a ground-truth event is a true positive when
   the output also closes within +-2 frames of it; an output event that meets no ground-truth event
-  is a false positive. As in the paper, TPR = TP / actual closures and FPR = FP / actual closures.
+  is a false positive (runs closer than 2 frames are merged into one event). As in the paper, TPR = TP / actual closures and FPR = FP / actual closures.
   The threshold is chosen on the *validation* takes, then reported on the test takes.
 - Fig. 9: robustness to exaggerated inputs (2x amplitude, spikes, held extremes, 30% salt and
   pepper): share of frames with any output outside [-0.05, 1.05], and jerk relative to natural data.
@@ -51,9 +51,21 @@ def face_with(take: D.Take, region: str, y: np.ndarray) -> np.ndarray:
     return w
 
 
+def merged_runs(x: np.ndarray, thr: float, tol: int) -> list[tuple[int, int]]:
+    """Runs below thr, merging runs separated by fewer than `tol` frames (one flickering closure
+    is one event)."""
+    out: list[list[int]] = []
+    for s, e in runs_below(x, thr):
+        if out and s - out[-1][1] < tol:
+            out[-1][1] = e
+        else:
+            out.append([s, e])
+    return [(s, e) for s, e in out]
+
+
 def closure_events(gt: np.ndarray, pred: np.ndarray, thr: float, tol: int = 2) -> tuple[int, int, int]:
     """(actual closures, true positives, false positives) for one gap curve pair."""
-    g, p = runs_below(gt, thr), runs_below(pred, thr)
+    g, p = merged_runs(gt, thr, tol), merged_runs(pred, thr, tol)
     tp = sum(any(ps < ge + tol and pe > gs - tol for ps, pe in p) for gs, ge in g)
     fp = sum(not any(gs < pe + tol and ge > ps - tol for gs, ge in g) for ps, pe in p)
     return len(g), tp, fp

@@ -176,7 +176,7 @@ def fit(model: nn.Module, params, loss_fn, train: dict, val: dict, epochs: int, 
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=tc.lr_decay, patience=tc.patience)
     gen = torch.Generator().manual_seed(tc.seed)
     n = train["x"].shape[0]
-    best, best_state, hist = math.inf, copy.deepcopy(model.state_dict()), []
+    best, best_state, hist, since = math.inf, copy.deepcopy(model.state_dict()), [], 0
     bar = tqdm(range(epochs), desc=desc, leave=False)
     for ep in bar:
         (train_mode or model.train)()
@@ -195,11 +195,15 @@ def fit(model: nn.Module, params, loss_fn, train: dict, val: dict, epochs: int, 
         sched.step(v)
         hist.append({"epoch": ep, "train": tot / n, "val": v, "lr": opt.param_groups[0]["lr"]})
         if v < best:
-            best, best_state = v, copy.deepcopy(model.state_dict())
+            best, best_state, since = v, copy.deepcopy(model.state_dict()), 0
+        else:
+            since += 1
         bar.set_postfix(train=f"{tot / n:.5f}", val=f"{v:.5f}", best=f"{best:.5f}")
+        if tc.early_stop and since >= tc.early_stop:
+            break
     model.load_state_dict(best_state)
     model.eval()
-    log.info("%s: best val %.6f after %d epochs", desc, best, epochs)
+    log.info("%s: best val %.6f (epoch %d of %d run)", desc, best, int(np.argmin([h["val"] for h in hist])), len(hist))
     return model, hist
 
 
@@ -208,15 +212,21 @@ def fit(model: nn.Module, params, loss_fn, train: dict, val: dict, epochs: int, 
 # ----------------------------------------------------------------------------------------------
 
 
-def train_regressor(region: str, tr: dict, va: dict, stats: dict, cfg: Config, epochs: int | None = None):
+def train_regressor(region: str, tr: dict, va: dict, stats: dict, cfg: Config, epochs: int | None = None,
+                    rig: Rig | None = None):
+    """MSE + beta * L2 (paper 4.2), plus reg_alpha * distance loss when set and a rig is given."""
     m = cfg.model
     n_in, n_out = tr["x"].shape[1], tr["y"].shape[1]
     reg = Regressor(n_in, n_out, stats["mean"], stats["std"], m.width, m.depth, m.blocks)
-    beta = cfg.train.beta
+    beta, ra = cfg.train.beta, cfg.train.reg_alpha
+    dist = DistanceLoss(rig, region) if (ra > 0 and rig is not None) else None
 
     def loss_fn(model, b, gen):
-        mse = ((model(b["x"]) - b["y"]) ** 2).mean()
-        return mse + beta * l2_penalty(model) if gen is not None else mse
+        out = model(b["x"])
+        loss = ((out - b["y"]) ** 2).mean()
+        if dist is not None:
+            loss = loss + ra * dist(out, b["w"])
+        return loss + beta * l2_penalty(model) if gen is not None else loss
 
     return fit(reg, reg.parameters(), loss_fn, tr, va, cfg.train.reg_epochs if epochs is None else epochs,
                cfg, f"{region} regressor")
@@ -351,7 +361,7 @@ def train(cfg: Config) -> Path:
         va = windows(val_takes, rig, region, cfg)
         log.info("%s: %d train windows, %d val windows, inputs %s", region, tr["x"].shape[0], va["x"].shape[0],
                  region_inputs(region, cfg.model))
-        reg, h_reg = train_regressor(region, tr, va, stats, cfg)
+        reg, h_reg = train_regressor(region, tr, va, stats, cfg, rig=rig)
         stacked, h_ae = train_autoencoder(region, reg, tr, va, stats, rig, cfg)
         entry = {
             "inputs": list(region_inputs(region, cfg.model)), "outputs": list(REGION_OUTPUTS[region]),
@@ -366,6 +376,8 @@ def train(cfg: Config) -> Path:
             entry["holden"] = hol.state_dict()
             metrics["history"][region]["holden"] = h_hol
         ckpt["regions"][region] = entry
+        torch.save(ckpt, out / "partial.pt")  # survives a crash in a later region
+        log.info("%s done at %.0f s", region, time.time() - t0)
     seconds = time.time() - t0
     ckpt["training"] = {"device": device_string(), "seed": cfg.train.seed, "seconds": round(seconds, 1),
                         "generated": generated}
