@@ -30,3 +30,14 @@ def test_train_args_fill_config():
     assert cfg.model.width == 8 and cfg.data.mirror is False
     assert cfg.train.regions == ("eyelids",) and cfg.model.upper_face_extra == ("eyelid_left",)
     assert Config.from_dict(cfg.to_dict()) == cfg
+
+
+def test_synth_corpus_writes_tagged_takes(tmp_path, data_root):
+    import json
+
+    from facedit_models.cli import main
+    main(["synth-corpus", "--out", str(tmp_path), "--seconds", "20", "--seed", "1", "--facegood", "false",
+          "--data-root", str(data_root)])
+    index = json.loads((tmp_path / "index.json").read_text())
+    assert index["takes"] and all(t["kind"] == "procedural-speech" for t in index["takes"])
+    assert all((tmp_path / t["file"]).exists() for t in index["takes"])

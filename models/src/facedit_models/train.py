@@ -326,7 +326,9 @@ def run_dir(cfg: Config) -> Path:
 
 
 def device_string() -> str:
-    return f"cpu ({torch.get_num_threads()} threads, {platform.processor() or platform.machine()})"
+    import os
+    return (f"cpu ({os.cpu_count()} cores shared with other builds, torch threads={torch.get_num_threads()}, "
+            f"{platform.machine()}); no GPU")
 
 
 def train(cfg: Config) -> Path:
