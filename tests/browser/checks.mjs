@@ -22,7 +22,9 @@ const key = (name) => name.toLowerCase();
 
 /** Loads bundle.json: closure thresholds, receptive field, geometry and control pairs. */
 export function loadBundle(dir) {
-  const b = JSON.parse(fs.readFileSync(`${dir}/bundle.json`, 'utf8'));
+  // Python's json writes NaN / Infinity for undefined statistics (evaluation tables): read them as null.
+  const text = fs.readFileSync(`${dir}/bundle.json`, 'utf8').replace(/(?<=[:\[,]\s*)-?(NaN|Infinity)\b/g, 'null');
+  const b = JSON.parse(text);
   const rows = new Map(b.geometry.landmarks.map((l) => [l.landmark, l]));
   const pairs = new Map(b.controls.map((c) => [c.id, c.pairs]));
   /** Control `id` on one frame given a name → weight lookup. */

@@ -454,6 +454,50 @@ const tests = [
   },
 ];
 
+const FIREFOX = ['/usr/bin/firefox-esr', '/usr/bin/firefox'].find((f) => fs.existsSync(f));
+tests.push({
+  name: 'Firefox (when installed): a demo take opens, a drag streams back',
+  skip: !FIREFOX ? 'no Firefox on this machine (apt-get install firefox-esr)'
+    : process.env.STATIC_FROM_DISK ? 'STATIC_FROM_DISK serves Chromium only' : null,
+  fn: async (ctx) => {
+    // Stock Firefox speaks WebDriver BiDi, which puppeteer-core drives without a patched build.
+    const { default: puppeteer } = await import('puppeteer-core');
+    const browser = await puppeteer.launch({ browser: 'firefox', executablePath: FIREFOX, headless: true });
+    try {
+      const page = await browser.newPage();
+      await page.setViewport({ width: 1440, height: 960 });
+      const errors = [];
+      page.on('pageerror', (e) => errors.push(String(e)));
+      await page.goto(ctx.base);
+      await page.waitForFunction(() => window.facedit?.model, { timeout: 20000 });
+      await page.select('#demo-select', 'talk-8s');
+      await page.click('#demo-load');
+      await page.waitForFunction(() => window.facedit.doc && window.facedit.session?.state === 'open', { timeout: 30000 });
+      const p = await page.evaluate(() => {
+        const { timeline: tl, doc } = window.facedit;
+        const k = doc.ids.indexOf('lips_inner_vertical');
+        const lane = tl.lanes.find((l) => l.k === k);
+        const r = tl.canvas.getBoundingClientRect();
+        return { x: r.left + tl.xOf(240), y: r.top + tl.yOf(lane, doc.target[240 * doc.K + k]) };
+      });
+      await page.mouse.move(p.x, p.y);
+      await page.mouse.down();
+      for (let i = 1; i <= 10; i++) {
+        await page.mouse.move(p.x, p.y - 2.5 * i);
+        await sleep(20);
+      }
+      await page.mouse.up();
+      await page.evaluate(() => window.facedit.waitIdle());
+      const st = await page.evaluate(() => ({ ...window.facedit.stats, undo: window.facedit.doc.undoStack.length }));
+      await page.screenshot({ path: path.join(ARTIFACTS, 'firefox-after-drag.png') });
+      check(st.undo === 1 && st.sent >= 2 && st.frames > 0, `Firefox: ${JSON.stringify(st)}`);
+      check(errors.length === 0, `Firefox page errors: ${errors}`);
+    } finally {
+      await browser.close();
+    }
+  },
+});
+
 // Main -------------------------------------------------------------------------------------------
 let service = null;
 let browser = null;
