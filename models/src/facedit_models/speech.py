@@ -277,15 +277,15 @@ _KEYS: dict[str, tuple[str, ...]] = {
 # stretch ~0.2 and mouthClose ~0.4 x jawOpen; closed lips with jawOpen ~0, mouthShrugLower ~0.3,
 # mouthRollLower ~0.2, mouthShrugUpper ~0.2 and little mouthPress or mouthClose.
 _VISEME_TEXT = {
-    "AA": "J .38 LD .35 UU .08 S .15", "AE": "J .3 LD .3 UU .18 S .28", "AH": "J .25 LD .25 UU .08 S .1",
-    "AO": "J .32 LD .2 F .3 P .05", "AW": "J .34 LD .3 S .1 / J .12 P .35 F .25 LD .05",
-    "AY": "J .34 LD .3 S .12 / J .1 LD .12 S .3 M .08", "EH": "J .2 LD .25 UU .1 S .2",
-    "ER": "J .12 LD .1 F .3 P .15", "EY": "J .18 LD .22 S .2 / J .1 LD .12 S .3 M .08",
-    "IH": "J .12 LD .15 UU .05 S .25", "IY": "J .08 LD .1 UU .05 S .32 M .1",
-    "OW": "J .26 LD .15 F .35 P .08 / J .14 LD .05 F .3 P .35", "OY": "J .28 LD .15 F .35 P .1 / J .1 LD .12 S .28",
-    "UH": "J .13 LD .1 F .25 P .15", "UW": "J .09 LD .04 P .45 F .25",
-    "P": "J .01 C 1 PR .12 RL .22 SL .3 SU .15", "B": "J .01 C 1 PR .08 RL .2 SL .28 SU .15",
-    "M": "J .01 C 1 PR .06 RL .2 SL .26 SU .12",
+    "AA": "J .38 LD .45 UU .08 S .15", "AE": "J .3 LD .39 UU .18 S .28", "AH": "J .25 LD .33 UU .08 S .1",
+    "AO": "J .32 LD .26 F .3 P .05", "AW": "J .34 LD .39 S .1 / J .12 P .35 F .25 LD .07",
+    "AY": "J .34 LD .39 S .12 / J .1 LD .16 S .3 M .08", "EH": "J .2 LD .33 UU .1 S .2",
+    "ER": "J .12 LD .13 F .3 P .15", "EY": "J .18 LD .29 S .2 / J .1 LD .16 S .3 M .08",
+    "IH": "J .12 LD .20 UU .05 S .25", "IY": "J .08 LD .13 UU .05 S .32 M .1",
+    "OW": "J .26 LD .20 F .35 P .08 / J .14 LD .07 F .3 P .35", "OY": "J .28 LD .20 F .35 P .1 / J .1 LD .16 S .28",
+    "UH": "J .13 LD .13 F .25 P .15", "UW": "J .09 LD .05 P .45 F .25",
+    "P": "J .01 C 1 PR .12 RL .22 SL .12 SU .15", "B": "J .01 C 1 PR .08 RL .2 SL .1 SU .15",
+    "M": "J .01 C 1 PR .06 RL .2 SL .1 SU .12",
     "F": "J .05 RL .45 UU .18 SL .15 SU .1 C .35", "V": "J .05 RL .4 UU .15 SL .15 SU .1 C .3",
     "TH": "J .1 LD .15", "DH": "J .09 LD .12", "T": "J .08 LD .1", "D": "J .08 LD .1", "N": "J .07 LD .08",
     "L": "J .12 LD .12", "S": "J .04 LD .1 UU .05 S .22", "Z": "J .04 LD .1 UU .05 S .18",
@@ -448,7 +448,7 @@ def suppress_openers(weights: np.ndarray, kappa: np.ndarray) -> np.ndarray:
 # (shrug and roll of the lower lip first, mouthClose where the jaw is open). Their (y, z) directions
 # differ (mouthClose (-4.0, -1.7) cm, mouthShrugLower (-0.6, -0.4), mouthRollLower (-0.6, +0.6)),
 # so together they cancel a gap that lip rolls, stretch or smile have tilted.
-CLOSERS: dict[str, float] = {"mouthShrugLower": 0.1, "mouthRollLower": 0.12, "mouthClose": 1.5,
+CLOSERS: dict[str, float] = {"mouthShrugLower": 0.15, "mouthRollLower": 0.1, "mouthClose": 1.5,
                              "mouthRollUpper": 0.5, "mouthPressLeft": 0.4, "mouthPressRight": 0.4}
 # ARKit captures carry mouthClose with an open jaw (~0.3-0.4 x jawOpen), the tracker's own mix.
 JAW_CLOSE_COUPLING = 0.3
@@ -659,12 +659,12 @@ def real_segments(rng: np.random.Generator, real_takes: list[Take], n_frames: in
 
 
 def _rest_pose(rng: np.random.Generator, real_takes: list[Take]) -> np.ndarray:
-    """(52,) a resting lower-face pose: a random real take's 15th percentile, scaled by 0.3-1."""
+    """(52,) a resting lower-face pose: a random real take's 20th percentile, scaled by 0.6-1.1."""
     rest = np.zeros(len(CHANNELS))
     if real_takes:
         take = real_takes[int(rng.integers(len(real_takes)))]
         cols = [CHANNEL_INDEX[c] for c in _REST_CHANNELS]
-        rest[cols] = np.quantile(np.asarray(take.weights)[:, cols], 0.15, axis=0) * rng.uniform(0.3, 1.0)
+        rest[cols] = np.quantile(np.asarray(take.weights)[:, cols], 0.2, axis=0) * rng.uniform(0.6, 1.1)
     rest[CHANNEL_INDEX["jawOpen"]] = min(rest[CHANNEL_INDEX["jawOpen"]], 0.03)  # captures rest near 0
     return rest
 
