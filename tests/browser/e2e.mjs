@@ -279,8 +279,10 @@ const tests = [
     fn: async ({ page, sel }) => {
       await page.evaluate((f) => window.facedit.timeline.setCursor(f), Math.round((sel.start + sel.end) / 2));
       await page.click('#ab-a');
+      await page.check('#ghost');
       await sleep(100);
-      await shot(page, 'demo-ab-original.png');
+      await shot(page, 'demo-ab-original.png'); // A, with the edited version outlined over it
+      await page.uncheck('#ghost');
       check(await page.evaluate(() => window.facedit.ab) === 'A', 'A/B did not switch to A');
       await page.keyboard.press('b');
       check(await page.evaluate(() => window.facedit.ab) === 'B', 'b key did not switch back to B');

@@ -48,8 +48,8 @@ export class FacePreview {
   }
 
   /** Draws frame t of `frames` (T × C, `binding` from Geometry.bind). `label` is written in a corner. */
-  draw(frames, C, t, binding, label = '') {
-    this.last = [frames, C, t, binding, label];
+  draw(frames, C, t, binding, label = '', ghost = null) {
+    this.last = [frames, C, t, binding, label, ghost];
     const { ctx, w, h } = this;
     ctx.clearRect(0, 0, w, h);
     if (!this.geom) {
@@ -151,10 +151,46 @@ export class FacePreview {
       ctx.stroke();
     }
     this.mouth(ctx, P, v);
+    if (ghost) this.ghost(ctx, ghost, C, t, binding, v);
 
     ctx.fillStyle = '#495057';
     ctx.font = '600 13px system-ui, sans-serif';
     ctx.fillText(label, 10, 20);
+  }
+
+  /** Outlines of the lips, lids and brows of another animation (the original), dashed, on top. */
+  ghost(ctx, frames, C, t, binding, v) {
+    const pts = this.geom.points(frames, C, t, binding, new Float64Array(this.pts.length));
+    const G = this.collect(pts);
+    ctx.save();
+    ctx.strokeStyle = 'rgba(33, 37, 41, 0.55)';
+    ctx.lineWidth = 1.3;
+    ctx.setLineDash([4, 3]);
+    for (const ids of [FEATURES.eyeR, FEATURES.eyeL]) {
+      const p = ids.map((id) => G.get(id)).filter(Boolean);
+      if (p.length < 4) continue;
+      ctx.beginPath();
+      smoothPath(ctx, p.map(v), true);
+      ctx.stroke();
+    }
+    for (const ids of [FEATURES.browR, FEATURES.browL]) {
+      const p = this.brow(G, ids);
+      if (p.length < 2) continue;
+      ctx.beginPath();
+      smoothPath(ctx, p.map(v), false);
+      ctx.stroke();
+    }
+    for (const ring of [[48, 51, 54, 57], [60, 62, 64, 66]]) {
+      const q = ring.map((id) => G.get(id));
+      if (q.some((p) => !p)) continue;
+      const c = (a, m, b) => [2 * m[0] - (a[0] + b[0]) / 2, 2 * m[1] - (a[1] + b[1]) / 2];
+      ctx.beginPath();
+      ctx.moveTo(...v(q[0]));
+      ctx.quadraticCurveTo(...v(c(q[0], q[1], q[2])), ...v(q[2]));
+      ctx.quadraticCurveTo(...v(c(q[2], q[3], q[0])), ...v(q[0]));
+      ctx.stroke();
+    }
+    ctx.restore();
   }
 
   /** Lips: upper and lower arcs through the centres, sharp at the corners; the gap filled dark. */

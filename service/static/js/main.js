@@ -434,6 +434,7 @@ function setAB(which) {
   render();
 }
 $('ab-a').addEventListener('click', () => setAB('A'));
+$('ghost').addEventListener('change', () => render());
 $('ab-b').addEventListener('click', () => setAB('B'));
 
 function render() {
@@ -441,7 +442,8 @@ function render() {
   if (!doc) return;
   const t = Math.min(doc.T - 1, Math.max(0, Math.round(timeline.cursor)));
   const src = app.ab === 'A' ? doc.anim.frames : doc.weights;
-  face.draw(src, doc.C, t, doc.binding, app.ab === 'A' ? 'A · original' : 'B · edited');
+  const ghost = $('ghost').checked ? (app.ab === 'A' ? doc.weights : doc.anim.frames) : null;
+  face.draw(src, doc.C, t, doc.binding, app.ab === 'A' ? 'A · original' : 'B · edited', ghost);
   const fps = doc.anim.fps;
   const s = t / fps;
   $('time').textContent = `frame ${t} / ${doc.T - 1} · ${Math.floor(s / 60)}:${(s % 60).toFixed(2).padStart(5, '0')}`;
