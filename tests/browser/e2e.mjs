@@ -10,6 +10,7 @@ import path from 'node:path';
 import { ARTIFACTS, ROOT, Service, check, freePort, launch, newPage, runTests, sleep } from './harness.mjs';
 import { controlCurve, differingFrames, loadBundle, readCSV } from './checks.mjs';
 import { generateDemo, DEMOS } from '../../service/static/demo/generate.js';
+import { unitTests } from './unit.mjs';
 
 const BUNDLE_DIR = process.env.FACEDIT_BUNDLE ?? path.join(ROOT, 'models/default');
 const DATA = process.env.FACEDIT_DATA ?? path.join(ROOT, '../shared/data');
@@ -123,6 +124,7 @@ async function selectRange(page, start, end) {
 
 // Tests ------------------------------------------------------------------------------------------
 const tests = [
+  ...unitTests,
   {
     name: 'the service serves the editor and its model',
     fn: async (ctx) => {

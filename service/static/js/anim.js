@@ -68,8 +68,8 @@ export function fpsFromTimecodes(timecodes) {
   steps.sort((a, b) => a - b);
   const fps = 1 / steps[Math.floor(steps.length / 2)];
   // Snap to the common rates when within 0.5%: timecode frame fractions are rounded to the ms.
-  for (const r of [24, 25, 29.97, 30, 50, 59.94, 60, 120]) if (Math.abs(fps - r) / r < 0.005) return r;
-  return Math.round(fps * 100) / 100;
+  const near = [24, 25, 29.97, 30, 50, 59.94, 60, 120].sort((a, b) => Math.abs(fps - a) - Math.abs(fps - b))[0];
+  return Math.abs(fps - near) / near < 0.005 ? near : Math.round(fps * 100) / 100;
 }
 
 /** Parses a Live Link Face CSV export (columns read by name; Timecode and BlendShapeCount dropped). */
