@@ -29,6 +29,7 @@ HELP = {
     "width": "regressor channels at the top level (doubled per level)",
     "blocks": "BN-Conv-ELU blocks per U-Net level",
     "ae_width": "autoencoder channels at the top level",
+    "ae_residual": "autoencoder predicts a correction added to its input (identity at init)",
     "eyelids_gaze": "condition the eyelid networks on the eyeLook* channels",
     "upper_face_extra": "extra inputs of the upper-face networks (control ids or ARKit names)",
     "holden_latent": "Holden baseline latent channels",

@@ -30,6 +30,7 @@ class ModelConfig:
     width: int = 32                 # channels at the top level, doubled at each level down
     blocks: int = 2                 # BN -> Conv1d(k=3) -> ELU blocks per level
     ae_width: int = 32              # autoencoder top-level width (same family, same depth)
+    ae_residual: bool = True        # autoencoder = w + U-Net(w), zero-initialised head (starts as identity)
     # conditioning: extra inputs appended after each region's controls
     eyelids_gaze: bool = True       # eyeLook* channels into the eyelid networks
     upper_face_extra: tuple[str, ...] = ()  # extra brow inputs; a ridge probe found none that helps

@@ -140,6 +140,22 @@ def conditioning_probe(cfg: Config, rig: Rig, train: list[D.Take], val: list[D.T
     return out
 
 
+NOTES = """## Notes
+
+- Systems: the regressor is the U-Net of paper 4.2; the full system stacks the denoising U-Net
+  autoencoder of 4.3 (trained with the regressor frozen except batch-norm statistics, on controls
+  with salt-and-pepper noise, loss MSE + alpha * rig distance loss); Holden et al. is the one-layer
+  conv autoencoder + two-layer regressor into its latent (5.1); the ridge floor regresses the
+  weights on the controls over +-8 frames.
+- Closure thresholds are chosen on the validation takes (never on test) within 0.1-0.3 cm; the
+  speech test take (`neurosync-trainer/testset`) has almost no inner-lip gap below 0.2 cm, so the
+  mouth-closure events come mostly from the emotion and range-of-motion takes, and there are few
+  of them: read TPR/FPR with their closure counts.
+- Out-of-range share counts frames where any output channel leaves [-0.05, 1.05]; jerk is the mean
+  absolute third difference, divided by that of the ground-truth weights of the same takes.
+"""
+
+
 def evaluate(run: Path, bundle: Path | None = None, write: bool = True, ablation: Path | None = None) -> dict:
     ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
     cfg = Config.from_dict(ckpt["config"])
@@ -280,6 +296,31 @@ def targets_report(res: dict) -> dict:
     }
 
 
+def targets_text(res: dict) -> str:
+    """The issue's targets, met or missed and by how much, in words."""
+    t1, tg = res["table1"], res["targets"]
+    lines = []
+    for region, target in (("lower_face", 0.008), ("eyelids", 0.0086)):
+        v = t1[region]["full"]
+        verdict = "met" if v <= target else f"MISSED by {v - target:.5f} ({(v / target - 1) * 100:.0f}% over)"
+        lines.append(f"- full-system MSE {region}: {v:.5f} vs target <= {target} — {verdict}.")
+    for region, v in t1.items():
+        for s in ("full", "regressor"):
+            d = v[s] - v["ridge"]
+            lines.append(f"- {region} {s} vs ridge floor: {v[s]:.5f} vs {v['ridge']:.5f} — "
+                         + ("beats it" if d < 0 else f"does NOT beat it (+{d:.5f})") + ".")
+    m = tg["mouth_tpr>=0.95_fpr<=0.2"]
+    thr = res["fig8"]["mouth"]["chosen_threshold_cm"]
+    lines.append(f"- mouth closure at {thr} cm: TPR {m['tpr']:.3f} (target >= 0.95), FPR {m['fpr']:.3f} "
+                 f"(target <= 0.2) — " + ("met" if m["met"] else "MISSED") + ".")
+    for region, rows in tg["ae_reduces_oor_and_jerk"].items():
+        ok = [k for k, v in rows.items() if v]
+        bad = [k for k, v in rows.items() if not v]
+        lines.append(f"- autoencoder on exaggerated input, {region}: reduces out-of-range frames and jerk for "
+                     f"{', '.join(ok) or 'none'}" + (f"; not for {', '.join(bad)}" if bad else "") + ".")
+    return "\n".join(lines)
+
+
 def format_tables(res: dict, systems) -> str:
     regions = list(res["table1"])
     lines = ["Table 1 - MSE on the real test takes (" + ", ".join(res["test_takes"]) + ")", "",
@@ -375,7 +416,7 @@ def write_bundle(bundle: Path, res: dict, preds: dict, test: list[D.Take], rig: 
           "```", format_tables(res, systems), "```", "",
           "Definitions: see the docstring of `facedit_models/evaluate.py`. Closure events use a +-2 frame",
           "tolerance; FPR is false-positive closures over actual closures, as in the paper.", "",
-          "## Targets", "", "```", json.dumps(res["targets"], indent=1), "```", "",
+          "## Targets", "", targets_text(res), "", NOTES, "",
           "![Fig. 8](plots/fig8_closure_tpr_fpr.png)", "", "![Fig. 6](plots/fig6_inner_lip_curves.png)", "",
           "![Fig. 9](plots/fig9_robustness.png)", ""]
     (bundle / "EVALUATION.md").write_text("\n".join(md))

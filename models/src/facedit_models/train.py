@@ -240,7 +240,7 @@ def train_autoencoder(region: str, reg: Regressor, tr: dict, va: dict, stats: di
     reg = copy.deepcopy(reg)
     for p in reg.parameters():
         p.requires_grad_(False)
-    ae = AutoEncoder(tr["y"].shape[1], m.ae_width, m.depth, m.blocks)
+    ae = AutoEncoder(tr["y"].shape[1], m.ae_width, m.depth, m.blocks, m.ae_residual)
     stacked = Stacked(reg, ae)
     dist = DistanceLoss(rig, region)
     n_c = len(REGION_CONTROLS[region])
@@ -401,7 +401,7 @@ def load_models(ckpt: dict, region: str) -> dict[str, nn.Module]:
     reg = Regressor(n_in, n_out, mean, std, m.width, m.depth, m.blocks)
     reg.load_state_dict(e["regressor"])
     stacked = Stacked(Regressor(n_in, n_out, mean, std, m.width, m.depth, m.blocks),
-                      AutoEncoder(n_out, m.ae_width, m.depth, m.blocks))
+                      AutoEncoder(n_out, m.ae_width, m.depth, m.blocks, m.ae_residual))
     stacked.load_state_dict(e["stacked"])
     out = {"regressor": reg.eval(), "full": stacked.eval()}
     if "holden" in e:
