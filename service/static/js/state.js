@@ -219,21 +219,6 @@ export class Doc {
       name, c, max: max[c], now: w[t * C + c] - src[t * C + c], orig: src[t * C + c], edited: w[t * C + c],
     }));
   }
-
-  /** Frames where any weight differs from the input (for the summary line). */
-  changedFrames() {
-    const { C, T } = this;
-    let n = 0;
-    for (let t = 0; t < T; t++) {
-      for (let c = 0; c < C; c++) {
-        if (this.weights[t * C + c] !== this.anim.frames[t * C + c]) {
-          n++;
-          break;
-        }
-      }
-    }
-    return n;
-  }
 }
 
 const BLOCK = 256;
