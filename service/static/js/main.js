@@ -531,6 +531,7 @@ timeline.brushWidth = Number($('brush-width').value);
 
 function updateButtons() {
   const open = !!app.doc;
+  for (const el of document.querySelectorAll('.tools input, .tools button, .tools select')) el.disabled = !open;
   for (const id of ['play', 'zoom-in', 'zoom-out', 'zoom-fit']) $(id).disabled = !open;
   const connected = app.session?.state === 'open' && open;
   $('export-csv').disabled = !connected;
@@ -617,8 +618,15 @@ $('demo-load').addEventListener('click', () => loadDemo($('demo-select').value))
 
 // Start: the model description, so a missing service is reported before the user picks a file.
 ensureModel()
-  .then((m) => setConn('idle', `service ready · ${m.info.name ?? 'model'} @ ${m.fps} fps`))
+  .then((m) => {
+    setConn('idle', `service ready · ${m.info.name ?? 'model'} @ ${m.fps} fps`);
+    // The neutral face until an animation is open.
+    face.setGeometry(m.geometry);
+    if (m.geometry) face.draw(new Float32Array(m.geometry.channels.length), m.geometry.channels.length, 0,
+      Int32Array.from(m.geometry.channels, (_, j) => j), 'neutral');
+  })
   .catch((e) => say(e.message, 'error'));
 app.loadDemo = loadDemo;
 app.loadFile = loadFile;
 app.exportAs = exportAs;
+updateButtons();
