@@ -1,0 +1,294 @@
+//! The only module that touches tract: load each region's ONNX network once, run it.
+//!
+//! # Plans
+//! Each network is loaded with its frame axis declared as `padding_multiple · k` (a symbol `k`),
+//! which lets tract unify the U-Net's skip concatenations, then decluttered once. Running a
+//! symbolic plan re-derives shapes and picks kernels on every call, so for each padded length a
+//! *concretised* plan (`k` bound, then optimised) is built on first use and cached. Plans are
+//! immutable and shared across threads (`Arc`); every call spawns its own cheap state, so
+//! `RegionModel` is `Send + Sync` and can run inside `spawn_blocking` from any thread.
+//!
+//! # Padding
+//! `run` takes any length `T ≥ 1`, pads to the next multiple by repeating the last frame (the
+//! bundle contract) and crops the output back to `T`.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::{Arc, RwLock};
+
+use ndarray::{Array2, Array3, ArrayView2, Axis};
+use tract_onnx::prelude::*;
+
+use crate::bundle::Bundle;
+
+/// Most concretised plans kept per region; lengths beyond it run on the symbolic plan.
+const MAX_PLANS: usize = 256;
+
+/// Why a network could not be loaded or run.
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    /// tract refused to load or optimise a network.
+    #[error("cannot load {region}: {message}")]
+    Load { region: String, message: String },
+    /// tract failed while running a network.
+    #[error("inference failed in {region}: {message}")]
+    Run { region: String, message: String },
+    /// The caller passed a tensor of the wrong shape (a bug upstream, not a client error).
+    #[error("{region}: input has {got} channels, the network takes {expected}")]
+    Shape { region: String, got: usize, expected: usize },
+}
+
+type Plan = Arc<TypedRunnableModel>;
+
+/// A function standing in for a network (synthetic bundles in tests).
+pub type RegionFn = Arc<dyn Fn(ArrayView2<f32>) -> Array2<f32> + Send + Sync>;
+
+/// The networks of every region of a bundle.
+#[derive(Debug)]
+pub struct Models {
+    regions: Vec<RegionModel>,
+}
+
+/// One region's fused regressor + autoencoder.
+pub struct RegionModel {
+    name: String,
+    n_in: usize,
+    n_out: usize,
+    multiple: usize,
+    backend: Backend,
+}
+
+enum Backend {
+    Tract(TractNet),
+    Function(RegionFn),
+}
+
+/// A decluttered network plus its cache of per-length optimised plans.
+struct TractNet {
+    decluttered: TypedModel,
+    k: Symbol,
+    multiple: usize,
+    symbolic: Plan,
+    plans: RwLock<HashMap<usize, Plan>>,
+}
+
+impl std::fmt::Debug for RegionModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let kind = match self.backend {
+            Backend::Tract(_) => "tract",
+            Backend::Function(_) => "function",
+        };
+        f.debug_struct("RegionModel")
+            .field("name", &self.name)
+            .field("n_in", &self.n_in)
+            .field("n_out", &self.n_out)
+            .field("backend", &kind)
+            .finish()
+    }
+}
+
+impl Models {
+    /// Loads every region network of `bundle` from `dir` (the bundle has been verified).
+    pub fn load(dir: &Path, bundle: &Bundle) -> Result<Models, RuntimeError> {
+        let regions = bundle
+            .regions
+            .iter()
+            .map(|r| {
+                let net = TractNet::load(&dir.join(&r.file), &r.name, r.inputs.len(), bundle.padding_multiple)?;
+                tracing::info!(region = %r.name, n_in = r.inputs.len(), n_out = r.outputs.len(), "network loaded");
+                Ok(RegionModel {
+                    name: r.name.clone(),
+                    n_in: r.inputs.len(),
+                    n_out: r.outputs.len(),
+                    multiple: bundle.padding_multiple,
+                    backend: Backend::Tract(net),
+                })
+            })
+            .collect::<Result<_, RuntimeError>>()?;
+        Ok(Models { regions })
+    }
+
+    /// Models from plain functions, one per region of `bundle` in order (tests, no tract).
+    pub fn from_functions(bundle: &Bundle, fns: Vec<RegionFn>) -> Models {
+        let regions = bundle
+            .regions
+            .iter()
+            .zip(fns)
+            .map(|(r, f)| RegionModel {
+                name: r.name.clone(),
+                n_in: r.inputs.len(),
+                n_out: r.outputs.len(),
+                multiple: bundle.padding_multiple,
+                backend: Backend::Function(f),
+            })
+            .collect();
+        Models { regions }
+    }
+
+    /// The region called `name`.
+    pub fn region(&self, name: &str) -> Option<&RegionModel> {
+        self.regions.iter().find(|r| r.name == name)
+    }
+
+    /// All regions, bundle order.
+    pub fn regions(&self) -> &[RegionModel] {
+        &self.regions
+    }
+}
+
+impl RegionModel {
+    /// Region name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Input channels.
+    pub fn n_in(&self) -> usize {
+        self.n_in
+    }
+
+    /// Output channels.
+    pub fn n_out(&self) -> usize {
+        self.n_out
+    }
+
+    /// Runs the network on `(n_in, T)` raw inputs, returns `(n_out, T)` weights.
+    pub fn run(&self, input: ArrayView2<f32>) -> Result<Array2<f32>, RuntimeError> {
+        if input.nrows() != self.n_in {
+            return Err(RuntimeError::Shape { region: self.name.clone(), got: input.nrows(), expected: self.n_in });
+        }
+        let t = input.ncols();
+        if t == 0 {
+            return Ok(Array2::zeros((self.n_out, 0)));
+        }
+        let padded = pad_edge(input, t.div_ceil(self.multiple) * self.multiple);
+        let out = match &self.backend {
+            Backend::Tract(net) => net.run(padded, &self.name)?,
+            Backend::Function(f) => f(padded.view()),
+        };
+        Ok(out.slice(ndarray::s![.., ..t]).to_owned())
+    }
+
+    /// Builds the plans for these lengths now, so that first requests do not pay for it.
+    pub fn warm(&self, lengths: &[usize]) -> Result<(), RuntimeError> {
+        if let Backend::Tract(net) = &self.backend {
+            for &t in lengths {
+                net.plan(t.max(1).div_ceil(self.multiple) * self.multiple, &self.name)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl TractNet {
+    fn load(path: &Path, region: &str, n_in: usize, multiple: usize) -> Result<TractNet, RuntimeError> {
+        let err = |e: TractError| RuntimeError::Load { region: region.to_owned(), message: format!("{e:#}") };
+        let mut model = tract_onnx::onnx().model_for_path(path).map_err(err)?;
+        let k = model.symbols.sym("k");
+        let frames = TDim::from(k.clone()) * multiple as i64;
+        let fact = f32::fact([1.to_dim(), n_in.to_dim(), frames]);
+        model.set_input_fact(0, fact.into()).map_err(err)?;
+        let decluttered = model.into_typed().and_then(|m| m.into_decluttered()).map_err(err)?;
+        let symbolic = decluttered.clone().into_optimized().and_then(|m| m.into_runnable()).map_err(err)?;
+        Ok(TractNet { decluttered, k, multiple, symbolic, plans: RwLock::new(HashMap::new()) })
+    }
+
+    /// The optimised plan for exactly `t` frames (a multiple of the padding multiple).
+    fn plan(&self, t: usize, region: &str) -> Result<Plan, RuntimeError> {
+        if let Some(p) = self.plans.read().ok().and_then(|m| m.get(&t).cloned()) {
+            return Ok(p);
+        }
+        let err = |e: TractError| RuntimeError::Load { region: region.to_owned(), message: format!("{e:#}") };
+        let subs = HashMap::from([(self.k.clone(), TDim::Val((t / self.multiple) as i64))]);
+        let plan = self.decluttered.set_symbols(&subs).and_then(|m| m.into_optimized()).and_then(|m| m.into_runnable());
+        let plan = plan.map_err(err)?;
+        if let Ok(mut map) = self.plans.write() {
+            if map.len() < MAX_PLANS {
+                map.insert(t, plan.clone());
+            }
+        }
+        tracing::debug!(region, frames = t, "plan built");
+        Ok(plan)
+    }
+
+    fn run(&self, padded: Array2<f32>, region: &str) -> Result<Array2<f32>, RuntimeError> {
+        let t = padded.ncols();
+        let plan = self.plan(t, region).unwrap_or_else(|_| self.symbolic.clone());
+        let err = |e: TractError| RuntimeError::Run { region: region.to_owned(), message: format!("{e:#}") };
+        let tensor: Tensor = padded.insert_axis(Axis(0)).into();
+        let out = plan.run(tvec!(tensor.into())).map_err(err)?;
+        let view = out[0].to_plain_array_view::<f32>().map_err(err)?;
+        let out3: Array3<f32> = view.to_owned().into_dimensionality().map_err(|e| err(e.into()))?;
+        Ok(out3.index_axis_move(Axis(0), 0))
+    }
+}
+
+/// `(C, T)` -> `(C, len)`, repeating the last frame.
+fn pad_edge(x: ArrayView2<f32>, len: usize) -> Array2<f32> {
+    let t = x.ncols();
+    let mut out = Array2::zeros((x.nrows(), len));
+    out.slice_mut(ndarray::s![.., ..t]).assign(&x);
+    for j in t..len {
+        out.column_mut(j).assign(&x.column(t - 1));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::testutil::default_bundle_dir;
+
+    fn assert_send_sync<T: Send + Sync>() {}
+
+    #[test]
+    fn models_are_send_and_sync() {
+        assert_send_sync::<Models>();
+        assert_send_sync::<RegionModel>();
+    }
+
+    #[test]
+    fn pad_edge_repeats_the_last_frame() {
+        let x = ndarray::array![[1.0, 2.0], [3.0, 4.0]];
+        assert_eq!(pad_edge(x.view(), 4), ndarray::array![[1.0, 2.0, 2.0, 2.0], [3.0, 4.0, 4.0, 4.0]]);
+    }
+
+    #[test]
+    fn region_outputs_match_python_test_vectors() {
+        let Some(dir) = default_bundle_dir() else { return };
+        let bundle = Bundle::load(&dir).unwrap();
+        let models = Models::load(&dir, &bundle).unwrap();
+        let vectors: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("test_vectors.json")).unwrap()).unwrap();
+        let cases = vectors["regions"].as_array().expect("region vectors");
+        assert!(!cases.is_empty());
+        for case in cases {
+            let name = case["region"].as_str().unwrap();
+            let input: Vec<Vec<f32>> = serde_json::from_value(case["input"].clone()).unwrap();
+            let expected: Vec<Vec<f32>> = serde_json::from_value(case["output"].clone()).unwrap();
+            let x = Array2::from_shape_fn((input.len(), input[0].len()), |(c, t)| input[c][t]);
+            let y = models.region(name).unwrap().run(x.view()).unwrap();
+            let mut worst = 0.0f32;
+            for (c, row) in expected.iter().enumerate() {
+                for (t, e) in row.iter().enumerate() {
+                    worst = worst.max((y[[c, t]] - e).abs());
+                }
+            }
+            assert!(worst <= 1e-4, "{name}: max abs error {worst}");
+        }
+    }
+
+    #[test]
+    fn any_length_runs_and_plans_are_reused() {
+        let Some(dir) = default_bundle_dir() else { return };
+        let bundle = Bundle::load(&dir).unwrap();
+        let models = Models::load(&dir, &bundle).unwrap();
+        let r = &models.regions()[0];
+        for t in [1usize, 7, 8, 202] {
+            let x = Array2::from_elem((r.n_in(), t), 0.3f32);
+            assert_eq!(r.run(x.view()).unwrap().dim(), (r.n_out(), t));
+        }
+        let Backend::Tract(net) = &r.backend else { panic!() };
+        assert!(net.plans.read().unwrap().contains_key(&208));
+    }
+}

@@ -1,0 +1,159 @@
+//! The two data types of the pipeline: an `Animation` (blendshape weights and any other columns,
+//! frame by frame) and `ControlCurves` (the control parameters in centimetres, frame by frame).
+
+use ndarray::Array2;
+
+use super::engine::PipelineError;
+use super::livelink;
+
+/// Frames of named columns at a frame rate, as the caller sent them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Animation {
+    /// Frames per second of `frames`.
+    pub fps: f64,
+    /// Column names as the caller spelled them; their order is kept on the way out.
+    pub names: Vec<String>,
+    /// `(T, C)`: one row per frame, one column per name.
+    pub frames: Array2<f32>,
+    /// Live Link Face timecodes, one per frame, written back unchanged.
+    pub timecodes: Option<Vec<String>>,
+}
+
+/// Control curves (centimetres on the reference rig), frame by frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlCurves {
+    pub fps: f64,
+    /// Control ids.
+    pub names: Vec<String>,
+    /// `(T, K)`.
+    pub frames: Array2<f32>,
+}
+
+impl Animation {
+    /// Number of frames.
+    pub fn len(&self) -> usize {
+        self.frames.nrows()
+    }
+
+    /// True when the animation has no frame.
+    pub fn is_empty(&self) -> bool {
+        self.frames.nrows() == 0
+    }
+
+    /// Checks the invariants every pipeline entry point relies on; names the offending field.
+    pub fn validate(&self) -> Result<(), PipelineError> {
+        validate_fps(self.fps)?;
+        validate_frames(&self.frames, self.names.len())?;
+        if let Some(tc) = &self.timecodes {
+            if tc.len() != self.len() {
+                return Err(PipelineError::invalid(
+                    "timecodes",
+                    format!("{} timecodes for {} frames", tc.len(), self.len()),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Time of each frame in seconds from the first. Uniform (`i / fps`) unless the timecodes
+    /// show dropped frames, in which case the timecodes give the times: the pipeline resamples by
+    /// time, not by row.
+    pub fn times(&self) -> Vec<f64> {
+        let uniform = || (0..self.len()).map(|i| i as f64 / self.fps).collect();
+        let Some(tc) = &self.timecodes else { return uniform() };
+        match livelink::timecode_times(tc) {
+            Ok(tt) if tt.has_gaps => tt.times,
+            _ => uniform(),
+        }
+    }
+}
+
+impl ControlCurves {
+    /// Checks fps, shape and values; names the offending field.
+    pub fn validate(&self) -> Result<(), PipelineError> {
+        validate_fps(self.fps)?;
+        validate_frames(&self.frames, self.names.len())
+    }
+}
+
+/// A frame rate must be finite, positive and not absurd.
+pub(crate) fn validate_fps(fps: f64) -> Result<(), PipelineError> {
+    if !(fps.is_finite() && fps > 0.0 && fps <= 1000.0) {
+        return Err(PipelineError::invalid("fps", format!("{fps} is not a frame rate in (0, 1000]")));
+    }
+    Ok(())
+}
+
+/// At least one frame, one column per name, every value finite (`frames[t][c]` otherwise).
+pub(crate) fn validate_frames(frames: &Array2<f32>, n_names: usize) -> Result<(), PipelineError> {
+    if frames.nrows() == 0 {
+        return Err(PipelineError::invalid("frames", "the animation has no frame"));
+    }
+    if n_names == 0 {
+        return Err(PipelineError::invalid("names", "no column names"));
+    }
+    if frames.ncols() != n_names {
+        return Err(PipelineError::invalid(
+            "frames[0]",
+            format!("{} values for {} names", frames.ncols(), n_names),
+        ));
+    }
+    if let Some(((t, c), v)) = frames.indexed_iter().find(|(_, v)| !v.is_finite()) {
+        return Err(PipelineError::invalid(format!("frames[{t}][{c}]"), format!("{v} is not finite")));
+    }
+    Ok(())
+}
+
+/// Builds a `(T, C)` array from rows, refusing ragged rows (`frames[t]`).
+pub fn frames_from_rows(rows: &[Vec<f32>], n_cols: usize) -> Result<Array2<f32>, PipelineError> {
+    let mut out = Array2::zeros((rows.len(), n_cols));
+    for (t, row) in rows.iter().enumerate() {
+        if row.len() != n_cols {
+            return Err(PipelineError::invalid(
+                format!("frames[{t}]"),
+                format!("{} values, expected {n_cols}", row.len()),
+            ));
+        }
+        for (c, v) in row.iter().enumerate() {
+            out[[t, c]] = *v;
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::array;
+
+    fn anim(frames: Array2<f32>) -> Animation {
+        let names = (0..frames.ncols()).map(|i| format!("c{i}")).collect();
+        Animation { fps: 30.0, names, frames, timecodes: None }
+    }
+
+    #[test]
+    fn nan_is_refused_with_its_position() {
+        let err = anim(array![[0.0, 1.0], [0.5, f32::NAN]]).validate().unwrap_err();
+        assert!(matches!(err, PipelineError::Invalid { ref field, .. } if field == "frames[1][1]"));
+    }
+
+    #[test]
+    fn empty_and_bad_fps_are_refused() {
+        assert!(anim(Array2::zeros((0, 2))).validate().is_err());
+        let mut a = anim(array![[0.0]]);
+        a.fps = 0.0;
+        assert!(matches!(a.validate(), Err(PipelineError::Invalid { ref field, .. }) if field == "fps"));
+    }
+
+    #[test]
+    fn ragged_rows_are_refused() {
+        let err = frames_from_rows(&[vec![0.0, 1.0], vec![0.0]], 2).unwrap_err();
+        assert!(matches!(err, PipelineError::Invalid { ref field, .. } if field == "frames[1]"));
+    }
+
+    #[test]
+    fn times_are_uniform_without_timecodes() {
+        let a = anim(Array2::zeros((3, 1)));
+        assert_eq!(a.times(), vec![0.0, 1.0 / 30.0, 2.0 / 30.0]);
+    }
+}

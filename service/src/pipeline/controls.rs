@@ -1,0 +1,166 @@
+//! `ControlRig`: blendshape weights -> the twelve control curves (centimetres), measured on the
+//! bundle's reference geometry exactly as `models/BUNDLE.md` defines them: each landmark is
+//! `neutral + Σ_j w_j · deltas[j]` (weights unclamped), a control is the mean Euclidean distance
+//! over its landmark pairs.
+
+use std::collections::HashMap;
+
+use ndarray::{Array2, ArrayView2};
+
+use crate::bundle::{Bundle, Closure};
+
+/// The reference rig reduced to what the controls need.
+#[derive(Debug, Clone)]
+pub struct ControlRig {
+    /// Control ids, bundle order.
+    ids: Vec<String>,
+    /// Neutral value of each control.
+    neutral: Vec<f32>,
+    /// Typical range of each control (1st, 99th percentile of the real takes).
+    typical: Vec<[f32; 2]>,
+    /// For each control, its pairs as indices into `points`.
+    pairs: Vec<Vec<(usize, usize)>>,
+    /// Neutral position of each used landmark.
+    points: Vec<[f64; 3]>,
+    /// `deltas[p]`: (canonical channel index, delta) for landmark `p`, zero deltas dropped.
+    deltas: Vec<Vec<(usize, [f64; 3])>>,
+    /// Closure thresholds and targets, for the presets.
+    closure: Closure,
+    /// Typical blink length in model frames.
+    blink_frames: usize,
+}
+
+impl ControlRig {
+    /// Builds the rig from the bundle geometry; the bundle has been validated, so every pair
+    /// names a landmark with geometry.
+    pub fn from_bundle(bundle: &Bundle) -> ControlRig {
+        let g = &bundle.geometry;
+        let channel_index: HashMap<&str, usize> =
+            bundle.channels.iter().enumerate().map(|(i, c)| (c.as_str(), i)).collect();
+        let geo_to_canonical: Vec<Option<usize>> =
+            g.channels.iter().map(|c| channel_index.get(c.as_str()).copied()).collect();
+        let mut slot: HashMap<u32, usize> = HashMap::new();
+        let (mut points, mut deltas) = (Vec::new(), Vec::new());
+        let mut point = |lm: u32| -> usize {
+            *slot.entry(lm).or_insert_with(|| {
+                let l = g.landmarks.iter().find(|l| l.landmark == lm).expect("validated bundle");
+                points.push(l.neutral);
+                deltas.push(sparse_deltas(&l.deltas, &geo_to_canonical));
+                points.len() - 1
+            })
+        };
+        let pairs = bundle
+            .controls
+            .iter()
+            .map(|c| c.pairs.iter().map(|[a, b]| (point(*a), point(*b))).collect())
+            .collect();
+        ControlRig {
+            ids: bundle.controls.iter().map(|c| c.id.clone()).collect(),
+            neutral: bundle.controls.iter().map(|c| c.neutral).collect(),
+            typical: bundle.controls.iter().map(|c| c.typical_range).collect(),
+            pairs,
+            points,
+            deltas,
+            closure: bundle.closure.clone(),
+            blink_frames: bundle.blink.duration_frames,
+        }
+    }
+
+    /// Control ids in bundle order.
+    pub fn ids(&self) -> &[String] {
+        &self.ids
+    }
+
+    /// Index of a control id.
+    pub fn index(&self, id: &str) -> Option<usize> {
+        self.ids.iter().position(|c| c == id)
+    }
+
+    /// Neutral value of control `k`.
+    pub fn neutral(&self, k: usize) -> f32 {
+        self.neutral[k]
+    }
+
+    /// Typical range of control `k`.
+    pub fn typical_range(&self, k: usize) -> [f32; 2] {
+        self.typical[k]
+    }
+
+    /// Closure thresholds and targets.
+    pub fn closure(&self) -> &Closure {
+        &self.closure
+    }
+
+    /// Typical blink length in model frames.
+    pub fn blink_frames(&self) -> usize {
+        self.blink_frames
+    }
+
+    /// `(T, 52)` canonical weights -> `(T, K)` controls.
+    pub fn measure(&self, weights: ArrayView2<f32>) -> Array2<f32> {
+        let mut out = Array2::zeros((weights.nrows(), self.ids.len()));
+        let mut pos = vec![[0.0f64; 3]; self.points.len()];
+        for (t, w) in weights.rows().into_iter().enumerate() {
+            for (p, slot) in pos.iter_mut().enumerate() {
+                *slot = self.points[p];
+                for (c, d) in &self.deltas[p] {
+                    let wc = f64::from(w[*c]);
+                    (0..3).for_each(|x| slot[x] += wc * d[x]);
+                }
+            }
+            for (k, pairs) in self.pairs.iter().enumerate() {
+                let sum: f64 = pairs.iter().map(|(a, b)| dist(&pos[*a], &pos[*b])).sum();
+                out[[t, k]] = (sum / pairs.len() as f64) as f32;
+            }
+        }
+        out
+    }
+}
+
+fn sparse_deltas(deltas: &[[f64; 3]], geo_to_canonical: &[Option<usize>]) -> Vec<(usize, [f64; 3])> {
+    deltas
+        .iter()
+        .zip(geo_to_canonical)
+        .filter_map(|(d, c)| c.filter(|_| d.iter().any(|v| *v != 0.0)).map(|c| (c, *d)))
+        .collect()
+}
+
+fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::pipeline::testutil::{default_bundle, synthetic_bundle};
+
+    #[test]
+    fn synthetic_rig_measures_distances() {
+        let b = synthetic_bundle();
+        let rig = ControlRig::from_bundle(&b);
+        let mut w = Array2::zeros((2, b.channels.len()));
+        w[[1, 17]] = 1.0; // jawOpen moves landmark 1 by +1 cm in y on the synthetic rig
+        let c = rig.measure(w.view());
+        let n = crate::pipeline::testutil::SYNTH_NEUTRAL;
+        assert!((c[[0, 0]] - n).abs() < 1e-6);
+        assert!((c[[1, 0]] - (n + 1.0)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn controls_match_python_test_vectors() {
+        let Some((bundle, vectors)) = default_bundle() else { return };
+        let rig = ControlRig::from_bundle(&bundle);
+        let cases = vectors["controls"].as_array().expect("controls vectors");
+        assert!(!cases.is_empty());
+        for (n, case) in cases.iter().enumerate() {
+            let w: Vec<f32> = serde_json::from_value(case["weights"].clone()).unwrap();
+            let expected: Vec<f32> = serde_json::from_value(case["controls"].clone()).unwrap();
+            let w = Array2::from_shape_vec((1, w.len()), w).unwrap();
+            let got = rig.measure(w.view());
+            for (k, e) in expected.iter().enumerate() {
+                let d = (got[[0, k]] - e).abs();
+                assert!(d <= 1e-5, "case {n} control {}: {} vs {e}", rig.ids()[k], got[[0, k]]);
+            }
+        }
+    }
+}

@@ -1,0 +1,624 @@
+//! `Engine`: the pipeline's entry points (controls, edit, clean, synthesize) and `PipelineError`.
+//!
+//! # Edit
+//! Edits act on the control curves at the caller's rate. For each region, the frames whose input
+//! controls changed are grouped into *clusters* far enough apart (more than twice the receptive
+//! field) that their effects never overlap. Each cluster runs the region network on a window
+//! around it (start aligned to the padding multiple, so the pooling grid matches a whole-sequence
+//! run) for the edited and the original curves; `delta = f(edited) − f(original)` is kept on the
+//! frames within the receptive field, resampled to the caller's frames and composed:
+//! - preserve: `input + delta`, so detail the networks cannot reproduce survives;
+//! - regenerate: `f(original) + delta`, i.e. the networks' output for the edited curves.
+//!
+//! Frames outside every cluster's reach are copied from the input, bit for bit.
+//!
+//! # Fidelity correction
+//! The networks may undershoot an edit (a closed mouth that stays slightly open). Each cluster
+//! measures the controls of its composed output on the edited frames and moves its input curves
+//! by the remaining error, re-running the network, `CORRECTION_ITERS` times at most. Only the
+//! edited frames' inputs move, so the locality above still holds.
+
+use std::sync::Arc;
+
+use ndarray::{s, Array2, ArrayView2, Axis};
+
+use super::anim::{validate_fps, Animation, ControlCurves};
+use super::controls::ControlRig;
+use super::edit::{self, EditRequest, Lock, Mode};
+use super::names::{canonical_index, ChannelMap};
+use super::resample::Timeline;
+use crate::bundle::Bundle;
+use crate::runtime::{Models, RuntimeError};
+
+/// Fixed-point iterations of the fidelity correction.
+const CORRECTION_ITERS: usize = 3;
+/// Stop correcting once every edited frame is within this distance of its target (cm).
+const CORRECTION_TOL_CM: f32 = 0.01;
+
+/// Why a pipeline call failed.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    /// The request is wrong: a client error naming the offending field.
+    #[error("invalid {field}: {message}")]
+    Invalid { field: String, message: String },
+    /// Inference failed: a server error.
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+}
+
+impl PipelineError {
+    /// A client error on `field`.
+    pub fn invalid(field: impl Into<String>, message: impl Into<String>) -> PipelineError {
+        PipelineError::Invalid { field: field.into(), message: message.into() }
+    }
+}
+
+/// Where a network input comes from.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Source {
+    /// A control curve (index in bundle order).
+    Control(usize),
+    /// A canonical channel's weights (conditioning).
+    Channel(usize),
+}
+
+/// One region as the engine uses it.
+#[derive(Debug, Clone)]
+pub(crate) struct RegionPlan {
+    pub name: String,
+    pub inputs: Vec<Source>,
+    /// Canonical channel of each output.
+    pub outputs: Vec<usize>,
+    /// Controls among the inputs.
+    pub controls: Vec<usize>,
+}
+
+/// The editing engine: cheap to clone and share (`Arc` inside), `Send + Sync`. Every call is
+/// CPU-bound and blocking.
+#[derive(Debug, Clone)]
+pub struct Engine {
+    inner: Arc<Inner>,
+}
+
+#[derive(Debug)]
+struct Inner {
+    bundle: Arc<Bundle>,
+    models: Arc<Models>,
+    rig: ControlRig,
+    regions: Vec<RegionPlan>,
+}
+
+/// An animation mapped onto the canonical channels, with its original control curves.
+#[derive(Debug, Clone)]
+pub(crate) struct Prepared {
+    pub map: ChannelMap,
+    /// `(T, 52)` canonical weights at the caller's rate (absent channels read as 0).
+    pub weights: Array2<f32>,
+    pub timeline: Timeline,
+    /// `(Tm, 52)` canonical weights at the model rate.
+    pub model_weights: Array2<f32>,
+    /// `(T, K)` control curves of the input at the caller's rate.
+    pub original: Array2<f32>,
+}
+
+impl Engine {
+    /// Checks that `models` match `bundle` and builds the rig.
+    pub fn new(bundle: Arc<Bundle>, models: Arc<Models>) -> Result<Engine, PipelineError> {
+        let rig = ControlRig::from_bundle(&bundle);
+        let mut regions = Vec::new();
+        for r in &bundle.regions {
+            let mismatch = |m: String| RuntimeError::Load { region: r.name.clone(), message: m };
+            let model = models.region(&r.name).ok_or_else(|| mismatch("no network loaded".into()))?;
+            if model.n_in() != r.inputs.len() || model.n_out() != r.outputs.len() {
+                return Err(mismatch(format!("network is {}→{}, bundle says {}→{}", model.n_in(), model.n_out(), r.inputs.len(), r.outputs.len())).into());
+            }
+            let inputs = r.inputs.iter().map(|i| match rig.index(i) {
+                Some(k) => Ok(Source::Control(k)),
+                None => canonical_index(&bundle.channels, i).map(Source::Channel).ok_or_else(|| mismatch(format!("input {i} unknown"))),
+            });
+            let inputs: Vec<Source> = inputs.collect::<Result<_, _>>()?;
+            let outputs = r.outputs.iter().map(|o| canonical_index(&bundle.channels, o).ok_or_else(|| mismatch(format!("output {o} unknown"))));
+            let outputs: Vec<usize> = outputs.collect::<Result<_, _>>()?;
+            let controls = inputs.iter().filter_map(|s| if let Source::Control(k) = s { Some(*k) } else { None }).collect();
+            regions.push(RegionPlan { name: r.name.clone(), inputs, outputs, controls });
+        }
+        Ok(Engine { inner: Arc::new(Inner { bundle, models, rig, regions }) })
+    }
+
+    /// The bundle the engine runs.
+    pub fn bundle(&self) -> &Bundle {
+        &self.inner.bundle
+    }
+
+    /// The control rig built from the bundle geometry.
+    pub fn rig(&self) -> &ControlRig {
+        &self.inner.rig
+    }
+
+    pub(crate) fn regions(&self) -> &[RegionPlan] {
+        &self.inner.regions
+    }
+
+    /// The control curves of `anim`, at `anim.fps`.
+    pub fn controls(&self, anim: &Animation) -> Result<ControlCurves, PipelineError> {
+        anim.validate()?;
+        let map = ChannelMap::new(&self.bundle().channels, &anim.names)?;
+        let weights = canonical_weights(&map, anim.frames.view());
+        let frames = self.rig().measure(weights.view());
+        Ok(ControlCurves { fps: anim.fps, names: self.rig().ids().to_vec(), frames })
+    }
+
+    /// Applies `req` to `anim` (see the module header). A request without edits returns the
+    /// input unchanged.
+    pub fn edit(&self, anim: &Animation, req: &EditRequest) -> Result<Animation, PipelineError> {
+        let mut state = EditState::new(self.clone(), anim)?;
+        state.stage(req)?;
+        state.update(None)?;
+        Ok(state.output)
+    }
+
+    /// Cleans a noisy animation through controls → regressor → autoencoder: every region
+    /// channel becomes `input + strength · (f(controls(input)) − input)`; strength 0 returns the
+    /// input, 1 the networks' output.
+    pub fn clean(&self, anim: &Animation, strength: f32) -> Result<Animation, PipelineError> {
+        if !(strength.is_finite() && (0.0..=1.0).contains(&strength)) {
+            return Err(PipelineError::invalid("strength", format!("{strength} is not in [0, 1]")));
+        }
+        let prep = self.prepare(anim)?;
+        let mut out = anim.clone();
+        if strength == 0.0 {
+            return Ok(out);
+        }
+        let model_original = prep.timeline.to_model(prep.original.view());
+        for (r, plan) in self.regions().iter().enumerate() {
+            let x = self.region_inputs(r, model_original.view(), prep.model_weights.view(), 0, prep.timeline.model_len());
+            let y = self.run_region(r, x.view())?;
+            let y = prep.timeline.to_caller(y.t(), 0, anim.len());
+            for (j, c) in plan.outputs.iter().enumerate() {
+                let Some(col) = prep.map.canonical_to_column[*c] else { continue };
+                for t in 0..anim.len() {
+                    let w = anim.frames[[t, col]];
+                    out.frames[[t, col]] = (w + strength * (y[[t, j]] - w)).clamp(0.0, 1.0);
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// An animation (the 52 canonical channels, at `controls.fps`) from control curves alone.
+    /// Controls that are not given are held at their neutral value; conditioning channels and
+    /// pass-through channels are 0.
+    pub fn synthesize(&self, controls: &ControlCurves) -> Result<Animation, PipelineError> {
+        let full = self.full_controls(controls)?;
+        let t = full.nrows();
+        let timeline = Timeline::uniform(t, controls.fps, self.bundle().fps);
+        let model_controls = timeline.to_model(full.view());
+        let model_weights = Array2::zeros((timeline.model_len(), self.bundle().channels.len()));
+        let mut frames = Array2::zeros((t, self.bundle().channels.len()));
+        for (r, plan) in self.regions().iter().enumerate() {
+            let x = self.region_inputs(r, model_controls.view(), model_weights.view(), 0, timeline.model_len());
+            let y = self.run_region(r, x.view())?;
+            let y = timeline.to_caller(y.t(), 0, t);
+            for (j, c) in plan.outputs.iter().enumerate() {
+                frames.column_mut(*c).assign(&y.column(j).mapv(|v| v.clamp(0.0, 1.0)));
+            }
+        }
+        Ok(Animation { fps: controls.fps, names: self.bundle().channels.clone(), frames, timecodes: None })
+    }
+
+    /// `(T, K)` curves in bundle order from the caller's subset, neutral where absent.
+    fn full_controls(&self, controls: &ControlCurves) -> Result<Array2<f32>, PipelineError> {
+        controls.validate()?;
+        let rig = self.rig();
+        let t = controls.frames.nrows();
+        let mut full = Array2::from_shape_fn((t, rig.ids().len()), |(_, k)| rig.neutral(k));
+        let mut seen = vec![false; rig.ids().len()];
+        for (i, name) in controls.names.iter().enumerate() {
+            let k = rig.index(name).ok_or_else(|| PipelineError::invalid(format!("names[{i}]"), format!("unknown control id {name:?}")))?;
+            if std::mem::replace(&mut seen[k], true) {
+                return Err(PipelineError::invalid(format!("names[{i}]"), format!("duplicate control {name:?}")));
+            }
+            full.column_mut(k).assign(&controls.frames.column(i));
+        }
+        Ok(full)
+    }
+
+    /// Validates and maps an animation, measures its controls, resamples it to the model rate.
+    pub(crate) fn prepare(&self, anim: &Animation) -> Result<Prepared, PipelineError> {
+        anim.validate()?;
+        validate_fps(anim.fps)?;
+        let map = ChannelMap::new(&self.bundle().channels, &anim.names)?;
+        let weights = canonical_weights(&map, anim.frames.view());
+        let timeline = Timeline::new(anim.times(), anim.fps, self.bundle().fps);
+        let model_weights = timeline.to_model(weights.view());
+        let original = self.rig().measure(weights.view());
+        Ok(Prepared { map, weights, timeline, model_weights, original })
+    }
+
+    /// `(n_in, b − a)` network input for model frames `a..b` from model-rate controls and weights.
+    pub(crate) fn region_inputs(&self, r: usize, controls: ArrayView2<f32>, weights: ArrayView2<f32>, a: usize, b: usize) -> Array2<f32> {
+        let inputs = &self.regions()[r].inputs;
+        let mut x = Array2::zeros((inputs.len(), b - a));
+        for (i, src) in inputs.iter().enumerate() {
+            let col = match src {
+                Source::Control(k) => controls.slice(s![a..b, *k]),
+                Source::Channel(c) => weights.slice(s![a..b, *c]),
+            };
+            x.row_mut(i).assign(&col);
+        }
+        x
+    }
+
+    /// Runs region `r`'s network: `(n_in, T)` -> `(n_out, T)`.
+    pub(crate) fn run_region(&self, r: usize, x: ArrayView2<f32>) -> Result<Array2<f32>, PipelineError> {
+        let name = &self.regions()[r].name;
+        let model = self.inner.models.region(name).ok_or_else(|| RuntimeError::Load { region: name.clone(), message: "no network".into() })?;
+        Ok(model.run(x)?)
+    }
+}
+
+/// `(T, 52)` canonical weights from the caller's columns; absent channels are 0.
+pub(crate) fn canonical_weights(map: &ChannelMap, frames: ArrayView2<f32>) -> Array2<f32> {
+    let mut w = Array2::zeros((frames.nrows(), map.canonical_to_column.len()));
+    for (c, col) in map.canonical_to_column.iter().enumerate() {
+        if let Some(col) = col {
+            w.column_mut(c).assign(&frames.column(*col));
+        }
+    }
+    w
+}
+
+/// A lock resolved to caller columns and frames.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct ResolvedLock {
+    /// Locked columns (None = all).
+    cols: Option<Vec<bool>>,
+    start: usize,
+    end: usize,
+}
+
+/// Resolves locks against the caller's columns; names may be the caller's spelling, an ARKit
+/// name in either case style, or a region name (all its output channels).
+pub(crate) fn resolve_locks(engine: &Engine, locks: &[Lock], anim: &Animation, map: &ChannelMap) -> Result<Vec<ResolvedLock>, PipelineError> {
+    let mut out = Vec::with_capacity(locks.len());
+    for (i, lock) in locks.iter().enumerate() {
+        let (start, end) = match lock.range {
+            Some(r) => {
+                edit::validate_range(&format!("locks[{i}].range"), r, anim.len())?;
+                (r.start, r.end)
+            }
+            None => (0, anim.len()),
+        };
+        let cols = if lock.channels.is_empty() {
+            None
+        } else {
+            let mut mask = vec![false; anim.names.len()];
+            for (j, name) in lock.channels.iter().enumerate() {
+                let hit = lock_columns(engine, name, anim, map)
+                    .ok_or_else(|| PipelineError::invalid(format!("locks[{i}].channels[{j}]"), format!("unknown channel or region {name:?}")))?;
+                hit.into_iter().for_each(|c| mask[c] = true);
+            }
+            Some(mask)
+        };
+        out.push(ResolvedLock { cols, start, end });
+    }
+    Ok(out)
+}
+
+fn lock_columns(engine: &Engine, name: &str, anim: &Animation, map: &ChannelMap) -> Option<Vec<usize>> {
+    if let Some(col) = anim.names.iter().position(|n| n.eq_ignore_ascii_case(name.trim())) {
+        return Some(vec![col]);
+    }
+    if let Some(plan) = engine.regions().iter().find(|r| r.name == name) {
+        return Some(plan.outputs.iter().filter_map(|c| map.canonical_to_column[*c]).collect());
+    }
+    // A known channel the animation does not carry: nothing to lock.
+    canonical_index(&engine.bundle().channels, name).map(|_| Vec::new())
+}
+
+fn is_locked(locks: &[ResolvedLock], t: usize, col: usize) -> bool {
+    locks.iter().any(|l| t >= l.start && t < l.end && l.cols.as_ref().is_none_or(|m| m[col]))
+}
+
+/// The effect of one cluster of edited frames on one region.
+#[derive(Debug, Clone)]
+struct Cluster {
+    /// Caller frames whose controls changed, `a..b`.
+    changed: (usize, usize),
+    /// Caller frames the cluster changes, `a..b`.
+    influence: (usize, usize),
+    /// `(influence length, n_out)`: f(edited) − f(original) at the caller's frames.
+    delta: Array2<f32>,
+}
+
+/// The state of an edit on one animation, shared by `Engine::edit` (one shot) and
+/// `EditSession` (incremental), so both compute exactly the same thing.
+#[derive(Debug, Clone)]
+pub(crate) struct EditState {
+    pub engine: Engine,
+    pub input: Animation,
+    pub prep: Prepared,
+    /// `(T, K)` edited control curves at the caller's rate.
+    pub edited: Array2<f32>,
+    pub mode: Mode,
+    pub locks: Vec<ResolvedLock>,
+    pub output: Animation,
+    /// Per region, its clusters in time order.
+    clusters: Vec<Vec<Cluster>>,
+    /// Per region, f(original) at the caller's frames (regenerate mode only, computed lazily).
+    regen_base: Vec<Option<Array2<f32>>>,
+}
+
+/// What `stage` changed, for the next `update`.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Dirty {
+    /// Per region, caller frames whose input controls changed.
+    pub frames: Vec<Vec<bool>>,
+    /// Mode or locks changed: recompute everything.
+    pub all: bool,
+}
+
+impl EditState {
+    pub fn new(engine: Engine, anim: &Animation) -> Result<EditState, PipelineError> {
+        let prep = engine.prepare(anim)?;
+        let n = engine.regions().len();
+        Ok(EditState {
+            edited: prep.original.clone(),
+            engine,
+            input: anim.clone(),
+            prep,
+            mode: Mode::Preserve,
+            locks: Vec::new(),
+            output: anim.clone(),
+            clusters: vec![Vec::new(); n],
+            regen_base: vec![None; n],
+        })
+    }
+
+    /// Validates `req` and applies its edits to the edited curves; on error nothing changes.
+    /// Returns what changed.
+    pub fn stage(&mut self, req: &EditRequest) -> Result<Dirty, PipelineError> {
+        let len = self.input.len();
+        let rig = self.engine.rig();
+        let mut curves = self.edited.clone();
+        for (i, e) in req.edits.iter().enumerate() {
+            let k = edit::validate_edit(i, e, len, rig)?;
+            edit::apply(&mut curves, k, e, rig.neutral(k));
+        }
+        let locks = resolve_locks(&self.engine, &req.locks, &self.input, &self.prep.map)?;
+        let mut dirty = Dirty { frames: Vec::new(), all: false };
+        for plan in self.engine.regions() {
+            let frames = (0..len).map(|t| plan.controls.iter().any(|&k| curves[[t, k]].to_bits() != self.edited[[t, k]].to_bits())).collect();
+            dirty.frames.push(frames);
+        }
+        if !req.locks.is_empty() && locks != self.locks {
+            self.locks = locks;
+            dirty.all = true;
+        }
+        if req.mode != self.mode {
+            self.mode = req.mode;
+            dirty.all = true;
+        }
+        self.edited = curves;
+        Ok(dirty)
+    }
+
+    /// Recomputes what `dirty` touched (None: everything) and returns the caller frames whose
+    /// output changed, in order.
+    pub fn update(&mut self, dirty: Option<&Dirty>) -> Result<Vec<usize>, PipelineError> {
+        let mut changed = vec![false; self.input.len()];
+        for r in 0..self.engine.regions().len() {
+            let frames = dirty.filter(|d| !d.all).map(|d| d.frames[r].as_slice());
+            self.update_region(r, frames, &mut changed)?;
+        }
+        Ok(changed.iter().enumerate().filter(|(_, c)| **c).map(|(t, _)| t).collect())
+    }
+
+    /// Caller frames where region `r`'s input controls differ from the original.
+    fn changed_frames(&self, r: usize) -> Vec<bool> {
+        let ks = &self.engine.regions()[r].controls;
+        (0..self.input.len())
+            .map(|t| ks.iter().any(|&k| self.edited[[t, k]].to_bits() != self.prep.original[[t, k]].to_bits()))
+            .collect()
+    }
+
+    /// Groups changed frames into clusters whose effects cannot overlap.
+    fn cluster_ranges(&self, changed: &[bool]) -> Vec<(usize, usize)> {
+        let b = self.engine.bundle();
+        let gap = (2 * b.receptive_field + 8) as f64 / b.fps;
+        let times = self.input.times();
+        let mut out: Vec<(usize, usize)> = Vec::new();
+        for t in (0..changed.len()).filter(|t| changed[*t]) {
+            match out.last_mut() {
+                Some(last) if times[t] - times[last.1 - 1] <= gap => last.1 = t + 1,
+                _ => out.push((t, t + 1)),
+            }
+        }
+        out
+    }
+
+    fn update_region(&mut self, r: usize, dirty: Option<&[bool]>, changed_out: &mut [bool]) -> Result<(), PipelineError> {
+        let ranges = self.cluster_ranges(&self.changed_frames(r));
+        let was_edited = !self.clusters[r].is_empty();
+        let mut old = std::mem::take(&mut self.clusters[r]);
+        let mut rows: Vec<(usize, usize)> = Vec::new();
+        let mut new = Vec::with_capacity(ranges.len());
+        let regen = self.mode == Mode::Regenerate && !ranges.is_empty();
+        if regen && self.regen_base[r].is_none() {
+            self.regen_base[r] = Some(self.full_original(r)?);
+        }
+        for range in ranges {
+            let untouched = |c: &Cluster| c.changed == range && dirty.is_some_and(|d| !d[range.0..range.1].iter().any(|x| *x));
+            match old.iter().position(untouched) {
+                Some(i) => new.push(old.swap_remove(i)),
+                None => {
+                    let c = self.compute_cluster(r, range)?;
+                    rows.push(c.influence);
+                    new.push(c);
+                }
+            }
+        }
+        rows.extend(old.iter().map(|c| c.influence));
+        self.clusters[r] = new;
+        let is_edited = !self.clusters[r].is_empty();
+        // In regenerate mode the base of every frame switches between input and f(original)
+        // when the region becomes (un)edited.
+        let switched = self.mode == Mode::Regenerate && was_edited != is_edited;
+        if dirty.is_none() || switched {
+            rows = vec![(0, self.input.len())];
+        }
+        for (a, b) in rows {
+            self.compose_rows(r, a, b, changed_out);
+        }
+        Ok(())
+    }
+
+    /// f(original) over the whole sequence at the caller's frames, `(T, n_out)`.
+    fn full_original(&self, r: usize) -> Result<Array2<f32>, PipelineError> {
+        let tl = &self.prep.timeline;
+        let om = tl.to_model(self.prep.original.view());
+        let x = self.engine.region_inputs(r, om.view(), self.prep.model_weights.view(), 0, tl.model_len());
+        let y = self.engine.run_region(r, x.view())?;
+        Ok(tl.to_caller(y.t(), 0, self.input.len()))
+    }
+
+    /// Runs one cluster: network windows, delta, fidelity correction.
+    fn compute_cluster(&self, r: usize, changed: (usize, usize)) -> Result<Cluster, PipelineError> {
+        let win = Window::new(&self.engine, &self.prep.timeline, changed);
+        let om = self.prep.timeline.to_model_range(self.prep.original.view(), win.wa, win.wb);
+        let weights = self.prep.model_weights.slice(s![win.wa..win.wb, ..]);
+        let fo = self.engine.run_region(r, self.engine.region_inputs(r, om.view(), weights, 0, win.len()).view())?;
+        let targets = self.targets(r, changed);
+        let mut curves = self.edited.clone();
+        let mut delta;
+        let mut iter = 0;
+        loop {
+            let em = self.prep.timeline.to_model_range(curves.view(), win.wa, win.wb);
+            let fe = self.engine.run_region(r, self.engine.region_inputs(r, em.view(), weights, 0, win.len()).view())?;
+            delta = win.delta_at_caller(&self.prep.timeline, fe - &fo);
+            if iter == CORRECTION_ITERS || targets.is_empty() || !self.correct(r, &win, &delta, &targets, &mut curves) {
+                break;
+            }
+            iter += 1;
+        }
+        Ok(Cluster { changed, influence: win.influence, delta })
+    }
+
+    /// (frame, control) cells of region `r` in `changed` whose edited value differs.
+    fn targets(&self, r: usize, changed: (usize, usize)) -> Vec<(usize, usize)> {
+        let ks = &self.engine.regions()[r].controls;
+        (changed.0..changed.1)
+            .flat_map(|t| ks.iter().map(move |&k| (t, k)))
+            .filter(|&(t, k)| self.edited[[t, k]].to_bits() != self.prep.original[[t, k]].to_bits())
+            .collect()
+    }
+
+    /// One correction step: measures the composed output on the target frames and moves the
+    /// input curves by the remaining error. Returns false once every target is within tolerance.
+    fn correct(&self, r: usize, win: &Window, delta: &Array2<f32>, targets: &[(usize, usize)], curves: &mut Array2<f32>) -> bool {
+        let plan = &self.engine.regions()[r];
+        let rig = self.engine.rig();
+        let mut rows: Vec<usize> = targets.iter().map(|(t, _)| *t).collect();
+        rows.dedup();
+        let mut w = self.prep.weights.select(Axis(0), &rows);
+        for (i, &t) in rows.iter().enumerate() {
+            for (j, &c) in plan.outputs.iter().enumerate() {
+                if let Some(col) = self.prep.map.canonical_to_column[c] {
+                    w[[i, c]] = self.compose_value(r, t, j, col, delta[[t - win.influence.0, j]]);
+                }
+            }
+        }
+        let measured = rig.measure(w.view());
+        let mut worst = 0.0f32;
+        for &(t, k) in targets {
+            let i = rows.partition_point(|x| *x < t);
+            let err = self.edited[[t, k]] - measured[[i, k]];
+            worst = worst.max(err.abs());
+            let [lo, hi] = rig.typical_range(k);
+            let margin = 0.5 * (hi - lo).max(0.1);
+            let target = self.edited[[t, k]];
+            curves[[t, k]] = (curves[[t, k]] + err).clamp((lo - margin).min(target), (hi + margin).max(target));
+        }
+        worst > CORRECTION_TOL_CM
+    }
+
+    /// The output value of region `r`'s output `j` (caller column `col`) at frame `t`.
+    fn compose_value(&self, r: usize, t: usize, j: usize, col: usize, delta: f32) -> f32 {
+        let input = self.input.frames[[t, col]];
+        if is_locked(&self.locks, t, col) {
+            return input;
+        }
+        match (&self.mode, &self.regen_base[r]) {
+            (Mode::Regenerate, Some(base)) => (base[[t, j]] + delta).clamp(0.0, 1.0),
+            _ if delta == 0.0 => input,
+            _ => (input + delta).clamp(0.0, 1.0),
+        }
+    }
+
+    /// Recomposes region `r`'s output columns on caller frames `a..b`, marking changed frames.
+    fn compose_rows(&mut self, r: usize, a: usize, b: usize, changed_out: &mut [bool]) {
+        let outputs = self.engine.regions()[r].outputs.clone();
+        let edited = !self.clusters[r].is_empty();
+        for t in a..b.min(self.input.len()) {
+            let cluster = self.clusters[r].iter().find(|c| t >= c.influence.0 && t < c.influence.1);
+            for (j, &c) in outputs.iter().enumerate() {
+                let Some(col) = self.prep.map.canonical_to_column[c] else { continue };
+                let v = match (edited, cluster) {
+                    (false, _) => self.input.frames[[t, col]],
+                    (true, Some(cl)) => self.compose_value(r, t, j, col, cl.delta[[t - cl.influence.0, j]]),
+                    (true, None) => self.compose_value(r, t, j, col, 0.0),
+                };
+                let cell = &mut self.output.frames[[t, col]];
+                if cell.to_bits() != v.to_bits() {
+                    *cell = v;
+                    changed_out[t] = true;
+                }
+            }
+        }
+    }
+}
+
+/// The model-rate window a cluster runs on and the frames it affects.
+#[derive(Debug, Clone)]
+struct Window {
+    /// Model frames fed to the network; `wa` is a multiple of the padding multiple.
+    wa: usize,
+    wb: usize,
+    /// Model frames whose output may differ (within the receptive field of a change).
+    oa: usize,
+    ob: usize,
+    /// Caller frames that interpolate from `oa..ob`.
+    influence: (usize, usize),
+}
+
+impl Window {
+    fn new(engine: &Engine, tl: &Timeline, changed: (usize, usize)) -> Window {
+        let b = engine.bundle();
+        let (rf, pm, tm) = (b.receptive_field, b.padding_multiple, tl.model_len());
+        let (am, bm) = tl.caller_to_model_span(changed.0, changed.1);
+        let (oa, ob) = (am.saturating_sub(rf), (bm + rf).min(tm));
+        let wa = oa.saturating_sub(rf) / pm * pm;
+        let wb = ((ob + rf).div_ceil(pm) * pm).min(tm);
+        let influence = tl.model_to_caller_span(oa, ob);
+        Window { wa, wb, oa, ob, influence }
+    }
+
+    fn len(&self) -> usize {
+        self.wb - self.wa
+    }
+
+    /// `(n_out, window)` model-rate difference -> `(influence, n_out)` at the caller's frames,
+    /// zero outside `oa..ob` so that nothing leaks past the receptive field.
+    fn delta_at_caller(&self, tl: &Timeline, mut d: Array2<f32>) -> Array2<f32> {
+        for j in 0..d.ncols() {
+            let m = self.wa + j;
+            if m < self.oa || m >= self.ob {
+                d.column_mut(j).fill(0.0);
+            }
+        }
+        tl.to_caller_window(d.t(), self.wa, self.influence.0, self.influence.1)
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests;

@@ -1,0 +1,208 @@
+//! Engine tests: identities, locality, locks, errors on the synthetic bundle; fidelity and
+//! identities on the committed bundle with a real take.
+
+use std::sync::Arc;
+
+use ndarray::{s, Array2};
+
+use super::*;
+use crate::pipeline::edit::{Edit, EditOp, FrameRange, Preset, SetValue};
+use crate::pipeline::testutil::{self, synthetic_bundle, synthetic_models, ARKIT};
+
+pub(crate) fn synthetic_engine() -> Engine {
+    let b = synthetic_bundle();
+    let m = synthetic_models(&b);
+    Engine::new(Arc::new(b), Arc::new(m)).unwrap()
+}
+
+pub(crate) fn default_engine() -> Option<Engine> {
+    let dir = testutil::default_bundle_dir()?;
+    let b = Bundle::load(&dir).unwrap();
+    let m = Models::load(&dir, &b).unwrap();
+    Some(Engine::new(Arc::new(b), Arc::new(m)).unwrap())
+}
+
+/// All 52 channels (PascalCase, as Live Link Face) plus a rotation, smooth waves in [0, 1].
+pub(crate) fn wave_animation(t: usize, fps: f64) -> Animation {
+    let mut names: Vec<String> = ARKIT.iter().map(|n| crate::pipeline::names::to_pascal(n)).collect();
+    names.push("HeadYaw".into());
+    let frames = Array2::from_shape_fn((t, names.len()), |(i, c)| {
+        0.5 + 0.4 * ((i as f32 / fps as f32) * (1.0 + c as f32 * 0.37) + c as f32).sin()
+    });
+    Animation { fps, names, frames, timecodes: None }
+}
+
+/// The first `n` frames of an animation.
+pub(crate) fn head(anim: &Animation, n: usize) -> Animation {
+    let n = n.min(anim.len());
+    Animation {
+        fps: anim.fps,
+        names: anim.names.clone(),
+        frames: anim.frames.slice(s![..n, ..]).to_owned(),
+        timecodes: anim.timecodes.as_ref().map(|t| t[..n].to_vec()),
+    }
+}
+
+fn set(control: &str, start: usize, end: usize, v: f32, ramp: usize) -> Edit {
+    Edit { control: control.into(), range: FrameRange { start, end }, op: EditOp::Set(SetValue::Constant(v)), ramp }
+}
+
+fn req(edits: Vec<Edit>, mode: Mode) -> EditRequest {
+    EditRequest { edits, locks: vec![], mode }
+}
+
+fn bits(a: &Array2<f32>) -> Vec<u32> {
+    a.iter().map(|v| v.to_bits()).collect()
+}
+
+fn assert_invalid(r: Result<Animation, PipelineError>, field: &str) {
+    match r {
+        Err(PipelineError::Invalid { field: f, .. }) => assert_eq!(f, field),
+        other => panic!("expected Invalid {{ {field} }}, got {other:?}"),
+    }
+}
+
+#[test]
+fn no_edits_return_the_input_exactly() {
+    let e = synthetic_engine();
+    for fps in [30.0, 59.94] {
+        let a = wave_animation(200, fps);
+        for mode in [Mode::Preserve, Mode::Regenerate] {
+            assert_eq!(bits(&e.edit(&a, &req(vec![], mode)).unwrap().frames), bits(&a.frames));
+        }
+        // An edit that changes nothing is no edit either.
+        let noop = Edit { control: "eyelid_left".into(), range: FrameRange { start: 3, end: 9 }, op: EditOp::Offset(0.0), ramp: 2 };
+        assert_eq!(bits(&e.edit(&a, &req(vec![noop], Mode::Preserve)).unwrap().frames), bits(&a.frames));
+    }
+}
+
+#[test]
+fn preserve_mode_is_local_and_leaves_other_channels_alone() {
+    let e = synthetic_engine();
+    let a = wave_animation(300, 30.0);
+    let out = e.edit(&a, &req(vec![set("lips_inner_vertical", 100, 120, 0.05, 3)], Mode::Preserve)).unwrap();
+    let rf = e.bundle().receptive_field;
+    let jaw = a.names.iter().position(|n| n == "JawOpen").unwrap();
+    assert_ne!(out.frames[[110, jaw]], a.frames[[110, jaw]]);
+    for t in (0..100 - 3 - rf - 2).chain(120 + 3 + rf + 2..300) {
+        assert_eq!(bits(&out.frames.slice(s![t..t + 1, ..]).to_owned()), bits(&a.frames.slice(s![t..t + 1, ..]).to_owned()), "frame {t}");
+    }
+    // Channels of other regions, pass-through channels and rotations never change.
+    let lower = &e.bundle().region("lower_face").unwrap().outputs;
+    for (c, name) in a.names.iter().enumerate() {
+        let is_lower = lower.iter().any(|o| o.eq_ignore_ascii_case(name));
+        if !is_lower {
+            assert_eq!(out.frames.column(c), a.frames.column(c), "{name}");
+        }
+    }
+}
+
+#[test]
+fn regenerate_replaces_edited_regions_only() {
+    let e = synthetic_engine();
+    let a = wave_animation(100, 30.0);
+    let out = e.edit(&a, &req(vec![set("eyelid_left", 40, 50, 0.05, 0)], Mode::Regenerate)).unwrap();
+    let wide = a.names.iter().position(|n| n == "EyeWideRight").unwrap();
+    let jaw = a.names.iter().position(|n| n == "JawOpen").unwrap();
+    assert_ne!(out.frames[[5, wide]], a.frames[[5, wide]]); // whole region regenerated
+    assert_eq!(out.frames.column(jaw), a.frames.column(jaw));
+}
+
+#[test]
+fn locks_freeze_channels_and_ranges() {
+    let e = synthetic_engine();
+    let a = wave_animation(100, 30.0);
+    let mut r = req(vec![set("lips_inner_vertical", 20, 60, 0.05, 0)], Mode::Preserve);
+    r.locks = vec![
+        Lock { channels: vec!["jawOpen".into()], range: None },
+        Lock { channels: vec![], range: Some(FrameRange { start: 30, end: 40 }) },
+    ];
+    let out = e.edit(&a, &r).unwrap();
+    let jaw = a.names.iter().position(|n| n == "JawOpen").unwrap();
+    assert_eq!(out.frames.column(jaw), a.frames.column(jaw));
+    assert_eq!(out.frames.slice(s![30..40, ..]), a.frames.slice(s![30..40, ..]));
+    r.locks = vec![Lock { channels: vec!["noseLength".into()], range: None }];
+    assert_invalid(e.edit(&a, &r), "locks[0].channels[0]");
+}
+
+#[test]
+fn bad_requests_name_their_field() {
+    let e = synthetic_engine();
+    let a = wave_animation(50, 30.0);
+    assert_invalid(e.edit(&a, &req(vec![set("lips_inner_vertical", 0, 5, 0.1, 0), set("lips", 0, 5, 0.1, 0)], Mode::Preserve)), "edits[1].control");
+    assert_invalid(e.edit(&a, &req(vec![set("lips_inner_vertical", 40, 51, 0.1, 0)], Mode::Preserve)), "edits[0].range.end");
+    let mut nan = a.clone();
+    nan.frames[[17, 3]] = f32::INFINITY;
+    assert_invalid(e.edit(&nan, &EditRequest::default()), "frames[17][3]");
+    let mut bad_fps = a.clone();
+    bad_fps.fps = f64::NAN;
+    assert_invalid(e.edit(&bad_fps, &EditRequest::default()), "fps");
+    assert_invalid(e.clean(&a, 1.5), "strength");
+    let empty = head(&a, 0);
+    assert_invalid(e.edit(&empty, &EditRequest::default()), "frames");
+}
+
+#[test]
+fn clean_and_synthesize() {
+    let e = synthetic_engine();
+    let a = wave_animation(64, 30.0);
+    assert_eq!(e.clean(&a, 0.0).unwrap(), a);
+    let cleaned = e.clean(&a, 1.0).unwrap();
+    assert_eq!(cleaned.frames.dim(), a.frames.dim());
+    let c = e.controls(&a).unwrap();
+    let synth = e.synthesize(&c).unwrap();
+    assert_eq!(synth.frames.dim(), (64, 52));
+    let bad = ControlCurves { fps: 30.0, names: vec!["mouth".into()], frames: Array2::zeros((4, 1)) };
+    assert!(matches!(e.synthesize(&bad), Err(PipelineError::Invalid { field, .. }) if field == "names[0]"));
+}
+
+/// Fraction of `range` frames where `control` measured on `anim` is below `threshold`.
+fn closed_fraction(e: &Engine, anim: &Animation, control: &str, range: (usize, usize), threshold: f32) -> f32 {
+    let c = e.controls(anim).unwrap();
+    let k = e.rig().index(control).unwrap();
+    let below = (range.0..range.1).filter(|&t| c.frames[[t, k]] < threshold).count();
+    below as f32 / (range.1 - range.0) as f32
+}
+
+#[test]
+fn real_take_identity_and_locality() {
+    let Some(e) = default_engine() else { return };
+    let Some(take) = testutil::real_take("alexdjulin/apfel.csv") else { return };
+    let a = head(&take, 600);
+    for mode in [Mode::Preserve, Mode::Regenerate] {
+        assert_eq!(bits(&e.edit(&a, &req(vec![], mode)).unwrap().frames), bits(&a.frames));
+    }
+    let out = e.edit(&a, &req(vec![set("lips_inner_vertical", 300, 330, 0.05, 4)], Mode::Preserve)).unwrap();
+    let reach = e.bundle().receptive_field + 4 + 4;
+    for t in (0..300 - reach).chain(330 + reach..600) {
+        assert_eq!(out.frames.row(t), a.frames.row(t), "frame {t}");
+    }
+}
+
+#[test]
+fn edit_fidelity_on_a_real_take() {
+    let Some(e) = default_engine() else { return };
+    for take in ["alexdjulin/apfel.csv", "neurosync-trainer/testset.csv"] {
+        let Some(full) = testutil::real_take(take) else { return };
+        let a = head(&full, 900);
+        let closure = e.bundle().closure.clone();
+        // Close the mouth where it is open the most.
+        let c = e.controls(&a).unwrap();
+        let k = e.rig().index("lips_inner_vertical").unwrap();
+        let peak = (40..a.len() - 60).max_by(|x, y| c.frames[[*x, k]].total_cmp(&c.frames[[*y, k]])).unwrap();
+        let range = FrameRange { start: peak - 10, end: peak + 10 };
+        for mode in [Mode::Preserve, Mode::Regenerate] {
+            let edits = Preset::CloseMouth.expand(range, 3, e.rig());
+            let out = e.edit(&a, &req(edits, mode)).unwrap();
+            let frac = closed_fraction(&e, &out, "lips_inner_vertical", (range.start, range.end), closure.mouth_threshold_cm);
+            assert!(frac >= 0.95, "{take} {mode:?}: mouth closed on {:.0}% of frames", frac * 100.0);
+        }
+        // A blink where the eyes are open.
+        let apex = FrameRange { start: a.len() / 2, end: a.len() / 2 + 2 };
+        let out = e.edit(&a, &req(Preset::InsertBlink.expand(apex, 0, e.rig()), Mode::Preserve)).unwrap();
+        for lid in ["eyelid_left", "eyelid_right"] {
+            let frac = closed_fraction(&e, &out, lid, (apex.start, apex.end), closure.eyelid_threshold_cm);
+            assert!(frac >= 1.0, "{take}: {lid} not closed at the apex");
+        }
+    }
+}

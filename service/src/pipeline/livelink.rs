@@ -1,0 +1,258 @@
+//! Live Link Face CSV ⇄ `Animation`.
+//!
+//! Layout: `Timecode,BlendShapeCount,<52 ARKit names>,<9 rotations>`. Columns are read by name
+//! (case-insensitively; exports differ in order and in `BlendShapeCount` / `BlendshapeCount`).
+//! The frame rate is derived from the timecodes `HH:MM:SS:FF.mmm` (FF counted at the timecode
+//! rate, `.mmm` the sub-frame fraction), never assumed. Rotations and any unknown numeric columns
+//! are kept as columns; timecodes are written back unchanged.
+
+use ndarray::Array2;
+
+use super::anim::Animation;
+use super::engine::PipelineError;
+
+/// Frame times recovered from timecodes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TimecodeTimes {
+    /// Seconds from the first frame.
+    pub times: Vec<f64>,
+    /// Frame rate from the median step over the steps that are not gaps, rounded to 0.01.
+    pub fps: f64,
+    /// Some step is longer than 1.5 median steps (dropped frames).
+    pub has_gaps: bool,
+}
+
+/// Standard timecode rates, used to snap the rate measured at second boundaries.
+const TIMECODE_RATES: [f64; 10] = [24.0, 25.0, 30.0, 48.0, 50.0, 60.0, 72.0, 90.0, 100.0, 120.0];
+
+/// One parsed timecode: whole seconds of the day and frames (with fraction) within the second.
+fn parse_timecode(tc: &str) -> Option<(f64, f64)> {
+    let mut parts = tc.trim().split([':', ';']);
+    let mut num = || parts.next().and_then(|p| p.parse::<f64>().ok());
+    let (h, m, s, ff) = (num()?, num()?, num()?, num()?);
+    if parts.next().is_some() || [h, m, s, ff].iter().any(|v| !v.is_finite() || *v < 0.0) {
+        return None;
+    }
+    Some((h * 3600.0 + m * 60.0 + s, ff))
+}
+
+/// Recovers frame times and the frame rate from Live Link Face timecodes.
+pub fn timecode_times(timecodes: &[String]) -> Result<TimecodeTimes, PipelineError> {
+    let mut parsed = Vec::with_capacity(timecodes.len());
+    for (i, tc) in timecodes.iter().enumerate() {
+        let p = parse_timecode(tc).ok_or_else(|| {
+            PipelineError::invalid(format!("timecodes[{i}]"), format!("{tc:?} is not HH:MM:SS:FF.mmm"))
+        })?;
+        parsed.push(p);
+    }
+    if parsed.len() < 2 {
+        return Err(PipelineError::invalid("timecodes", "at least two frames are needed to derive fps"));
+    }
+    let rate = timecode_rate(&parsed);
+    let mut times = Vec::with_capacity(parsed.len());
+    let mut day = 0.0;
+    for (i, (s, ff)) in parsed.iter().enumerate() {
+        let t = s + day + ff / rate;
+        // A take running past midnight wraps the clock.
+        if i > 0 && t < times[i - 1] - 43_200.0 {
+            day += 86_400.0;
+        }
+        times.push(s + day + ff / rate);
+    }
+    let t0 = times[0];
+    times.iter_mut().for_each(|t| *t -= t0);
+    frame_rate(times)
+}
+
+/// The timecode rate: the FF count at which the second rolls over, measured at second
+/// boundaries and snapped to a standard rate (60 when the take never crosses a second).
+fn timecode_rate(parsed: &[(f64, f64)]) -> f64 {
+    let steps: Vec<f64> = parsed.windows(2).filter(|w| w[0].0 == w[1].0).map(|w| w[1].1 - w[0].1).collect();
+    let step = median(steps).unwrap_or(1.0);
+    let rolls: Vec<f64> = parsed
+        .windows(2)
+        .filter(|w| w[1].0 == w[0].0 + 1.0)
+        .map(|w| w[0].1 + step - w[1].1)
+        .collect();
+    match median(rolls) {
+        Some(r) => *TIMECODE_RATES.iter().min_by(|a, b| (*a - r).abs().total_cmp(&(*b - r).abs())).unwrap_or(&60.0),
+        None => 60.0,
+    }
+}
+
+/// fps from the steps that are not gaps; refuses non-increasing timecodes.
+fn frame_rate(times: Vec<f64>) -> Result<TimecodeTimes, PipelineError> {
+    let dts: Vec<f64> = times.windows(2).map(|w| w[1] - w[0]).collect();
+    if let Some(i) = dts.iter().position(|d| *d <= 0.0) {
+        return Err(PipelineError::invalid(format!("timecodes[{}]", i + 1), "timecodes must increase"));
+    }
+    let med = median(dts.clone()).unwrap_or(1.0);
+    let regular: Vec<f64> = dts.iter().copied().filter(|d| *d <= 1.5 * med).collect();
+    let fps = regular.len() as f64 / regular.iter().sum::<f64>();
+    let fps = (fps * 100.0).round() / 100.0;
+    let has_gaps = regular.len() < dts.len();
+    Ok(TimecodeTimes { times, fps, has_gaps })
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[v.len() / 2])
+}
+
+/// Parses a Live Link Face CSV. `fallback_fps` is used only when there is no Timecode column.
+pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, PipelineError> {
+    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).flexible(true).from_reader(text.as_bytes());
+    let headers = reader.headers().map_err(|e| PipelineError::invalid("csv", e.to_string()))?.clone();
+    let tc_col = headers.iter().position(|h| h.eq_ignore_ascii_case("timecode"));
+    let skip = |i: usize, h: &str| Some(i) == tc_col || h.eq_ignore_ascii_case("blendshapecount");
+    let cols: Vec<usize> = headers.iter().enumerate().filter(|(i, h)| !skip(*i, h)).map(|(i, _)| i).collect();
+    let names: Vec<String> = cols.iter().map(|&i| headers[i].to_owned()).collect();
+    let mut values = Vec::new();
+    let mut timecodes = Vec::new();
+    for (t, record) in reader.records().enumerate() {
+        let record = record.map_err(|e| PipelineError::invalid(format!("csv row {}", t + 2), e.to_string()))?;
+        if is_lost_frame(&record, &cols) {
+            // Live Link Face writes `timecode,0` when tracking is lost: a dropped frame.
+            continue;
+        }
+        let t = timecodes.len().max(values.len() / names.len().max(1));
+        if record.len() != headers.len() {
+            return Err(PipelineError::invalid(format!("frames[{t}]"), format!("{} fields, header has {}", record.len(), headers.len())));
+        }
+        if let Some(c) = tc_col {
+            timecodes.push(record.get(c).unwrap_or_default().to_owned());
+        }
+        for (k, &c) in cols.iter().enumerate() {
+            let v = record.get(c).unwrap_or_default();
+            let v: f32 = v.parse().map_err(|_| {
+                PipelineError::invalid(format!("frames[{t}][{k}]"), format!("{v:?} ({}) is not a number", names[k]))
+            })?;
+            values.push(v);
+        }
+    }
+    let n = timecodes.len().max(if names.is_empty() { 0 } else { values.len() / names.len() });
+    let frames = Array2::from_shape_vec((n, names.len()), values)
+        .map_err(|e| PipelineError::invalid("csv", e.to_string()))?;
+    let (fps, timecodes) = match tc_col {
+        Some(_) => (timecode_times(&timecodes)?.fps, Some(timecodes)),
+        None => (fallback_fps.ok_or_else(|| PipelineError::invalid("Timecode", "no Timecode column and no fps given"))?, None),
+    };
+    let anim = Animation { fps, names, frames, timecodes };
+    anim.validate()?;
+    Ok(anim)
+}
+
+/// A row that carries none of the value columns.
+fn is_lost_frame(record: &csv::StringRecord, cols: &[usize]) -> bool {
+    cols.iter().all(|&c| record.get(c).is_none_or(|v| v.is_empty()))
+}
+
+/// Writes an animation as Live Link Face CSV: the original timecodes when it has them,
+/// otherwise timecodes generated from `fps` at a 60 fps timecode rate.
+pub fn write(anim: &Animation) -> Result<String, PipelineError> {
+    anim.validate()?;
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let io = |e: csv::Error| PipelineError::invalid("csv", e.to_string());
+    let mut header = vec!["Timecode".to_owned(), "BlendShapeCount".to_owned()];
+    header.extend(anim.names.iter().cloned());
+    w.write_record(&header).map_err(io)?;
+    let count = anim.names.len().to_string();
+    for (t, row) in anim.frames.rows().into_iter().enumerate() {
+        let tc = match &anim.timecodes {
+            Some(tc) => tc[t].clone(),
+            None => make_timecode(t as f64 / anim.fps),
+        };
+        let mut rec = vec![tc, count.clone()];
+        // `{}` prints the shortest text that parses back to the same f32.
+        rec.extend(row.iter().map(|v| format!("{v}")));
+        w.write_record(&rec).map_err(io)?;
+    }
+    let bytes = w.into_inner().map_err(|e| PipelineError::invalid("csv", e.to_string()))?;
+    String::from_utf8(bytes).map_err(|e| PipelineError::invalid("csv", e.to_string()))
+}
+
+/// `HH:MM:SS:FF.mmm` for `t` seconds at a 60 fps timecode rate.
+fn make_timecode(t: f64) -> String {
+    let whole = t.floor();
+    let frames = (t - whole) * 60.0;
+    let (h, m, s) = (whole as u64 / 3600, whole as u64 / 60 % 60, whole as u64 % 60);
+    format!("{h:02}:{m:02}:{s:02}:{:06.3}", frames)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SAMPLE: &str = "Timecode,BlendshapeCount,JawOpen,EyeBlinkLeft,HeadYaw\n\
+        12:21:59:58.595,3,0.1,0.0,0.25\n\
+        12:22:00:00.595,3,0.2,0.5,-0.125\n\
+        12:22:00:02.595,3,0.3,1.0625,0.5\n\
+        12:22:00:06.595,3,0.4,0.0,0.0\n\
+        12:22:00:08.595,0\n";
+
+    #[test]
+    fn parses_by_name_and_derives_fps_with_gaps() {
+        let a = parse(SAMPLE, None).unwrap();
+        // The last row (tracking lost, no values) is dropped.
+        assert_eq!(a.len(), 4);
+        assert_eq!(a.names, vec!["JawOpen", "EyeBlinkLeft", "HeadYaw"]);
+        assert_eq!(a.fps, 30.0);
+        assert_eq!(a.frames[[2, 1]], 1.0625);
+        let tt = timecode_times(a.timecodes.as_ref().unwrap()).unwrap();
+        assert!(tt.has_gaps);
+        assert!((tt.times[3] - 4.0 / 30.0).abs() < 1e-3, "{:?}", tt.times);
+    }
+
+    #[test]
+    fn round_trip_keeps_timecodes_rotations_and_values() {
+        let a = parse(SAMPLE, None).unwrap();
+        let text = write(&a).unwrap();
+        assert!(text.contains("12:22:00:02.595"));
+        let b = parse(&text, None).unwrap();
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn fps_is_derived_for_59_94_style_timecodes() {
+        let tcs: Vec<String> = (0..200).map(|i| make_timecode(i as f64 / 59.94)).collect();
+        assert_eq!(timecode_times(&tcs).unwrap().fps, 59.94);
+        let tcs: Vec<String> = (0..200).map(|i| make_timecode(i as f64 / 59.88)).collect();
+        assert_eq!(timecode_times(&tcs).unwrap().fps, 59.88);
+    }
+
+    #[test]
+    fn bad_cell_names_its_frame_and_column() {
+        let text = "Timecode,JawOpen\n00:00:00:00.000,0.1\n00:00:00:01.000,x\n";
+        let err = parse(text, None).unwrap_err();
+        assert!(matches!(err, PipelineError::Invalid { ref field, .. } if field == "frames[1][0]"), "{err:?}");
+    }
+
+    #[test]
+    fn no_timecode_column_needs_a_fallback_fps() {
+        let text = "jawOpen\n0.1\n0.2\n";
+        assert!(parse(text, None).is_err());
+        let a = parse(text, Some(60.0)).unwrap();
+        assert_eq!((a.fps, a.len()), (60.0, 2));
+        assert!(write(&a).unwrap().starts_with("Timecode,BlendShapeCount,jawOpen"));
+    }
+
+    #[test]
+    fn real_takes_give_their_frame_rates() {
+        let root = crate::pipeline::data_dir().join("takes");
+        if !root.exists() {
+            eprintln!("skipping: no data directory at {}", root.display());
+            return;
+        }
+        for (path, fps) in [("alexdjulin/apfel.csv", 30.0), ("neurosync-trainer/testset.csv", 59.9)] {
+            let text = std::fs::read_to_string(root.join(path)).unwrap();
+            let a = parse(&text, None).unwrap();
+            assert_eq!(a.fps, fps, "{path}");
+            assert_eq!(a.names.len(), 61);
+            let back = parse(&write(&a).unwrap(), None).unwrap();
+            assert_eq!(a, back, "{path}");
+        }
+    }
+}

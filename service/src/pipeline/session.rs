@@ -1,0 +1,195 @@
+//! `EditSession`: the incremental state of one WebSocket editing session.
+//!
+//! `stage` applies edits to the session's curves (cheap, no inference) and remembers which
+//! frames changed; `compute` re-runs only the clusters of edited frames that those changes touch
+//! (each on a window of its frames plus the receptive field, aligned to the padding multiple)
+//! and returns only the frames whose weights changed. It shares `EditState` with `Engine::edit`,
+//! so a session's animation is what a one-shot edit with all its edits would give.
+
+use ndarray::{s, Array2};
+
+use super::anim::{Animation, ControlCurves};
+use super::edit::EditRequest;
+use super::engine::{Dirty, EditState, Engine, PipelineError};
+
+/// Changed frames `start..end` (caller frames), their weights in the animation's names order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameWindow {
+    pub start: usize,
+    pub end: usize,
+    /// `(end - start, C)`.
+    pub weights: Array2<f32>,
+}
+
+/// One editing session on one animation.
+#[derive(Debug, Clone)]
+pub struct EditSession {
+    state: EditState,
+    original: ControlCurves,
+    edited: ControlCurves,
+    /// Changes staged since the last `compute`.
+    pending: Option<Dirty>,
+}
+
+impl EditSession {
+    /// Validates `anim` and measures its controls; no inference yet.
+    pub fn open(engine: Engine, anim: Animation) -> Result<EditSession, PipelineError> {
+        let state = EditState::new(engine.clone(), &anim)?;
+        let original = ControlCurves { fps: anim.fps, names: engine.rig().ids().to_vec(), frames: state.prep.original.clone() };
+        Ok(EditSession { edited: original.clone(), original, state, pending: None })
+    }
+
+    /// Original control curves, caller's rate.
+    pub fn controls(&self) -> &ControlCurves {
+        &self.original
+    }
+
+    /// Current edited control curves, caller's rate.
+    pub fn edited_controls(&self) -> &ControlCurves {
+        &self.edited
+    }
+
+    /// Validates `req` and applies its edits to the session's edited control curves (cheap, no
+    /// inference); marks the touched frames dirty. Edits are cumulative: each one acts on the
+    /// current curves. On error nothing changes. A request's locks, when non-empty, replace the
+    /// session's; its mode becomes the session's mode.
+    pub fn stage(&mut self, req: &EditRequest) -> Result<(), PipelineError> {
+        let dirty = self.state.stage(req)?;
+        self.edited.frames.assign(&self.state.edited);
+        self.pending = Some(match self.pending.take() {
+            None => dirty,
+            Some(mut prev) => {
+                prev.all |= dirty.all;
+                for (p, d) in prev.frames.iter_mut().zip(&dirty.frames) {
+                    p.iter_mut().zip(d).for_each(|(a, b)| *a |= *b);
+                }
+                prev
+            }
+        });
+        Ok(())
+    }
+
+    /// Recomputes only the dirty frames plus the receptive field (aligned to the padding
+    /// multiple) and returns only the frames whose weights changed, split into windows of at
+    /// most `window_frames` (0 = unbounded), in time order. Folding = several `stage` calls,
+    /// then one `compute`.
+    pub fn compute(&mut self, window_frames: usize) -> Result<Vec<FrameWindow>, PipelineError> {
+        let Some(dirty) = self.pending.take() else { return Ok(Vec::new()) };
+        let changed = match self.state.update(Some(&dirty)) {
+            Ok(c) => c,
+            Err(e) => {
+                // Leave the session consistent: the next compute redoes everything.
+                self.pending = Some(Dirty { frames: dirty.frames, all: true });
+                return Err(e);
+            }
+        };
+        Ok(self.windows(&changed, window_frames))
+    }
+
+    /// Current edited animation.
+    pub fn animation(&self) -> &Animation {
+        &self.state.output
+    }
+
+    fn windows(&self, changed: &[usize], max: usize) -> Vec<FrameWindow> {
+        let max = if max == 0 { usize::MAX } else { max };
+        let mut out = Vec::new();
+        let mut i = 0;
+        while i < changed.len() {
+            let start = changed[i];
+            let mut end = start + 1;
+            while i + 1 < changed.len() && changed[i + 1] == end && end - start < max {
+                i += 1;
+                end += 1;
+            }
+            i += 1;
+            let weights = self.state.output.frames.slice(s![start..end, ..]).to_owned();
+            out.push(FrameWindow { start, end, weights });
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::edit::{Edit, EditOp, FrameRange, Mode, SetValue};
+    use crate::pipeline::engine::tests::{synthetic_engine, wave_animation};
+
+    fn set(control: &str, start: usize, end: usize, v: f32) -> Edit {
+        Edit { control: control.into(), range: FrameRange { start, end }, op: EditOp::Set(SetValue::Constant(v)), ramp: 2 }
+    }
+
+    fn req(edits: Vec<Edit>) -> EditRequest {
+        EditRequest { edits, ..Default::default() }
+    }
+
+    fn check_session_equals_full(engine: &Engine, anim: &Animation, steps: &[Vec<Edit>], mode: Mode) {
+        let mut session = EditSession::open(engine.clone(), anim.clone()).unwrap();
+        let mut all = Vec::new();
+        for step in steps {
+            let before = session.animation().clone();
+            session.stage(&EditRequest { edits: step.clone(), locks: vec![], mode }).unwrap();
+            let windows = session.compute(16).unwrap();
+            all.extend(step.iter().cloned());
+            let full = engine.edit(anim, &EditRequest { edits: all.clone(), locks: vec![], mode }).unwrap();
+            let diff = (&full.frames - &session.animation().frames).mapv(f32::abs).fold(0.0f32, |a, b| a.max(*b));
+            assert!(diff <= 1e-5, "session differs from full recompute by {diff}");
+            // Windows cover exactly the changed frames, none longer than 16.
+            let mut covered = vec![false; anim.len()];
+            for w in &windows {
+                assert!(w.end - w.start <= 16 && w.weights.nrows() == w.end - w.start);
+                (w.start..w.end).for_each(|t| covered[t] = true);
+            }
+            for t in 0..anim.len() {
+                let changed = before.frames.row(t) != session.animation().frames.row(t);
+                assert_eq!(covered[t], changed, "frame {t}");
+            }
+        }
+    }
+
+    #[test]
+    fn incremental_session_matches_full_recompute_synthetic() {
+        let engine = synthetic_engine();
+        let anim = wave_animation(300, 30.0);
+        let steps = vec![
+            vec![set("lips_inner_vertical", 40, 60, 0.05)],
+            vec![set("eyelid_left", 200, 204, 0.03)],
+            vec![set("lips_inner_vertical", 50, 70, 1.5), set("brow_inner_left", 100, 110, 0.9)],
+            vec![set("lips_inner_vertical", 80, 90, 0.2)],
+        ];
+        check_session_equals_full(&engine, &anim, &steps, Mode::Preserve);
+        check_session_equals_full(&engine, &anim, &steps, Mode::Regenerate);
+        // At another rate than the model's.
+        check_session_equals_full(&engine, &wave_animation(500, 59.94), &steps, Mode::Preserve);
+    }
+
+    #[test]
+    fn staging_errors_change_nothing_and_folding_works() {
+        let engine = synthetic_engine();
+        let anim = wave_animation(120, 30.0);
+        let mut session = EditSession::open(engine, anim.clone()).unwrap();
+        let bad = req(vec![set("lips_inner_vertical", 10, 20, 0.1), set("lips_inner_vertical", 10, 500, 0.1)]);
+        assert!(session.stage(&bad).is_err());
+        assert_eq!(session.edited_controls(), session.controls());
+        session.stage(&req(vec![set("lips_inner_vertical", 10, 20, 0.1)])).unwrap();
+        session.stage(&req(vec![set("lips_inner_vertical", 30, 40, 0.1)])).unwrap();
+        let windows = session.compute(0).unwrap();
+        assert!(windows.iter().any(|w| w.start <= 15 && w.end > 15));
+        assert!(windows.iter().any(|w| w.start <= 35 && w.end > 35));
+        assert!(session.compute(0).unwrap().is_empty());
+    }
+
+    #[test]
+    fn real_bundle_session_matches_full_recompute() {
+        let Some(engine) = crate::pipeline::engine::tests::default_engine() else { return };
+        let Some(anim) = crate::pipeline::testutil::real_take("alexdjulin/apfel.csv") else { return };
+        let anim = crate::pipeline::engine::tests::head(&anim, 400);
+        let steps = vec![
+            vec![set("lips_inner_vertical", 100, 130, 0.05)],
+            vec![set("eyelid_left", 250, 253, 0.03), set("eyelid_right", 250, 253, 0.03)],
+            vec![set("lips_inner_vertical", 120, 160, 1.2)],
+        ];
+        check_session_equals_full(&engine, &anim, &steps, Mode::Preserve);
+    }
+}
