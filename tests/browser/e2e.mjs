@@ -374,6 +374,43 @@ const tests = [
     },
   },
   {
+    name: 'mode switch: regenerate and back to preserve re-open the session and replay the edits',
+    fn: async (ctx) => {
+      const { page, sel } = ctx;
+      const waitMode = async (mode) => {
+        await page.waitForFunction((m) => [...document.querySelectorAll('.msg.info')].some((e) => e.textContent.startsWith(`Mode ${m}`))
+          && window.facedit.session.state === 'open', mode, { timeout: 30000 });
+        await idle(page);
+      };
+      await page.selectOption('#mode', 'regenerate');
+      await waitMode('regenerate');
+      const lips = await curve(page, 'lips_inner_vertical', 'measured');
+      const closed = lips.slice(sel.start, sel.end).filter((v) => v < closure.mouth_threshold_cm).length;
+      fidelity(closed >= 0.95 * (sel.end - sel.start), `regenerate: closed on ${closed} frames`);
+      await page.selectOption('#mode', 'preserve');
+      await waitMode('preserve');
+      // Back in preserve mode nothing far from the edits differs from the input, in the page.
+      const edits = await page.evaluate(() => {
+        const { doc } = window.facedit;
+        const out = [];
+        for (let k = 0; k < doc.K; k++) {
+          let s = -1;
+          for (let t = 0; t <= doc.T; t++) {
+            const d = t < doc.T && doc.target[t * doc.K + k] !== doc.original[t * doc.K + k];
+            if (d && s < 0) s = t;
+            if (!d && s >= 0) { out.push([s, t]); s = -1; }
+          }
+        }
+        return out;
+      });
+      const fps = await page.evaluate(() => window.facedit.doc.anim.fps);
+      const T = await page.evaluate(() => window.facedit.doc.T);
+      const far = new Set(farFrames(T, edits, reachAt(fps)));
+      const changed = (await pageChangedFrames(page)).filter((t) => far.has(t));
+      check(changed.length === 0, `after the mode round trip ${changed.length} far frames differ, first ${changed.slice(0, 8)}`);
+    },
+  },
+  {
     name: 'real take from ../shared/data: close the mouth, export',
     skip: fs.existsSync(REAL_TAKE) ? null : `${REAL_TAKE} not found`,
     fn: async (ctx) => {

@@ -89,12 +89,14 @@ async function openAnimation(anim, name, csv = null) {
   session.addEventListener('busy', () => { app.stats.busy = (app.stats.busy ?? 0) + 1; });
   session.addEventListener('sent', () => {
     app.stats.sent++;
+    app.sentAt = performance.now();
     if (session.state === 'open') setConn('open', 'connected · updating…');
   });
   // CSV goes as text (the service reads timecodes and rates itself) unless it is larger than the
   // service's body limit is likely to allow; JSON with timecodes is about half the size.
   const json = () => ({ fps: anim.fps, names: anim.names, frames: toRows(anim), ...(anim.timecodes ? { timecodes: anim.timecodes } : {}) });
-  session.open(csv !== null && csv.length < 12e6 ? { csv } : { animation: json() });
+  const mode = $('mode').value;
+  session.open(csv !== null && csv.length < 12e6 ? { csv, mode } : { animation: json(), mode });
 }
 
 function onState({ state, retryIn, code }) {
@@ -109,7 +111,13 @@ function onState({ state, retryIn, code }) {
 
 function onOpened(msg, model) {
   if (msg.replay && app.doc) {
-    say('Reconnected: session re-opened and edits re-applied.', 'info');
+    app.doc.resetWeights();
+    timeline.invalidate();
+    channelsDirty = true;
+    faceDirty = true;
+    say(app.modeChange ? `Mode ${$('mode').value}: session re-opened and edits re-applied.`
+      : 'Reconnected: session re-opened and edits re-applied.', 'info');
+    app.modeChange = false;
     return;
   }
   app.pendingOpen = false;
@@ -158,7 +166,12 @@ function onFrames({ start, end, rows, flat, channels }) {
 
 function onDone(msg) {
   app.stats.done++;
-  if (app.session?.state === 'open' && app.session.inFlight === null) setConn('open', 'connected');
+  if (app.session?.state === 'open' && app.session.inFlight === null) {
+    // Edit → last window round trip, as the user feels it.
+    const ms = app.sentAt ? Math.round(performance.now() - app.sentAt) : null;
+    app.stats.lastMs = ms;
+    setConn('open', ms === null ? 'connected' : `connected · last edit ${ms} ms`);
+  }
   app.stats.lastDone = msg;
   channelsDirty = true;
 }
@@ -501,6 +514,11 @@ function channelRow(r) {
   return li;
 }
 $('changed-only').addEventListener('change', refreshChannels);
+$('mode').addEventListener('change', () => {
+  if (!app.session || !app.doc) return;
+  app.modeChange = true;
+  app.session.setMode($('mode').value);
+});
 
 // View controls ----------------------------------------------------------------------------------
 function syncScroll() {
@@ -584,6 +602,14 @@ document.addEventListener('keydown', (e) => {
       brush.finish();
       timeline.refit();
       scheduleSend();
+      break;
+    }
+    case '[':
+    case ']': {
+      const el = $('brush-width');
+      el.value = String(Number(el.value) + (e.key === ']' ? 4 : -4));
+      el.dispatchEvent(new Event('input'));
+      timeline.invalidate();
       break;
     }
     case 'Home': timeline.setCursor(0); timeline.follow(0); break;

@@ -32,10 +32,18 @@ export class Session extends EventTarget {
   }
 
   /** Opens a session on an animation (JSON body `{fps, names, frames: rows}` or CSV text). */
-  open({ animation = null, csv = null }) {
-    this.openMsg = { type: 'open', options: { mode: 'preserve', binary: true } };
+  open({ animation = null, csv = null, mode = 'preserve' }) {
+    this.openMsg = { type: 'open', options: { mode, binary: true } };
     if (csv !== null) this.openMsg.animation_csv = csv;
     else this.openMsg.animation = animation;
+    this.retries = 0;
+    this.connect();
+  }
+
+  /** Mode is per session: re-opens with the other mode and replays the edits. */
+  setMode(mode) {
+    if (!this.openMsg) return;
+    this.openMsg.options.mode = mode;
     this.retries = 0;
     this.connect();
   }
@@ -69,7 +77,6 @@ export class Session extends EventTarget {
     const ws = new WebSocket(this.url);
     ws.binaryType = 'arraybuffer';
     this.ws = ws;
-    this.reopening = this.retries > 0 || this.everOpened;
     ws.onopen = () => ws.send(JSON.stringify(this.openMsg));
     ws.onmessage = (ev) => this.onMessage(ev.data);
     ws.onclose = (ev) => this.onClose(ev);

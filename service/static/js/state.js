@@ -189,6 +189,17 @@ export class Doc {
     return { ops, locks: this.wireLocks() };
   }
 
+  /**
+   * Back to the input's weights (a fresh session starts from them; it then streams every frame the
+   * replayed edits change, so nothing stale survives a reconnect or a mode change).
+   */
+  resetWeights() {
+    this.weights.set(this.anim.frames);
+    this.measured.set(this.original);
+    this.blockMax.fill(0);
+    this.version++;
+  }
+
   /** Applies streamed weights for frames [start, end) and re-measures their controls. */
   applyFrames(start, end, get) {
     const { C, K } = this;
