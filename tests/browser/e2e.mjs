@@ -181,6 +181,7 @@ const tests = [
       fidelity(measured[f] - orig[f] > 0.02, `the face followed by only ${measured[f] - orig[f]} cm`);
       check(after.sent - before.sent >= 2, `only ${after.sent - before.sent} edit(s) sent while dragging`);
       check(after.frames > before.frames, 'no frames streamed back');
+      check(!(await page.isDisabled('#undo')), 'Undo stays disabled after a drag');
       // The brush is soft: the middle moved most, the edges of its width hardly.
       check(Math.abs(target[f - width] - orig[f - width]) < 0.01 * Math.abs(target[f] - orig[f]) + 1e-6, 'brush edge moved');
       await shot(page, 'demo-after-drag.png');

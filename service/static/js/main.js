@@ -128,6 +128,7 @@ function onOpened(msg, model) {
     say('The service reordered the channels; the page follows its order.', 'warn');
   }
   anim.fps = msg.fps ?? anim.fps;
+  $('take-name').textContent = `${app.name} — ${frameCount(anim)} frames at ${+anim.fps.toFixed(3)} fps (${(frameCount(anim) / anim.fps).toFixed(1)} s)`;
   const c = msg.controls;
   const T = frameCount(anim);
   const K = c.names.length;
@@ -211,13 +212,13 @@ async function loadDemo(id) {
 let sendTimer = null;
 /** Sends pending edits at most every 30 ms (the session also waits for the previous `done`). */
 function scheduleSend() {
+  timeline.invalidate();
+  updateButtons();
   if (sendTimer) return;
   sendTimer = setTimeout(() => {
     sendTimer = null;
     app.session?.flush();
   }, 30);
-  timeline.invalidate();
-  updateButtons();
 }
 
 timeline.addEventListener('brush-start', ({ detail: { k, f, v } }) => {
