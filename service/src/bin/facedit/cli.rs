@@ -51,12 +51,12 @@ pub enum Command {
         #[command(flatten)]
         batch: BatchArgs,
     },
-    /// Probe a URL (e.g. http://127.0.0.1:8080/readyz): exit 0 on HTTP 2xx, 1 otherwise. Used by
-    /// the container HEALTHCHECK, where the image has no curl.
+    /// Probe a URL: exit 0 on HTTP 2xx, 1 otherwise. Used by the container HEALTHCHECK, where
+    /// the image has no curl.
     Health {
-        /// The URL to GET.
-        #[arg(default_value = "http://127.0.0.1:8080/readyz")]
-        url: String,
+        /// The URL to GET [default: /readyz on the port of $FACEDIT_BIND, else
+        /// http://127.0.0.1:8080/readyz].
+        url: Option<String>,
         /// Give up after this many seconds.
         #[arg(long, default_value_t = 3)]
         timeout_s: u64,

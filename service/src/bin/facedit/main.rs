@@ -1,0 +1,194 @@
+//! `facedit`: the batch CLI for studio farms. Cleans, edits, measures or synthesizes whole take
+//! libraries, in-process on a bundle or against a running service, resumably.
+//!
+//! # Layout
+//! - [`cli`]: the command line (clap, every option also an environment variable).
+//! - [`tree`]: finding takes, mirroring them into the output tree, the up-to-date check.
+//! - [`shard`]: `--shard i/N`, the split of a library across an Indexed Job's pods.
+//! - [`runner`]: the worker pool over takes, one failure never stopping the others.
+//! - [`atomic`]: temp file + fsync + rename, so no output is ever half written.
+//! - [`backend`]: the `Backend` seam and `Operation`; [`local`] (in-process engine, with
+//!   [`convert`] for the JSON files and edit scripts) and [`remote`] (`--server`, with [`retry`]).
+//! - [`progress`]: the progress bar and the end-of-run summary.
+
+mod atomic;
+mod backend;
+mod cli;
+mod convert;
+mod local;
+mod progress;
+mod remote;
+mod retry;
+mod runner;
+mod shard;
+#[cfg(test)]
+mod testutil;
+mod tree;
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{bail, Context};
+use clap::Parser;
+
+use backend::{Backend, Operation};
+use cli::{BatchArgs, Cli, Command, EngineArgs, FormatArg};
+use progress::Summary;
+use retry::RetryPolicy;
+use tree::{Job, TakeFormat};
+
+/// Exit status for a usage or setup error (bad options, no bundle), as clap uses.
+const SETUP_ERROR: u8 = 2;
+
+fn main() -> ExitCode {
+    ExitCode::from(run_cli(std::env::args_os()))
+}
+
+/// The whole command: parse, run, print the summary; returns the exit status (0 ok, 1 some
+/// takes failed, 2 usage or setup error).
+fn run_cli(args: impl IntoIterator<Item = std::ffi::OsString>) -> u8 {
+    let cli = match Cli::try_parse_from(args) {
+        Ok(cli) => cli,
+        Err(err) => {
+            let _ = err.print();
+            return if err.use_stderr() { SETUP_ERROR } else { 0 };
+        }
+    };
+    init_tracing();
+    match cli.command {
+        Command::Health { url, timeout_s } => {
+            let url = url.unwrap_or_else(|| readyz_url(std::env::var("FACEDIT_BIND").ok().as_deref()));
+            u8::from(!remote::probe(&url, Duration::from_secs(timeout_s)))
+        }
+        command => match run_batch(command) {
+            Ok(Some(summary)) => {
+                // The summary is the command's user-facing result: printed deliberately, not logged.
+                eprint!("{}", summary.render());
+                summary.exit_code()
+            }
+            Ok(None) => 0,
+            Err(err) => {
+                tracing::error!(cause = %format!("{err:#}"), "facedit failed before processing takes");
+                eprintln!("facedit: {err:#}");
+                SETUP_ERROR
+            }
+        },
+    }
+}
+
+/// `/readyz` of the service in this container: the port of `bind` (the service's
+/// `FACEDIT_BIND`) on loopback.
+fn readyz_url(bind: Option<&str>) -> String {
+    let port = bind.and_then(|b| b.rsplit_once(':')).map_or("8080", |(_, port)| port);
+    format!("http://127.0.0.1:{port}/readyz")
+}
+
+/// Logs to stderr: `info` per take when stderr is not a terminal (farm pods), `warn` under the
+/// progress bar; `RUST_LOG` overrides, `FACEDIT_LOG_JSON=1` switches to JSON lines.
+fn init_tracing() {
+    use tracing_subscriber::EnvFilter;
+    let default = if std::io::stderr().is_terminal() { "warn" } else { "info" };
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    let json = std::env::var("FACEDIT_LOG_JSON").is_ok_and(|v| v == "1" || v.eq_ignore_ascii_case("true"));
+    // try_init: a second initialisation (tests) keeps the first subscriber.
+    let _ = if json { builder.json().try_init() } else { builder.try_init() };
+}
+
+/// Plans and runs one batch subcommand; `None` for `--dry-run`.
+fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
+    let (op, args, script) = operation(command)?;
+    if !args.input.exists() {
+        bail!("input {} does not exist", args.input.display());
+    }
+    let out_format = output_format(&op, &args)?;
+    let found = tree::discover(&args.input, Some(&args.output), |f| op.accepts(f));
+    let takes = match args.shard {
+        Some(shard) => shard.select(found.takes),
+        None => found.takes,
+    };
+    let (jobs, mut failures) = tree::plan(&args.input, &args.output, takes, |f| out_format.unwrap_or(op.default_output(f)));
+    failures.extend(found.errors);
+    let newer_than = script_mtime(script.as_deref());
+    tracing::info!(op = op.name(), takes = jobs.len(), shard = ?args.shard.map(|s| s.to_string()), "planned");
+    if args.dry_run {
+        print_plan(&jobs, args.force, newer_than);
+        return Ok(None);
+    }
+    let backend = backend(&args.engine)?;
+    let workers = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let batch = runner::Batch { op: &op, backend: backend.as_ref(), workers, force: args.force, newer_than, progress: !args.no_progress };
+    Ok(Some(runner::run(&batch, jobs, failures)))
+}
+
+/// The operation of a subcommand with its own options read, its batch options, and the edit
+/// script's path (for `edit`).
+fn operation(command: Command) -> anyhow::Result<(Operation, BatchArgs, Option<PathBuf>)> {
+    Ok(match command {
+        Command::Clean { batch, strength } => {
+            if !(0.0..=1.0).contains(&strength) {
+                bail!("--strength must be within 0..=1, got {strength}");
+            }
+            (Operation::Clean { strength }, batch, None)
+        }
+        Command::Edit { batch, script } => (Operation::Edit(Box::new(read_script(&script)?)), batch, Some(script)),
+        Command::Controls { batch } => (Operation::Controls, batch, None),
+        Command::Synthesize { batch } => (Operation::Synthesize, batch, None),
+        Command::Health { .. } => bail!("health is not a batch command"),
+    })
+}
+
+fn read_script(path: &Path) -> anyhow::Result<facedit_proto::EditRequest> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading edit script {}", path.display()))?;
+    convert::parse_script(&text).map_err(|e| anyhow::anyhow!("edit script {}: {e}", path.display()))
+}
+
+/// The forced output format, if any: `--format`, or a single output file's extension.
+fn output_format(op: &Operation, args: &BatchArgs) -> anyhow::Result<Option<TakeFormat>> {
+    let format = match args.format {
+        FormatArg::Csv => Some(TakeFormat::Csv),
+        FormatArg::Json => Some(TakeFormat::Json),
+        FormatArg::Auto if args.input.is_file() && !args.output.is_dir() => TakeFormat::from_path(&args.output),
+        FormatArg::Auto => None,
+    };
+    match format {
+        Some(f) if !op.can_write(f) => bail!("{} writes JSON only (control curves have no CSV layout)", op.name()),
+        other => Ok(other),
+    }
+}
+
+/// For `edit`, outputs older than the script are stale too.
+fn script_mtime(script: Option<&Path>) -> Option<std::time::SystemTime> {
+    std::fs::metadata(script?).and_then(|m| m.modified()).ok()
+}
+
+/// `--dry-run`: one line per take on stdout (the command's requested output, not a log).
+fn print_plan(jobs: &[Job], force: bool, newer_than: Option<std::time::SystemTime>) {
+    for job in jobs {
+        let state = if !force && tree::up_to_date(job, newer_than) { "up-to-date" } else { "write" };
+        println!("{state}\t{}\t{}", job.input.display(), job.output.display());
+    }
+}
+
+/// In-process on the bundle, or the service at `--server`.
+fn backend(args: &EngineArgs) -> anyhow::Result<Box<dyn Backend>> {
+    #[cfg(test)]
+    if let Some(local) = tests::synthetic_backend() {
+        return Ok(local);
+    }
+    if let Some(server) = &args.server {
+        let policy = RetryPolicy { max_retries: args.retries, ..RetryPolicy::default() };
+        let timeout = Duration::from_secs(args.request_timeout_s);
+        let remote = remote::Remote::new(server, args.api_key.clone(), policy, timeout).map_err(anyhow::Error::msg)?;
+        return Ok(Box::new(remote));
+    }
+    let local = local::Local::load(&args.bundle)
+        .map_err(|e| anyhow::anyhow!("{e} (pass --bundle DIR, or --server URL to use a running service)"))?;
+    Ok(Box::new(local))
+}
+
+#[cfg(test)]
+#[path = "tests.rs"]
+mod tests;
