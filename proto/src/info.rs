@@ -10,6 +10,10 @@ pub struct ModelInfo {
     pub name: String,
     /// The model frame rate; requests at other rates are resampled to and from it.
     pub fps: f64,
+    /// Training window of the networks, in model frames.
+    pub window: usize,
+    /// Network inputs are padded to a multiple of this many model frames.
+    pub padding_multiple: usize,
     /// Frames each side that an output frame depends on; an edit recomputes at least this far.
     pub receptive_field: usize,
     /// The ARKit channels, canonical order.
@@ -22,6 +26,45 @@ pub struct ModelInfo {
     pub regions: Vec<RegionInfo>,
     /// The preset edit operations (`op` values of an edit besides set/offset/scale/smooth).
     pub presets: Vec<String>,
+    /// Closure thresholds and preset targets, in cm.
+    pub closure: ClosureInfo,
+    /// Typical blink.
+    pub blink: BlinkInfo,
+    /// Landmark geometry of the reference rig, to measure controls client-side.
+    pub geometry: GeometryInfo,
+}
+
+/// Closure thresholds (a control below them means closed) and preset targets, in cm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ClosureInfo {
+    pub mouth_threshold_cm: f32,
+    pub eyelid_threshold_cm: f32,
+    pub mouth_closed_cm: f32,
+    pub eyelid_closed_cm: f32,
+}
+
+/// The typical blink of the training takes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct BlinkInfo {
+    /// Length at the model rate, in frames.
+    pub duration_frames: usize,
+}
+
+/// Landmark geometry: `pose = neutral + Σ_j w_j · deltas[j]`, `w_j` the weight of `channels[j]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct GeometryInfo {
+    pub units: String,
+    pub channels: Vec<String>,
+    pub landmarks: Vec<LandmarkInfo>,
+}
+
+/// One landmark of the reference rig (68-point numbering).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct LandmarkInfo {
+    pub landmark: u32,
+    pub neutral: [f64; 3],
+    /// One displacement per geometry channel.
+    pub deltas: Vec<[f64; 3]>,
 }
 
 /// One editable control curve.
@@ -33,6 +76,8 @@ pub struct ControlInfo {
     pub unit: String,
     /// Region whose network reads it.
     pub region: String,
+    /// Landmark pairs (68-point numbering); the control is their mean distance.
+    pub pairs: Vec<[u32; 2]>,
     /// Value on the rig's neutral pose.
     pub neutral: f32,
     /// 1st and 99th percentile over the real training takes.

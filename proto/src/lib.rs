@@ -25,7 +25,10 @@ mod tests;
 pub use anim::{Animation, ControlCurves};
 pub use edit::{CleanQuery, EditOp, EditRequest, Lock, Mode};
 pub use error::{ErrorBody, ErrorCode, ErrorDetail};
-pub use info::{BundleVersion, ControlInfo, Health, ModelInfo, Readiness, RegionInfo, VersionInfo};
+pub use info::{
+    BlinkInfo, BundleVersion, ClosureInfo, ControlInfo, GeometryInfo, Health, LandmarkInfo, ModelInfo,
+    Readiness, RegionInfo, VersionInfo,
+};
 pub use ws::{BinaryFrames, ClientMessage, ExportFormat, ServerMessage, SessionOptions};
 
 /// The API version every route is mounted under (`/v1/...`).

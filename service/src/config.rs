@@ -1,0 +1,133 @@
+//! The service's configuration: one typed struct, read once at start-up from flags and
+//! environment variables (`--help` lists every option with its variable, default and unit).
+//! Handlers never read the environment; they get this through `AppState`.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::builder::TypedValueParser as _;
+use clap::Parser;
+
+/// Every option of the service. Each flag can also be set through the `FACEDIT_*` variable
+/// named in `--help`; the log filter is the usual `RUST_LOG` (default `info`).
+#[derive(Debug, Clone, Parser)]
+#[command(name = "facedit-service", version, about = "facedit: facial-animation editing over HTTP and WebSocket")]
+pub struct Config {
+    /// Address and port to listen on.
+    #[arg(long, env = "FACEDIT_BIND", default_value = "127.0.0.1:8080")]
+    pub bind: SocketAddr,
+
+    /// Model bundle directory (bundle.json, one ONNX file per region; see models/BUNDLE.md).
+    #[arg(long, env = "FACEDIT_BUNDLE", default_value = "models/default")]
+    pub bundle: PathBuf,
+
+    /// Largest request body and largest WebSocket message, in bytes.
+    #[arg(long, env = "FACEDIT_MAX_BODY_BYTES", default_value_t = 16 * 1024 * 1024,
+        value_parser = clap::value_parser!(u64).range(1024..).map(|v| v as usize))]
+    pub max_body_bytes: usize,
+
+    /// Most frames in one animation or control-curve body (REST request or session).
+    #[arg(long, env = "FACEDIT_MAX_FRAMES", default_value_t = 36_000,
+        value_parser = clap::value_parser!(u64).range(1..).map(|v| v as usize))]
+    pub max_frames: usize,
+
+    /// Most WebSocket sessions open at once; further ones are answered 503 too_many_sessions.
+    #[arg(long, env = "FACEDIT_MAX_SESSIONS", default_value_t = 64,
+        value_parser = clap::value_parser!(u64).range(1..).map(|v| v as usize))]
+    pub max_sessions: usize,
+
+    /// Most messages per second a session may send (a token bucket with a burst of the same
+    /// size); further ones get an `error` message with code rate_limited.
+    #[arg(long, env = "FACEDIT_SESSION_MESSAGES_PER_SEC", default_value_t = 100,
+        value_parser = clap::value_parser!(u32).range(1..))]
+    pub session_messages_per_sec: u32,
+
+    /// Inference calls running at once, REST and sessions together (0 = one per CPU core).
+    #[arg(long, env = "FACEDIT_INFERENCE_CONCURRENCY", default_value_t = 0)]
+    pub inference_concurrency: usize,
+
+    /// How long a request waits for an inference slot before it is answered 503 overloaded
+    /// (`busy` on a session), in milliseconds.
+    #[arg(long, env = "FACEDIT_QUEUE_TIMEOUT_MS", default_value_t = 1000)]
+    pub queue_timeout_ms: u64,
+
+    /// Longest a REST request may take before it is answered 503 timeout, in seconds.
+    #[arg(long, env = "FACEDIT_REQUEST_TIMEOUT_SECS", default_value_t = 30,
+        value_parser = clap::value_parser!(u64).range(1..))]
+    pub request_timeout_secs: u64,
+
+    /// Default and largest number of frames per `frames` message of a session.
+    #[arg(long, env = "FACEDIT_WINDOW_FRAMES", default_value_t = 64,
+        value_parser = clap::value_parser!(u64).range(1..).map(|v| v as usize))]
+    pub window_frames: usize,
+
+    /// On shutdown, how long to wait for sessions to close after sending them Close 1001, in
+    /// seconds.
+    #[arg(long, env = "FACEDIT_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
+    pub shutdown_grace_secs: u64,
+
+    /// Write logs as JSON lines (one object per event) instead of human-readable text.
+    #[arg(long, env = "FACEDIT_LOG_JSON")]
+    pub log_json: bool,
+}
+
+impl Config {
+    /// The defaults, as `facedit-service` with no flag would run (environment still applies).
+    pub fn from_defaults() -> Self {
+        Self::parse_from(["facedit-service"])
+    }
+
+    /// Number of inference slots: the configured value, or one per CPU core.
+    pub fn inference_slots(&self) -> usize {
+        match self.inference_concurrency {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            n => n,
+        }
+    }
+
+    /// How long a request waits for an inference slot.
+    pub fn queue_timeout(&self) -> Duration {
+        Duration::from_millis(self.queue_timeout_ms)
+    }
+
+    /// Longest a REST request may take.
+    pub fn request_timeout(&self) -> Duration {
+        Duration::from_secs(self.request_timeout_secs)
+    }
+
+    /// How long shutdown waits for sessions.
+    pub fn shutdown_grace(&self) -> Duration {
+        Duration::from_secs(self.shutdown_grace_secs)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn help_documents_every_option() {
+        Config::command().debug_assert();
+        let help = Config::command().render_long_help().to_string();
+        for arg in Config::command().get_arguments() {
+            let id = arg.get_id().as_str();
+            if id == "help" || id == "version" {
+                continue;
+            }
+            assert!(arg.get_long_help().or(arg.get_help()).is_some(), "--{id} has no help");
+            let env = arg.get_env().expect("every option has a variable");
+            assert!(help.contains(env.to_str().unwrap_or_default()), "{id}: variable not in --help");
+        }
+    }
+
+    #[test]
+    fn flags_parse() {
+        let c = Config::parse_from(["x", "--bind", "0.0.0.0:9000", "--max-frames", "10", "--log-json"]);
+        assert_eq!(c.bind.port(), 9000);
+        assert_eq!(c.max_frames, 10);
+        assert!(c.log_json);
+        assert!(Config::try_parse_from(["x", "--window-frames", "0"]).is_err());
+    }
+}

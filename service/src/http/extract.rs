@@ -1,0 +1,158 @@
+//! Request extractors and response bodies whose failures are our error shape.
+//!
+//! - [`Json`]: a JSON body; a rejection names the offending field (`edits[0].op`).
+//! - [`AnimationBody`]: an animation sent as JSON or as Live Link Face CSV (`text/csv`).
+//! - [`Query`]: a query string, rejected with the field's name.
+//! - [`AnimationReply`]: an animation answered as JSON or CSV, after the request's `Accept`.
+
+use axum::body::Bytes;
+use axum::extract::{FromRequest, FromRequestParts, Request};
+use axum::http::request::Parts;
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+use super::convert;
+use super::error::AppError;
+use crate::pipeline::anim::Animation;
+use crate::pipeline::livelink;
+use crate::AppState;
+
+/// A body format: JSON or Live Link Face CSV.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    Json,
+    Csv,
+}
+
+impl Format {
+    /// The format of the request body, from its `Content-Type`.
+    fn of_body(headers: &HeaderMap) -> Result<Format, AppError> {
+        let found = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("");
+        let essence = found.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
+        match essence.as_str() {
+            "application/json" => Ok(Format::Json),
+            "text/csv" => Ok(Format::Csv),
+            _ => Err(AppError::UnsupportedMediaType { found: found.to_owned() }),
+        }
+    }
+
+    /// The answer format the client asked for with `Accept`, else `default`.
+    pub fn accepted(headers: &HeaderMap, default: Format) -> Format {
+        let accept = headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).unwrap_or("");
+        let (csv, json) = (accept.find("text/csv"), accept.find("application/json"));
+        match (csv, json) {
+            (Some(c), Some(j)) => if c < j { Format::Csv } else { Format::Json },
+            (Some(_), None) => Format::Csv,
+            (None, Some(_)) => Format::Json,
+            (None, None) => default,
+        }
+    }
+}
+
+/// Reads the body up to the configured limit; a longer one is 413.
+async fn body_bytes(req: Request, state: &AppState) -> Result<Bytes, AppError> {
+    Bytes::from_request(req, state).await.map_err(|rejection| {
+        if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            AppError::PayloadTooLarge { limit: state.config.max_body_bytes }
+        } else {
+            AppError::BadRequest { field: None, message: rejection.body_text() }
+        }
+    })
+}
+
+/// Parses JSON, naming the field where it failed.
+pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, AppError> {
+    let de = &mut serde_json::Deserializer::from_slice(bytes);
+    serde_path_to_error::deserialize(de).map_err(|err| {
+        let path = err.path().to_string();
+        let field = (path != ".").then_some(path);
+        AppError::BadRequest { field, message: err.into_inner().to_string() }
+    })
+}
+
+/// A JSON body of type `T` (requires `Content-Type: application/json`).
+pub struct Json<T>(pub T);
+
+impl<T: DeserializeOwned> FromRequest<AppState> for Json<T> {
+    type Rejection = AppError;
+
+    async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
+        if Format::of_body(req.headers())? != Format::Json {
+            let found = "text/csv".to_owned();
+            return Err(AppError::UnsupportedMediaType { found });
+        }
+        Ok(Json(parse_json(&body_bytes(req, state).await?)?))
+    }
+}
+
+impl<T: Serialize> IntoResponse for Json<T> {
+    fn into_response(self) -> Response {
+        axum::Json(self.0).into_response()
+    }
+}
+
+/// An animation body, JSON or CSV, checked against the frame limit; `reply` is the format the
+/// answer should take (the `Accept` header, else the body's own format).
+pub struct AnimationBody {
+    pub anim: Animation,
+    pub reply: Format,
+}
+
+impl FromRequest<AppState> for AnimationBody {
+    type Rejection = AppError;
+
+    async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
+        let format = Format::of_body(req.headers())?;
+        let reply = Format::accepted(req.headers(), format);
+        let bytes = body_bytes(req, state).await?;
+        let anim = match format {
+            Format::Json => convert::animation_in(parse_json(&bytes)?, state.config.max_frames)?,
+            Format::Csv => csv_animation(&bytes, state.config.max_frames)?,
+        };
+        Ok(AnimationBody { anim, reply })
+    }
+}
+
+/// Parses Live Link Face CSV and checks the frame limit.
+pub fn csv_animation(bytes: &[u8], max_frames: usize) -> Result<Animation, AppError> {
+    let text = std::str::from_utf8(bytes).map_err(|e| AppError::BadRequest { field: None, message: format!("CSV is not UTF-8: {e}") })?;
+    let anim = livelink::parse(text, None)?;
+    if anim.len() > max_frames {
+        return Err(AppError::TooManyFrames { field: "frames".into(), frames: anim.len(), limit: max_frames });
+    }
+    Ok(anim)
+}
+
+/// A query string of type `T`; a rejection names the parameter when it can.
+pub struct Query<T>(pub T);
+
+impl<T: DeserializeOwned + Send, S: Send + Sync> FromRequestParts<S> for Query<T> {
+    type Rejection = AppError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, Self::Rejection> {
+        match axum::extract::Query::<T>::from_request_parts(parts, state).await {
+            Ok(axum::extract::Query(value)) => Ok(Query(value)),
+            Err(rejection) => Err(AppError::BadRequest { field: Some("query".into()), message: rejection.body_text() }),
+        }
+    }
+}
+
+/// An animation answer in the requested format; CSV keeps timecodes and rotation columns.
+pub struct AnimationReply {
+    pub anim: Animation,
+    pub format: Format,
+}
+
+impl IntoResponse for AnimationReply {
+    fn into_response(self) -> Response {
+        match self.format {
+            Format::Json => axum::Json(convert::animation_out(&self.anim)).into_response(),
+            Format::Csv => match livelink::write(&self.anim) {
+                Ok(text) => ([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], text).into_response(),
+                Err(err) => AppError::from(err).into_response(),
+            },
+        }
+    }
+}

@@ -1,0 +1,80 @@
+//! The HTTP layer: routes, handlers, errors, bodies, limits, metrics and the WebSocket session.
+//!
+//! # Layout
+//! - [`error`]: `AppError`, the one error type, and its JSON body.
+//! - [`extract`]: JSON / CSV extractors and answers whose failures are `AppError`s.
+//! - [`convert`]: wire types ⇄ pipeline types, with every field-naming check.
+//! - [`handlers`]: the REST handlers.
+//! - [`session`]: the WebSocket session loop.
+//! - [`inference`]: bounded, off-thread execution of pipeline calls (503 when saturated).
+//! - [`metrics`]: Prometheus metrics and their middleware.
+
+pub mod convert;
+pub mod error;
+pub mod extract;
+pub mod handlers;
+pub mod inference;
+pub mod metrics;
+pub mod session;
+#[cfg(test)]
+mod tests;
+
+use axum::extract::{DefaultBodyLimit, MatchedPath, Request};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::Router;
+use tower::ServiceBuilder;
+use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+use tower_http::trace::TraceLayer;
+use tracing::info_span;
+
+use crate::AppState;
+use error::AppError;
+
+/// Every route, with limits, metrics, request ids and tracing.
+pub fn router(state: AppState) -> Router {
+    let body_limit = state.config.max_body_bytes;
+    let routes = Router::new()
+        .route("/v1/controls", post(handlers::measure_controls))
+        .route("/v1/edit", post(handlers::edit_animation))
+        .route("/v1/clean", post(handlers::clean_animation))
+        .route("/v1/synthesize", post(handlers::synthesize_animation))
+        .route("/v1/model", get(handlers::describe_model))
+        .route("/v1/version", get(handlers::report_version))
+        .route("/v1/openapi.json", get(handlers::openapi_document))
+        .route("/v1/session", get(session::open_session))
+        .route("/healthz", get(handlers::liveness))
+        .route("/readyz", get(handlers::readiness))
+        .route("/metrics", get(metrics::render_metrics))
+        .fallback(error::not_found)
+        .method_not_allowed_fallback(error::method_not_allowed);
+    // Layers listed outermost first: the request id exists before the span that records it.
+    let layers = ServiceBuilder::new()
+        .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid))
+        .layer(TraceLayer::new_for_http().make_span_with(request_span))
+        .layer(PropagateRequestIdLayer::x_request_id())
+        .layer(middleware::from_fn_with_state(state.clone(), metrics::track))
+        .layer(middleware::from_fn_with_state(state.clone(), request_timeout))
+        .layer(DefaultBodyLimit::max(body_limit));
+    routes.layer(layers).with_state(state)
+}
+
+/// The span of one request: method, matched route (not the raw path) and request id.
+fn request_span(req: &Request) -> tracing::Span {
+    let route = req.extensions().get::<MatchedPath>().map_or("unmatched", MatchedPath::as_str);
+    let id = req.headers().get("x-request-id").and_then(|v| v.to_str().ok()).unwrap_or("");
+    info_span!("request", method = %req.method(), route, request_id = id)
+}
+
+/// Answers 503 `timeout` when a request takes longer than the configured limit. The session
+/// route is not affected: its upgrade answers at once and the session runs on its own task.
+async fn request_timeout(axum::extract::State(state): axum::extract::State<AppState>, req: Request, next: Next)
+    -> Response
+{
+    let limit = state.config.request_timeout();
+    match tokio::time::timeout(limit, next.run(req)).await {
+        Ok(response) => response,
+        Err(_) => AppError::Timeout { secs: limit.as_secs() }.into_response(),
+    }
+}

@@ -1,0 +1,452 @@
+//! The WebSocket editing session at `/v1/session` (messages in `facedit_proto::ws`).
+//!
+//! One task per connection runs [`session`]: it waits for `open`, then handles `edit` and
+//! `export` in order. Edits that arrive while one is being computed wait in the socket; when the
+//! loop comes back it reads every edit already there, stages them all (cheap) and computes once
+//! (inference), so a burst is folded and the server never falls behind without bound. Session
+//! state lives in this task alone, so any replica can serve any new session. On shutdown the
+//! session sends Close 1001; `run` waits for it through the `TaskTracker`.
+
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+use axum::extract::ws::{close_code, CloseFrame, Message, WebSocket, WebSocketUpgrade};
+use axum::extract::State;
+use axum::response::Response;
+use facedit_proto::{self as wire, BinaryFrames, ClientMessage, ServerMessage};
+use futures::FutureExt;
+use tracing::{info, warn};
+
+use super::convert;
+use super::error::AppError;
+use super::extract::{csv_animation, parse_json};
+use crate::pipeline::edit::Mode;
+use crate::pipeline::livelink;
+use crate::pipeline::session::{EditSession, FrameWindow};
+use crate::pipeline::engine::Engine;
+use crate::AppState;
+
+/// How long a client is asked to wait after `busy`.
+const RETRY_AFTER_MS: u64 = 100;
+
+/// `GET /v1/session`: upgrades to a WebSocket, within the open-session limit.
+pub async fn open_session(State(state): State<AppState>, ws: WebSocketUpgrade) -> Result<Response, AppError> {
+    if state.shutdown.is_cancelled() {
+        return Err(AppError::NotReady);
+    }
+    let engine = state.engine()?;
+    let limit = state.config.max_sessions;
+    let permit = state.sessions.clone().try_acquire_owned().map_err(|_| AppError::TooManySessions { limit })?;
+    // Taken now, not in the upgrade callback, so that shutdown cannot miss a session in between.
+    let token = state.tracker.token();
+    let ws = ws.max_message_size(state.config.max_body_bytes);
+    Ok(ws.on_upgrade(move |socket| async move {
+        let _held = (token, permit);
+        session(socket, state, engine, uuid::Uuid::new_v4().to_string()).await;
+    }))
+}
+
+/// Why a session ended.
+#[derive(Debug)]
+enum End {
+    /// The client closed the socket (or it broke).
+    Client,
+    /// The service is shutting down; Close 1001 was sent.
+    Shutdown,
+    /// A server error; Close 1011 was sent.
+    Failed,
+}
+
+/// One message read from the client.
+enum Incoming {
+    Msg(ClientMessage),
+    Bad { seq: Option<u64>, err: AppError },
+    Closed,
+}
+
+/// One `edit` message.
+struct EditMsg {
+    seq: u64,
+    ops: Vec<wire::EditOp>,
+    locks: Vec<wire::Lock>,
+}
+
+/// The state of an opened session.
+struct Opened {
+    edit: EditSession,
+    names: Vec<String>,
+    frames: usize,
+    window: usize,
+    binary: bool,
+    mode: Mode,
+}
+
+/// Runs one session to its end.
+#[tracing::instrument(name = "session", skip_all, fields(session = %id))]
+async fn session(socket: WebSocket, state: AppState, engine: Engine, id: String) {
+    let _gauge = state.metrics.session_opened();
+    let rate = state.config.session_messages_per_sec;
+    let mut s = Session { socket, state, engine, id, bucket: TokenBucket::new(rate), opened: None, inbox: VecDeque::new() };
+    info!("session started");
+    let end = s.serve().await;
+    info!(end = ?end, "session ended");
+}
+
+struct Session {
+    socket: WebSocket,
+    state: AppState,
+    engine: Engine,
+    id: String,
+    bucket: TokenBucket,
+    opened: Option<Opened>,
+    /// A message read ahead while gathering edits, handled next.
+    inbox: VecDeque<Incoming>,
+}
+
+impl Session {
+    /// The message loop: one message at a time, in order, until the client or shutdown ends it.
+    async fn serve(&mut self) -> End {
+        let cancel = self.state.shutdown.clone();
+        loop {
+            let next = match self.inbox.pop_front() {
+                Some(next) => Some(next),
+                None => tokio::select! {
+                    biased;
+                    _ = cancel.cancelled() => None,
+                    next = self.recv() => Some(next),
+                },
+            };
+            let outcome = match next {
+                None => return self.close(close_code::AWAY, "server shutting down", End::Shutdown).await,
+                Some(Incoming::Closed) => return End::Client,
+                Some(Incoming::Bad { seq, err }) => self.send_error(seq, err).await,
+                Some(Incoming::Msg(msg)) => self.handle(msg).await,
+            };
+            if let Err(end) = outcome {
+                return end;
+            }
+        }
+    }
+
+    async fn handle(&mut self, msg: ClientMessage) -> Result<(), End> {
+        match msg {
+            ClientMessage::Open { animation, animation_csv, options } => self.on_open(animation, animation_csv, options).await,
+            ClientMessage::Edit { seq, ops, locks } => {
+                let batch = self.gather(EditMsg { seq, ops, locks });
+                self.on_edits(batch).await
+            }
+            ClientMessage::Export { seq, format } => self.on_export(seq, format).await,
+        }
+    }
+
+    /// Reads the next client message, skipping pings and pongs.
+    async fn recv(&mut self) -> Incoming {
+        loop {
+            let Some(Ok(msg)) = self.socket.recv().await else { return Incoming::Closed };
+            if let Some(incoming) = self.incoming(msg) {
+                return incoming;
+            }
+        }
+    }
+
+    /// The next client message if one is already there, without waiting.
+    fn try_recv(&mut self) -> Option<Incoming> {
+        loop {
+            match self.socket.recv().now_or_never()? {
+                Some(Ok(msg)) => match self.incoming(msg) {
+                    Some(incoming) => return Some(incoming),
+                    None => continue,
+                },
+                None | Some(Err(_)) => return Some(Incoming::Closed),
+            }
+        }
+    }
+
+    fn incoming(&mut self, msg: Message) -> Option<Incoming> {
+        match msg {
+            Message::Text(text) => Some(self.parse(text.as_str())),
+            Message::Binary(_) => {
+                let message = "binary messages go from server to client only; send JSON text".to_owned();
+                Some(Incoming::Bad { seq: None, err: AppError::BadRequest { field: None, message } })
+            }
+            Message::Close(_) => Some(Incoming::Closed),
+            Message::Ping(_) | Message::Pong(_) => None,
+        }
+    }
+
+    /// Rate-limits and parses a text message; a refused one keeps its `seq` when it has one.
+    fn parse(&mut self, text: &str) -> Incoming {
+        if !self.bucket.take() {
+            let err = AppError::RateLimited { limit: self.state.config.session_messages_per_sec };
+            return Incoming::Bad { seq: seq_of(text), err };
+        }
+        match parse_json::<ClientMessage>(text.as_bytes()) {
+            Ok(msg) => Incoming::Msg(msg),
+            Err(err) => Incoming::Bad { seq: seq_of(text), err },
+        }
+    }
+
+    /// `first` and every edit already waiting behind it: the batch to fold. The first other
+    /// message met is kept for next.
+    fn gather(&mut self, first: EditMsg) -> Vec<EditMsg> {
+        let mut batch = vec![first];
+        while self.inbox.is_empty() {
+            match self.try_recv() {
+                None => break,
+                Some(Incoming::Msg(ClientMessage::Edit { seq, ops, locks })) => batch.push(EditMsg { seq, ops, locks }),
+                Some(other) => self.inbox.push_back(other),
+            }
+        }
+        batch
+    }
+
+    async fn on_open(&mut self, animation: Option<wire::Animation>, csv: Option<String>, options: wire::SessionOptions)
+        -> Result<(), End>
+    {
+        if self.opened.is_some() {
+            return self.send_error(None, AppError::invalid("type", "the session is already open")).await;
+        }
+        let anim = match self.open_animation(animation, csv) {
+            Ok(anim) => anim,
+            Err(err) => return self.send_error(None, err).await,
+        };
+        let (engine, frames, names) = (self.engine.clone(), anim.len(), anim.names.clone());
+        let edit = match self.state.inference.run("session_open", frames, move || EditSession::open(engine, anim)).await {
+            Ok(edit) => edit,
+            Err(err) => return self.send_error(None, err).await,
+        };
+        let max_window = self.state.config.window_frames;
+        let window = options.window_frames.unwrap_or(max_window).clamp(1, max_window);
+        let msg = ServerMessage::Opened {
+            session: self.id.clone(), fps: edit.animation().fps, frames, names: names.clone(), window_frames: window,
+            controls: convert::curves_out(edit.controls()),
+        };
+        let mode = convert::mode(options.mode);
+        self.opened = Some(Opened { edit, names, frames, window, binary: options.binary, mode });
+        self.send(&msg).await
+    }
+
+    fn open_animation(&self, animation: Option<wire::Animation>, csv: Option<String>)
+        -> Result<crate::pipeline::anim::Animation, AppError>
+    {
+        let max = self.state.config.max_frames;
+        match (animation, csv) {
+            (Some(a), None) => convert::animation_in(a, max).map_err(|e| e.within("animation")),
+            (None, Some(csv)) => csv_animation(csv.as_bytes(), max).map_err(|e| e.within("animation_csv")),
+            _ => Err(AppError::invalid("animation", "give exactly one of animation or animation_csv")),
+        }
+    }
+
+    /// Stages every edit of the batch, computes once, streams the changed frames, then `done`.
+    async fn on_edits(&mut self, batch: Vec<EditMsg>) -> Result<(), End> {
+        if self.opened.is_none() {
+            for e in batch {
+                self.send_error(Some(e.seq), AppError::invalid("type", "send open first")).await?;
+            }
+            return Ok(());
+        }
+        // A slot first: an edit refused as busy must leave the session unchanged.
+        let slot = match self.state.inference.acquire().await {
+            Ok(slot) => slot,
+            Err(_) => return self.send_busy(&batch).await,
+        };
+        let staged = self.stage_all(batch).await?;
+        let Some((&last, folded)) = staged.split_last() else { return Ok(()) };
+        let windows = self.compute(slot).await?;
+        let changed = self.send_windows(last, windows).await?;
+        self.state.metrics.folded(folded.len());
+        self.send(&ServerMessage::Done { seq: last, folded: folded.to_vec(), changed_frames: changed }).await
+    }
+
+    /// Stages each edit; a refused one gets its `error` and changes nothing. Returns the staged seqs.
+    async fn stage_all(&mut self, batch: Vec<EditMsg>) -> Result<Vec<u64>, End> {
+        let mut staged = Vec::with_capacity(batch.len());
+        for e in batch {
+            match self.stage(&e) {
+                Ok(()) => staged.push(e.seq),
+                Err(err) => self.send_error(Some(e.seq), err).await?,
+            }
+        }
+        Ok(staged)
+    }
+
+    fn stage(&mut self, e: &EditMsg) -> Result<(), AppError> {
+        let opened = self.opened.as_mut().ok_or_else(|| AppError::invalid("type", "send open first"))?;
+        let target = convert::EditTarget { rig: self.engine.rig(), frames: opened.frames, names: &opened.names };
+        let req = convert::edit_request(&e.ops, &e.locks, opened.mode, &target, "ops")?;
+        Ok(opened.edit.stage(&req)?)
+    }
+
+    /// Runs `compute` on the blocking pool; shutdown does not wait for it.
+    async fn compute(&mut self, slot: super::inference::Slot) -> Result<Vec<FrameWindow>, End> {
+        let Some(mut opened) = self.opened.take() else { return Ok(Vec::new()) };
+        let job = self.state.inference.run_in(slot, "session_edit", 0, move || {
+            let windows = opened.edit.compute(opened.window);
+            (opened, windows)
+        });
+        let cancel = self.state.shutdown.clone();
+        let joined = tokio::select! {
+            biased;
+            _ = cancel.cancelled() => None,
+            joined = job => Some(joined),
+        };
+        let (opened, windows) = match joined {
+            None => return Err(self.close(close_code::AWAY, "server shutting down", End::Shutdown).await),
+            Some(Ok(done)) => done,
+            Some(Err(err)) => return Err(self.fail(err).await),
+        };
+        self.opened = Some(opened);
+        match windows {
+            Ok(windows) => Ok(windows),
+            Err(err) => Err(self.fail(err.into()).await),
+        }
+    }
+
+    /// Sends each window as `frames` (or binary); returns the number of frames sent.
+    async fn send_windows(&mut self, seq: u64, windows: Vec<FrameWindow>) -> Result<usize, End> {
+        let binary = self.opened.as_ref().is_some_and(|o| o.binary);
+        let mut changed = 0;
+        for w in windows {
+            changed += w.end - w.start;
+            let msg = if binary { binary_frames(seq, &w) } else { self.text(&frames_msg(seq, w))? };
+            self.socket.send(msg).await.map_err(|_| End::Client)?;
+        }
+        self.state.metrics.count_frames("session_edit", changed);
+        Ok(changed)
+    }
+
+    async fn on_export(&mut self, seq: u64, format: wire::ExportFormat) -> Result<(), End> {
+        let Some(opened) = &self.opened else {
+            return self.send_error(Some(seq), AppError::invalid("type", "send open first")).await;
+        };
+        let anim = opened.edit.animation();
+        let msg = match format {
+            wire::ExportFormat::Json => ServerMessage::Exported { seq, animation: Some(convert::animation_out(anim)), csv: None },
+            wire::ExportFormat::Csv => match livelink::write(anim) {
+                Ok(text) => ServerMessage::Exported { seq, animation: None, csv: Some(text) },
+                Err(err) => return self.send_error(Some(seq), err.into()).await,
+            },
+        };
+        self.send(&msg).await
+    }
+
+    async fn send_busy(&mut self, batch: &[EditMsg]) -> Result<(), End> {
+        for e in batch {
+            self.send(&ServerMessage::Busy { seq: e.seq, retry_after_ms: RETRY_AFTER_MS }).await?;
+        }
+        Ok(())
+    }
+
+    async fn send_error(&mut self, seq: Option<u64>, err: AppError) -> Result<(), End> {
+        err.log();
+        self.send(&ServerMessage::Error { seq, error: err.detail() }).await
+    }
+
+    async fn send(&mut self, msg: &ServerMessage) -> Result<(), End> {
+        let msg = self.text(msg)?;
+        self.socket.send(msg).await.map_err(|_| End::Client)
+    }
+
+    fn text(&self, msg: &ServerMessage) -> Result<Message, End> {
+        // Serialising our own types cannot fail short of a bug; end the session if it does.
+        serde_json::to_string(msg).map(|t| Message::Text(t.into())).map_err(|err| {
+            tracing::error!(cause = %err, "cannot serialise a server message");
+            End::Failed
+        })
+    }
+
+    /// A server error: logged, reported, and the session closed with 1011.
+    async fn fail(&mut self, err: AppError) -> End {
+        let _ = self.send_error(None, err).await;
+        self.close(close_code::ERROR, "internal error", End::Failed).await
+    }
+
+    /// Sends a Close frame, then waits briefly for the client's so the handshake completes.
+    async fn close(&mut self, code: u16, reason: &'static str, end: End) -> End {
+        let frame = CloseFrame { code, reason: reason.into() };
+        if self.socket.send(Message::Close(Some(frame))).await.is_err() {
+            return end;
+        }
+        let drain = async {
+            while let Some(Ok(msg)) = self.socket.recv().await {
+                if matches!(msg, Message::Close(_)) {
+                    break;
+                }
+            }
+        };
+        if tokio::time::timeout(Duration::from_secs(1), drain).await.is_err() {
+            warn!("client did not answer Close");
+        }
+        end
+    }
+}
+
+/// The `seq` of a message that failed to parse, when it has a readable one.
+fn seq_of(text: &str) -> Option<u64> {
+    #[derive(serde::Deserialize)]
+    struct Seq {
+        seq: Option<u64>,
+    }
+    serde_json::from_str::<Seq>(text).ok().and_then(|s| s.seq)
+}
+
+fn frames_msg(seq: u64, w: FrameWindow) -> ServerMessage {
+    ServerMessage::Frames { seq, start: w.start, end: w.end, weights: convert::rows(&w.weights) }
+}
+
+fn binary_frames(seq: u64, w: &FrameWindow) -> Message {
+    let frames = BinaryFrames {
+        seq,
+        start: w.start as u32,
+        end: w.end as u32,
+        channels: w.weights.ncols() as u32,
+        weights: w.weights.iter().copied().collect(),
+    };
+    Message::Binary(frames.encode().into())
+}
+
+/// Messages per second with a burst of the same size.
+struct TokenBucket {
+    per_sec: f64,
+    tokens: f64,
+    last: Instant,
+}
+
+impl TokenBucket {
+    fn new(per_sec: u32) -> Self {
+        let per_sec = f64::from(per_sec.max(1));
+        Self { per_sec, tokens: per_sec, last: Instant::now() }
+    }
+
+    /// Takes one token if there is one.
+    fn take(&mut self) -> bool {
+        let now = Instant::now();
+        let refill = now.duration_since(self.last).as_secs_f64() * self.per_sec;
+        self.tokens = (self.tokens + refill).min(self.per_sec);
+        self.last = now;
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bucket_allows_a_burst_then_refuses() {
+        let mut bucket = TokenBucket::new(3);
+        assert!((0..3).all(|_| bucket.take()));
+        assert!(!bucket.take());
+    }
+
+    #[test]
+    fn seq_is_read_from_bad_messages() {
+        assert_eq!(seq_of(r#"{"type":"edit","seq":7,"ops":"nope"}"#), Some(7));
+        assert_eq!(seq_of("not json"), None);
+    }
+}
