@@ -41,7 +41,7 @@ function say(text, kind = 'info', ms = kind === 'error' ? 12000 : 4000) {
   el.addEventListener('click', () => el.remove());
   const box = $('messages');
   box.append(el);
-  while (box.children.length > 4) box.firstChild.remove();
+  while (box.children.length > 3) box.firstChild.remove();
   setTimeout(() => el.remove(), ms);
   if (kind === 'error') console.warn('facedit:', text);
 }
