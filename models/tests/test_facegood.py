@@ -68,15 +68,25 @@ def test_name_mapping_channel_by_channel(fg_root, rig):
 
 def test_gain_fit_recovers_a_known_jaw_gain(fg_root, rig):
     names, raw = facegood.read_raw(fg_root)
-    frames = [raw[0][1][:1500]]
+    frames = [raw[0][1][:800]]
     # "Real" takes made from FACEGOOD itself with the jaw at 0.6: the fit must move towards it.
     target = dict(facegood.NAME_ONLY_GAINS, jaw=0.6, oh=0.6)
     fake_real = [Take("test/fake", REAL, 30.0, facegood.map_weights(frames[0], names, rig, target).astype(np.float32))]
-    loss = facegood.gain_loss(frames, names, fake_real, rig, max_frames=400)
+    loss = facegood.gain_loss(frames, names, fake_real, rig, max_frames=800)
     assert loss(target) < loss(facegood.NAME_ONLY_GAINS)
-    gains, fitted = facegood.fit_gains(frames, names, fake_real, rig, max_frames=400, maxiter=40, groups=("jaw", "oh"))
-    assert fitted < loss(facegood.NAME_ONLY_GAINS)
+    gains, objective = facegood.fit_gains(frames, names, fake_real, rig, max_frames=800, maxiter=30,
+                                          groups=("jaw", "oh"), transfer_weight=0.0)
+    assert objective < 1.0  # the name mapping scores 1 (plus the prior)
     assert gains["jaw"] == pytest.approx(0.6, abs=0.15) and gains["funnel"] == 1.0
+
+
+def test_transfer_loss_prefers_the_true_mapping(fg_root, rig):
+    names, raw = facegood.read_raw(fg_root)
+    frames = [raw[1][1][:600]]
+    target = dict(facegood.NAME_ONLY_GAINS, lower=2.5, funnel=0.5)
+    fake_real = [Take("test/fake", REAL, 30.0, facegood.map_weights(frames[0], names, rig, target).astype(np.float32))]
+    loss = facegood.transfer_loss(frames, names, fake_real, rig, frames_per_take=600)
+    assert loss(target) < 0.75 * loss(facegood.NAME_ONLY_GAINS)
 
 
 def test_upper_face_can_be_filled_from_real_takes(fg_takes):

@@ -12,10 +12,15 @@ timing of real speech (openings, closures, rounding), not its shapes. The mappin
    FACEGOOD mouth is at rest (no opening channel active) the closure strength kappa goes to 1 and
    `speech.close_lips` closes the lips on our rig to `CLOSED_GAP_CM`, so the real timing of
    closures survives the mapping.
-3. **Refinement** (`fit_gains`): one gain per group, fitted so that the distributions of the mouth
-   controls measured on our rig (inner-lip opening and width, lip corners, protrusions), taken as
-   changes from each side's own rest, match those of real ARKit train takes. `DEFAULT_GAINS` were
-   fitted that way on alexdjulin/S07-001, S88-001 and apfel (train split; never on test takes).
+3. **Rest pose**: a captured face at rest is never all zeros; `REST_POSE` (measured on the train
+   takes) is added, as the procedural speech adds a real take's rest.
+4. **Refinement** (`fit_gains`): one gain per group, fitted on real ARKit TRAIN takes (never test)
+   to two objectives, each relative to the name mapping: `gain_loss`, the distributions of the
+   mouth controls measured on our rig (inner-lip opening and width, lip corners, protrusions) as
+   changes from each side's own rest; and `transfer_loss`, how well a ridge probe trained on the
+   mapped frames alone predicts real takes' lower-face weights from their controls (the controls
+   do not say which channels make a shape; this does). `DEFAULT_GAINS` holds the fit, with its
+   held-out check on the val split.
 
 Eyes, brows, gaze and head rotation are left neutral (zeros, rotations None): use these takes for
 the lower-face region only, or fill the rest with `speech.with_real_upper_face` (real train
@@ -31,7 +36,7 @@ from typing import Callable
 import numpy as np
 from scipy import optimize
 
-from .arkit import CHANNEL_INDEX, CHANNELS
+from .arkit import CHANNEL_INDEX, CHANNELS, REGION_OUTPUTS, mirror_name
 from .data import FACEGOOD, Take
 from .rig import Rig
 from .speech import JAW_CLOSE_COUPLING, _resample, close_lips, closure_strength, suppress_openers
@@ -86,16 +91,39 @@ OPENERS: tuple[str, ...] = ("mouth_stretch_c", "mouth_oh_c", "tooth_d_d", "mouth
                             "mouth_upperLipRaise_l", "mouth_funnel_dl", "mouth_funnel_ul")
 OPEN_AT = 0.12   # summed opener activity above which the lips are fully apart
 
-# Fitted by `fit_gains(max_frames=3000, seed=0, maxiter=400)` on alexdjulin/S07-001, S88-001 and
-# apfel at 30 fps (train split): `gain_loss` 0.029 against 0.040 for the pure name mapping (all
-# gains 1); against the held-out alexdjulin/facial (val split) 0.27 against 0.36. The fit shrinks
-# funnel (FACEGOOD's corner funnels overlap its oh_c) and raises lower-lip depression, corner pull
-# and upper-lip raise, which real ARKit captures use far more than FACEGOOD's solve does.
+# Fitted by `fit_gains(max_frames=3000, seed=0, maxiter=250, transfer_takes=<13 train takes>)` with
+# real_takes = alexdjulin/S07-001, S88-001, apfel (train split), 30 fps, REST_POSE on. Objective
+# 1.73 against 2.0 for the name mapping. Checked on the held-out val split (never fitted on):
+#   gains        dist (alexdjulin/facial)   transfer MSE (val takes)
+#   name only    0.368                      0.00414
+#   dist only    0.308                      0.00573   (the previous fit: right shapes, wrong mix)
+#   these        0.293                      0.00240
 DEFAULT_GAINS: dict[str, float] = {
-    "jaw": 0.8496, "oh": 1.2541, "funnel": 0.397, "pucker": 0.8134, "lower": 3.9176, "upper": 1.7608,
-    "stretch": 0.7926, "smile": 2.1901, "press": 1.0, "roll": 1.0, "fixed": 1.0,
+    "jaw": 0.6404, "oh": 1.4196, "funnel": 0.8471, "pucker": 0.4026, "lower": 1.2097, "upper": 0.9601,
+    "stretch": 3.5833, "smile": 1.0359, "press": 1.0, "roll": 1.0, "fixed": 1.0,
 }
 NAME_ONLY_GAINS: dict[str, float] = {g: 1.0 for g in DEFAULT_GAINS}
+GAIN_BOUNDS = (0.25, 4.0)
+
+# A captured face at rest is never all zeros (FACEGOOD's neutral is): the median over the train
+# takes of each take's 15th percentile, left/right averaged (`rest_pose_of`, 13 train takes).
+REST_POSE: dict[str, float] = {
+    "jawForward": 0.019, "jawOpen": 0.01, "mouthPucker": 0.017, "mouthStretchLeft": 0.057,
+    "mouthStretchRight": 0.057, "mouthRollLower": 0.028, "mouthShrugLower": 0.022, "mouthShrugUpper": 0.048,
+    "mouthPressLeft": 0.007, "mouthPressRight": 0.007, "cheekSquintLeft": 0.019, "cheekSquintRight": 0.019,
+    "noseSneerLeft": 0.024, "noseSneerRight": 0.024,
+}
+
+
+def rest_pose_of(real_takes: list[Take]) -> dict[str, float]:
+    """How REST_POSE was measured: per take the 15th percentile of each lower-face channel, the
+    median over takes, left and right averaged; entries below 0.005 dropped."""
+    lower = [i for i, c in enumerate(CHANNELS) if c.startswith(("jaw", "mouth", "cheek", "nose")) and c != "mouthClose"]
+    q = np.median([np.quantile(np.asarray(t.weights)[:, lower], 0.15, axis=0) for t in real_takes], axis=0)
+    rest = np.zeros(len(CHANNELS))
+    rest[lower] = q
+    rest = 0.5 * (rest + rest[[CHANNEL_INDEX[mirror_name(c)] for c in CHANNELS]])
+    return {c: round(float(v), 3) for c, v in zip(CHANNELS, rest) if v >= 0.005}
 
 
 def read_raw(data_root: Path | str) -> tuple[list[str], list[tuple[str, np.ndarray]]]:
@@ -127,9 +155,13 @@ def closure_kappa(raw: np.ndarray, names: list[str]) -> np.ndarray:
     return closure_strength(1.0 - opening / OPEN_AT, lo=0.0, hi=1.0)
 
 
-def map_weights(raw: np.ndarray, names: list[str], rig: Rig, gains: dict[str, float] | None = None) -> np.ndarray:
+def map_weights(raw: np.ndarray, names: list[str], rig: Rig, gains: dict[str, float] | None = None,
+                rest: dict[str, float] | None = REST_POSE) -> np.ndarray:
     """(T, 116) FACEGOOD weights -> (T, 52) ARKit weights in [0, 1], closures solved on the rig."""
-    w = np.clip(raw @ _mapping_matrix(names, gains or DEFAULT_GAINS), 0.0, 1.0)
+    offset = np.zeros(len(CHANNELS))
+    for name, value in (rest or {}).items():
+        offset[CHANNEL_INDEX[name]] = value
+    w = np.clip(raw @ _mapping_matrix(names, gains or DEFAULT_GAINS) + offset, 0.0, 1.0)
     # The tracker's jaw/mouthClose mix of real ARKit captures, as in the procedural speech.
     w[:, CHANNEL_INDEX["mouthClose"]] += JAW_CLOSE_COUPLING * w[:, CHANNEL_INDEX["jawOpen"]]
     kappa = closure_kappa(raw, names)
@@ -182,31 +214,77 @@ def gain_loss(raw_takes: list[np.ndarray], names: list[str], real_takes: list[Ta
     real_closed = real_ctrl[:, 0] < np.quantile(real_ctrl[:, 0], 0.2)
     target = _fit_features(real_ctrl, real_closed)
     scale = np.maximum(target[:, -1] - target[:, 0], 0.05)[:, None]
-    closed = closure_kappa(raw, names) > 0.99
 
     def loss(gains: dict[str, float]) -> float:
-        feats = _fit_features(rig.controls(map_weights(raw, names, rig, gains)), closed)
+        ctrl = rig.controls(map_weights(raw, names, rig, gains))
+        feats = _fit_features(ctrl, ctrl[:, 0] < np.quantile(ctrl[:, 0], 0.2))  # rest as on the real side
         return float(np.mean(((feats - target) / scale) ** 2))
+
+    return loss
+
+
+_OFFSETS = tuple(range(-8, 9, 2))   # control context of the transfer probe, frames
+_LOWER_OUT = [CHANNEL_INDEX[c] for c in REGION_OUTPUTS["lower_face"]]
+
+
+def _probe_features(ctrl: np.ndarray) -> np.ndarray:
+    """(T, 6 * len(_OFFSETS)) the six mouth controls at frame offsets -8..8 (edge-clamped)."""
+    idx = np.arange(len(ctrl))
+    return np.concatenate([ctrl[np.clip(idx + o, 0, len(ctrl) - 1), :6] for o in _OFFSETS], axis=1)
+
+
+def transfer_loss(raw_takes: list[np.ndarray], names: list[str], real_takes: list[Take], rig: Rig,
+                  frames_per_take: int = 1500, ridge: float = 1e-2) -> Callable[[dict[str, float]], float]:
+    """The weight-level objective: gains -> MSE on the real takes' lower-face weights of a ridge
+    probe (controls over +-8 frames -> weights) trained on the mapped FACEGOOD frames alone.
+
+    Distributions of controls do not pin down which ARKit channels make a shape (jawOpen and
+    mouthLowerDown both open the lips); this does: the mapped material must imply the same
+    controls -> weights relation as real captures, or it teaches the networks a different one.
+    """
+    chunks = [r[:frames_per_take] for r in raw_takes]
+    real_x = np.concatenate([_probe_features(rig.controls(np.asarray(t.weights))) for t in real_takes])
+    real_y = np.concatenate([np.asarray(t.weights)[:, _LOWER_OUT] for t in real_takes])
+
+    def loss(gains: dict[str, float]) -> float:
+        ws = [map_weights(c, names, rig, gains) for c in chunks]
+        x = np.concatenate([_probe_features(rig.controls(w)) for w in ws])
+        y = np.concatenate([w[:, _LOWER_OUT] for w in ws])
+        mu, sd, ym = x.mean(0), x.std(0) + 1e-6, y.mean(0)
+        xn = (x - mu) / sd
+        beta = np.linalg.solve(xn.T @ xn + ridge * len(xn) * np.eye(xn.shape[1]), xn.T @ (y - ym))
+        pred = np.clip(((real_x - mu) / sd) @ beta + ym, 0.0, 1.0)
+        return float(np.mean((pred - real_y) ** 2))
 
     return loss
 
 
 def fit_gains(raw_takes: list[np.ndarray], names: list[str], real_takes: list[Take], rig: Rig,
               max_frames: int = 4000, seed: int = 0, maxiter: int = 400,
-              groups: tuple[str, ...] = FITTED_GROUPS) -> tuple[dict[str, float], float]:
-    """Group gains minimising `gain_loss`, starting from the name mapping; (gains, loss).
-
-    Nelder-Mead on log gains with a weak pull towards 1. real_takes: TRAIN takes only.
+              groups: tuple[str, ...] = FITTED_GROUPS, transfer_weight: float = 1.0,
+              transfer_takes: list[Take] | None = None) -> tuple[dict[str, float], float]:
+    """Group gains (within GAIN_BOUNDS) minimising, from the name mapping, the control-distribution
+    mismatch `gain_loss` (against real_takes) plus transfer_weight times the weight-level
+    `transfer_loss` (against transfer_takes, default real_takes), each relative to its value
+    for the name mapping; returns (gains, that objective). Nelder-Mead on log gains with a weak
+    pull towards 1. All real takes: TRAIN split only.
     """
-    loss = gain_loss(raw_takes, names, real_takes, rig, max_frames, seed)
+    dist = gain_loss(raw_takes, names, real_takes, rig, max_frames, seed)
+    trans = transfer_loss(raw_takes, names, transfer_takes or real_takes, rig) if transfer_weight else None
+    d0 = dist(NAME_ONLY_GAINS)
+    t0 = trans(NAME_ONLY_GAINS) if trans else 1.0
+    lo, hi = np.log(GAIN_BOUNDS[0]), np.log(GAIN_BOUNDS[1])
+
+    def gains_of(log_g: np.ndarray) -> dict[str, float]:
+        return dict(NAME_ONLY_GAINS) | {g: round(float(v), 4) for g, v in zip(groups, np.exp(np.clip(log_g, lo, hi)))}
 
     def objective(log_g: np.ndarray) -> float:
-        gains = dict(NAME_ONLY_GAINS) | dict(zip(groups, np.exp(log_g)))
-        return loss(gains) + 0.01 * float(np.mean(log_g**2))
+        gains = gains_of(log_g)
+        value = dist(gains) / d0 + (transfer_weight * trans(gains) / t0 if trans else 0.0)
+        return value + 0.01 * float(np.mean(np.clip(log_g, lo, hi) ** 2))
 
     k = len(groups)
     simplex = np.vstack([np.zeros(k), 0.3 * np.eye(k)])  # steps of ~35% in each gain
     res = optimize.minimize(objective, np.zeros(k), method="Nelder-Mead",
                             options={"maxiter": maxiter, "xatol": 1e-3, "fatol": 1e-5, "initial_simplex": simplex})
-    gains = dict(NAME_ONLY_GAINS) | {g: round(float(v), 4) for g, v in zip(groups, np.exp(res.x))}
-    return gains, loss(gains)
+    return gains_of(res.x), float(res.fun)
