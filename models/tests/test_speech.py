@@ -173,3 +173,18 @@ def test_other_frame_rates(rig):
     liv = rig.controls(take.weights)[:, 0]
     frames = np.rint(np.asarray(take.meta["bilabial_times"]) * take.fps).astype(int)
     assert frames.size and liv[frames].max() < 0.15
+
+
+def test_transfer_probe_ranks_matching_material_first(rig):
+    real = speech.generate_corpus(20.0, seed=4, real_takes=[], rig=rig)
+    same = [Take(f"test/same{i}", REAL, 30.0, t.weights) for i, t in enumerate(speech.generate_corpus(20.0, 5, [], rig))]
+    # A 'generated' kind whose mouth mix is wrong: the same controls made with other channels.
+    wrong = []
+    for t in same:
+        w = t.weights.copy()
+        w[:, CHANNEL_INDEX["mouthLowerDownLeft"]], w[:, CHANNEL_INDEX["mouthSmileLeft"]] = (
+            w[:, CHANNEL_INDEX["mouthSmileLeft"]], w[:, CHANNEL_INDEX["mouthLowerDownLeft"]].copy())
+        wrong.append(Take(t.id + "~wrong", PROCEDURAL, 30.0, w))
+    scores = speech.describe_transfer(same + wrong, real, rig)
+    assert set(scores) == {REAL, PROCEDURAL}
+    assert scores[REAL] < scores[PROCEDURAL]

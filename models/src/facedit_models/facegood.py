@@ -36,10 +36,10 @@ from typing import Callable
 import numpy as np
 from scipy import optimize
 
-from .arkit import CHANNEL_INDEX, CHANNELS, REGION_OUTPUTS, mirror_name
+from .arkit import CHANNEL_INDEX, CHANNELS, mirror_name
 from .data import FACEGOOD, Take
 from .rig import Rig
-from .speech import JAW_CLOSE_COUPLING, _resample, close_lips, closure_strength, suppress_openers
+from .speech import JAW_CLOSE_COUPLING, _resample, close_lips, closure_strength, probe_transfer, suppress_openers
 
 SOURCE = "FACEGOOD/FACEGOOD-Audio2Face@e6d41b6e (code/train/bs_value)"
 LICENSE = "MIT"
@@ -223,38 +223,24 @@ def gain_loss(raw_takes: list[np.ndarray], names: list[str], real_takes: list[Ta
     return loss
 
 
-_OFFSETS = tuple(range(-8, 9, 2))   # control context of the transfer probe, frames
-_LOWER_OUT = [CHANNEL_INDEX[c] for c in REGION_OUTPUTS["lower_face"]]
-
-
-def _probe_features(ctrl: np.ndarray) -> np.ndarray:
-    """(T, 6 * len(_OFFSETS)) the six mouth controls at frame offsets -8..8 (edge-clamped)."""
-    idx = np.arange(len(ctrl))
-    return np.concatenate([ctrl[np.clip(idx + o, 0, len(ctrl) - 1), :6] for o in _OFFSETS], axis=1)
-
-
 def transfer_loss(raw_takes: list[np.ndarray], names: list[str], real_takes: list[Take], rig: Rig,
                   frames_per_take: int = 1500, ridge: float = 1e-2) -> Callable[[dict[str, float]], float]:
-    """The weight-level objective: gains -> MSE on the real takes' lower-face weights of a ridge
-    probe (controls over +-8 frames -> weights) trained on the mapped FACEGOOD frames alone.
+    """The weight-level objective: gains -> `speech.probe_transfer` from the mapped FACEGOOD frames
+    (the first frames_per_take of each take) to the real takes.
 
     Distributions of controls do not pin down which ARKit channels make a shape (jawOpen and
     mouthLowerDown both open the lips); this does: the mapped material must imply the same
     controls -> weights relation as real captures, or it teaches the networks a different one.
     """
     chunks = [r[:frames_per_take] for r in raw_takes]
-    real_x = np.concatenate([_probe_features(rig.controls(np.asarray(t.weights))) for t in real_takes])
-    real_y = np.concatenate([np.asarray(t.weights)[:, _LOWER_OUT] for t in real_takes])
+    target = [(rig.controls(np.asarray(t.weights)), np.asarray(t.weights)) for t in real_takes]
 
     def loss(gains: dict[str, float]) -> float:
-        ws = [map_weights(c, names, rig, gains) for c in chunks]
-        x = np.concatenate([_probe_features(rig.controls(w)) for w in ws])
-        y = np.concatenate([w[:, _LOWER_OUT] for w in ws])
-        mu, sd, ym = x.mean(0), x.std(0) + 1e-6, y.mean(0)
-        xn = (x - mu) / sd
-        beta = np.linalg.solve(xn.T @ xn + ridge * len(xn) * np.eye(xn.shape[1]), xn.T @ (y - ym))
-        pred = np.clip(((real_x - mu) / sd) @ beta + ym, 0.0, 1.0)
-        return float(np.mean((pred - real_y) ** 2))
+        source = []
+        for c in chunks:
+            w = map_weights(c, names, rig, gains)
+            source.append((rig.controls(w), w))
+        return probe_transfer(source, target, ridge)
 
     return loss
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import ndimage, signal
 
-from .arkit import CHANNEL_INDEX, CHANNELS, CONTROLS, ROTATIONS, mirror_name
+from .arkit import CHANNEL_INDEX, CHANNELS, CONTROLS, REGION_OUTPUTS, ROTATIONS, mirror_name
 from .data import PROCEDURAL, Take
 from .rig import Rig
 
@@ -849,6 +849,45 @@ def describe(takes: list[Take], rig: Rig) -> dict[str, dict]:
         stats["iqr_cm"] = {name: round(float(np.subtract(*np.quantile(allc[:, k], [0.75, 0.25]))), 3) for k, name in enumerate(CONTROLS[:6])}
         out[kind] = stats
     return out
+
+
+_PROBE_OFFSETS = tuple(range(-8, 9, 2))   # control context of the transfer probe, frames
+_LOWER_OUT = [CHANNEL_INDEX[c] for c in REGION_OUTPUTS["lower_face"]]
+
+
+def _probe_features(ctrl: np.ndarray) -> np.ndarray:
+    """(T, 6 * 9) the six mouth controls at frame offsets -8..8 step 2 (edge-clamped)."""
+    idx = np.arange(len(ctrl))
+    return np.concatenate([ctrl[np.clip(idx + o, 0, len(ctrl) - 1), :6] for o in _PROBE_OFFSETS], axis=1)
+
+
+def probe_transfer(source: list, target: list, ridge: float = 1e-2) -> float:
+    """Lower-face weight MSE on `target` of a ridge probe (mouth controls over +-8 frames ->
+    lower-face weights) fitted on `source` alone: how far the generated material's controls ->
+    weights relation is from real captures'. Items are (controls (T, 12), weights (T, 52)) pairs;
+    `describe_transfer` takes Takes. The MSE is over all target frames together.
+    """
+    x = np.concatenate([_probe_features(c) for c, _ in source])
+    y = np.concatenate([np.asarray(w)[:, _LOWER_OUT] for _, w in source])
+    mu, sd, ym = x.mean(0), x.std(0) + 1e-6, y.mean(0)
+    xn = (x - mu) / sd
+    beta = np.linalg.solve(xn.T @ xn + ridge * len(xn) * np.eye(xn.shape[1]), xn.T @ (y - ym))
+    tx = np.concatenate([_probe_features(c) for c, _ in target])
+    ty = np.concatenate([np.asarray(w)[:, _LOWER_OUT] for _, w in target])
+    return float(np.mean((np.clip(((tx - mu) / sd) @ beta + ym, 0.0, 1.0) - ty) ** 2))
+
+
+def describe_transfer(takes: list[Take], real_takes: list[Take], rig: Rig) -> dict[str, float]:
+    """Per kind of `takes`: `probe_transfer` from that kind alone to `real_takes` (e.g. the val
+    split; lower = closer to real captures). Include real train takes in `takes` for scale."""
+    def pairs(ts: list[Take]) -> list:
+        return [(rig.controls(np.asarray(t.weights)), t.weights) for t in ts]
+
+    target = pairs(real_takes)
+    by_kind: dict[str, list[Take]] = {}
+    for t in takes:
+        by_kind.setdefault(t.kind, []).append(t)
+    return {kind: round(probe_transfer(pairs(group), target), 5) for kind, group in by_kind.items()}
 
 
 def format_description(desc: dict[str, dict]) -> str:
