@@ -91,7 +91,8 @@ fn init_tracing() {
     use tracing_subscriber::EnvFilter;
     let default = if std::io::stderr().is_terminal() { "warn" } else { "info" };
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
-    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    let ansi = std::io::stderr().is_terminal();
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_ansi(ansi).with_writer(std::io::stderr);
     let json = std::env::var("FACEDIT_LOG_JSON").is_ok_and(|v| v == "1" || v.eq_ignore_ascii_case("true"));
     // try_init: a second initialisation (tests) keeps the first subscriber.
     let _ = if json { builder.json().try_init() } else { builder.try_init() };
