@@ -445,10 +445,12 @@ def suppress_openers(weights: np.ndarray, kappa: np.ndarray) -> np.ndarray:
 
 
 # Channels that close the inner-lip gap, with ridge penalties that favour the real captures' mix
-# (shrug and roll of the lower lip first, mouthClose where the jaw is open). Their (y, z) directions
+# (shrug and roll of the lower lip first, mouthClose where the jaw is open); the penalties were
+# picked by `probe_transfer` of 2 x 240 s of procedural speech to the train takes (0.0069 ->
+# 0.0065; val split 0.0020 -> 0.0018). Their (y, z) directions
 # differ (mouthClose (-4.0, -1.7) cm, mouthShrugLower (-0.6, -0.4), mouthRollLower (-0.6, +0.6)),
 # so together they cancel a gap that lip rolls, stretch or smile have tilted.
-CLOSERS: dict[str, float] = {"mouthShrugLower": 0.15, "mouthRollLower": 0.1, "mouthClose": 1.5,
+CLOSERS: dict[str, float] = {"mouthShrugLower": 0.3, "mouthRollLower": 0.1, "mouthClose": 0.8,
                              "mouthRollUpper": 0.5, "mouthPressLeft": 0.4, "mouthPressRight": 0.4}
 # ARKit captures carry mouthClose with an open jaw (~0.3-0.4 x jawOpen), the tracker's own mix.
 JAW_CLOSE_COUPLING = 0.3
