@@ -369,7 +369,7 @@ def draw_style(rng: np.random.Generator) -> Style:
         asymmetry=float(rng.uniform(-0.15, 0.15)),
         smile_bias=float(rng.uniform(0.0, 0.35) if rng.random() < 0.6 else rng.uniform(0.0, 0.05)),
         precision=float(rng.uniform(0.75, 1.3)),
-        closed_gap_cm=float(rng.uniform(0.0, 0.1)),
+        closed_gap_cm=float(rng.uniform(0.02, 0.12)),
         pause_closure=float(rng.uniform(0.2, 1.0)),
     )
 
