@@ -12,16 +12,20 @@ Real continuous speech is ~20 s of the training data, so this module writes more
    group, a dominance alpha * exp(-(max(0, |t - centre| - plateau) / width)); a channel's curve is
    the dominance-weighted mean of the targets. Bilabials dominate the closure group strongly and
    sharply, alveolars and velars barely touch the lips (so lips anticipate the next vowel's rounding).
-5. **Lip closure on the rig**: the closure group gives a per-frame closure strength kappa; mouthClose
-   is then solved on the rig (`close_lips`) so that the inner-lip gap reaches the take's closed gap
+5. **Lip closure on the rig**: the closure group gives a per-frame closure strength kappa; closing
+   weights (lower-lip shrug and roll first, as real captures close, then mouthClose) are solved on
+   the rig (`close_lips`) so that the inner-lip gap reaches the take's closed gap (0.02-0.12 cm)
    where kappa = 1, whatever the jaw and lip style do. M/B/P therefore really close the lips.
 6. **Style per take**: jaw and lip amplitude, rate, left/right asymmetry, a slowly varying smile
-   bias, articulation precision, a rest pose taken from a real take.
+   bias, articulation precision, a rest pose taken from a real take, and (70% of takes) the real
+   segment's slow lower-face expression (smile, frown, dimple, cheek, sneer) at 0.2-0.8.
 7. **Upper face and head** from random segments of the given real (train) takes, eyeBlink replaced by
    the segment's lid baseline plus blinks drawn from `fit_blink_stats` of those takes.
 
-Everything is tagged kind PROCEDURAL and is deterministic for a seed. `describe` gives the statistics
-(closure rate, opening distribution, ...) the trainer reports per kind.
+Everything is tagged kind PROCEDURAL and is deterministic for a seed. For reports: `describe`
+(closure rate, opening distribution, blink rate, ... per kind), `describe_transfer` (how close a
+kind's controls -> weights relation is to real captures), `report()` / `python -m
+facedit_models.speech` (the comparison table). `with_real_upper_face` fills mouth-only takes.
 """
 
 from __future__ import annotations
@@ -251,7 +255,7 @@ def plan_phones(rng: np.random.Generator, seconds: float, rate: float = 1.0) -> 
 # ----------------------------------------------------------------------------------------------
 
 # Articulatory groups: each has its own dominance per segment. "closure" is not a channel but the
-# closure strength kappa that `close_lips` turns into mouthClose on the rig.
+# closure strength kappa that `close_lips` turns into closing weights on the rig.
 GROUPS: dict[str, tuple[str, ...]] = {
     "jaw": ("jawOpen", "jawForward"),
     "round": ("mouthFunnel", "mouthPucker"),
@@ -402,7 +406,7 @@ def coarticulate(phones: list[Phone], n_frames: int, fps: float, style: Style) -
     out = np.zeros((n_frames, len(_COLS)))
     for g, (group, names) in enumerate(GROUPS.items()):
         width = _WIDTH_S[group] / style.precision
-        # (S, T) dominance of every segment at every frame; segments further than 12 widths are ~0.
+        # (S, T) dominance of every segment at every frame
         dist = np.maximum(0.0, np.abs(t[None, :] - centres[:, None]) - plateaus[:, None])
         dom = alphas[:, g : g + 1] * np.exp(-dist / width)
         cols = [_COLS[n] for n in names]
