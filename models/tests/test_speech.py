@@ -134,10 +134,12 @@ def test_blink_stats_recover_a_known_duration(fps):
 def test_synthesised_blinks_follow_the_stats():
     stats = speech.BlinkStats(duration_frames=6.0, closing_frames=2.5, opening_frames=3.5,
                               interval_mean_s=3.0, interval_std_s=1.0, peak_mean=0.9, peak_std=0.02)
-    curve, times = speech.synth_blinks(np.random.default_rng(0), 30 * 300, 30.0, stats)
+    pulse, peaks, times = speech.synth_blinks(np.random.default_rng(0), 30 * 300, 30.0, stats)
     assert np.mean(np.diff(times)) == pytest.approx(3.0, rel=0.15)
-    refit = speech.fit_blink_stats([_take_from_blink(curve)])
+    assert pulse.max() <= 1.0 and peaks.max() <= 1.0
+    refit = speech.fit_blink_stats([_take_from_blink(0.05 + (peaks - 0.05) * pulse)])
     assert refit.duration_frames == pytest.approx(6.0, abs=0.8)
+    assert refit.peak_mean == pytest.approx(0.9, abs=0.03)
 
 
 def _take_from_blink(curve: np.ndarray) -> Take:

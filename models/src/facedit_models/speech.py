@@ -584,24 +584,25 @@ def blink_pulse(t: np.ndarray, t0: float, closing_s: float, opening_s: float) ->
     return np.exp(-np.log(2.0) * ((t - t0) / half) ** 2)
 
 
-def synth_blinks(rng: np.random.Generator, n_frames: int, fps: float, stats: BlinkStats) -> tuple[np.ndarray, list[float]]:
-    """(T,) blink amount in [0, 1] (1 = the drawn peak reached) and the peak times, from the stats."""
+def synth_blinks(rng: np.random.Generator, n_frames: int, fps: float,
+                 stats: BlinkStats) -> tuple[np.ndarray, np.ndarray, list[float]]:
+    """Blinks drawn from the stats: pulse (T,) in [0, 1] (1 at each apex), the apex lid level of
+    the blink under way (T,), and the apex times (s). Intervals are gamma-distributed."""
     k = (stats.interval_mean_s / max(stats.interval_std_s, 1e-3)) ** 2   # gamma shape
     theta = stats.interval_mean_s / k
     t = np.arange(n_frames) / fps
-    out = np.zeros(n_frames)
+    pulse, peaks = np.zeros(n_frames), np.zeros(n_frames)
     times = []
     now = float(rng.uniform(0.0, stats.interval_mean_s))
-    end = n_frames / fps
-    while now < end:
+    while now < n_frames / fps:
         scale = float(np.exp(rng.normal(0.0, 0.15)))
-        closing = stats.closing_frames / _BLINK_FPS * scale
-        opening = stats.opening_frames / _BLINK_FPS * scale
+        p = blink_pulse(t, now, stats.closing_frames / _BLINK_FPS * scale, stats.opening_frames / _BLINK_FPS * scale)
         peak = float(np.clip(rng.normal(stats.peak_mean, stats.peak_std), 0.3, 1.0))
-        out = np.maximum(out, peak * blink_pulse(t, now, closing, opening))
+        mine = p > pulse
+        pulse[mine], peaks[mine] = p[mine], peak
         times.append(now)
         now += max(0.3, float(rng.gamma(k, theta)))
-    return out, times
+    return pulse, peaks, times
 
 
 # ----------------------------------------------------------------------------------------------
@@ -726,14 +727,16 @@ def _segment_expression(rng: np.random.Generator, segment: np.ndarray, fps: floa
     return out
 
 
-def _with_blinks(rng: np.random.Generator, weights: np.ndarray, fps: float, stats: BlinkStats, from_real: bool) -> tuple[np.ndarray, list[float]]:
-    """eyeBlink = the segment's slow lid level (blinks removed) + blinks drawn from the stats."""
+def _with_blinks(rng: np.random.Generator, weights: np.ndarray, fps: float, stats: BlinkStats,
+                 from_real: bool) -> tuple[np.ndarray, list[float]]:
+    """eyeBlink = the segment's slow lid level (blinks removed), rising to each drawn apex level."""
     n = weights.shape[0]
-    blink, times = synth_blinks(rng, n, fps, stats)
+    pulse, peaks, times = synth_blinks(rng, n, fps, stats)
     base = _blink_signal(Take("segment", PROCEDURAL, fps, weights))[1] if from_real else np.full(n, 0.05)
     for side in ("Left", "Right"):
-        amp = float(np.clip(rng.normal(1.0, 0.04), 0.9, 1.0))
-        weights[:, CHANNEL_INDEX[f"eyeBlink{side}"]] = np.clip(base + (1.0 - base) * blink * amp, 0.0, 1.0)
+        amp = float(np.clip(rng.normal(1.0, 0.04), 0.9, 1.0))  # the two lids differ a little
+        lid = base + np.maximum(peaks * amp - base, 0.0) * pulse
+        weights[:, CHANNEL_INDEX[f"eyeBlink{side}"]] = np.clip(lid, 0.0, 1.0)
     return weights, times
 
 
