@@ -187,3 +187,13 @@ fn cleans_the_real_take_library() {
     assert!(written.iter().all(|w| expected.contains(w)), "mirrored names");
     assert!(written.len() * 4 >= expected.len() * 3, "most real takes clean: {stderr}");
 }
+
+#[test]
+fn dry_run_lists_and_writes_nothing() {
+    let dir = TempDir::new("e2e-dry");
+    let (input, output) = (dir.path().join("in"), dir.path().join("out"));
+    write(&input.join("a.csv"), &livelink_csv(10, 1));
+    let (code, stderr) = facedit(&["clean", input.to_str().unwrap(), "-o", output.to_str().unwrap(), "--dry-run"]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(!output.exists(), "a dry run writes nothing");
+}
