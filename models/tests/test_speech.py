@@ -190,3 +190,21 @@ def test_transfer_probe_ranks_matching_material_first(rig):
     scores = speech.describe_transfer(same + wrong, real, rig)
     assert set(scores) == {REAL, PROCEDURAL}
     assert scores[REAL] < scores[PROCEDURAL]
+
+
+def test_blinks_carry_the_trackers_gaze_coupling():
+    # A real segment whose blink comes with the tracker's look-down spike: both are taken out...
+    take = _blink_curve(30.0, 2.0, 3.0, 4.0, 12.0)
+    w = take.weights.astype(np.float64)
+    w[:, CHANNEL_INDEX["eyeLookDownLeft"]] = 0.1 + 0.3 * (w[:, CHANNEL_INDEX["eyeBlinkLeft"]] - 0.05)
+    w[:, CHANNEL_INDEX["eyeWideLeft"]] = 0.2
+    clean = speech.remove_blinks(w, 30.0)
+    assert clean[:, CHANNEL_INDEX["eyeBlinkLeft"]].max() < 0.2
+    np.testing.assert_allclose(clean[:, CHANNEL_INDEX["eyeLookDownLeft"]], 0.1, atol=0.02)
+    # ...and the synthesised blinks put the coupling back, at their own times.
+    stats = speech.BlinkStats(peak_mean=0.9, peak_std=0.0, interval_mean_s=2.0, interval_std_s=0.5)
+    out, times = speech._with_blinks(np.random.default_rng(0), w.copy(), 30.0, stats, from_real=True)
+    apex = np.rint(np.asarray(times[:3]) * 30.0).astype(int)
+    assert (out[apex, CHANNEL_INDEX["eyeBlinkLeft"]] > 0.8).all()
+    assert (out[apex, CHANNEL_INDEX["eyeLookDownLeft"]] > 0.3).all()
+    assert (out[apex, CHANNEL_INDEX["eyeWideLeft"]] < 0.02).all()

@@ -727,16 +727,56 @@ def _segment_expression(rng: np.random.Generator, segment: np.ndarray, fps: floa
     return out
 
 
+# What the ARKit tracker does to the other eye channels during a blink, measured on the train takes
+# (199 blinks, against the level 0.5 s either side): gaze reads as looking down (+0.31 per unit of
+# blink above the lid baseline), eyeLookUp and eyeWide vanish, in/out lose about half, squint ~15%.
+BLINK_LOOK_DOWN = 0.31
+BLINK_SUPPRESS: dict[str, float] = {"eyeLookUp": 1.0, "eyeWide": 1.0, "eyeLookIn": 0.5, "eyeLookOut": 0.5,
+                                    "eyeSquint": 0.15}
+_BLINK_FULL = 0.6     # blink amount above baseline at which the suppression is complete (the mean)
+_BLINK_ARTEFACT_COLS = [CHANNEL_INDEX[c] for c in CHANNELS if c.startswith(("eyeLook", "eyeWide", "eyeSquint"))]
+
+
+def remove_blinks(weights: np.ndarray, fps: float) -> np.ndarray:
+    """A real segment without its own blinks: eyeBlink set to the slow lid baseline, and the gaze,
+    wide and squint channels (which the tracker disturbs during a blink) bridged linearly across
+    each detected blink. (T, 52) -> (T, 52)."""
+    w = np.array(weights, dtype=np.float64)
+    seg = Take("segment", PROCEDURAL, fps, w)
+    found = detect_blinks(seg)
+    mask = np.zeros(len(w), dtype=bool)
+    for p, c, o in zip(found["peak"], found["closing"], found["opening"]):
+        mask[max(0, int(p - 2 * c) - 1) : int(p + 2 * o) + 2] = True
+    if mask.any() and not mask.all():
+        idx = np.arange(len(w))
+        for col in _BLINK_ARTEFACT_COLS:
+            w[mask, col] = np.interp(idx[mask], idx[~mask], w[~mask, col])
+    base = _blink_signal(seg)[1]
+    w[:, CHANNEL_INDEX["eyeBlinkLeft"]] = w[:, CHANNEL_INDEX["eyeBlinkRight"]] = base
+    return w
+
+
 def _with_blinks(rng: np.random.Generator, weights: np.ndarray, fps: float, stats: BlinkStats,
                  from_real: bool) -> tuple[np.ndarray, list[float]]:
-    """eyeBlink = the segment's slow lid level (blinks removed), rising to each drawn apex level."""
+    """Blinks drawn from the stats on top of the lid baseline, with the tracker's coupling to the
+    gaze, wide and squint channels (`BLINK_LOOK_DOWN`, `BLINK_SUPPRESS`)."""
     n = weights.shape[0]
+    if from_real:
+        weights = remove_blinks(weights, fps)
+    else:
+        weights[:, CHANNEL_INDEX["eyeBlinkLeft"]] = weights[:, CHANNEL_INDEX["eyeBlinkRight"]] = 0.05
     pulse, peaks, times = synth_blinks(rng, n, fps, stats)
-    base = _blink_signal(Take("segment", PROCEDURAL, fps, weights))[1] if from_real else np.full(n, 0.05)
     for side in ("Left", "Right"):
+        col = CHANNEL_INDEX[f"eyeBlink{side}"]
+        base = weights[:, col].copy()
         amp = float(np.clip(rng.normal(1.0, 0.04), 0.9, 1.0))  # the two lids differ a little
-        lid = base + np.maximum(peaks * amp - base, 0.0) * pulse
-        weights[:, CHANNEL_INDEX[f"eyeBlink{side}"]] = np.clip(lid, 0.0, 1.0)
+        added = np.maximum(peaks * amp - base, 0.0) * pulse
+        weights[:, col] = np.clip(base + added, 0.0, 1.0)
+        suppress = np.clip(added / _BLINK_FULL, 0.0, 1.0)
+        down = CHANNEL_INDEX[f"eyeLookDown{side}"]
+        weights[:, down] = np.clip(weights[:, down] + BLINK_LOOK_DOWN * added, 0.0, 1.0)
+        for prefix, share in BLINK_SUPPRESS.items():
+            weights[:, CHANNEL_INDEX[f"{prefix}{side}"]] *= 1.0 - share * suppress
     return weights, times
 
 
