@@ -554,9 +554,9 @@ try {
   browser = await launch();
   const ctx = { context: browser.context, base: `${base}/`, service };
   result = await runTests(tests, ctx);
-  if (ctx.page?.errors.length) {
-    console.log(`page errors:\n  ${ctx.page.errors.join('\n  ')}`);
-  }
+  // Failed WebSocket connections while the service is down (the reconnect test) are expected.
+  const errors = (ctx.page?.errors ?? []).filter((e) => !/WebSocket connection to .* failed/.test(e));
+  if (errors.length) console.log(`page errors:\n  ${errors.join('\n  ')}`);
 } catch (e) {
   console.log(`FAIL setup: ${e.stack ?? e}`);
 } finally {

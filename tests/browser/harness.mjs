@@ -30,7 +30,7 @@ export function freePort() {
   });
 }
 
-/** The service process: `cargo run --release -p facedit-service -- --bind … --bundle …`. */
+/** The service process: `cargo run --release -p facedit-service --bin facedit-service -- --bind … --bundle …`. */
 export class Service {
   constructor({ port, bundle = path.join(ROOT, 'models/default'), log = path.join(ARTIFACTS, 'service.log') }) {
     this.port = port;
@@ -41,10 +41,14 @@ export class Service {
 
   async start(timeoutMs = 120000) {
     const flags = ['--bind', `127.0.0.1:${this.port}`, '--bundle', this.bundle];
-    // FACEDIT_SERVICE_BIN runs a prebuilt binary instead (no cargo lock to wait for).
-    const [cmd, args] = process.env.FACEDIT_SERVICE_BIN
-      ? [process.env.FACEDIT_SERVICE_BIN, flags]
-      : ['cargo', ['run', '--quiet', '--release', '-p', 'facedit-service', '--', ...flags]];
+    // The first start goes through cargo; a restart (the reconnect test) runs the binary cargo built,
+    // since cargo would wait for the build lock of any other cargo job on the machine.
+    // FACEDIT_SERVICE_BIN runs a prebuilt binary from the start.
+    const bin = process.env.FACEDIT_SERVICE_BIN ?? (this.started ? path.join(ROOT, 'target/release/facedit-service') : null);
+    const [cmd, args] = bin
+      ? [bin, flags]
+      : ['cargo', ['run', '--quiet', '--release', '-p', 'facedit-service', '--bin', 'facedit-service', '--', ...flags]];
+    this.started = true;
     const log = fs.openSync(this.logPath, 'a');
     // Own process group, so that stopping it stops cargo's child (the service) too.
     this.proc = spawn(cmd, args, { cwd: ROOT, stdio: ['ignore', log, log], detached: true });

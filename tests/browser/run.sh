@@ -19,7 +19,7 @@ if [ ! -f "$bundle/bundle.json" ]; then
   echo "0 passed, 1 failed"
   exit 1
 fi
-if [ -z "${BASE_URL:-}" ] && ! cargo build --release -p facedit-service; then
+if [ -z "${BASE_URL:-}" ] && ! cargo build --release -p facedit-service --bin facedit-service; then
   echo "cargo build failed"
   echo "0 passed, 1 failed"
   exit 1
