@@ -22,6 +22,11 @@ pub struct Config {
     #[arg(long, env = "FACEDIT_BUNDLE", default_value = "models/default")]
     pub bundle: PathBuf,
 
+    /// Directory of the web editor's files, served at `/` (index.html); API routes take
+    /// precedence, and a missing directory only means no editor.
+    #[arg(long, env = "FACEDIT_STATIC_DIR", default_value = "service/static")]
+    pub static_dir: PathBuf,
+
     /// Largest request body and largest WebSocket message, in bytes.
     #[arg(long, env = "FACEDIT_MAX_BODY_BYTES", default_value_t = 16 * 1024 * 1024,
         value_parser = clap::value_parser!(u64).range(1024..).map(|v| v as usize))]

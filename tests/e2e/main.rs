@@ -1,1 +1,10 @@
-//! End-to-end tests on a real port.
+//! End-to-end tests on a real port: the service runs through `facedit_service::run` on
+//! 127.0.0.1:0 with the committed bundle, and is driven over HTTP/1 and WebSocket with requests
+//! built from `facedit_proto` types. One test binary, so tract is linked once.
+//!
+//! - [`rest`]: JSON and CSV round trips, operational routes.
+//! - [`session`]: a session with several edits, binary frames, bad messages, folding under a
+//!   burst, limits, and shutdown with a session open.
+
+mod rest;
+mod session;

@@ -22,9 +22,10 @@ mod tests;
 use axum::extract::{DefaultBodyLimit, MatchedPath, Request};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
+use axum::routing::{any, get, post, MethodRouter};
 use axum::Router;
 use tower::ServiceBuilder;
+use tower_http::services::ServeDir;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
 use tower_http::trace::TraceLayer;
 use tracing::info_span;
@@ -47,7 +48,7 @@ pub fn router(state: AppState) -> Router {
         .route("/healthz", get(handlers::liveness))
         .route("/readyz", get(handlers::readiness))
         .route("/metrics", get(metrics::render_metrics))
-        .fallback(error::not_found)
+        .fallback_service(editor_files(&state))
         .method_not_allowed_fallback(error::method_not_allowed);
     // Layers listed outermost first: the request id exists before the span that records it.
     let layers = ServiceBuilder::new()
@@ -58,6 +59,11 @@ pub fn router(state: AppState) -> Router {
         .layer(middleware::from_fn_with_state(state.clone(), request_timeout))
         .layer(DefaultBodyLimit::max(body_limit));
     routes.layer(layers).with_state(state)
+}
+
+/// The web editor's files; anything else not routed is our JSON 404.
+fn editor_files(state: &AppState) -> ServeDir<MethodRouter> {
+    ServeDir::new(&state.config.static_dir).call_fallback_on_method_not_allowed(true).fallback(any(error::not_found))
 }
 
 /// The span of one request: method, matched route (not the raw path) and request id.

@@ -101,6 +101,21 @@ async fn not_ready_before_the_bundle_and_during_shutdown() {
 async fn unknown_route_and_method() {
     expect_error(app(), get("/v1/nope"), StatusCode::NOT_FOUND, wire::ErrorCode::NotFound, None).await;
     expect_error(app(), get("/v1/edit"), StatusCode::METHOD_NOT_ALLOWED, wire::ErrorCode::MethodNotAllowed, None).await;
+    let delete = Request::delete("/nope").body(Body::empty()).expect("request");
+    expect_error(app(), delete, StatusCode::NOT_FOUND, wire::ErrorCode::NotFound, None).await;
+}
+
+#[tokio::test]
+async fn the_editor_is_served_at_the_root() {
+    let dir = std::env::temp_dir().join(format!("facedit-static-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    std::fs::write(dir.join("index.html"), "<title>facedit</title>").expect("index");
+    let app = crate::router(state_with(Config { static_dir: dir.clone(), ..Config::from_defaults() }));
+    let res = send(app, get("/")).await;
+    assert_eq!(res.status(), StatusCode::OK);
+    let html = to_bytes(res.into_body(), usize::MAX).await.expect("body");
+    assert!(html.starts_with(b"<title>"));
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[tokio::test]
