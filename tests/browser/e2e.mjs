@@ -26,7 +26,7 @@ const bundle = loadBundle(BUNDLE_DIR);
 const closure = bundle.json.closure;
 
 // Page helpers -----------------------------------------------------------------------------------
-const shot = (page, name) => page.screenshot({ path: path.join(ARTIFACTS, name) });
+const shot = (page, name, fullPage = false) => page.screenshot({ path: path.join(ARTIFACTS, name), fullPage });
 const idle = (page) => page.evaluate(() => window.facedit.waitIdle());
 
 async function waitOpen(page, timeout = 60000) {
@@ -212,6 +212,7 @@ const tests = [
       }, sel);
       await sleep(400);
       await shot(page, 'demo-after-close-mouth.png');
+      await shot(page, 'demo-after-close-mouth-full.png', true); // with the blendshape list
       const target = await curve(page, 'lips_inner_vertical', 'target');
       const measured = await curve(page, 'lips_inner_vertical', 'measured');
       const n = sel.end - sel.start;
