@@ -643,16 +643,23 @@ $('play').innerHTML = ICONS.play;
 for (const d of DEMOS) $('demo-select').append(new Option(d.label, d.id));
 $('demo-load').addEventListener('click', () => loadDemo($('demo-select').value));
 
-// Start: the model description, so a missing service is reported before the user picks a file.
-ensureModel()
-  .then((m) => {
+// Start: the model description, so a missing service is reported before the user picks a file;
+// retried every 2 s while the service is unreachable or still loading its bundle.
+function startup(first = true) {
+  ensureModel().then((m) => {
     setConn('idle', `service ready · ${m.info.name ?? 'model'} @ ${m.fps} fps`);
     // The neutral face until an animation is open.
     face.setGeometry(m.geometry);
-    if (m.geometry) face.draw(new Float32Array(m.geometry.channels.length), m.geometry.channels.length, 0,
-      Int32Array.from(m.geometry.channels, (_, j) => j), 'neutral');
-  })
-  .catch((e) => say(e.message, 'error'));
+    if (m.geometry) {
+      const J = m.geometry.channels.length;
+      face.draw(new Float32Array(J), J, 0, Int32Array.from(m.geometry.channels, (_, j) => j), 'neutral');
+    }
+  }).catch((e) => {
+    if (first) say(e.message, 'error');
+    setTimeout(() => startup(false), 2000);
+  });
+}
+startup();
 app.loadDemo = loadDemo;
 app.loadFile = loadFile;
 app.exportAs = exportAs;
