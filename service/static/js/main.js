@@ -101,10 +101,14 @@ async function openAnimation(anim, name, csv = null) {
 
 function onState({ state, retryIn, code }) {
   if (state === 'connecting') setConn('connecting', app.doc ? 'reconnecting…' : 'connecting…');
-  else if (state === 'open') setConn('open', 'connected');
-  else if (state === 'lost') {
+  else if (state === 'open') {
+    setConn('open', 'connected');
+    app.wasOpen = true;
+  } else if (state === 'lost') {
     setConn('lost', `connection lost — retrying in ${Math.round(retryIn / 1000)} s`);
-    if (app.doc) say(`Lost the connection to the service (code ${code}). Reconnecting; your edits are kept and will be re-applied.`, 'warn');
+    // Once per outage, not at every retry.
+    if (app.doc && app.wasOpen) say(`Lost the connection to the service (code ${code}). Reconnecting; your edits are kept and will be re-applied.`, 'warn');
+    app.wasOpen = false;
   } else setConn('idle', 'not connected');
   updateButtons();
 }
@@ -123,10 +127,15 @@ function onOpened(msg, model) {
   app.pendingOpen = false;
   for (const m of document.querySelectorAll('.msg.error')) m.remove(); // stale now
   const anim = app.anim;
-  // The service keeps the caller's names and order; its fps is authoritative (read from timecodes).
-  if (msg.names && msg.names.join() !== anim.names.join()) {
-    say('The service reordered the channels; the page follows its order.', 'warn');
+  // The service keeps the caller's names, order and length; its fps is authoritative (timecodes).
+  // Should it ever read a file differently, the page maps its columns or refuses clearly.
+  const colMap = (msg.names ?? anim.names).map((n) => anim.names.indexOf(n));
+  if (colMap.some((c) => c < 0) || (msg.frames ?? frameCount(anim)) !== frameCount(anim)) {
+    say(`The service read ${app.name} differently (${msg.frames} frames, ${msg.names?.length} channels; the page read ${frameCount(anim)} and ${anim.names.length}): cannot edit it here.`, 'error');
+    app.session.close();
+    return;
   }
+  app.colMap = colMap.every((c, i) => c === i) && colMap.length === anim.names.length ? null : colMap;
   anim.fps = msg.fps ?? anim.fps;
   $('take-name').textContent = `${app.name} — ${frameCount(anim)} frames at ${+anim.fps.toFixed(3)} fps (${(frameCount(anim) / anim.fps).toFixed(1)} s)`;
   const c = msg.controls;
@@ -156,7 +165,14 @@ function onFrames({ start, end, rows, flat, channels }) {
   const doc = app.doc;
   if (!doc) return;
   const C = doc.C;
-  if (rows) doc.applyFrames(start, end, (i, c) => rows[i][c]);
+  if (app.colMap) {
+    // Service column j holds the page's column colMap[j]; unsent columns keep their input value.
+    const inv = new Int32Array(C).fill(-1);
+    app.colMap.forEach((c, j) => { inv[c] = j; });
+    const n = app.colMap.length;
+    const src = doc.anim.frames;
+    doc.applyFrames(start, end, (i, c) => (inv[c] < 0 ? src[(start + i) * C + c] : rows ? rows[i][inv[c]] : flat[i * n + inv[c]]));
+  } else if (rows) doc.applyFrames(start, end, (i, c) => rows[i][c]);
   else if (channels === C) doc.applyFrames(start, end, (i, c) => flat[i * C + c]);
   app.stats.frames += end - start;
   timeline.invalidate();
