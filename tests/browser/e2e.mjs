@@ -301,6 +301,16 @@ const tests = [
       await page.keyboard.press(' ');
       check(!(await page.evaluate(() => window.facedit.playing)), 'space did not pause');
       await sleep(400);
+      // The selection's end edge can be dragged on the ruler.
+      const edge = await page.evaluate(({ end }) => {
+        const tl = window.facedit.timeline;
+        const r = tl.canvas.getBoundingClientRect();
+        return { x: r.left + tl.xOf(end), y: r.top + 10, x2: r.left + tl.xOf(end + 20) };
+      }, sel);
+      await drag(page, edge, { x: edge.x2, y: edge.y });
+      const moved = await page.evaluate(() => window.facedit.timeline.selection);
+      check(moved.start === sel.start && Math.abs(moved.end - (sel.end + 20)) <= 1, `edge drag gave ${JSON.stringify(moved)}`);
+      await page.evaluate((s) => window.facedit.timeline.setSelection(s), sel);
       // Keyboard editing: up nudges the active control at the cursor, ctrl+z takes it back.
       await page.evaluate(() => window.facedit.timeline.setCursor(300));
       await page.focus('#curves');

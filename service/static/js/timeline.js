@@ -156,8 +156,11 @@ export class Timeline extends EventTarget {
       btn.setAttribute('aria-label', `${locked ? 'Unlock' : 'Lock'} control ${el.dataset.control}`);
       el.classList.toggle('locked', locked);
       const t = Math.min(doc.T - 1, Math.round(this.cursor));
-      el.querySelector('.lane-value').textContent =
-        `${doc.measured[t * doc.K + k].toFixed(2)} ${doc.control(k).unit ?? 'cm'}`;
+      const unit = doc.control(k).unit ?? 'cm';
+      const req = doc.target[t * doc.K + k], orig = doc.original[t * doc.K + k];
+      el.querySelector('.lane-value').textContent = req !== orig
+        ? `${doc.measured[t * doc.K + k].toFixed(2)} ${unit} (asked ${req.toFixed(2)})`
+        : `${doc.measured[t * doc.K + k].toFixed(2)} ${unit}`;
     }
   }
 
@@ -273,6 +276,13 @@ export class Timeline extends EventTarget {
     this.canvas.setPointerCapture(e.pointerId);
     const lane = this.laneAt(y);
     if (y < RULER || !lane) {
+      // On the ruler: grab a selection edge (within 5 px) to move it, anywhere else to scrub.
+      const sel = this.selection;
+      const edge = sel && [sel.start, sel.end].find((e) => Math.abs(this.xOf(e) - x) <= 5);
+      if (edge !== undefined) {
+        this.drag = { kind: 'select', f0: edge === sel.start ? sel.end - 1 : sel.start };
+        return;
+      }
       this.drag = { kind: 'scrub' };
       this.setCursor(f);
       return;
@@ -291,6 +301,9 @@ export class Timeline extends EventTarget {
     if (!this.drag) {
       if (this.doc) {
         this.hover = this.pos(e);
+        const sel = this.selection, h = this.hover;
+        const onEdge = h.y < RULER && sel && [sel.start, sel.end].some((f) => Math.abs(this.xOf(f) - h.x) <= 5);
+        this.canvas.style.cursor = onEdge ? 'ew-resize' : h.y < RULER ? 'pointer' : '';
         this.invalidate();
       }
       return;
