@@ -32,7 +32,6 @@ export class Doc {
     this.redoStack = [];
     this.dirty = new Map(); // control index → [start, end) not yet sent
     this.lastSent = null;
-    this.version = 0; // bumped on every change, for redraw throttling
     // Largest |edited − original| per block of frames and channel, so the blendshape list costs
     // O(blocks × C) instead of O(T × C) on a long take.
     this.blocks = Math.ceil(this.T / BLOCK);
@@ -87,7 +86,6 @@ export class Doc {
       hi = Math.max(hi, t + 1);
     }
     if (lo < hi) this.markDirty(k, lo, hi);
-    this.version++;
   }
 
   markDirty(k, start, end) {
@@ -113,7 +111,6 @@ export class Doc {
       for (let i = 0; i < vals.length; i++) this.target[(c.start + i) * this.K + c.k] = vals[i];
       this.markDirty(c.k, c.start, c.start + vals.length);
     }
-    this.version++;
   }
 
   undo() {
@@ -197,7 +194,6 @@ export class Doc {
     this.weights.set(this.anim.frames);
     this.measured.set(this.original);
     this.blockMax.fill(0);
-    this.version++;
   }
 
   /** Applies streamed weights for frames [start, end) and re-measures their controls. */
@@ -215,7 +211,6 @@ export class Doc {
         for (let k = 0; k < K; k++) if (map[k] >= 0) this.measured[t * K + k] = vals[map[k]];
       }
     }
-    this.version++;
   }
 
   /** Per channel: largest |edited − original| over the take, and at frame t. */
