@@ -24,4 +24,13 @@ if [ -z "${BASE_URL:-}" ] && ! cargo build --release -p facedit-service --bin fa
   echo "0 passed, 1 failed"
   exit 1
 fi
-FACEDIT_BUNDLE=$bundle node "$here/e2e.mjs"
+log=$(mktemp)
+FACEDIT_BUNDLE=$bundle node "$here/e2e.mjs" 2>&1 | tee "$log"
+status=${PIPESTATUS[0]}
+# A crash before the summary (a syntax error, say) still ends with the summary line.
+if ! tail -n 1 "$log" | grep -Eq '^[0-9]+ passed, [0-9]+ failed$'; then
+  echo "0 passed, 1 failed"
+  status=1
+fi
+rm -f "$log"
+exit "$status"
