@@ -197,3 +197,44 @@ fn dry_run_lists_and_writes_nothing() {
     assert_eq!(code, 0, "{stderr}");
     assert!(!output.exists(), "a dry run writes nothing");
 }
+
+/// SIGKILL in the middle of a batch: every output present afterwards is complete, and the re-run
+/// writes exactly the missing ones (an interrupted farm job resumes without losing or
+/// duplicating work).
+#[test]
+fn killed_batch_leaves_only_complete_outputs_and_resumes() {
+    let dir = TempDir::new("e2e-kill");
+    let (input, output) = (dir.path().join("in"), dir.path().join("out"));
+    let (takes, frames) = (24usize, 1500);
+    for i in 0..takes {
+        write(&input.join(format!("t{i:02}.csv")), &livelink_csv(frames, i as u32));
+    }
+    let args = ["clean", input.to_str().unwrap(), "-o", output.to_str().unwrap(), "-j", "1"];
+    let mut child = Process::new(std::env::current_exe().unwrap())
+        .args(["tests::cli_child_process", "--exact", "--nocapture", "--test-threads=1"])
+        .env(CHILD_ARGS, args.join("\u{1f}"))
+        .env(SYNTHETIC, "1")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while files_under(&output).iter().filter(|f| !f.starts_with('.')).count() < 3 && std::time::Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let done: Vec<String> = fs::read_dir(&output)
+        .map(|rd| rd.filter_map(Result::ok).map(|e| e.file_name().to_string_lossy().into_owned()).collect())
+        .unwrap_or_default();
+    let complete: Vec<&String> = done.iter().filter(|n| !n.starts_with('.')).collect();
+    for name in &complete {
+        let text = fs::read_to_string(output.join(name)).unwrap();
+        assert_eq!(text.lines().count(), frames + 1, "{name} is complete");
+    }
+    eprintln!("killed with {} of {takes} outputs complete, {} temporary", complete.len(), done.len() - complete.len());
+    let (code, stderr) = facedit(&args);
+    assert_eq!(code, 0, "{stderr}");
+    let expect = format!("{takes} takes: {} written, {} up to date, 0 failed", takes - complete.len(), complete.len());
+    assert!(stderr.contains(&expect), "expected {expect:?} in {stderr}");
+}
