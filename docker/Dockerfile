@@ -32,9 +32,12 @@ RUN groupadd --system --gid "${UID}" facedit \
 COPY --from=build /out/facedit-service /out/facedit /usr/local/bin/
 # The committed default bundle (models/BUNDLE.md); mount another over it to change models.
 COPY models/default/ /opt/facedit/bundle/
+# The web editor's files, served from disk by the service at /.
+COPY service/static/ /opt/facedit/static/
 
 ENV FACEDIT_BIND=0.0.0.0:8080 \
     FACEDIT_BUNDLE=/opt/facedit/bundle \
+    FACEDIT_STATIC_DIR=/opt/facedit/static \
     FACEDIT_LOG_JSON=true \
     RUST_LOG=info
 

@@ -8,6 +8,7 @@ metadata:
 data:
   FACEDIT_BIND: "0.0.0.0:8080"
   FACEDIT_BUNDLE: "/opt/facedit/bundle"
+  FACEDIT_STATIC_DIR: "/opt/facedit/static"
   FACEDIT_LOG_JSON: "true"
   RUST_LOG: "info"
   # Inference slots per pod: keep equal to the container's CPU limit.

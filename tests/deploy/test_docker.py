@@ -48,8 +48,10 @@ def test_multi_stage_slim_non_root_runtime():
 def test_bundle_inside_env_config_and_healthcheck_on_readyz():
     steps = instructions()
     assert ("COPY", "models/default/ /opt/facedit/bundle/") in steps
+    assert ("COPY", "service/static/ /opt/facedit/static/") in steps
     env = " ".join(args for word, args in steps if word == "ENV")
     assert "FACEDIT_BIND=0.0.0.0:8080" in env and "FACEDIT_BUNDLE=/opt/facedit/bundle" in env
+    assert "FACEDIT_STATIC_DIR=/opt/facedit/static" in env
     health = [args for word, args in steps if word == "HEALTHCHECK"]
     # `facedit health` with no URL probes /readyz on FACEDIT_BIND's port (unit-tested in Rust).
     assert health and '"/usr/local/bin/facedit", "health"' in health[0], health
