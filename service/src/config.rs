@@ -12,7 +12,8 @@ use clap::Parser;
 /// Every option of the service. Each flag can also be set through the `FACEDIT_*` variable
 /// named in `--help`; the log filter is the usual `RUST_LOG` (default `info`).
 #[derive(Debug, Clone, Parser)]
-#[command(name = "facedit-service", version, about = "facedit: facial-animation editing over HTTP and WebSocket")]
+#[command(name = "facedit-service", version, about = "facedit: facial-animation editing over HTTP and WebSocket",
+    after_help = "Logging: RUST_LOG sets the filter (default info), e.g. RUST_LOG=facedit_service=debug,tower_http=debug.")]
 pub struct Config {
     /// Address and port to listen on.
     #[arg(long, env = "FACEDIT_BIND", default_value = "127.0.0.1:8080")]
@@ -72,8 +73,9 @@ pub struct Config {
     #[arg(long, env = "FACEDIT_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
     pub shutdown_grace_secs: u64,
 
-    /// Write logs as JSON lines (one object per event) instead of human-readable text.
-    #[arg(long, env = "FACEDIT_LOG_JSON")]
+    /// Write logs as JSON lines (one object per event) instead of human-readable text
+    /// (the variable takes 1/0, true/false, yes/no, on/off).
+    #[arg(long, env = "FACEDIT_LOG_JSON", value_parser = clap::builder::BoolishValueParser::new())]
     pub log_json: bool,
 }
 

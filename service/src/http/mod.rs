@@ -27,8 +27,8 @@ use axum::Router;
 use tower::ServiceBuilder;
 use tower_http::services::ServeDir;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
-use tower_http::trace::TraceLayer;
-use tracing::info_span;
+use tower_http::trace::{DefaultOnResponse, TraceLayer};
+use tracing::{info_span, Level};
 
 use crate::AppState;
 use error::AppError;
@@ -53,7 +53,7 @@ pub fn router(state: AppState) -> Router {
     // Layers listed outermost first: the request id exists before the span that records it.
     let layers = ServiceBuilder::new()
         .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid))
-        .layer(TraceLayer::new_for_http().make_span_with(request_span))
+        .layer(TraceLayer::new_for_http().make_span_with(request_span).on_response(DefaultOnResponse::new().level(Level::INFO)))
         .layer(PropagateRequestIdLayer::x_request_id())
         .layer(middleware::from_fn_with_state(state.clone(), metrics::track))
         .layer(middleware::from_fn_with_state(state.clone(), request_timeout))
