@@ -5,7 +5,7 @@
 
 use std::collections::HashMap;
 
-use ndarray::{Array2, ArrayView2};
+use ndarray::{Array2, ArrayView1, ArrayView2};
 
 use crate::bundle::{Bundle, Closure};
 
@@ -101,19 +101,85 @@ impl ControlRig {
         let mut out = Array2::zeros((weights.nrows(), self.ids.len()));
         let mut pos = vec![[0.0f64; 3]; self.points.len()];
         for (t, w) in weights.rows().into_iter().enumerate() {
-            for (p, slot) in pos.iter_mut().enumerate() {
-                *slot = self.points[p];
-                for (c, d) in &self.deltas[p] {
-                    let wc = f64::from(w[*c]);
-                    (0..3).for_each(|x| slot[x] += wc * d[x]);
-                }
-            }
+            self.positions(w, &mut pos);
             for (k, pairs) in self.pairs.iter().enumerate() {
                 let sum: f64 = pairs.iter().map(|(a, b)| dist(&pos[*a], &pos[*b])).sum();
                 out[[t, k]] = (sum / pairs.len() as f64) as f32;
             }
         }
         out
+    }
+
+    /// Landmark positions for one frame of canonical weights.
+    fn positions(&self, w: ArrayView1<f32>, pos: &mut [[f64; 3]]) {
+        for (p, slot) in pos.iter_mut().enumerate() {
+            *slot = self.points[p];
+            for (c, d) in &self.deltas[p] {
+                let wc = f64::from(w[*c]);
+                (0..3).for_each(|x| slot[x] += wc * d[x]);
+            }
+        }
+    }
+
+    /// The landmark gap vectors of controls `ks` as a linear system in `channels` at one frame:
+    /// `(J, r)` with one row per gap component such that `J Δw = r` scales every gap of control
+    /// `k` to `goal[k]` (its current direction kept). Gap vectors are linear in the weights, so
+    /// this converges where the distance itself, not smooth where lips meet, does not.
+    pub fn gap_system(&self, w: ArrayView1<f32>, ks: &[usize], channels: &[usize], goal: &[f64]) -> (Array2<f64>, Vec<f64>) {
+        let mut pos = vec![[0.0f64; 3]; self.points.len()];
+        self.positions(w, &mut pos);
+        let mut column = vec![None; w.len()];
+        channels.iter().enumerate().for_each(|(j, c)| column[*c] = Some(j));
+        let rows: usize = ks.iter().map(|&k| 3 * self.pairs[k].len()).sum();
+        let mut jac = Array2::zeros((rows, channels.len()));
+        let mut resid = Vec::with_capacity(rows);
+        for (i, &k) in ks.iter().enumerate() {
+            let n = self.pairs[k].len() as f64;
+            let mean: f64 = self.pairs[k].iter().map(|&(a, b)| dist(&pos[a], &pos[b])).sum::<f64>() / n;
+            let scale = goal[i] / mean.max(1e-9);
+            for &(a, b) in &self.pairs[k] {
+                let row0 = resid.len();
+                (0..3).for_each(|x| resid.push((scale - 1.0) * (pos[a][x] - pos[b][x])));
+                for (p, sign) in [(a, 1.0), (b, -1.0)] {
+                    for (c, delta) in &self.deltas[p] {
+                        if let Some(j) = column[*c] {
+                            (0..3).for_each(|x| jac[[row0 + x, j]] += sign * delta[x]);
+                        }
+                    }
+                }
+            }
+        }
+        (jac, resid)
+    }
+
+    /// Controls `ks` and their derivatives with respect to canonical channels `channels` at
+    /// one frame `w`: `(values (len ks), jacobian (len ks, len channels))`.
+    pub fn jacobian(&self, w: ArrayView1<f32>, ks: &[usize], channels: &[usize]) -> (Vec<f64>, Array2<f64>) {
+        let mut pos = vec![[0.0f64; 3]; self.points.len()];
+        self.positions(w, &mut pos);
+        let mut column = vec![None; w.len()];
+        channels.iter().enumerate().for_each(|(j, c)| column[*c] = Some(j));
+        let mut jac = Array2::zeros((ks.len(), channels.len()));
+        let mut values = Vec::with_capacity(ks.len());
+        for (i, &k) in ks.iter().enumerate() {
+            let n = self.pairs[k].len() as f64;
+            let mut value = 0.0;
+            for &(a, b) in &self.pairs[k] {
+                let diff = [pos[a][0] - pos[b][0], pos[a][1] - pos[b][1], pos[a][2] - pos[b][2]];
+                let d = dist(&pos[a], &pos[b]).max(1e-9);
+                value += d / n;
+                for (p, sign) in [(a, 1.0), (b, -1.0)] {
+                    for (c, delta) in &self.deltas[p] {
+                        if let Some(j) = column[*c] {
+                            let dot = diff[0] * delta[0] + diff[1] * delta[1] + diff[2] * delta[2];
+                            jac[[i, j]] += sign * dot / d / n;
+                        }
+                    }
+                }
+            }
+            values.push(value);
+        }
+        (values, jac)
     }
 }
 
@@ -144,6 +210,27 @@ pub(crate) mod tests {
         let n = crate::pipeline::testutil::SYNTH_NEUTRAL;
         assert!((c[[0, 0]] - n).abs() < 1e-6);
         assert!((c[[1, 0]] - (n + 1.0)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let Some((bundle, _)) = default_bundle() else { return };
+        let rig = ControlRig::from_bundle(&bundle);
+        let mut w = ndarray::Array1::from_elem(bundle.channels.len(), 0.2f32);
+        w[17] = 0.6;
+        let ks = [0, 6];
+        let chans = [17, 18, 0];
+        let (_, jac) = rig.jacobian(w.view(), &ks, &chans);
+        for (j, &c) in chans.iter().enumerate() {
+            let mut up = w.clone();
+            up[c] += 1e-3;
+            let m0 = rig.measure(w.view().insert_axis(ndarray::Axis(0)));
+            let m1 = rig.measure(up.view().insert_axis(ndarray::Axis(0)));
+            for (i, &k) in ks.iter().enumerate() {
+                let fd = f64::from(m1[[0, k]] - m0[[0, k]]) / 1e-3;
+                assert!((fd - jac[[i, j]]).abs() < 2e-2, "d{k}/d{c}: {fd} vs {}", jac[[i, j]]);
+            }
+        }
     }
 
     #[test]

@@ -15,8 +15,11 @@
 //! # Fidelity correction
 //! The networks may undershoot an edit (a closed mouth that stays slightly open). Each cluster
 //! measures the controls of its composed output on the edited frames and moves its input curves
-//! by the remaining error, re-running the network, `CORRECTION_ITERS` times at most. Only the
-//! edited frames' inputs move, so the locality above still holds.
+//! by the remaining error, re-running the network, `CORRECTION_ITERS` times at most. Where the
+//! networks still cannot reach the target (a small or briefly trained model saturates), the
+//! region's output weights on that frame are moved the least that makes the rig measure the
+//! target (Gauss-Newton on the landmark gaps, weights kept in [0, 1], locks respected). Both steps
+//! touch only the edited frames, so the locality above still holds.
 
 use std::sync::Arc;
 
@@ -32,6 +35,8 @@ use crate::runtime::{Models, RuntimeError};
 
 /// Fixed-point iterations of the fidelity correction.
 const CORRECTION_ITERS: usize = 3;
+/// Gauss-Newton steps of the output-space projection.
+const PROJECTION_ITERS: usize = 12;
 /// Stop correcting once every edited frame is within this distance of its target (cm).
 const CORRECTION_TOL_CM: f32 = 0.01;
 
@@ -501,7 +506,47 @@ impl EditState {
             }
             iter += 1;
         }
+        if !targets.is_empty() {
+            self.project(r, &win, &mut delta, &targets);
+        }
         Ok(Cluster { changed, influence: win.influence, delta })
+    }
+
+    /// Where the networks still miss an edit, moves the region's output weights on that frame
+    /// the least (minimum norm, Gauss-Newton on the rig's Jacobian) so that the measured
+    /// controls reach their targets; weights stay in [0, 1], locked cells are left alone.
+    fn project(&self, r: usize, win: &Window, delta: &mut Array2<f32>, targets: &[(usize, usize)]) {
+        let plan = &self.engine.regions()[r];
+        let mut i = 0;
+        while i < targets.len() {
+            let t = targets[i].0;
+            let ks: Vec<usize> = targets[i..].iter().take_while(|(u, _)| *u == t).map(|(_, k)| *k).collect();
+            i += ks.len();
+            let free: Vec<(usize, usize, usize)> = plan
+                .outputs
+                .iter()
+                .enumerate()
+                .filter_map(|(j, &c)| self.prep.map.canonical_to_column[c].map(|col| (j, c, col)))
+                .filter(|&(_, _, col)| !is_locked(&self.locks, t, col))
+                .collect();
+            let row = t - win.influence.0;
+            let mut w = self.prep.weights.row(t).to_owned();
+            for &(j, c, col) in &free {
+                w[c] = self.compose_value(r, t, j, col, delta[[row, j]]);
+            }
+            let goal: Vec<f64> = ks.iter().map(|&k| f64::from(self.edited[[t, k]])).collect();
+            let chans: Vec<usize> = free.iter().map(|f| f.1).collect();
+            if !gauss_newton(self.engine.rig(), &mut w, &ks, &chans, &goal) {
+                continue;
+            }
+            for &(j, c, col) in &free {
+                let base = match (&self.mode, &self.regen_base[r]) {
+                    (Mode::Regenerate, Some(b)) => b[[t, j]],
+                    _ => self.input.frames[[t, col]],
+                };
+                delta[[row, j]] = w[c] - base;
+            }
+        }
     }
 
     /// (frame, control) cells of region `r` in `changed` whose edited value differs.
@@ -578,6 +623,98 @@ impl EditState {
     }
 }
 
+/// Moves `w[chans]` (clamped to [0, 1]) toward controls `ks` reaching `goal`: damped
+/// Gauss-Newton with step halving (the distances are not smooth where lips meet). Returns false
+/// when nothing changed.
+fn gauss_newton(rig: &ControlRig, w: &mut ndarray::Array1<f32>, ks: &[usize], chans: &[usize], goal: &[f64]) -> bool {
+    let err = |v: &[f64]| goal.iter().zip(v).map(|(g, v)| (g - v).abs()).fold(0.0, f64::max);
+    let mut moved = false;
+    for _ in 0..PROJECTION_ITERS {
+        let (values, _) = rig.jacobian(w.view(), ks, &[]);
+        let now = err(&values);
+        if now <= f64::from(CORRECTION_TOL_CM) / 2.0 {
+            break;
+        }
+        let (jac, resid) = rig.gap_system(w.view(), ks, chans, goal);
+        let Some(step) = bounded_step(w, chans, &jac, &resid) else { break };
+        let accepted = [1.0, 0.5, 0.25, 0.125].iter().find_map(|alpha| {
+            let mut cand = w.clone();
+            for (j, &c) in chans.iter().enumerate() {
+                cand[c] = (f64::from(cand[c]) + alpha * step[j]).clamp(0.0, 1.0) as f32;
+            }
+            let (v, _) = rig.jacobian(cand.view(), ks, &[]);
+            (err(&v) < now).then_some(cand)
+        });
+        match accepted {
+            Some(cand) => {
+                *w = cand;
+                moved = true;
+            }
+            None => break,
+        }
+    }
+    moved
+}
+
+/// Minimum-norm step `Δw = Jᵀ (J Jᵀ + λI)⁻¹ r` over the channels not pinned at a bound they
+/// would be pushed past (an active set, refined a few times).
+fn bounded_step(w: &ndarray::Array1<f32>, chans: &[usize], jac: &Array2<f64>, resid: &[f64]) -> Option<Vec<f64>> {
+    let mut active = vec![true; chans.len()];
+    let mut step = vec![0.0; chans.len()];
+    for _ in 0..4 {
+        let mut j_act = jac.clone();
+        for (j, a) in active.iter().enumerate() {
+            if !a {
+                j_act.column_mut(j).fill(0.0);
+            }
+        }
+        let mut a = j_act.dot(&j_act.t());
+        a.diag_mut().iter_mut().for_each(|d| *d += 1e-6);
+        let y = solve(a, resid.to_vec())?;
+        step = (0..chans.len()).map(|j| (0..resid.len()).map(|i| j_act[[i, j]] * y[i]).sum()).collect();
+        let mut changed = false;
+        for (j, &c) in chans.iter().enumerate() {
+            let pinned = (w[c] <= 0.0 && step[j] < 0.0) || (w[c] >= 1.0 && step[j] > 0.0);
+            if active[j] && pinned {
+                active[j] = false;
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    Some(step)
+}
+
+/// Solves the small dense system `a x = b` by Gaussian elimination with partial pivoting.
+fn solve(mut a: Array2<f64>, mut b: Vec<f64>) -> Option<Vec<f64>> {
+    let n = b.len();
+    for i in 0..n {
+        let p = (i..n).max_by(|x, y| a[[*x, i]].abs().total_cmp(&a[[*y, i]].abs()))?;
+        if a[[p, i]].abs() < 1e-12 {
+            return None;
+        }
+        for j in 0..n {
+            a.swap([i, j], [p, j]);
+        }
+        b.swap(i, p);
+        for r in i + 1..n {
+            let f = a[[r, i]] / a[[i, i]];
+            for j in i..n {
+                a[[r, j]] -= f * a[[i, j]];
+            }
+            b[r] -= f * b[i];
+        }
+    }
+    let mut x = vec![0.0; n];
+    for i in (0..n).rev() {
+        let s: f64 = (i + 1..n).map(|j| a[[i, j]] * x[j]).sum();
+        x[i] = (b[i] - s) / a[[i, i]];
+    }
+    Some(x)
+}
+
 /// The model-rate window a cluster runs on and the frames it affects.
 #[derive(Debug, Clone)]
 struct Window {
@@ -622,3 +759,4 @@ impl Window {
 
 #[cfg(test)]
 pub(crate) mod tests;
+
