@@ -104,6 +104,9 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
     if !args.input.exists() {
         bail!("input {} does not exist", args.input.display());
     }
+    if same_path(&args.input, &args.output) {
+        bail!("the output must differ from the input (outputs never overwrite takes)");
+    }
     let out_format = output_format(&op, &args)?;
     let found = tree::discover(&args.input, Some(&args.output), |f| op.accepts(f));
     let takes = match args.shard {
@@ -122,6 +125,11 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
     let workers = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let batch = runner::Batch { op: &op, backend: backend.as_ref(), workers, force: args.force, newer_than, progress: !args.no_progress };
     Ok(Some(runner::run(&batch, jobs, failures)))
+}
+
+/// True when both paths exist and are the same file or directory.
+fn same_path(a: &Path, b: &Path) -> bool {
+    matches!((std::fs::canonicalize(a), std::fs::canonicalize(b)), (Ok(a), Ok(b)) if a == b)
 }
 
 /// The operation of a subcommand with its own options read, its batch options, and the edit

@@ -164,6 +164,9 @@ fn usage_errors_exit_2() {
     let (code, stderr) = facedit(&["controls", input.to_str().unwrap(), "-o", "x.csv"]);
     assert_eq!(code, 2, "controls have no CSV layout: {stderr}");
     assert_eq!(facedit(&["clean", input.to_str().unwrap(), "-o", "y", "--strength", "2"]).0, 2);
+    let (root, same) = (dir.path().to_str().unwrap(), dir.path().join(".").to_string_lossy().into_owned());
+    assert_eq!(facedit(&["clean", root, "-o", &same]).0, 2, "in place is refused");
+    assert_eq!(fs::read_to_string(&input).unwrap(), livelink_csv(10, 0), "take untouched");
 }
 
 /// The real Live Link Face takes (skipped when the data directory is absent): every take is
