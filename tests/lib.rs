@@ -41,9 +41,13 @@ fn bundle_dir() -> PathBuf {
 fn load_engine() -> Engine {
     let dir = bundle_dir();
     if dir.join("bundle.json").exists() {
-        return facedit_service::load_engine(&dir).unwrap_or_else(|e| panic!("bundle {}: {e}", dir.display()));
+        return facedit_service::load_engine(&dir)
+            .unwrap_or_else(|e| panic!("bundle {}: {e}", dir.display()));
     }
-    eprintln!("note: no bundle at {}; using the synthetic bundle", dir.display());
+    eprintln!(
+        "note: no bundle at {}; using the synthetic bundle",
+        dir.display()
+    );
     let bundle = testutil::synthetic_bundle();
     let models = testutil::synthetic_models(&bundle);
     Engine::new(Arc::new(bundle), Arc::new(models)).expect("synthetic engine")
@@ -74,7 +78,12 @@ impl Server {
             let _ = stopped.await;
         };
         let task = tokio::spawn(facedit_service::run(listener, state.clone(), signal));
-        Server { addr, state, stop: Some(stop), task }
+        Server {
+            addr,
+            state,
+            stop: Some(stop),
+            task,
+        }
     }
 
     /// Sends the shutdown signal and waits for `run` to return (at most `limit`).
@@ -82,40 +91,67 @@ impl Server {
         if let Some(stop) = self.stop.take() {
             let _ = stop.send(());
         }
-        tokio::time::timeout(limit, self.task).await.expect("run returned in time").expect("run task")
+        tokio::time::timeout(limit, self.task)
+            .await
+            .expect("run returned in time")
+            .expect("run task")
     }
 
     /// One HTTP/1 request on a fresh connection.
-    pub async fn request(&self, method: &str, path: &str, headers: &[(&str, &str)], body: Vec<u8>)
-        -> Result<Reply, Error>
-    {
+    pub async fn request(
+        &self,
+        method: &str,
+        path: &str,
+        headers: &[(&str, &str)],
+        body: Vec<u8>,
+    ) -> Result<Reply, Error> {
         let stream = TcpStream::connect(self.addr).await?;
-        let (mut sender, conn) = hyper::client::conn::http1::handshake(TokioIo::new(stream)).await?;
+        let (mut sender, conn) =
+            hyper::client::conn::http1::handshake(TokioIo::new(stream)).await?;
         tokio::spawn(conn);
-        let mut req = hyper::Request::builder().method(method).uri(path).header("host", self.addr.to_string());
+        let mut req = hyper::Request::builder()
+            .method(method)
+            .uri(path)
+            .header("host", self.addr.to_string());
         for (k, v) in headers {
             req = req.header(*k, *v);
         }
-        let res = sender.send_request(req.body(Full::new(Bytes::from(body)))?).await?;
+        let res = sender
+            .send_request(req.body(Full::new(Bytes::from(body)))?)
+            .await?;
         let (parts, body) = res.into_parts();
-        Ok(Reply { status: parts.status.as_u16(), headers: parts.headers, body: body.collect().await?.to_bytes() })
+        Ok(Reply {
+            status: parts.status.as_u16(),
+            headers: parts.headers,
+            body: body.collect().await?.to_bytes(),
+        })
     }
 
     /// `GET path`.
     pub async fn get(&self, path: &str) -> Reply {
-        self.request("GET", path, &[], Vec::new()).await.expect("GET")
+        self.request("GET", path, &[], Vec::new())
+            .await
+            .expect("GET")
     }
 
     /// `POST path` with a JSON body built from a proto type.
-    pub async fn post_json<T: serde::Serialize>(&self, path: &str, body: &T, accept: &str) -> Reply {
+    pub async fn post_json<T: serde::Serialize>(
+        &self,
+        path: &str,
+        body: &T,
+        accept: &str,
+    ) -> Reply {
         let bytes = serde_json::to_vec(body).expect("serialise");
         let headers = [("content-type", wire::JSON), ("accept", accept)];
-        self.request("POST", path, &headers, bytes).await.expect("POST")
+        self.request("POST", path, &headers, bytes)
+            .await
+            .expect("POST")
     }
 
     /// Opens a WebSocket session (not yet sent `open`).
     pub async fn session(&self) -> Result<Client, Error> {
-        let (ws, _) = tokio_tungstenite::connect_async(format!("ws://{}/v1/session", self.addr)).await?;
+        let (ws, _) =
+            tokio_tungstenite::connect_async(format!("ws://{}/v1/session", self.addr)).await?;
         Ok(Client { ws })
     }
 }
@@ -130,8 +166,13 @@ pub struct Reply {
 impl Reply {
     /// The body as `T`, with the body in the panic message when it is not.
     pub fn json<T: serde::de::DeserializeOwned>(&self) -> T {
-        serde_json::from_slice(&self.body)
-            .unwrap_or_else(|e| panic!("{e}: {} {}", self.status, String::from_utf8_lossy(&self.body)))
+        serde_json::from_slice(&self.body).unwrap_or_else(|e| {
+            panic!(
+                "{e}: {} {}",
+                self.status,
+                String::from_utf8_lossy(&self.body)
+            )
+        })
     }
 
     /// The body as text.
@@ -156,13 +197,18 @@ pub enum Received {
 impl Client {
     /// Sends a client message.
     pub async fn send(&mut self, msg: &ClientMessage) -> Result<(), Error> {
-        Ok(self.ws.send(Message::text(serde_json::to_string(msg)?)).await?)
+        Ok(self
+            .ws
+            .send(Message::text(serde_json::to_string(msg)?))
+            .await?)
     }
 
     /// Queues messages and sends them in one flush: a burst the server sees all at once.
     pub async fn burst(&mut self, msgs: &[ClientMessage]) -> Result<(), Error> {
         for msg in msgs {
-            self.ws.feed(Message::text(serde_json::to_string(msg)?)).await?;
+            self.ws
+                .feed(Message::text(serde_json::to_string(msg)?))
+                .await?;
         }
         Ok(self.ws.flush().await?)
     }
@@ -178,8 +224,14 @@ impl Client {
             let next = tokio::time::timeout(Duration::from_secs(30), self.ws.next()).await?;
             match next.ok_or("the socket ended")?? {
                 Message::Text(t) => return Ok(Received::Json(serde_json::from_str(t.as_str())?)),
-                Message::Binary(b) => return Ok(Received::Binary(wire::BinaryFrames::decode(&b).ok_or("bad binary frame")?)),
-                Message::Close(frame) => return Ok(Received::Close(frame.map(|f| u16::from(f.code)))),
+                Message::Binary(b) => {
+                    return Ok(Received::Binary(
+                        wire::BinaryFrames::decode(&b).ok_or("bad binary frame")?,
+                    ))
+                }
+                Message::Close(frame) => {
+                    return Ok(Received::Close(frame.map(|f| u16::from(f.code))))
+                }
                 _ => continue,
             }
         }
@@ -205,7 +257,9 @@ pub fn animation(names: &[String], frames: usize, fps: f64) -> wire::Animation {
     wire::Animation {
         fps,
         names: names.to_vec(),
-        frames: (0..frames).map(|t| (0..names.len()).map(|c| value(t, c)).collect()).collect(),
+        frames: (0..frames)
+            .map(|t| (0..names.len()).map(|c| value(t, c)).collect())
+            .collect(),
         timecodes: None,
     }
 }

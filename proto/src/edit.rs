@@ -25,21 +25,70 @@ pub enum EditOp {
         ramp: usize,
     },
     /// Add `amount` (in the control's unit) to the control.
-    Offset { control: String, start: usize, end: usize, amount: f32, #[serde(default)] ramp: usize },
+    Offset {
+        control: String,
+        start: usize,
+        end: usize,
+        amount: f32,
+        #[serde(default)]
+        ramp: usize,
+    },
     /// Multiply the control by `factor`.
-    Scale { control: String, start: usize, end: usize, factor: f32, #[serde(default)] ramp: usize },
+    Scale {
+        control: String,
+        start: usize,
+        end: usize,
+        factor: f32,
+        #[serde(default)]
+        ramp: usize,
+    },
     /// Smooth the control with a moving average of `radius` frames each side.
-    Smooth { control: String, start: usize, end: usize, radius: usize, #[serde(default)] ramp: usize },
+    Smooth {
+        control: String,
+        start: usize,
+        end: usize,
+        radius: usize,
+        #[serde(default)]
+        ramp: usize,
+    },
     /// Preset: close the mouth over the range.
-    CloseMouth { start: usize, end: usize, #[serde(default)] ramp: usize },
+    CloseMouth {
+        start: usize,
+        end: usize,
+        #[serde(default)]
+        ramp: usize,
+    },
     /// Preset: open the mouth to `value` cm (inner lip distance).
-    OpenMouth { start: usize, end: usize, value: f32, #[serde(default)] ramp: usize },
+    OpenMouth {
+        start: usize,
+        end: usize,
+        value: f32,
+        #[serde(default)]
+        ramp: usize,
+    },
     /// Preset: insert a blink whose apex is at the middle of the range.
-    InsertBlink { start: usize, end: usize, #[serde(default)] ramp: usize },
+    InsertBlink {
+        start: usize,
+        end: usize,
+        #[serde(default)]
+        ramp: usize,
+    },
     /// Preset: smile by `amount` (cm added to the mouth-corner controls).
-    Smile { start: usize, end: usize, amount: f32, #[serde(default)] ramp: usize },
+    Smile {
+        start: usize,
+        end: usize,
+        amount: f32,
+        #[serde(default)]
+        ramp: usize,
+    },
     /// Preset: raise the brows by `amount` (cm).
-    RaiseBrows { start: usize, end: usize, amount: f32, #[serde(default)] ramp: usize },
+    RaiseBrows {
+        start: usize,
+        end: usize,
+        amount: f32,
+        #[serde(default)]
+        ramp: usize,
+    },
 }
 
 /// Freezes channels, frames, or channels on frames: locked weights are returned unchanged.
@@ -101,7 +150,9 @@ pub struct CleanQuery {
 
 impl Default for CleanQuery {
     fn default() -> Self {
-        Self { strength: full_strength() }
+        Self {
+            strength: full_strength(),
+        }
     }
 }
 

@@ -26,8 +26,8 @@ pub use anim::{Animation, ControlCurves};
 pub use edit::{CleanQuery, EditOp, EditRequest, Lock, Mode};
 pub use error::{ErrorBody, ErrorCode, ErrorDetail};
 pub use info::{
-    BlinkInfo, BundleVersion, ClosureInfo, ControlInfo, GeometryInfo, Health, LandmarkInfo, ModelInfo,
-    Readiness, RegionInfo, VersionInfo,
+    BlinkInfo, BundleVersion, ClosureInfo, ControlInfo, GeometryInfo, Health, LandmarkInfo,
+    ModelInfo, Readiness, RegionInfo, VersionInfo,
 };
 pub use ws::{BinaryFrames, ClientMessage, ExportFormat, ServerMessage, SessionOptions};
 

@@ -57,30 +57,104 @@ fn paths(gen: &mut SchemaGenerator) -> Value {
     let anim_in = animation_body(gen);
     let anim_out = animation_answer(gen);
     let mut p = Map::new();
-    p.insert("/v1/controls".into(), post("Animation → control curves", anim_in.clone(),
-        answer(gen.subschema_for::<anim::ControlCurves>()), gen, vec![]));
-    p.insert("/v1/edit".into(), post("Animation + edits + mode → edited animation",
-        json_body(gen.subschema_for::<edit::EditRequest>()), anim_out.clone(), gen, vec![]));
-    p.insert("/v1/clean".into(), post("Noisy animation → cleaned through controls and networks",
-        anim_in, anim_out.clone(), gen, vec![strength_param()]));
-    p.insert("/v1/synthesize".into(), post("Control curves → animation",
-        json_body(gen.subschema_for::<anim::ControlCurves>()), anim_out, gen, vec![]));
-    p.insert("/v1/model".into(), get("The loaded model: regions, controls, fps",
-        answer(gen.subschema_for::<info::ModelInfo>()), gen));
-    p.insert("/v1/version".into(), get("Service, API and bundle versions",
-        answer(gen.subschema_for::<info::VersionInfo>()), gen));
-    p.insert("/v1/openapi.json".into(), get("This document", json!({"200": {
-        "description": "OpenAPI 3.1", "content": {"application/json": {}}}}), gen));
+    p.insert(
+        "/v1/controls".into(),
+        post(
+            "Animation → control curves",
+            anim_in.clone(),
+            answer(gen.subschema_for::<anim::ControlCurves>()),
+            gen,
+            vec![],
+        ),
+    );
+    p.insert(
+        "/v1/edit".into(),
+        post(
+            "Animation + edits + mode → edited animation",
+            json_body(gen.subschema_for::<edit::EditRequest>()),
+            anim_out.clone(),
+            gen,
+            vec![],
+        ),
+    );
+    p.insert(
+        "/v1/clean".into(),
+        post(
+            "Noisy animation → cleaned through controls and networks",
+            anim_in,
+            anim_out.clone(),
+            gen,
+            vec![strength_param()],
+        ),
+    );
+    p.insert(
+        "/v1/synthesize".into(),
+        post(
+            "Control curves → animation",
+            json_body(gen.subschema_for::<anim::ControlCurves>()),
+            anim_out,
+            gen,
+            vec![],
+        ),
+    );
+    p.insert(
+        "/v1/model".into(),
+        get(
+            "The loaded model: regions, controls, fps",
+            answer(gen.subschema_for::<info::ModelInfo>()),
+            gen,
+        ),
+    );
+    p.insert(
+        "/v1/version".into(),
+        get(
+            "Service, API and bundle versions",
+            answer(gen.subschema_for::<info::VersionInfo>()),
+            gen,
+        ),
+    );
+    p.insert(
+        "/v1/openapi.json".into(),
+        get(
+            "This document",
+            json!({"200": {
+        "description": "OpenAPI 3.1", "content": {"application/json": {}}}}),
+            gen,
+        ),
+    );
     p.insert("/v1/session".into(), session_path(gen));
-    p.insert("/healthz".into(), get("Liveness", answer(gen.subschema_for::<info::Health>()), gen));
-    p.insert("/readyz".into(), get("Readiness: 200 once the bundle is loaded, 503 while loading \
-        or shutting down", answer(gen.subschema_for::<info::Readiness>()), gen));
-    p.insert("/metrics".into(), get("Prometheus metrics", json!({"200": {
-        "description": "Prometheus text format", "content": {"text/plain": {}}}}), gen));
+    p.insert(
+        "/healthz".into(),
+        get("Liveness", answer(gen.subschema_for::<info::Health>()), gen),
+    );
+    p.insert(
+        "/readyz".into(),
+        get(
+            "Readiness: 200 once the bundle is loaded, 503 while loading \
+        or shutting down",
+            answer(gen.subschema_for::<info::Readiness>()),
+            gen,
+        ),
+    );
+    p.insert(
+        "/metrics".into(),
+        get(
+            "Prometheus metrics",
+            json!({"200": {
+        "description": "Prometheus text format", "content": {"text/plain": {}}}}),
+            gen,
+        ),
+    );
     Value::Object(p)
 }
 
-fn post(summary: &str, body: Value, ok: Value, gen: &mut SchemaGenerator, params: Vec<Value>) -> Value {
+fn post(
+    summary: &str,
+    body: Value,
+    ok: Value,
+    gen: &mut SchemaGenerator,
+    params: Vec<Value>,
+) -> Value {
     let mut responses = ok;
     add_errors(&mut responses, gen, &["400", "413", "415", "422", "503"]);
     json!({"post": {"summary": summary, "parameters": params, "requestBody": body, "responses": responses}})
@@ -95,7 +169,8 @@ fn get(summary: &str, ok: Value, gen: &mut SchemaGenerator) -> Value {
 fn add_errors(responses: &mut Value, gen: &mut SchemaGenerator, codes: &[&str]) {
     let schema = gen.subschema_for::<error::ErrorBody>();
     for code in codes {
-        responses[*code] = json!({"description": "Error", "content": {"application/json": {"schema": schema}}});
+        responses[*code] =
+            json!({"description": "Error", "content": {"application/json": {"schema": schema}}});
     }
 }
 
@@ -135,5 +210,7 @@ fn session_path(gen: &mut SchemaGenerator) -> Value {
 }
 
 fn schema_of<T: JsonSchema>() -> Value {
-    SchemaGenerator::new(SchemaSettings::draft2020_12()).into_root_schema_for::<T>().into()
+    SchemaGenerator::new(SchemaSettings::draft2020_12())
+        .into_root_schema_for::<T>()
+        .into()
 }

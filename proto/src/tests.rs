@@ -24,8 +24,11 @@ fn animation_snapshot() {
         frames: vec![vec![0.25, 0.5], vec![0.0, -0.125]],
         timecodes: None,
     };
-    snapshot(&anim, json!({"fps": 60.0, "names": ["jawOpen", "HeadYaw"],
-        "frames": [[0.25, 0.5], [0.0, -0.125]]}));
+    snapshot(
+        &anim,
+        json!({"fps": 60.0, "names": ["jawOpen", "HeadYaw"],
+        "frames": [[0.25, 0.5], [0.0, -0.125]]}),
+    );
 }
 
 #[test]
@@ -34,49 +37,114 @@ fn edit_request_snapshot() {
         animation: None,
         animation_csv: Some("Timecode,BlendShapeCount\n".into()),
         edits: vec![
-            EditOp::Set { control: "lips_inner_vertical".into(), start: 10, end: 40,
-                value: Some(0.5), values: None, ramp: 4 },
-            EditOp::CloseMouth { start: 50, end: 60, ramp: 0 },
+            EditOp::Set {
+                control: "lips_inner_vertical".into(),
+                start: 10,
+                end: 40,
+                value: Some(0.5),
+                values: None,
+                ramp: 4,
+            },
+            EditOp::CloseMouth {
+                start: 50,
+                end: 60,
+                ramp: 0,
+            },
         ],
-        locks: vec![Lock { channels: vec!["jawOpen".into()], start: Some(0), end: Some(5) }],
+        locks: vec![Lock {
+            channels: vec!["jawOpen".into()],
+            start: Some(0),
+            end: Some(5),
+        }],
         mode: Mode::Regenerate,
     };
-    snapshot(&req, json!({
+    snapshot(
+        &req,
+        json!({
         "animation_csv": "Timecode,BlendShapeCount\n",
         "edits": [
             {"op": "set", "control": "lips_inner_vertical", "start": 10, "end": 40, "value": 0.5, "ramp": 4},
             {"op": "close_mouth", "start": 50, "end": 60, "ramp": 0}],
         "locks": [{"channels": ["jawOpen"], "start": 0, "end": 5}],
-        "mode": "regenerate"}));
+        "mode": "regenerate"}),
+    );
 }
 
 #[test]
 fn session_messages_snapshot() {
-    let edit = ClientMessage::Edit { seq: 3, ops: vec![EditOp::Offset {
-        control: "mouth_corner_left".into(), start: 0, end: 8, amount: 0.25, ramp: 2 }], locks: vec![] };
-    snapshot(&edit, json!({"type": "edit", "seq": 3, "ops": [{"op": "offset",
-        "control": "mouth_corner_left", "start": 0, "end": 8, "amount": 0.25, "ramp": 2}]}));
-    let frames = ServerMessage::Frames { seq: 3, start: 0, end: 1, weights: vec![vec![0.5]] };
-    snapshot(&frames, json!({"type": "frames", "seq": 3, "start": 0, "end": 1, "weights": [[0.5]]}));
-    let done = ServerMessage::Done { seq: 7, folded: vec![4, 5, 6], changed_frames: 12 };
-    snapshot(&done, json!({"type": "done", "seq": 7, "folded": [4, 5, 6], "changed_frames": 12}));
+    let edit = ClientMessage::Edit {
+        seq: 3,
+        ops: vec![EditOp::Offset {
+            control: "mouth_corner_left".into(),
+            start: 0,
+            end: 8,
+            amount: 0.25,
+            ramp: 2,
+        }],
+        locks: vec![],
+    };
+    snapshot(
+        &edit,
+        json!({"type": "edit", "seq": 3, "ops": [{"op": "offset",
+        "control": "mouth_corner_left", "start": 0, "end": 8, "amount": 0.25, "ramp": 2}]}),
+    );
+    let frames = ServerMessage::Frames {
+        seq: 3,
+        start: 0,
+        end: 1,
+        weights: vec![vec![0.5]],
+    };
+    snapshot(
+        &frames,
+        json!({"type": "frames", "seq": 3, "start": 0, "end": 1, "weights": [[0.5]]}),
+    );
+    let done = ServerMessage::Done {
+        seq: 7,
+        folded: vec![4, 5, 6],
+        changed_frames: 12,
+    };
+    snapshot(
+        &done,
+        json!({"type": "done", "seq": 7, "folded": [4, 5, 6], "changed_frames": 12}),
+    );
 }
 
 #[test]
 fn error_snapshot() {
-    let err = ServerMessage::Error { seq: Some(2), error: ErrorDetail {
-        code: ErrorCode::Invalid, message: "unknown control".into(), field: Some("ops[0].control".into()) } };
-    snapshot(&err, json!({"type": "error", "seq": 2, "error": {"code": "invalid",
-        "message": "unknown control", "field": "ops[0].control"}}));
-    let body = ErrorBody { error: ErrorDetail { code: ErrorCode::NotReady, message: "loading".into(), field: None } };
-    snapshot(&body, json!({"error": {"code": "not_ready", "message": "loading", "field": null}}));
+    let err = ServerMessage::Error {
+        seq: Some(2),
+        error: ErrorDetail {
+            code: ErrorCode::Invalid,
+            message: "unknown control".into(),
+            field: Some("ops[0].control".into()),
+        },
+    };
+    snapshot(
+        &err,
+        json!({"type": "error", "seq": 2, "error": {"code": "invalid",
+        "message": "unknown control", "field": "ops[0].control"}}),
+    );
+    let body = ErrorBody {
+        error: ErrorDetail {
+            code: ErrorCode::NotReady,
+            message: "loading".into(),
+            field: None,
+        },
+    };
+    snapshot(
+        &body,
+        json!({"error": {"code": "not_ready", "message": "loading", "field": null}}),
+    );
 }
 
 #[test]
 fn defaults_fill_optional_fields() {
     let open: ClientMessage = serde_json::from_value(json!({"type": "open",
-        "animation": {"fps": 30, "names": [], "frames": []}})).expect("open");
-    let ClientMessage::Open { options, .. } = open else { panic!("not open: {open:?}") };
+        "animation": {"fps": 30, "names": [], "frames": []}}))
+    .expect("open");
+    let ClientMessage::Open { options, .. } = open else {
+        panic!("not open: {open:?}")
+    };
     assert_eq!(options, SessionOptions::default());
     let query: CleanQuery = serde_json::from_value(json!({})).expect("query");
     assert_eq!(query.strength, 1.0);
@@ -90,7 +158,13 @@ fn unknown_fields_are_refused() {
 
 #[test]
 fn binary_frames_round_trip() {
-    let frames = BinaryFrames { seq: 9, start: 4, end: 6, channels: 2, weights: vec![0.0, 1.0, 0.5, -2.0] };
+    let frames = BinaryFrames {
+        seq: 9,
+        start: 4,
+        end: 6,
+        channels: 2,
+        weights: vec![0.0, 1.0, 0.5, -2.0],
+    };
     let bytes = frames.encode();
     assert_eq!(bytes.len(), BinaryFrames::HEADER + 16);
     assert_eq!(&bytes[..8], &9u64.to_le_bytes());
@@ -106,7 +180,10 @@ fn check_committed(file: &str, committed: &str, generated: Value) {
         std::fs::write(path, &text).expect("write schema");
         return;
     }
-    assert!(committed == text, "{file} is out of date: run UPDATE_SCHEMAS=1 cargo test -p facedit-proto");
+    assert!(
+        committed == text,
+        "{file} is out of date: run UPDATE_SCHEMAS=1 cargo test -p facedit-proto"
+    );
 }
 
 #[test]
@@ -116,14 +193,28 @@ fn openapi_is_in_sync() {
 
 #[test]
 fn ws_schema_is_in_sync() {
-    check_committed("ws.schema.json", schema::WS_SCHEMA_JSON, schema::ws_schema());
+    check_committed(
+        "ws.schema.json",
+        schema::WS_SCHEMA_JSON,
+        schema::ws_schema(),
+    );
 }
 
 #[test]
 fn openapi_lists_every_route() {
     let doc = schema::openapi();
-    for route in ["/v1/controls", "/v1/edit", "/v1/clean", "/v1/synthesize", "/v1/model",
-        "/v1/version", "/v1/session", "/healthz", "/readyz", "/metrics"] {
+    for route in [
+        "/v1/controls",
+        "/v1/edit",
+        "/v1/clean",
+        "/v1/synthesize",
+        "/v1/model",
+        "/v1/version",
+        "/v1/session",
+        "/healthz",
+        "/readyz",
+        "/metrics",
+    ] {
         assert!(doc["paths"].get(route).is_some(), "{route} missing");
     }
 }

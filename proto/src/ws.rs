@@ -83,7 +83,12 @@ pub enum ServerMessage {
         controls: ControlCurves,
     },
     /// Weights of frames `start..end` (end exclusive), which all changed with edit `seq`.
-    Frames { seq: u64, start: usize, end: usize, weights: Vec<Vec<f32>> },
+    Frames {
+        seq: u64,
+        start: usize,
+        end: usize,
+        weights: Vec<Vec<f32>>,
+    },
     /// Edit `seq` is computed and every changed frame was sent; `folded` lists earlier edits whose
     /// effect is included (they get no `done` of their own).
     Done {
@@ -103,7 +108,10 @@ pub enum ServerMessage {
     },
     /// Message `seq` (null when it could not be read) was refused; the session stays open and
     /// its state is unchanged by that message.
-    Error { seq: Option<u64>, error: ErrorDetail },
+    Error {
+        seq: Option<u64>,
+        error: ErrorDetail,
+    },
     /// Every inference slot is busy: edit `seq` was not applied; send it again later.
     Busy { seq: u64, retry_after_ms: u64 },
 }
@@ -152,6 +160,12 @@ impl BinaryFrames {
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect();
-        Some(Self { seq, start, end, channels, weights })
+        Some(Self {
+            seq,
+            start,
+            end,
+            channels,
+            weights,
+        })
     }
 }

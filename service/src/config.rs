@@ -12,8 +12,12 @@ use clap::Parser;
 /// Every option of the service. Each flag can also be set through the `FACEDIT_*` variable
 /// named in `--help`; the log filter is the usual `RUST_LOG` (default `info`).
 #[derive(Debug, Clone, Parser)]
-#[command(name = "facedit-service", version, about = "facedit: facial-animation editing over HTTP and WebSocket",
-    after_help = "Logging: RUST_LOG sets the filter (default info), e.g. RUST_LOG=facedit_service=debug,tower_http=debug.")]
+#[command(
+    name = "facedit-service",
+    version,
+    about = "facedit: facial-animation editing over HTTP and WebSocket",
+    after_help = "Logging: RUST_LOG sets the filter (default info), e.g. RUST_LOG=facedit_service=debug,tower_http=debug."
+)]
 pub struct Config {
     /// Address and port to listen on.
     #[arg(long, env = "FACEDIT_BIND", default_value = "127.0.0.1:8080")]
@@ -123,15 +127,28 @@ mod tests {
             if id == "help" || id == "version" {
                 continue;
             }
-            assert!(arg.get_long_help().or(arg.get_help()).is_some(), "--{id} has no help");
+            assert!(
+                arg.get_long_help().or(arg.get_help()).is_some(),
+                "--{id} has no help"
+            );
             let env = arg.get_env().expect("every option has a variable");
-            assert!(help.contains(env.to_str().unwrap_or_default()), "{id}: variable not in --help");
+            assert!(
+                help.contains(env.to_str().unwrap_or_default()),
+                "{id}: variable not in --help"
+            );
         }
     }
 
     #[test]
     fn flags_parse() {
-        let c = Config::parse_from(["x", "--bind", "0.0.0.0:9000", "--max-frames", "10", "--log-json"]);
+        let c = Config::parse_from([
+            "x",
+            "--bind",
+            "0.0.0.0:9000",
+            "--max-frames",
+            "10",
+            "--log-json",
+        ]);
         assert_eq!(c.bind.port(), 9000);
         assert_eq!(c.max_frames, 10);
         assert!(c.log_json);

@@ -66,7 +66,11 @@ impl AppState {
     /// State with no bundle loaded yet (see [`AppState::load`]).
     pub fn new(config: Config) -> Self {
         let metrics = Arc::new(Metrics::new());
-        let inference = Inference::new(config.inference_slots(), config.queue_timeout(), metrics.clone());
+        let inference = Inference::new(
+            config.inference_slots(),
+            config.queue_timeout(),
+            metrics.clone(),
+        );
         Self {
             sessions: Arc::new(Semaphore::new(config.max_sessions)),
             config: Arc::new(config),
@@ -128,10 +132,16 @@ pub fn router(state: AppState) -> Router {
 /// down in two steps: HTTP requests drain through axum's graceful shutdown, which does not wait
 /// for WebSockets; so the token tells every session to send Close 1001, and this waits for them
 /// (at most the configured grace) through the tracker.
-pub async fn run(listener: TcpListener, state: AppState, shutdown: impl Future<Output = ()> + Send + 'static)
-    -> std::io::Result<()>
-{
-    let (token, tracker, grace) = (state.shutdown.clone(), state.tracker.clone(), state.config.shutdown_grace());
+pub async fn run(
+    listener: TcpListener,
+    state: AppState,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    let (token, tracker, grace) = (
+        state.shutdown.clone(),
+        state.tracker.clone(),
+        state.config.shutdown_grace(),
+    );
     let signal = {
         let token = token.clone();
         async move {
@@ -143,10 +153,15 @@ pub async fn run(listener: TcpListener, state: AppState, shutdown: impl Future<O
             token.cancel();
         }
     };
-    axum::serve(listener, router(state)).with_graceful_shutdown(signal).await?;
+    axum::serve(listener, router(state))
+        .with_graceful_shutdown(signal)
+        .await?;
     tracker.close();
     if tokio::time::timeout(grace, tracker.wait()).await.is_err() {
-        warn!(open = tracker.len(), "sessions still open after the shutdown grace");
+        warn!(
+            open = tracker.len(),
+            "sessions still open after the shutdown grace"
+        );
     }
     info!("stopped");
     Ok(())
@@ -158,5 +173,9 @@ pub fn init_tracing(json: bool) {
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
     let builder = tracing_subscriber::fmt().with_env_filter(filter);
-    let _ = if json { builder.json().try_init() } else { builder.try_init() };
+    let _ = if json {
+        builder.json().try_init()
+    } else {
+        builder.try_init()
+    };
 }

@@ -12,7 +12,9 @@ use tracing::{error, info};
 async fn main() -> anyhow::Result<()> {
     let config = Config::parse();
     facedit_service::init_tracing(config.log_json);
-    let listener = TcpListener::bind(config.bind).await.with_context(|| format!("binding {}", config.bind))?;
+    let listener = TcpListener::bind(config.bind)
+        .await
+        .with_context(|| format!("binding {}", config.bind))?;
     info!(addr = %listener.local_addr()?, bundle = %config.bundle.display(), "listening");
     let state = AppState::new(config);
     // Serve health checks while the networks load; /readyz turns 200 when they are in.

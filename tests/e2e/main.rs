@@ -6,5 +6,6 @@
 //! - [`session`]: a session with several edits, binary frames, bad messages, folding under a
 //!   burst, limits, and shutdown with a session open.
 
+mod hostile;
 mod rest;
 mod session;

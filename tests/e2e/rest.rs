@@ -16,28 +16,58 @@ async fn json_round_trip_controls_synthesize_edit() {
     assert_eq!(reply.status, 200, "{}", reply.text());
     let curves: wire::ControlCurves = reply.json();
     assert_eq!(curves.frames.len(), 300);
-    assert_eq!(curves.names, info.controls.iter().map(|c| c.id.clone()).collect::<Vec<_>>());
+    assert_eq!(
+        curves.names,
+        info.controls
+            .iter()
+            .map(|c| c.id.clone())
+            .collect::<Vec<_>>()
+    );
 
-    let reply = server.post_json("/v1/synthesize", &curves, wire::JSON).await;
+    let reply = server
+        .post_json("/v1/synthesize", &curves, wire::JSON)
+        .await;
     assert_eq!(reply.status, 200, "{}", reply.text());
     let synthesized: wire::Animation = reply.json();
-    assert_eq!((synthesized.frames.len(), synthesized.names.len()), (300, info.channels.len()));
+    assert_eq!(
+        (synthesized.frames.len(), synthesized.names.len()),
+        (300, info.channels.len())
+    );
 
     // No edits: the input comes back exactly (preserve mode).
-    let req = EditRequest { animation: Some(anim.clone()), ..Default::default() };
+    let req = EditRequest {
+        animation: Some(anim.clone()),
+        ..Default::default()
+    };
     let same: wire::Animation = server.post_json("/v1/edit", &req, wire::JSON).await.json();
     assert_eq!(same, anim);
 
     // One edit: frames far from it are bit-identical, frames inside it change.
-    let req = EditRequest { edits: vec![EditOp::CloseMouth { start: 140, end: 160, ramp: 3 }], ..req };
+    let req = EditRequest {
+        edits: vec![EditOp::CloseMouth {
+            start: 140,
+            end: 160,
+            ramp: 3,
+        }],
+        ..req
+    };
     let edited: wire::Animation = server.post_json("/v1/edit", &req, wire::JSON).await.json();
     assert_eq!(edited.names, anim.names);
     let margin = 2 * info.receptive_field + 2 * info.padding_multiple;
     for t in (0..140 - margin.min(140)).chain(160 + margin..300) {
-        assert_eq!(edited.frames[t], anim.frames[t], "frame {t} is far from the edit");
+        assert_eq!(
+            edited.frames[t], anim.frames[t],
+            "frame {t} is far from the edit"
+        );
     }
-    assert!((140..160).any(|t| edited.frames[t] != anim.frames[t]), "the edit changed nothing");
-    server.stop(std::time::Duration::from_secs(10)).await.expect("stop");
+    assert!(
+        (140..160).any(|t| edited.frames[t] != anim.frames[t]),
+        "the edit changed nothing"
+    );
+    server
+        .stop(std::time::Duration::from_secs(10))
+        .await
+        .expect("stop");
 }
 
 /// A Live Link Face CSV of `frames` frames: PascalCase channels, two head rotations, timecodes.
@@ -47,23 +77,43 @@ fn csv_take(channels: &[String], frames: usize) -> String {
     let wire = animation(&names, frames, 60.0);
     let flat: Vec<f32> = wire.frames.iter().flatten().copied().collect();
     let frames = Array2::from_shape_vec((frames, names.len()), flat).expect("shape");
-    livelink::write(&Animation { fps: 60.0, names, frames, timecodes: None }).expect("csv")
+    livelink::write(&Animation {
+        fps: 60.0,
+        names,
+        frames,
+        timecodes: None,
+    })
+    .expect("csv")
 }
 
 fn pascal(name: &str) -> String {
     let mut chars = name.chars();
-    chars.next().map(|c| c.to_uppercase().chain(chars).collect()).unwrap_or_default()
+    chars
+        .next()
+        .map(|c| c.to_uppercase().chain(chars).collect())
+        .unwrap_or_default()
 }
 
 /// Same names in the same order, same timecodes, rotation columns unchanged.
 fn assert_csv_layout_kept(sent: &str, answer: &str) {
-    let (sent, answer) = (livelink::parse(sent, None).expect("sent"), livelink::parse(answer, None).expect("answer"));
+    let (sent, answer) = (
+        livelink::parse(sent, None).expect("sent"),
+        livelink::parse(answer, None).expect("answer"),
+    );
     assert_eq!(answer.names, sent.names);
     assert_eq!(answer.timecodes, sent.timecodes);
     assert_eq!(answer.len(), sent.len());
     for rotation in ["HeadYaw", "HeadPitch"] {
-        let c = sent.names.iter().position(|n| n == rotation).expect("rotation column");
-        assert_eq!(answer.frames.column(c), sent.frames.column(c), "{rotation} changed");
+        let c = sent
+            .names
+            .iter()
+            .position(|n| n == rotation)
+            .expect("rotation column");
+        assert_eq!(
+            answer.frames.column(c),
+            sent.frames.column(c),
+            "{rotation} changed"
+        );
     }
 }
 
@@ -74,14 +124,29 @@ async fn csv_round_trip_keeps_timecodes_and_rotations() {
     let take = csv_take(&info.channels, 180);
 
     let headers = [("content-type", "text/csv"), ("accept", "text/csv")];
-    let reply = server.request("POST", "/v1/clean?strength=0.5", &headers, take.clone().into_bytes()).await.expect("clean");
+    let reply = server
+        .request(
+            "POST",
+            "/v1/clean?strength=0.5",
+            &headers,
+            take.clone().into_bytes(),
+        )
+        .await
+        .expect("clean");
     assert_eq!(reply.status, 200, "{}", reply.text());
-    assert!(reply.headers["content-type"].to_str().unwrap_or("").starts_with("text/csv"));
+    assert!(reply.headers["content-type"]
+        .to_str()
+        .unwrap_or("")
+        .starts_with("text/csv"));
     assert_csv_layout_kept(&take, &reply.text());
 
     let req = EditRequest {
         animation_csv: Some(take.clone()),
-        edits: vec![EditOp::InsertBlink { start: 60, end: 80, ramp: 0 }],
+        edits: vec![EditOp::InsertBlink {
+            start: 60,
+            end: 80,
+            ramp: 0,
+        }],
         ..Default::default()
     };
     let reply = server.post_json("/v1/edit", &req, "text/csv").await;
@@ -90,10 +155,16 @@ async fn csv_round_trip_keeps_timecodes_and_rotations() {
 
     // The same CSV as JSON in, JSON out: the timecodes travel in the JSON body too.
     let headers = [("content-type", "text/csv"), ("accept", "application/json")];
-    let reply = server.request("POST", "/v1/controls", &headers, take.into_bytes()).await.expect("controls");
+    let reply = server
+        .request("POST", "/v1/controls", &headers, take.into_bytes())
+        .await
+        .expect("controls");
     assert_eq!(reply.status, 200, "{}", reply.text());
     assert_eq!(reply.json::<wire::ControlCurves>().frames.len(), 180);
-    server.stop(std::time::Duration::from_secs(10)).await.expect("stop");
+    server
+        .stop(std::time::Duration::from_secs(10))
+        .await
+        .expect("stop");
 }
 
 #[tokio::test]
@@ -101,15 +172,27 @@ async fn operational_routes() {
     let server = Server::start().await;
     assert_eq!(server.get("/healthz").await.status, 200);
     let ready = server.get("/readyz").await;
-    assert_eq!((ready.status, ready.json::<wire::Readiness>().ready), (200, true));
+    assert_eq!(
+        (ready.status, ready.json::<wire::Readiness>().ready),
+        (200, true)
+    );
     let version: wire::VersionInfo = server.get("/v1/version").await.json();
     assert_eq!(version.api, wire::API_VERSION);
     assert!(version.bundle.is_some());
     let missing = server.get("/v1/missing").await;
     assert_eq!(missing.status, 404);
-    assert_eq!(missing.json::<wire::ErrorBody>().error.code, wire::ErrorCode::NotFound);
+    assert_eq!(
+        missing.json::<wire::ErrorBody>().error.code,
+        wire::ErrorCode::NotFound
+    );
     assert!(missing.headers.contains_key("x-request-id"));
     let metrics = server.get("/metrics").await.text();
-    assert!(metrics.contains("facedit_http_request_duration_seconds"), "{metrics}");
-    server.stop(std::time::Duration::from_secs(10)).await.expect("stop");
+    assert!(
+        metrics.contains("facedit_http_request_duration_seconds"),
+        "{metrics}"
+    );
+    server
+        .stop(std::time::Duration::from_secs(10))
+        .await
+        .expect("stop");
 }

@@ -3,7 +3,9 @@
 use std::collections::BTreeSet;
 use std::time::Duration;
 
-use facedit_proto::{self as wire, ClientMessage, EditOp, ErrorCode, ServerMessage, SessionOptions};
+use facedit_proto::{
+    self as wire, ClientMessage, EditOp, ErrorCode, ServerMessage, SessionOptions,
+};
 use facedit_service::config::Config;
 use facedit_tests::{animation, model, Client, Error, Received, Server};
 
@@ -15,11 +17,26 @@ struct Computed {
 }
 
 /// Opens a session on `anim`; returns the `opened` fields that the tests check.
-async fn open(client: &mut Client, anim: &wire::Animation, options: SessionOptions) -> Result<(usize, usize), Error> {
-    let msg = ClientMessage::Open { animation: Some(anim.clone()), animation_csv: None, options };
+async fn open(
+    client: &mut Client,
+    anim: &wire::Animation,
+    options: SessionOptions,
+) -> Result<(usize, usize), Error> {
+    let msg = ClientMessage::Open {
+        animation: Some(anim.clone()),
+        animation_csv: None,
+        options,
+    };
     client.send(&msg).await?;
     match client.recv_json().await? {
-        ServerMessage::Opened { frames, names, window_frames, controls, session, .. } => {
+        ServerMessage::Opened {
+            frames,
+            names,
+            window_frames,
+            controls,
+            session,
+            ..
+        } => {
             assert_eq!(names, anim.names);
             assert_eq!(controls.frames.len(), anim.frames.len());
             assert!(!session.is_empty());
@@ -30,27 +47,55 @@ async fn open(client: &mut Client, anim: &wire::Animation, options: SessionOptio
 }
 
 /// Reads `frames` (JSON or binary) up to the next `done`, writing them into `local`.
-async fn computed(client: &mut Client, local: &mut [Vec<f32>], window: usize) -> Result<Computed, Error> {
+async fn computed(
+    client: &mut Client,
+    local: &mut [Vec<f32>],
+    window: usize,
+) -> Result<Computed, Error> {
     let (mut changed, mut seqs) = (BTreeSet::new(), BTreeSet::new());
     loop {
         let (seq, start, rows) = match client.recv().await? {
-            Received::Json(ServerMessage::Frames { seq, start, end, weights }) => {
+            Received::Json(ServerMessage::Frames {
+                seq,
+                start,
+                end,
+                weights,
+            }) => {
                 assert_eq!(weights.len(), end - start);
                 (seq, start, weights)
             }
             Received::Binary(b) => {
-                let rows = b.weights.chunks(b.channels as usize).map(<[f32]>::to_vec).collect::<Vec<_>>();
+                let rows = b
+                    .weights
+                    .chunks(b.channels as usize)
+                    .map(<[f32]>::to_vec)
+                    .collect::<Vec<_>>();
                 assert_eq!(rows.len(), (b.end - b.start) as usize);
                 (b.seq, b.start as usize, rows)
             }
-            Received::Json(ServerMessage::Done { seq, folded, changed_frames }) => {
-                assert!(seqs.iter().all(|s| *s == seq), "frames of {seqs:?} before done {seq}");
+            Received::Json(ServerMessage::Done {
+                seq,
+                folded,
+                changed_frames,
+            }) => {
+                assert!(
+                    seqs.iter().all(|s| *s == seq),
+                    "frames of {seqs:?} before done {seq}"
+                );
                 assert_eq!(changed_frames, changed.len());
-                return Ok(Computed { seq, folded, changed });
+                return Ok(Computed {
+                    seq,
+                    folded,
+                    changed,
+                });
             }
             other => return Err(format!("expected frames or done, got {other:?}").into()),
         };
-        assert!(rows.len() <= window && !rows.is_empty(), "window of {} frames", rows.len());
+        assert!(
+            rows.len() <= window && !rows.is_empty(),
+            "window of {} frames",
+            rows.len()
+        );
         seqs.insert(seq);
         for (i, row) in rows.into_iter().enumerate() {
             assert!(changed.insert(start + i), "frame {} sent twice", start + i);
@@ -61,19 +106,38 @@ async fn computed(client: &mut Client, local: &mut [Vec<f32>], window: usize) ->
 
 /// The session's whole current animation.
 async fn export(client: &mut Client, seq: u64) -> Result<wire::Animation, Error> {
-    client.send(&ClientMessage::Export { seq, format: wire::ExportFormat::Json }).await?;
+    client
+        .send(&ClientMessage::Export {
+            seq,
+            format: wire::ExportFormat::Json,
+        })
+        .await?;
     match client.recv_json().await? {
-        ServerMessage::Exported { seq: s, animation: Some(anim), .. } if s == seq => Ok(anim),
+        ServerMessage::Exported {
+            seq: s,
+            animation: Some(anim),
+            ..
+        } if s == seq => Ok(anim),
         other => Err(format!("expected exported {seq}, got {other:?}").into()),
     }
 }
 
 fn offset(control: &str, start: usize, end: usize, amount: f32) -> EditOp {
-    EditOp::Offset { control: control.into(), start, end, amount, ramp: 2 }
+    EditOp::Offset {
+        control: control.into(),
+        start,
+        end,
+        amount,
+        ramp: 2,
+    }
 }
 
 fn edit(seq: u64, op: EditOp) -> ClientMessage {
-    ClientMessage::Edit { seq, ops: vec![op], locks: vec![] }
+    ClientMessage::Edit {
+        seq,
+        ops: vec![op],
+        locks: vec![],
+    }
 }
 
 #[tokio::test]
@@ -86,8 +150,27 @@ async fn session_streams_changed_frames_of_several_edits() -> Result<(), Error> 
     assert_eq!(frames, 240);
     let control = info.controls[0].id.clone();
     let margin = 2 * info.receptive_field + 2 * info.padding_multiple + 4;
-    let edits = [(1, offset(&control, 20, 60, 0.3), 20..60), (2, EditOp::CloseMouth { start: 100, end: 140, ramp: 3 }, 100..140),
-        (3, EditOp::InsertBlink { start: 180, end: 200, ramp: 0 }, 180..200)];
+    let edits = [
+        (1, offset(&control, 20, 60, 0.3), 20..60),
+        (
+            2,
+            EditOp::CloseMouth {
+                start: 100,
+                end: 140,
+                ramp: 3,
+            },
+            100..140,
+        ),
+        (
+            3,
+            EditOp::InsertBlink {
+                start: 180,
+                end: 200,
+                ramp: 0,
+            },
+            180..200,
+        ),
+    ];
     let mut local = anim.frames.clone();
     for (seq, op, range) in edits {
         client.send(&edit(seq, op)).await?;
@@ -95,7 +178,13 @@ async fn session_streams_changed_frames_of_several_edits() -> Result<(), Error> 
         assert_eq!((done.seq, done.folded.as_slice()), (seq, &[][..]));
         assert!(!done.changed.is_empty(), "edit {seq} changed nothing");
         // Only the edit range plus the receptive field is recomputed.
-        assert!(done.changed.iter().all(|t| t + margin >= range.start && *t < range.end + margin), "{:?}", done.changed);
+        assert!(
+            done.changed
+                .iter()
+                .all(|t| t + margin >= range.start && *t < range.end + margin),
+            "{:?}",
+            done.changed
+        );
     }
     // The streamed frames rebuild exactly the animation the session holds.
     assert_eq!(export(&mut client, 4).await?.frames, local);
@@ -110,29 +199,74 @@ async fn bad_messages_get_an_error_and_the_session_stays_open() -> Result<(), Er
     let info = model(&server).await;
     let anim = animation(&info.channels, 64, info.fps);
     let mut client = server.session().await?;
-    client.send(&edit(1, EditOp::CloseMouth { start: 0, end: 4, ramp: 0 })).await?;
-    assert!(matches!(client.recv_json().await?, ServerMessage::Error { seq: Some(1), .. }), "edit before open");
+    client
+        .send(&edit(
+            1,
+            EditOp::CloseMouth {
+                start: 0,
+                end: 4,
+                ramp: 0,
+            },
+        ))
+        .await?;
+    assert!(
+        matches!(
+            client.recv_json().await?,
+            ServerMessage::Error { seq: Some(1), .. }
+        ),
+        "edit before open"
+    );
     let (_, window) = open(&mut client, &anim, SessionOptions::default()).await?;
     let cases = [
-        (edit(2, offset("nose_length", 0, 4, 1.0)), ErrorCode::Invalid, Some("ops[0].control")),
-        (edit(3, EditOp::CloseMouth { start: 10, end: 65, ramp: 0 }), ErrorCode::Invalid, Some("ops[0].end")),
+        (
+            edit(2, offset("nose_length", 0, 4, 1.0)),
+            ErrorCode::Invalid,
+            Some("ops[0].control"),
+        ),
+        (
+            edit(
+                3,
+                EditOp::CloseMouth {
+                    start: 10,
+                    end: 65,
+                    ramp: 0,
+                },
+            ),
+            ErrorCode::Invalid,
+            Some("ops[0].end"),
+        ),
     ];
     for (msg, code, field) in cases {
         client.send(&msg).await?;
         match client.recv_json().await? {
-            ServerMessage::Error { error, .. } => assert_eq!((error.code, error.field.as_deref()), (code, field)),
+            ServerMessage::Error { error, .. } => {
+                assert_eq!((error.code, error.field.as_deref()), (code, field))
+            }
             other => return Err(format!("expected error, got {other:?}").into()),
         }
     }
-    client.send_raw(r#"{"type": "edit", "seq": 4, "ops": 7}"#).await?;
+    client
+        .send_raw(r#"{"type": "edit", "seq": 4, "ops": 7}"#)
+        .await?;
     match client.recv_json().await? {
-        ServerMessage::Error { seq, error } => assert_eq!((seq, error.code), (Some(4), ErrorCode::BadRequest)),
+        ServerMessage::Error { seq, error } => {
+            assert_eq!((seq, error.code), (Some(4), ErrorCode::BadRequest))
+        }
         other => return Err(format!("expected error, got {other:?}").into()),
     }
     // Still open, state unchanged by the refused edits.
     assert_eq!(export(&mut client, 5).await?.frames, anim.frames);
     let mut local = anim.frames.clone();
-    client.send(&edit(6, EditOp::CloseMouth { start: 10, end: 30, ramp: 2 })).await?;
+    client
+        .send(&edit(
+            6,
+            EditOp::CloseMouth {
+                start: 10,
+                end: 30,
+                ramp: 2,
+            },
+        ))
+        .await?;
     assert_eq!(computed(&mut client, &mut local, window).await?.seq, 6);
     server.stop(Duration::from_secs(10)).await?;
     Ok(())
@@ -144,13 +278,30 @@ async fn binary_frames_carry_the_same_weights() -> Result<(), Error> {
     let info = model(&server).await;
     let anim = animation(&info.channels, 128, info.fps);
     let mut client = server.session().await?;
-    let options = SessionOptions { binary: true, window_frames: Some(16), ..Default::default() };
+    let options = SessionOptions {
+        binary: true,
+        window_frames: Some(16),
+        ..Default::default()
+    };
     let (_, window) = open(&mut client, &anim, options).await?;
     assert_eq!(window, 16);
     let mut local = anim.frames.clone();
-    client.send(&edit(1, EditOp::CloseMouth { start: 40, end: 80, ramp: 4 })).await?;
+    client
+        .send(&edit(
+            1,
+            EditOp::CloseMouth {
+                start: 40,
+                end: 80,
+                ramp: 4,
+            },
+        ))
+        .await?;
     let done = computed(&mut client, &mut local, window).await?;
-    assert!(done.changed.len() > 16, "several windows expected, got {}", done.changed.len());
+    assert!(
+        done.changed.len() > 16,
+        "several windows expected, got {}",
+        done.changed.len()
+    );
     assert_eq!(export(&mut client, 2).await?.frames, local);
     server.stop(Duration::from_secs(10)).await?;
     Ok(())
@@ -164,25 +315,49 @@ async fn a_burst_of_edits_is_folded() -> Result<(), Error> {
     let mut client = server.session().await?;
     let (_, window) = open(&mut client, &anim, SessionOptions::default()).await?;
     let control = info.controls[0].id.clone();
-    let ops: Vec<EditOp> = (0..20).map(|i| offset(&control, 10 * i, 10 * i + 40, 0.02)).collect();
-    let burst: Vec<ClientMessage> = ops.iter().zip(1..).map(|(op, seq)| edit(seq, op.clone())).collect();
+    let ops: Vec<EditOp> = (0..20)
+        .map(|i| offset(&control, 10 * i, 10 * i + 40, 0.02))
+        .collect();
+    let burst: Vec<ClientMessage> = ops
+        .iter()
+        .zip(1..)
+        .map(|(op, seq)| edit(seq, op.clone()))
+        .collect();
     client.burst(&burst).await?;
     let (mut seen, mut computes, mut local) = (BTreeSet::new(), 0, anim.frames.clone());
     while !seen.contains(&20) {
         let done = computed(&mut client, &mut local, window).await?;
         computes += 1;
-        assert!(done.folded.iter().all(|s| *s < done.seq), "folded {:?} into {}", done.folded, done.seq);
+        assert!(
+            done.folded.iter().all(|s| *s < done.seq),
+            "folded {:?} into {}",
+            done.folded,
+            done.seq
+        );
         seen.insert(done.seq);
         seen.extend(done.folded);
     }
     assert_eq!(seen, (1..=20).collect(), "every edit is done or folded");
-    assert!(computes < 20, "a burst of 20 edits was computed {computes} times");
+    assert!(
+        computes < 20,
+        "a burst of 20 edits was computed {computes} times"
+    );
     let state = export(&mut client, 21).await?;
     assert_eq!(state.frames, local);
     // Folding loses nothing: the same edits in one REST request give the same animation.
-    let req = wire::EditRequest { animation: Some(anim), edits: ops, ..Default::default() };
+    let req = wire::EditRequest {
+        animation: Some(anim),
+        edits: ops,
+        ..Default::default()
+    };
     let rest: wire::Animation = server.post_json("/v1/edit", &req, wire::JSON).await.json();
-    let worst = rest.frames.iter().flatten().zip(state.frames.iter().flatten()).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+    let worst = rest
+        .frames
+        .iter()
+        .flatten()
+        .zip(state.frames.iter().flatten())
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f32::max);
     assert!(worst < 1e-4, "session and REST differ by {worst}");
     server.stop(Duration::from_secs(10)).await?;
     Ok(())
@@ -190,16 +365,32 @@ async fn a_burst_of_edits_is_folded() -> Result<(), Error> {
 
 #[tokio::test]
 async fn limits_on_sessions_and_message_rate() -> Result<(), Error> {
-    let config = Config { max_sessions: 1, session_messages_per_sec: 3, ..Config::from_defaults() };
+    let config = Config {
+        max_sessions: 1,
+        session_messages_per_sec: 3,
+        ..Config::from_defaults()
+    };
     let server = Server::start_with(config).await;
     let info = model(&server).await;
     let mut client = server.session().await?;
     match tokio_tungstenite::connect_async(format!("ws://{}/v1/session", server.addr)).await {
         Err(tokio_tungstenite::tungstenite::Error::Http(res)) => assert_eq!(res.status(), 503),
-        other => return Err(format!("a second session was let in: {:?}", other.map(|_| ())).into()),
+        other => {
+            return Err(format!("a second session was let in: {:?}", other.map(|_| ())).into())
+        }
     }
-    open(&mut client, &animation(&info.channels, 32, info.fps), SessionOptions::default()).await?;
-    let exports: Vec<ClientMessage> = (1..=5).map(|seq| ClientMessage::Export { seq, format: wire::ExportFormat::Csv }).collect();
+    open(
+        &mut client,
+        &animation(&info.channels, 32, info.fps),
+        SessionOptions::default(),
+    )
+    .await?;
+    let exports: Vec<ClientMessage> = (1..=5)
+        .map(|seq| ClientMessage::Export {
+            seq,
+            format: wire::ExportFormat::Csv,
+        })
+        .collect();
     client.burst(&exports).await?;
     let mut limited = Vec::new();
     for _ in 0..5 {
@@ -208,7 +399,10 @@ async fn limits_on_sessions_and_message_rate() -> Result<(), Error> {
             limited.extend(seq);
         }
     }
-    assert!(!limited.is_empty(), "5 messages at once passed a limit of 3 per second");
+    assert!(
+        !limited.is_empty(),
+        "5 messages at once passed a limit of 3 per second"
+    );
     tokio::time::sleep(Duration::from_millis(1100)).await;
     export(&mut client, 9).await?;
     server.stop(Duration::from_secs(10)).await?;
@@ -220,7 +414,12 @@ async fn shutdown_closes_open_sessions_with_1001_and_waits_for_them() -> Result<
     let server = Server::start().await;
     let info = model(&server).await;
     let mut client = server.session().await?;
-    open(&mut client, &animation(&info.channels, 32, info.fps), SessionOptions::default()).await?;
+    open(
+        &mut client,
+        &animation(&info.channels, 32, info.fps),
+        SessionOptions::default(),
+    )
+    .await?;
     let state = server.state.clone();
     let stopping = tokio::spawn(server.stop(Duration::from_secs(10)));
     match client.recv().await? {

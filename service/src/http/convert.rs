@@ -12,7 +12,13 @@ use crate::pipeline::controls::ControlRig;
 use crate::pipeline::edit::{Edit, EditOp, EditRequest, FrameRange, Lock, Mode, Preset, SetValue};
 
 /// Presets accepted as edit `op`s, as listed by `GET /v1/model`.
-pub const PRESETS: [&str; 5] = ["close_mouth", "open_mouth", "insert_blink", "smile", "raise_brows"];
+pub const PRESETS: [&str; 5] = [
+    "close_mouth",
+    "open_mouth",
+    "insert_blink",
+    "smile",
+    "raise_brows",
+];
 
 /// A wire animation → a pipeline animation, checking shape, values and the frame limit.
 pub fn animation_in(wire: wire::Animation, max_frames: usize) -> Result<Animation, AppError> {
@@ -20,11 +26,19 @@ pub fn animation_in(wire: wire::Animation, max_frames: usize) -> Result<Animatio
     check_len(wire.frames.len(), max_frames)?;
     if let Some(tc) = &wire.timecodes {
         if tc.len() != wire.frames.len() {
-            return Err(AppError::invalid("timecodes", format!("{} timecodes for {} frames", tc.len(), wire.frames.len())));
+            return Err(AppError::invalid(
+                "timecodes",
+                format!("{} timecodes for {} frames", tc.len(), wire.frames.len()),
+            ));
         }
     }
     let frames = matrix(&wire.frames, wire.names.len(), "frames")?;
-    let anim = Animation { fps: wire.fps, names: wire.names, frames, timecodes: wire.timecodes };
+    let anim = Animation {
+        fps: wire.fps,
+        names: wire.names,
+        frames,
+        timecodes: wire.timecodes,
+    };
     anim.validate()?;
     Ok(anim)
 }
@@ -40,36 +54,58 @@ pub fn animation_out(anim: &Animation) -> wire::Animation {
 }
 
 /// Wire control curves → pipeline control curves, checking ids, shape, values and the limit.
-pub fn curves_in(wire: wire::ControlCurves, rig: &ControlRig, max_frames: usize) -> Result<ControlCurves, AppError> {
+pub fn curves_in(
+    wire: wire::ControlCurves,
+    rig: &ControlRig,
+    max_frames: usize,
+) -> Result<ControlCurves, AppError> {
     check_fps(wire.fps)?;
     check_len(wire.frames.len(), max_frames)?;
     for (k, id) in wire.names.iter().enumerate() {
         if rig.index(id).is_none() {
-            return Err(AppError::invalid(format!("names[{k}]"), format!("unknown control id {id:?}")));
+            return Err(AppError::invalid(
+                format!("names[{k}]"),
+                format!("unknown control id {id:?}"),
+            ));
         }
     }
     let frames = matrix(&wire.frames, wire.names.len(), "frames")?;
-    let curves = ControlCurves { fps: wire.fps, names: wire.names, frames };
+    let curves = ControlCurves {
+        fps: wire.fps,
+        names: wire.names,
+        frames,
+    };
     curves.validate()?;
     Ok(curves)
 }
 
 /// Pipeline control curves → their wire form.
 pub fn curves_out(curves: &ControlCurves) -> wire::ControlCurves {
-    wire::ControlCurves { fps: curves.fps, names: curves.names.clone(), frames: rows(&curves.frames) }
+    wire::ControlCurves {
+        fps: curves.fps,
+        names: curves.names.clone(),
+        frames: rows(&curves.frames),
+    }
 }
 
 fn check_fps(fps: f64) -> Result<(), AppError> {
     if fps.is_finite() && fps > 0.0 {
         Ok(())
     } else {
-        Err(AppError::invalid("fps", "fps must be a finite number above 0"))
+        Err(AppError::invalid(
+            "fps",
+            "fps must be a finite number above 0",
+        ))
     }
 }
 
 fn check_len(frames: usize, limit: usize) -> Result<(), AppError> {
     if frames > limit {
-        return Err(AppError::TooManyFrames { field: "frames".into(), frames, limit });
+        return Err(AppError::TooManyFrames {
+            field: "frames".into(),
+            frames,
+            limit,
+        });
     }
     if frames == 0 {
         return Err(AppError::invalid("frames", "at least one frame is needed"));
@@ -82,11 +118,17 @@ fn matrix(rows: &[Vec<f32>], cols: usize, field: &str) -> Result<Array2<f32>, Ap
     let mut flat = Vec::with_capacity(rows.len() * cols);
     for (t, row) in rows.iter().enumerate() {
         if row.len() != cols {
-            let message = format!("{} values in this frame, expected {cols} (one per name)", row.len());
+            let message = format!(
+                "{} values in this frame, expected {cols} (one per name)",
+                row.len()
+            );
             return Err(AppError::invalid(format!("{field}[{t}]"), message));
         }
         if let Some(c) = row.iter().position(|v| !v.is_finite()) {
-            return Err(AppError::invalid(format!("{field}[{t}][{c}]"), "not a finite number"));
+            return Err(AppError::invalid(
+                format!("{field}[{t}][{c}]"),
+                "not a finite number",
+            ));
         }
         flat.extend_from_slice(row);
     }
@@ -116,14 +158,20 @@ pub struct EditTarget<'a> {
 }
 
 /// Wire edits and locks → a pipeline edit request; `ops_field` is `edits` (REST) or `ops` (session).
-pub fn edit_request(ops: &[wire::EditOp], locks: &[wire::Lock], mode: Mode, target: &EditTarget<'_>,
-    ops_field: &str) -> Result<EditRequest, AppError>
-{
+pub fn edit_request(
+    ops: &[wire::EditOp],
+    locks: &[wire::Lock],
+    mode: Mode,
+    target: &EditTarget<'_>,
+    ops_field: &str,
+) -> Result<EditRequest, AppError> {
     let mut edits = Vec::with_capacity(ops.len());
     for (i, op) in ops.iter().enumerate() {
         edits.extend(edit_op(op, target).map_err(|e| e.within(&format!("{ops_field}[{i}]")))?);
     }
-    let locks = locks.iter().enumerate()
+    let locks = locks
+        .iter()
+        .enumerate()
         .map(|(i, l)| lock(l, target).map_err(|e| e.within(&format!("locks[{i}]"))))
         .collect::<Result<_, _>>()?;
     Ok(EditRequest { edits, locks, mode })
@@ -134,25 +182,120 @@ fn edit_op(op: &wire::EditOp, t: &EditTarget<'_>) -> Result<Vec<Edit>, AppError>
     use wire::EditOp as W;
     let one = |control: &str, start, end, op, ramp| -> Result<Vec<Edit>, AppError> {
         let range = t.range(start, end, ramp)?;
-        Ok(vec![Edit { control: t.control(control)?, range, op, ramp }])
+        Ok(vec![Edit {
+            control: t.control(control)?,
+            range,
+            op,
+            ramp,
+        }])
     };
     match op {
-        W::Set { control, start, end, value, values, ramp } => {
-            one(control, *start, *end, EditOp::Set(set_value(*value, values.as_deref(), end.saturating_sub(*start))?), *ramp)
-        }
-        W::Offset { control, start, end, amount, ramp } => one(control, *start, *end, EditOp::Offset(finite(*amount, "amount")?), *ramp),
-        W::Scale { control, start, end, factor, ramp } => one(control, *start, *end, EditOp::Scale(finite(*factor, "factor")?), *ramp),
-        W::Smooth { control, start, end, radius, ramp } => {
+        W::Set {
+            control,
+            start,
+            end,
+            value,
+            values,
+            ramp,
+        } => one(
+            control,
+            *start,
+            *end,
+            EditOp::Set(set_value(
+                *value,
+                values.as_deref(),
+                end.saturating_sub(*start),
+            )?),
+            *ramp,
+        ),
+        W::Offset {
+            control,
+            start,
+            end,
+            amount,
+            ramp,
+        } => one(
+            control,
+            *start,
+            *end,
+            EditOp::Offset(finite(*amount, "amount")?),
+            *ramp,
+        ),
+        W::Scale {
+            control,
+            start,
+            end,
+            factor,
+            ramp,
+        } => one(
+            control,
+            *start,
+            *end,
+            EditOp::Scale(finite(*factor, "factor")?),
+            *ramp,
+        ),
+        W::Smooth {
+            control,
+            start,
+            end,
+            radius,
+            ramp,
+        } => {
             if *radius == 0 || *radius > t.frames {
-                return Err(AppError::invalid("radius", format!("radius must be 1 to {} frames", t.frames)));
+                return Err(AppError::invalid(
+                    "radius",
+                    format!("radius must be 1 to {} frames", t.frames),
+                ));
             }
-            one(control, *start, *end, EditOp::Smooth { radius: *radius }, *ramp)
+            one(
+                control,
+                *start,
+                *end,
+                EditOp::Smooth { radius: *radius },
+                *ramp,
+            )
         }
         W::CloseMouth { start, end, ramp } => t.preset(Preset::CloseMouth, *start, *end, *ramp),
-        W::OpenMouth { start, end, value, ramp } => t.preset(Preset::OpenMouth { value: non_negative(*value, "value")? }, *start, *end, *ramp),
+        W::OpenMouth {
+            start,
+            end,
+            value,
+            ramp,
+        } => t.preset(
+            Preset::OpenMouth {
+                value: non_negative(*value, "value")?,
+            },
+            *start,
+            *end,
+            *ramp,
+        ),
         W::InsertBlink { start, end, ramp } => t.preset(Preset::InsertBlink, *start, *end, *ramp),
-        W::Smile { start, end, amount, ramp } => t.preset(Preset::Smile { amount: finite(*amount, "amount")? }, *start, *end, *ramp),
-        W::RaiseBrows { start, end, amount, ramp } => t.preset(Preset::RaiseBrows { amount: finite(*amount, "amount")? }, *start, *end, *ramp),
+        W::Smile {
+            start,
+            end,
+            amount,
+            ramp,
+        } => t.preset(
+            Preset::Smile {
+                amount: finite(*amount, "amount")?,
+            },
+            *start,
+            *end,
+            *ramp,
+        ),
+        W::RaiseBrows {
+            start,
+            end,
+            amount,
+            ramp,
+        } => t.preset(
+            Preset::RaiseBrows {
+                amount: finite(*amount, "amount")?,
+            },
+            *start,
+            *end,
+            *ramp,
+        ),
     }
 }
 
@@ -160,50 +303,90 @@ fn edit_op(op: &wire::EditOp, t: &EditTarget<'_>) -> Result<Vec<Edit>, AppError>
 fn set_value(value: Option<f32>, values: Option<&[f32]>, len: usize) -> Result<SetValue, AppError> {
     match (value, values) {
         (Some(v), None) => Ok(SetValue::Constant(finite(v, "value")?)),
-        (None, Some(vs)) if vs.len() != len => {
-            Err(AppError::invalid("values", format!("{} values for a range of {len} frames", vs.len())))
-        }
+        (None, Some(vs)) if vs.len() != len => Err(AppError::invalid(
+            "values",
+            format!("{} values for a range of {len} frames", vs.len()),
+        )),
         (None, Some(vs)) => match vs.iter().position(|v| !v.is_finite()) {
-            Some(i) => Err(AppError::invalid(format!("values[{i}]"), "not a finite number")),
+            Some(i) => Err(AppError::invalid(
+                format!("values[{i}]"),
+                "not a finite number",
+            )),
             None => Ok(SetValue::PerFrame(vs.to_vec())),
         },
-        _ => Err(AppError::invalid("value", "give exactly one of value or values")),
+        _ => Err(AppError::invalid(
+            "value",
+            "give exactly one of value or values",
+        )),
     }
 }
 
 fn finite(v: f32, field: &str) -> Result<f32, AppError> {
-    if v.is_finite() { Ok(v) } else { Err(AppError::invalid(field, "not a finite number")) }
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(AppError::invalid(field, "not a finite number"))
+    }
 }
 
 fn non_negative(v: f32, field: &str) -> Result<f32, AppError> {
-    if v.is_finite() && v >= 0.0 { Ok(v) } else { Err(AppError::invalid(field, "must be a finite number ≥ 0")) }
+    if v.is_finite() && v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(AppError::invalid(field, "must be a finite number ≥ 0"))
+    }
 }
 
 /// One wire lock → a pipeline lock; channels must be columns of the animation.
 fn lock(l: &wire::Lock, t: &EditTarget<'_>) -> Result<Lock, AppError> {
     if let Some(j) = l.channels.iter().position(|c| !t.names.contains(c)) {
-        return Err(AppError::invalid(format!("channels[{j}]"), format!("{:?} is not a column of the animation", l.channels[j])));
+        return Err(AppError::invalid(
+            format!("channels[{j}]"),
+            format!("{:?} is not a column of the animation", l.channels[j]),
+        ));
     }
     let range = match (l.start, l.end) {
         (None, None) => None,
         (Some(start), Some(end)) => Some(t.range(start, end, 0)?),
-        (Some(_), None) => return Err(AppError::invalid("end", "give both start and end, or neither")),
-        (None, Some(_)) => return Err(AppError::invalid("start", "give both start and end, or neither")),
+        (Some(_), None) => {
+            return Err(AppError::invalid(
+                "end",
+                "give both start and end, or neither",
+            ))
+        }
+        (None, Some(_)) => {
+            return Err(AppError::invalid(
+                "start",
+                "give both start and end, or neither",
+            ))
+        }
     };
-    Ok(Lock { channels: l.channels.clone(), range })
+    Ok(Lock {
+        channels: l.channels.clone(),
+        range,
+    })
 }
 
 impl EditTarget<'_> {
     /// Checks `start..end` (end exclusive) against the animation and the ramp against its length.
     fn range(&self, start: usize, end: usize, ramp: usize) -> Result<FrameRange, AppError> {
         if end > self.frames {
-            return Err(AppError::invalid("end", format!("frame {end} is past the end ({} frames)", self.frames)));
+            return Err(AppError::invalid(
+                "end",
+                format!("frame {end} is past the end ({} frames)", self.frames),
+            ));
         }
         if start >= end {
-            return Err(AppError::invalid("start", format!("start {start} must be before end {end}")));
+            return Err(AppError::invalid(
+                "start",
+                format!("start {start} must be before end {end}"),
+            ));
         }
         if ramp > self.frames {
-            return Err(AppError::invalid("ramp", format!("ramp must be at most {} frames", self.frames)));
+            return Err(AppError::invalid(
+                "ramp",
+                format!("ramp must be at most {} frames", self.frames),
+            ));
         }
         Ok(FrameRange { start, end })
     }
@@ -212,36 +395,70 @@ impl EditTarget<'_> {
     fn control(&self, id: &str) -> Result<String, AppError> {
         match self.rig.index(id) {
             Some(_) => Ok(id.to_owned()),
-            None => Err(AppError::invalid("control", format!("unknown control id {id:?}; see GET /v1/model"))),
+            None => Err(AppError::invalid(
+                "control",
+                format!("unknown control id {id:?}; see GET /v1/model"),
+            )),
         }
     }
 
     /// Expands a preset over a checked range.
-    fn preset(&self, preset: Preset, start: usize, end: usize, ramp: usize) -> Result<Vec<Edit>, AppError> {
+    fn preset(
+        &self,
+        preset: Preset,
+        start: usize,
+        end: usize,
+        ramp: usize,
+    ) -> Result<Vec<Edit>, AppError> {
         Ok(preset.expand(self.range(start, end, ramp)?, ramp, self.rig))
     }
 }
 
 /// The loaded bundle → the body of `GET /v1/model`.
 pub fn model_info(bundle: &Bundle) -> wire::ModelInfo {
-    let controls = bundle.controls.iter().map(|c| wire::ControlInfo {
-        id: c.id.clone(), unit: c.unit.clone(), region: c.region.clone(), pairs: c.pairs.clone(),
-        neutral: c.neutral, typical_range: c.typical_range, description: c.description.clone(),
-    }).collect();
-    let regions = bundle.regions.iter().map(|r| wire::RegionInfo {
-        name: r.name.clone(), inputs: r.inputs.clone(), outputs: r.outputs.clone(),
-    }).collect();
+    let controls = bundle
+        .controls
+        .iter()
+        .map(|c| wire::ControlInfo {
+            id: c.id.clone(),
+            unit: c.unit.clone(),
+            region: c.region.clone(),
+            pairs: c.pairs.clone(),
+            neutral: c.neutral,
+            typical_range: c.typical_range,
+            description: c.description.clone(),
+        })
+        .collect();
+    let regions = bundle
+        .regions
+        .iter()
+        .map(|r| wire::RegionInfo {
+            name: r.name.clone(),
+            inputs: r.inputs.clone(),
+            outputs: r.outputs.clone(),
+        })
+        .collect();
     let c = &bundle.closure;
     wire::ModelInfo {
-        name: bundle.name.clone(), fps: bundle.fps, window: bundle.window,
-        padding_multiple: bundle.padding_multiple, receptive_field: bundle.receptive_field,
-        channels: bundle.channels.clone(), pass_through: bundle.pass_through.clone(), controls, regions,
+        name: bundle.name.clone(),
+        fps: bundle.fps,
+        window: bundle.window,
+        padding_multiple: bundle.padding_multiple,
+        receptive_field: bundle.receptive_field,
+        channels: bundle.channels.clone(),
+        pass_through: bundle.pass_through.clone(),
+        controls,
+        regions,
         presets: PRESETS.iter().map(|p| p.to_string()).collect(),
         closure: wire::ClosureInfo {
-            mouth_threshold_cm: c.mouth_threshold_cm, eyelid_threshold_cm: c.eyelid_threshold_cm,
-            mouth_closed_cm: c.mouth_closed_cm, eyelid_closed_cm: c.eyelid_closed_cm,
+            mouth_threshold_cm: c.mouth_threshold_cm,
+            eyelid_threshold_cm: c.eyelid_threshold_cm,
+            mouth_closed_cm: c.mouth_closed_cm,
+            eyelid_closed_cm: c.eyelid_closed_cm,
         },
-        blink: wire::BlinkInfo { duration_frames: bundle.blink.duration_frames },
+        blink: wire::BlinkInfo {
+            duration_frames: bundle.blink.duration_frames,
+        },
         geometry: geometry(bundle),
     }
 }
@@ -251,13 +468,23 @@ fn geometry(bundle: &Bundle) -> wire::GeometryInfo {
     wire::GeometryInfo {
         units: g.units.clone(),
         channels: g.channels.clone(),
-        landmarks: g.landmarks.iter().map(|l| wire::LandmarkInfo {
-            landmark: l.landmark, neutral: l.neutral, deltas: l.deltas.clone(),
-        }).collect(),
+        landmarks: g
+            .landmarks
+            .iter()
+            .map(|l| wire::LandmarkInfo {
+                landmark: l.landmark,
+                neutral: l.neutral,
+                deltas: l.deltas.clone(),
+            })
+            .collect(),
     }
 }
 
 /// The loaded bundle → its identity in `GET /v1/version`.
 pub fn bundle_version(bundle: &Bundle) -> wire::BundleVersion {
-    wire::BundleVersion { name: bundle.name.clone(), format_version: bundle.format_version, created: bundle.created.clone() }
+    wire::BundleVersion {
+        name: bundle.name.clone(),
+        format_version: bundle.format_version,
+        created: bundle.created.clone(),
+    }
 }

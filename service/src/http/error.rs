@@ -18,14 +18,21 @@ pub type Cause = Box<dyn std::error::Error + Send + Sync>;
 pub enum AppError {
     /// The body does not parse, or does not match the schema.
     #[error("{message}")]
-    BadRequest { field: Option<String>, message: String },
+    BadRequest {
+        field: Option<String>,
+        message: String,
+    },
     /// The body parses but a value is out of its domain.
     #[error("{message}")]
     Invalid { field: String, message: String },
     #[error("the body is larger than the limit of {limit} bytes")]
     PayloadTooLarge { limit: usize },
     #[error("{frames} frames is more than the limit of {limit}")]
-    TooManyFrames { field: String, frames: usize, limit: usize },
+    TooManyFrames {
+        field: String,
+        frames: usize,
+        limit: usize,
+    },
     #[error("unsupported content type {found:?}: send application/json or text/csv")]
     UnsupportedMediaType { found: String },
     #[error("no such route")]
@@ -49,7 +56,10 @@ pub enum AppError {
 impl AppError {
     /// A client error on `field`.
     pub fn invalid(field: impl Into<String>, message: impl Into<String>) -> Self {
-        Self::Invalid { field: field.into(), message: message.into() }
+        Self::Invalid {
+            field: field.into(),
+            message: message.into(),
+        }
     }
 
     /// A server error with its cause (logged, not shown).
@@ -62,14 +72,17 @@ impl AppError {
         match self {
             Self::BadRequest { .. } => StatusCode::BAD_REQUEST,
             Self::Invalid { .. } => StatusCode::UNPROCESSABLE_ENTITY,
-            Self::PayloadTooLarge { .. } | Self::TooManyFrames { .. } => StatusCode::PAYLOAD_TOO_LARGE,
+            Self::PayloadTooLarge { .. } | Self::TooManyFrames { .. } => {
+                StatusCode::PAYLOAD_TOO_LARGE
+            }
             Self::UnsupportedMediaType { .. } => StatusCode::UNSUPPORTED_MEDIA_TYPE,
             Self::NotFound => StatusCode::NOT_FOUND,
             Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             Self::RateLimited { .. } => StatusCode::TOO_MANY_REQUESTS,
-            Self::NotReady | Self::Overloaded | Self::TooManySessions { .. } | Self::Timeout { .. } => {
-                StatusCode::SERVICE_UNAVAILABLE
-            }
+            Self::NotReady
+            | Self::Overloaded
+            | Self::TooManySessions { .. }
+            | Self::Timeout { .. } => StatusCode::SERVICE_UNAVAILABLE,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -91,7 +104,11 @@ impl AppError {
             Self::Timeout { .. } => (ErrorCode::Timeout, None),
             Self::Internal(_) => (ErrorCode::Internal, None),
         };
-        ErrorDetail { code, message: self.to_string(), field }
+        ErrorDetail {
+            code,
+            message: self.to_string(),
+            field,
+        }
     }
 
     /// Logs a server error with its cause; client errors only at debug.
@@ -110,9 +127,23 @@ impl AppError {
             Some(_) => format!("{prefix}.{f}"),
         };
         match self {
-            Self::Invalid { field, message } => Self::Invalid { field: join(field), message },
-            Self::TooManyFrames { field, frames, limit } => Self::TooManyFrames { field: join(field), frames, limit },
-            Self::BadRequest { field, message } => Self::BadRequest { field: field.map(join), message },
+            Self::Invalid { field, message } => Self::Invalid {
+                field: join(field),
+                message,
+            },
+            Self::TooManyFrames {
+                field,
+                frames,
+                limit,
+            } => Self::TooManyFrames {
+                field: join(field),
+                frames,
+                limit,
+            },
+            Self::BadRequest { field, message } => Self::BadRequest {
+                field: field.map(join),
+                message,
+            },
             other => other,
         }
     }
@@ -122,11 +153,15 @@ impl IntoResponse for AppError {
     fn into_response(self) -> Response {
         self.log();
         let status = self.status();
-        let body = ErrorBody { error: self.detail() };
+        let body = ErrorBody {
+            error: self.detail(),
+        };
         let mut response = (status, axum::Json(body)).into_response();
         if status == StatusCode::SERVICE_UNAVAILABLE {
             // Overload and start-up are transient: tell well-behaved clients when to come back.
-            response.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
+            response
+                .headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
         }
         response
     }

@@ -29,21 +29,40 @@ pub enum Format {
 impl Format {
     /// The format of the request body, from its `Content-Type`.
     fn of_body(headers: &HeaderMap) -> Result<Format, AppError> {
-        let found = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("");
-        let essence = found.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
+        let found = headers
+            .get(header::CONTENT_TYPE)
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or("");
+        let essence = found
+            .split(';')
+            .next()
+            .unwrap_or("")
+            .trim()
+            .to_ascii_lowercase();
         match essence.as_str() {
             "application/json" => Ok(Format::Json),
             "text/csv" => Ok(Format::Csv),
-            _ => Err(AppError::UnsupportedMediaType { found: found.to_owned() }),
+            _ => Err(AppError::UnsupportedMediaType {
+                found: found.to_owned(),
+            }),
         }
     }
 
     /// The answer format the client asked for with `Accept`, else `default`.
     pub fn accepted(headers: &HeaderMap, default: Format) -> Format {
-        let accept = headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).unwrap_or("");
+        let accept = headers
+            .get(header::ACCEPT)
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or("");
         let (csv, json) = (accept.find("text/csv"), accept.find("application/json"));
         match (csv, json) {
-            (Some(c), Some(j)) => if c < j { Format::Csv } else { Format::Json },
+            (Some(c), Some(j)) => {
+                if c < j {
+                    Format::Csv
+                } else {
+                    Format::Json
+                }
+            }
             (Some(_), None) => Format::Csv,
             (None, Some(_)) => Format::Json,
             (None, None) => default,
@@ -55,9 +74,14 @@ impl Format {
 async fn body_bytes(req: Request, state: &AppState) -> Result<Bytes, AppError> {
     Bytes::from_request(req, state).await.map_err(|rejection| {
         if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
-            AppError::PayloadTooLarge { limit: state.config.max_body_bytes }
+            AppError::PayloadTooLarge {
+                limit: state.config.max_body_bytes,
+            }
         } else {
-            AppError::BadRequest { field: None, message: rejection.body_text() }
+            AppError::BadRequest {
+                field: None,
+                message: rejection.body_text(),
+            }
         }
     })
 }
@@ -68,7 +92,10 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, AppError> {
     serde_path_to_error::deserialize(de).map_err(|err| {
         let path = err.path().to_string();
         let field = (path != ".").then_some(path);
-        AppError::BadRequest { field, message: err.into_inner().to_string() }
+        AppError::BadRequest {
+            field,
+            message: err.into_inner().to_string(),
+        }
     })
 }
 
@@ -117,10 +144,17 @@ impl FromRequest<AppState> for AnimationBody {
 
 /// Parses Live Link Face CSV and checks the frame limit.
 pub fn csv_animation(bytes: &[u8], max_frames: usize) -> Result<Animation, AppError> {
-    let text = std::str::from_utf8(bytes).map_err(|e| AppError::BadRequest { field: None, message: format!("CSV is not UTF-8: {e}") })?;
+    let text = std::str::from_utf8(bytes).map_err(|e| AppError::BadRequest {
+        field: None,
+        message: format!("CSV is not UTF-8: {e}"),
+    })?;
     let anim = livelink::parse(text, None)?;
     if anim.len() > max_frames {
-        return Err(AppError::TooManyFrames { field: "frames".into(), frames: anim.len(), limit: max_frames });
+        return Err(AppError::TooManyFrames {
+            field: "frames".into(),
+            frames: anim.len(),
+            limit: max_frames,
+        });
     }
     Ok(anim)
 }
@@ -134,7 +168,10 @@ impl<T: DeserializeOwned + Send, S: Send + Sync> FromRequestParts<S> for Query<T
     async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, Self::Rejection> {
         match axum::extract::Query::<T>::from_request_parts(parts, state).await {
             Ok(axum::extract::Query(value)) => Ok(Query(value)),
-            Err(rejection) => Err(AppError::BadRequest { field: Some("query".into()), message: rejection.body_text() }),
+            Err(rejection) => Err(AppError::BadRequest {
+                field: Some("query".into()),
+                message: rejection.body_text(),
+            }),
         }
     }
 }
@@ -150,7 +187,9 @@ impl IntoResponse for AnimationReply {
         match self.format {
             Format::Json => axum::Json(convert::animation_out(&self.anim)).into_response(),
             Format::Csv => match livelink::write(&self.anim) {
-                Ok(text) => ([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], text).into_response(),
+                Ok(text) => {
+                    ([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], text).into_response()
+                }
                 Err(err) => AppError::from(err).into_response(),
             },
         }

@@ -11,67 +11,124 @@ use super::extract::{csv_animation, AnimationBody, AnimationReply, Format, Json,
 use crate::AppState;
 
 /// `POST /v1/controls`: animation (JSON or CSV) → control curves at the animation's rate.
-pub async fn measure_controls(State(state): State<AppState>, body: AnimationBody)
-    -> Result<Json<wire::ControlCurves>, AppError>
-{
+pub async fn measure_controls(
+    State(state): State<AppState>,
+    body: AnimationBody,
+) -> Result<Json<wire::ControlCurves>, AppError> {
     let engine = state.engine()?;
     let anim = body.anim;
-    let curves = state.inference.run("controls", anim.len(), move || engine.controls(&anim)).await?;
+    let curves = state
+        .inference
+        .run("controls", anim.len(), move || engine.controls(&anim))
+        .await?;
     Ok(Json(convert::curves_out(&curves)))
 }
 
 /// `POST /v1/edit`: animation + edits + locks + mode → edited animation (JSON, or CSV on
 /// `Accept: text/csv` or when the animation came as `animation_csv`).
-pub async fn edit_animation(State(state): State<AppState>, headers: HeaderMap, Json(req): Json<wire::EditRequest>)
-    -> Result<AnimationReply, AppError>
-{
+pub async fn edit_animation(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    Json(req): Json<wire::EditRequest>,
+) -> Result<AnimationReply, AppError> {
     let engine = state.engine()?;
     let max = state.config.max_frames;
     let (anim, format) = match (req.animation, req.animation_csv) {
-        (Some(a), None) => (convert::animation_in(a, max).map_err(|e| e.within("animation"))?, Format::Json),
-        (None, Some(csv)) => (csv_animation(csv.as_bytes(), max).map_err(|e| e.within("animation_csv"))?, Format::Csv),
-        _ => return Err(AppError::invalid("animation", "give exactly one of animation or animation_csv")),
+        (Some(a), None) => (
+            convert::animation_in(a, max).map_err(|e| e.within("animation"))?,
+            Format::Json,
+        ),
+        (None, Some(csv)) => (
+            csv_animation(csv.as_bytes(), max).map_err(|e| e.within("animation_csv"))?,
+            Format::Csv,
+        ),
+        _ => {
+            return Err(AppError::invalid(
+                "animation",
+                "give exactly one of animation or animation_csv",
+            ))
+        }
     };
-    let target = convert::EditTarget { rig: engine.rig(), frames: anim.len(), names: &anim.names };
-    let edit = convert::edit_request(&req.edits, &req.locks, convert::mode(req.mode), &target, "edits")?;
+    let target = convert::EditTarget {
+        rig: engine.rig(),
+        frames: anim.len(),
+        names: &anim.names,
+    };
+    let edit = convert::edit_request(
+        &req.edits,
+        &req.locks,
+        convert::mode(req.mode),
+        &target,
+        "edits",
+    )?;
     let frames = anim.len();
-    let out = state.inference.run("edit", frames, move || engine.edit(&anim, &edit)).await?;
-    Ok(AnimationReply { anim: out, format: Format::accepted(&headers, format) })
+    let out = state
+        .inference
+        .run("edit", frames, move || engine.edit(&anim, &edit))
+        .await?;
+    Ok(AnimationReply {
+        anim: out,
+        format: Format::accepted(&headers, format),
+    })
 }
 
 /// `POST /v1/clean?strength=s`: a noisy tracked animation → cleaned through controls →
 /// regressor → autoencoder, blended with the input by `strength` (0–1, default 1).
-pub async fn clean_animation(State(state): State<AppState>, Query(q): Query<wire::CleanQuery>, body: AnimationBody)
-    -> Result<AnimationReply, AppError>
-{
+pub async fn clean_animation(
+    State(state): State<AppState>,
+    Query(q): Query<wire::CleanQuery>,
+    body: AnimationBody,
+) -> Result<AnimationReply, AppError> {
     if !(0.0..=1.0).contains(&q.strength) {
-        return Err(AppError::invalid("strength", "strength must be between 0 and 1"));
+        return Err(AppError::invalid(
+            "strength",
+            "strength must be between 0 and 1",
+        ));
     }
     let engine = state.engine()?;
     let anim = body.anim;
-    let out = state.inference.run("clean", anim.len(), move || engine.clean(&anim, q.strength)).await?;
-    Ok(AnimationReply { anim: out, format: body.reply })
+    let out = state
+        .inference
+        .run("clean", anim.len(), move || engine.clean(&anim, q.strength))
+        .await?;
+    Ok(AnimationReply {
+        anim: out,
+        format: body.reply,
+    })
 }
 
 /// `POST /v1/synthesize`: control curves → animation (the 52 ARKit channels, canonical order).
-pub async fn synthesize_animation(State(state): State<AppState>, headers: HeaderMap, Json(curves): Json<wire::ControlCurves>)
-    -> Result<AnimationReply, AppError>
-{
+pub async fn synthesize_animation(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    Json(curves): Json<wire::ControlCurves>,
+) -> Result<AnimationReply, AppError> {
     let engine = state.engine()?;
     let curves = convert::curves_in(curves, engine.rig(), state.config.max_frames)?;
     let frames = curves.frames.nrows();
-    let out = state.inference.run("synthesize", frames, move || engine.synthesize(&curves)).await?;
-    Ok(AnimationReply { anim: out, format: Format::accepted(&headers, Format::Json) })
+    let out = state
+        .inference
+        .run("synthesize", frames, move || engine.synthesize(&curves))
+        .await?;
+    Ok(AnimationReply {
+        anim: out,
+        format: Format::accepted(&headers, Format::Json),
+    })
 }
 
 /// `GET /v1/model`: regions, controls with units and typical ranges, fps, geometry.
-pub async fn describe_model(State(state): State<AppState>) -> Result<Json<wire::ModelInfo>, AppError> {
+pub async fn describe_model(
+    State(state): State<AppState>,
+) -> Result<Json<wire::ModelInfo>, AppError> {
     Ok(Json(convert::model_info(state.engine()?.bundle())))
 }
 
 /// `GET /v1/version`: service, API and bundle versions.
 pub async fn report_version(State(state): State<AppState>) -> Json<wire::VersionInfo> {
-    let bundle = state.engine().ok().map(|e| convert::bundle_version(e.bundle()));
+    let bundle = state
+        .engine()
+        .ok()
+        .map(|e| convert::bundle_version(e.bundle()));
     Json(wire::VersionInfo {
         service: env!("CARGO_PKG_NAME").into(),
         version: env!("CARGO_PKG_VERSION").into(),
@@ -82,17 +139,27 @@ pub async fn report_version(State(state): State<AppState>) -> Json<wire::Version
 
 /// `GET /v1/openapi.json`: the committed OpenAPI document.
 pub async fn openapi_document() -> Response {
-    ([(header::CONTENT_TYPE, wire::JSON)], wire::schema::OPENAPI_JSON).into_response()
+    (
+        [(header::CONTENT_TYPE, wire::JSON)],
+        wire::schema::OPENAPI_JSON,
+    )
+        .into_response()
 }
 
 /// `GET /healthz`: the process is up (says nothing of the model).
 pub async fn liveness() -> Json<wire::Health> {
-    Json(wire::Health { status: "ok".into() })
+    Json(wire::Health {
+        status: "ok".into(),
+    })
 }
 
 /// `GET /readyz`: 200 once the bundle is loaded, 503 before and again during shutdown.
 pub async fn readiness(State(state): State<AppState>) -> (StatusCode, Json<wire::Readiness>) {
     let ready = state.is_ready();
-    let status = if ready { StatusCode::OK } else { StatusCode::SERVICE_UNAVAILABLE };
+    let status = if ready {
+        StatusCode::OK
+    } else {
+        StatusCode::SERVICE_UNAVAILABLE
+    };
     (status, Json(wire::Readiness { ready }))
 }

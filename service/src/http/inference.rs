@@ -30,7 +30,11 @@ pub struct Slot {
 impl Inference {
     /// `slots` concurrent calls; a caller waits at most `queue_timeout` for one.
     pub fn new(slots: usize, queue_timeout: Duration, metrics: Arc<Metrics>) -> Self {
-        Self { slots: Arc::new(Semaphore::new(slots.max(1))), queue_timeout, metrics }
+        Self {
+            slots: Arc::new(Semaphore::new(slots.max(1))),
+            queue_timeout,
+            metrics,
+        }
     }
 
     /// Waits up to the queue timeout for a slot.
@@ -46,8 +50,12 @@ impl Inference {
     }
 
     /// Acquires a slot, then runs `f` (an `op` over `frames` frames) on the blocking pool.
-    pub async fn run<T, E>(&self, op: &'static str, frames: usize, f: impl FnOnce() -> Result<T, E> + Send + 'static)
-        -> Result<T, AppError>
+    pub async fn run<T, E>(
+        &self,
+        op: &'static str,
+        frames: usize,
+        f: impl FnOnce() -> Result<T, E> + Send + 'static,
+    ) -> Result<T, AppError>
     where
         T: Send + 'static,
         E: Into<AppError> + Send + 'static,
@@ -58,9 +66,13 @@ impl Inference {
 
     /// Runs `f` on the blocking pool while holding `slot`, timing it as `op` over `frames` frames
     /// (0 when the caller counts them itself).
-    pub async fn run_in<T: Send + 'static>(&self, slot: Slot, op: &'static str, frames: usize,
-        f: impl FnOnce() -> T + Send + 'static) -> Result<T, AppError>
-    {
+    pub async fn run_in<T: Send + 'static>(
+        &self,
+        slot: Slot,
+        op: &'static str,
+        frames: usize,
+        f: impl FnOnce() -> T + Send + 'static,
+    ) -> Result<T, AppError> {
         let span = Span::current();
         let metrics = self.metrics.clone();
         let task = tokio::task::spawn_blocking(move || {

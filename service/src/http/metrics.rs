@@ -56,33 +56,77 @@ impl Metrics {
     /// Registers every metric under the `facedit_` prefix.
     pub fn new() -> Self {
         let mut registry = Registry::with_prefix("facedit");
-        let http_latency: Histograms<RouteLabels> = Family::new_with_constructor(latency_histogram as fn() -> Histogram);
-        let inference: Histograms<OpLabels> = Family::new_with_constructor(latency_histogram as fn() -> Histogram);
+        let http_latency: Histograms<RouteLabels> =
+            Family::new_with_constructor(latency_histogram as fn() -> Histogram);
+        let inference: Histograms<OpLabels> =
+            Family::new_with_constructor(latency_histogram as fn() -> Histogram);
         let (frames, sessions) = (Family::default(), Gauge::default());
         let (folded, overloaded) = (Counter::default(), Counter::default());
-        registry.register("http_request_duration_seconds", "HTTP request latency by route", http_latency.clone());
-        registry.register("inference_duration_seconds", "Time spent in the pipeline by operation", inference.clone());
-        registry.register("frames_processed", "Animation frames processed by operation", frames.clone());
-        registry.register("active_sessions", "WebSocket sessions open now", sessions.clone());
-        registry.register("edits_folded", "Session edits folded into a later one", folded.clone());
-        registry.register("overloaded", "Requests and edits refused for lack of an inference slot", overloaded.clone());
-        Self { registry, http_latency, inference, frames, sessions, folded, overloaded }
+        registry.register(
+            "http_request_duration_seconds",
+            "HTTP request latency by route",
+            http_latency.clone(),
+        );
+        registry.register(
+            "inference_duration_seconds",
+            "Time spent in the pipeline by operation",
+            inference.clone(),
+        );
+        registry.register(
+            "frames_processed",
+            "Animation frames processed by operation",
+            frames.clone(),
+        );
+        registry.register(
+            "active_sessions",
+            "WebSocket sessions open now",
+            sessions.clone(),
+        );
+        registry.register(
+            "edits_folded",
+            "Session edits folded into a later one",
+            folded.clone(),
+        );
+        registry.register(
+            "overloaded",
+            "Requests and edits refused for lack of an inference slot",
+            overloaded.clone(),
+        );
+        Self {
+            registry,
+            http_latency,
+            inference,
+            frames,
+            sessions,
+            folded,
+            overloaded,
+        }
     }
 
     /// Records one HTTP request.
     fn observe_http(&self, method: String, route: String, status: u16, took: Duration) {
-        let labels = RouteLabels { method, route, status };
-        self.http_latency.get_or_create(&labels).observe(took.as_secs_f64());
+        let labels = RouteLabels {
+            method,
+            route,
+            status,
+        };
+        self.http_latency
+            .get_or_create(&labels)
+            .observe(took.as_secs_f64());
     }
 
     /// Records the time of one inference call of `op`.
     pub fn observe_inference(&self, op: &'static str, took: Duration) {
-        self.inference.get_or_create(&OpLabels { op }).observe(took.as_secs_f64());
+        self.inference
+            .get_or_create(&OpLabels { op })
+            .observe(took.as_secs_f64());
     }
 
     /// Counts `frames` frames processed by `op`.
     pub fn count_frames(&self, op: &'static str, frames: usize) {
-        self.frames.get_or_create(&OpLabels { op }).inc_by(frames as u64);
+        self.frames
+            .get_or_create(&OpLabels { op })
+            .inc_by(frames as u64);
     }
 
     /// A session opened; the guard marks it closed when dropped.
@@ -126,11 +170,17 @@ impl Drop for SessionGauge {
 
 /// Middleware: times every request and labels it with its matched route.
 pub async fn track(State(state): State<AppState>, req: Request, next: Next) -> Response {
-    let route = req.extensions().get::<MatchedPath>().map_or("unmatched", MatchedPath::as_str).to_owned();
+    let route = req
+        .extensions()
+        .get::<MatchedPath>()
+        .map_or("unmatched", MatchedPath::as_str)
+        .to_owned();
     let method = req.method().to_string();
     let start = Instant::now();
     let response = next.run(req).await;
-    state.metrics.observe_http(method, route, response.status().as_u16(), start.elapsed());
+    state
+        .metrics
+        .observe_http(method, route, response.status().as_u16(), start.elapsed());
     response
 }
 

@@ -25,8 +25,8 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{any, get, post, MethodRouter};
 use axum::Router;
 use tower::ServiceBuilder;
-use tower_http::services::ServeDir;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+use tower_http::services::ServeDir;
 use tower_http::trace::{DefaultOnResponse, TraceLayer};
 use tracing::{info_span, Level};
 
@@ -53,34 +53,58 @@ pub fn router(state: AppState) -> Router {
     // Layers listed outermost first: the request id exists before the span that records it.
     let layers = ServiceBuilder::new()
         .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid))
-        .layer(TraceLayer::new_for_http().make_span_with(request_span).on_response(DefaultOnResponse::new().level(Level::INFO)))
+        .layer(
+            TraceLayer::new_for_http()
+                .make_span_with(request_span)
+                .on_response(DefaultOnResponse::new().level(Level::INFO)),
+        )
         .layer(PropagateRequestIdLayer::x_request_id())
-        .layer(middleware::from_fn_with_state(state.clone(), metrics::track))
-        .layer(middleware::from_fn_with_state(state.clone(), request_timeout))
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            metrics::track,
+        ))
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            request_timeout,
+        ))
         .layer(DefaultBodyLimit::max(body_limit));
     routes.layer(layers).with_state(state)
 }
 
 /// The web editor's files; anything else not routed is our JSON 404.
 fn editor_files(state: &AppState) -> ServeDir<MethodRouter> {
-    ServeDir::new(&state.config.static_dir).call_fallback_on_method_not_allowed(true).fallback(any(error::not_found))
+    ServeDir::new(&state.config.static_dir)
+        .call_fallback_on_method_not_allowed(true)
+        .fallback(any(error::not_found))
 }
 
 /// The span of one request: method, matched route (not the raw path) and request id.
 fn request_span(req: &Request) -> tracing::Span {
-    let route = req.extensions().get::<MatchedPath>().map_or("unmatched", MatchedPath::as_str);
-    let id = req.headers().get("x-request-id").and_then(|v| v.to_str().ok()).unwrap_or("");
+    let route = req
+        .extensions()
+        .get::<MatchedPath>()
+        .map_or("unmatched", MatchedPath::as_str);
+    let id = req
+        .headers()
+        .get("x-request-id")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("");
     info_span!("request", method = %req.method(), route, request_id = id)
 }
 
 /// Answers 503 `timeout` when a request takes longer than the configured limit. The session
 /// route is not affected: its upgrade answers at once and the session runs on its own task.
-async fn request_timeout(axum::extract::State(state): axum::extract::State<AppState>, req: Request, next: Next)
-    -> Response
-{
+async fn request_timeout(
+    axum::extract::State(state): axum::extract::State<AppState>,
+    req: Request,
+    next: Next,
+) -> Response {
     let limit = state.config.request_timeout();
     match tokio::time::timeout(limit, next.run(req)).await {
         Ok(response) => response,
-        Err(_) => AppError::Timeout { secs: limit.as_secs() }.into_response(),
+        Err(_) => AppError::Timeout {
+            secs: limit.as_secs(),
+        }
+        .into_response(),
     }
 }

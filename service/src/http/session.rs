@@ -21,22 +21,29 @@ use super::convert;
 use super::error::AppError;
 use super::extract::{csv_animation, parse_json};
 use crate::pipeline::edit::Mode;
+use crate::pipeline::engine::Engine;
 use crate::pipeline::livelink;
 use crate::pipeline::session::{EditSession, FrameWindow};
-use crate::pipeline::engine::Engine;
 use crate::AppState;
 
 /// How long a client is asked to wait after `busy`.
 const RETRY_AFTER_MS: u64 = 100;
 
 /// `GET /v1/session`: upgrades to a WebSocket, within the open-session limit.
-pub async fn open_session(State(state): State<AppState>, ws: WebSocketUpgrade) -> Result<Response, AppError> {
+pub async fn open_session(
+    State(state): State<AppState>,
+    ws: WebSocketUpgrade,
+) -> Result<Response, AppError> {
     if state.shutdown.is_cancelled() {
         return Err(AppError::NotReady);
     }
     let engine = state.engine()?;
     let limit = state.config.max_sessions;
-    let permit = state.sessions.clone().try_acquire_owned().map_err(|_| AppError::TooManySessions { limit })?;
+    let permit = state
+        .sessions
+        .clone()
+        .try_acquire_owned()
+        .map_err(|_| AppError::TooManySessions { limit })?;
     // Taken now, not in the upgrade callback, so that shutdown cannot miss a session in between.
     let token = state.tracker.token();
     let ws = ws.max_message_size(state.config.max_body_bytes);
@@ -86,7 +93,15 @@ struct Opened {
 async fn session(socket: WebSocket, state: AppState, engine: Engine, id: String) {
     let _gauge = state.metrics.session_opened();
     let rate = state.config.session_messages_per_sec;
-    let mut s = Session { socket, state, engine, id, bucket: TokenBucket::new(rate), opened: None, inbox: VecDeque::new() };
+    let mut s = Session {
+        socket,
+        state,
+        engine,
+        id,
+        bucket: TokenBucket::new(rate),
+        opened: None,
+        inbox: VecDeque::new(),
+    };
     info!("session started");
     let end = s.serve().await;
     info!(end = ?end, "session ended");
@@ -117,7 +132,11 @@ impl Session {
                 },
             };
             let outcome = match next {
-                None => return self.close(close_code::AWAY, "server shutting down", End::Shutdown).await,
+                None => {
+                    return self
+                        .close(close_code::AWAY, "server shutting down", End::Shutdown)
+                        .await
+                }
                 Some(Incoming::Closed) => return End::Client,
                 Some(Incoming::Bad { seq, err }) => self.send_error(seq, err).await,
                 Some(Incoming::Msg(msg)) => self.handle(msg).await,
@@ -130,7 +149,11 @@ impl Session {
 
     async fn handle(&mut self, msg: ClientMessage) -> Result<(), End> {
         match msg {
-            ClientMessage::Open { animation, animation_csv, options } => self.on_open(animation, animation_csv, options).await,
+            ClientMessage::Open {
+                animation,
+                animation_csv,
+                options,
+            } => self.on_open(animation, animation_csv, options).await,
             ClientMessage::Edit { seq, ops, locks } => {
                 let batch = self.gather(EditMsg { seq, ops, locks });
                 self.on_edits(batch).await
@@ -142,7 +165,9 @@ impl Session {
     /// Reads the next client message, skipping pings and pongs.
     async fn recv(&mut self) -> Incoming {
         loop {
-            let Some(Ok(msg)) = self.socket.recv().await else { return Incoming::Closed };
+            let Some(Ok(msg)) = self.socket.recv().await else {
+                return Incoming::Closed;
+            };
             if let Some(incoming) = self.incoming(msg) {
                 return incoming;
             }
@@ -166,8 +191,15 @@ impl Session {
         match msg {
             Message::Text(text) => Some(self.parse(text.as_str())),
             Message::Binary(_) => {
-                let message = "binary messages go from server to client only; send JSON text".to_owned();
-                Some(Incoming::Bad { seq: None, err: AppError::BadRequest { field: None, message } })
+                let message =
+                    "binary messages go from server to client only; send JSON text".to_owned();
+                Some(Incoming::Bad {
+                    seq: None,
+                    err: AppError::BadRequest {
+                        field: None,
+                        message,
+                    },
+                })
             }
             Message::Close(_) => Some(Incoming::Closed),
             Message::Ping(_) | Message::Pong(_) => None,
@@ -177,12 +209,20 @@ impl Session {
     /// Rate-limits and parses a text message; a refused one keeps its `seq` when it has one.
     fn parse(&mut self, text: &str) -> Incoming {
         if !self.bucket.take() {
-            let err = AppError::RateLimited { limit: self.state.config.session_messages_per_sec };
-            return Incoming::Bad { seq: seq_of(text), err };
+            let err = AppError::RateLimited {
+                limit: self.state.config.session_messages_per_sec,
+            };
+            return Incoming::Bad {
+                seq: seq_of(text),
+                err,
+            };
         }
         match parse_json::<ClientMessage>(text.as_bytes()) {
             Ok(msg) => Incoming::Msg(msg),
-            Err(err) => Incoming::Bad { seq: seq_of(text), err },
+            Err(err) => Incoming::Bad {
+                seq: seq_of(text),
+                err,
+            },
         }
     }
 
@@ -193,47 +233,85 @@ impl Session {
         while self.inbox.is_empty() {
             match self.try_recv() {
                 None => break,
-                Some(Incoming::Msg(ClientMessage::Edit { seq, ops, locks })) => batch.push(EditMsg { seq, ops, locks }),
+                Some(Incoming::Msg(ClientMessage::Edit { seq, ops, locks })) => {
+                    batch.push(EditMsg { seq, ops, locks })
+                }
                 Some(other) => self.inbox.push_back(other),
             }
         }
         batch
     }
 
-    async fn on_open(&mut self, animation: Option<wire::Animation>, csv: Option<String>, options: wire::SessionOptions)
-        -> Result<(), End>
-    {
+    async fn on_open(
+        &mut self,
+        animation: Option<wire::Animation>,
+        csv: Option<String>,
+        options: wire::SessionOptions,
+    ) -> Result<(), End> {
         if self.opened.is_some() {
-            return self.send_error(None, AppError::invalid("type", "the session is already open")).await;
+            return self
+                .send_error(
+                    None,
+                    AppError::invalid("type", "the session is already open"),
+                )
+                .await;
         }
         let anim = match self.open_animation(animation, csv) {
             Ok(anim) => anim,
             Err(err) => return self.send_error(None, err).await,
         };
         let (engine, frames, names) = (self.engine.clone(), anim.len(), anim.names.clone());
-        let edit = match self.state.inference.run("session_open", frames, move || EditSession::open(engine, anim)).await {
+        let edit = match self
+            .state
+            .inference
+            .run("session_open", frames, move || {
+                EditSession::open(engine, anim)
+            })
+            .await
+        {
             Ok(edit) => edit,
             Err(err) => return self.send_error(None, err).await,
         };
         let max_window = self.state.config.window_frames;
-        let window = options.window_frames.unwrap_or(max_window).clamp(1, max_window);
+        let window = options
+            .window_frames
+            .unwrap_or(max_window)
+            .clamp(1, max_window);
         let msg = ServerMessage::Opened {
-            session: self.id.clone(), fps: edit.animation().fps, frames, names: names.clone(), window_frames: window,
+            session: self.id.clone(),
+            fps: edit.animation().fps,
+            frames,
+            names: names.clone(),
+            window_frames: window,
             controls: convert::curves_out(edit.controls()),
         };
         let mode = convert::mode(options.mode);
-        self.opened = Some(Opened { edit, names, frames, window, binary: options.binary, mode });
+        self.opened = Some(Opened {
+            edit,
+            names,
+            frames,
+            window,
+            binary: options.binary,
+            mode,
+        });
         self.send(&msg).await
     }
 
-    fn open_animation(&self, animation: Option<wire::Animation>, csv: Option<String>)
-        -> Result<crate::pipeline::anim::Animation, AppError>
-    {
+    fn open_animation(
+        &self,
+        animation: Option<wire::Animation>,
+        csv: Option<String>,
+    ) -> Result<crate::pipeline::anim::Animation, AppError> {
         let max = self.state.config.max_frames;
         match (animation, csv) {
             (Some(a), None) => convert::animation_in(a, max).map_err(|e| e.within("animation")),
-            (None, Some(csv)) => csv_animation(csv.as_bytes(), max).map_err(|e| e.within("animation_csv")),
-            _ => Err(AppError::invalid("animation", "give exactly one of animation or animation_csv")),
+            (None, Some(csv)) => {
+                csv_animation(csv.as_bytes(), max).map_err(|e| e.within("animation_csv"))
+            }
+            _ => Err(AppError::invalid(
+                "animation",
+                "give exactly one of animation or animation_csv",
+            )),
         }
     }
 
@@ -241,7 +319,8 @@ impl Session {
     async fn on_edits(&mut self, batch: Vec<EditMsg>) -> Result<(), End> {
         if self.opened.is_none() {
             for e in batch {
-                self.send_error(Some(e.seq), AppError::invalid("type", "send open first")).await?;
+                self.send_error(Some(e.seq), AppError::invalid("type", "send open first"))
+                    .await?;
             }
             return Ok(());
         }
@@ -251,11 +330,18 @@ impl Session {
             Err(_) => return self.send_busy(&batch).await,
         };
         let staged = self.stage_all(batch).await?;
-        let Some((&last, folded)) = staged.split_last() else { return Ok(()) };
+        let Some((&last, folded)) = staged.split_last() else {
+            return Ok(());
+        };
         let windows = self.compute(slot).await?;
         let changed = self.send_windows(last, windows).await?;
         self.state.metrics.folded(folded.len());
-        self.send(&ServerMessage::Done { seq: last, folded: folded.to_vec(), changed_frames: changed }).await
+        self.send(&ServerMessage::Done {
+            seq: last,
+            folded: folded.to_vec(),
+            changed_frames: changed,
+        })
+        .await
     }
 
     /// Stages each edit; a refused one gets its `error` and changes nothing. Returns the staged seqs.
@@ -271,19 +357,31 @@ impl Session {
     }
 
     fn stage(&mut self, e: &EditMsg) -> Result<(), AppError> {
-        let opened = self.opened.as_mut().ok_or_else(|| AppError::invalid("type", "send open first"))?;
-        let target = convert::EditTarget { rig: self.engine.rig(), frames: opened.frames, names: &opened.names };
+        let opened = self
+            .opened
+            .as_mut()
+            .ok_or_else(|| AppError::invalid("type", "send open first"))?;
+        let target = convert::EditTarget {
+            rig: self.engine.rig(),
+            frames: opened.frames,
+            names: &opened.names,
+        };
         let req = convert::edit_request(&e.ops, &e.locks, opened.mode, &target, "ops")?;
         Ok(opened.edit.stage(&req)?)
     }
 
     /// Runs `compute` on the blocking pool; shutdown does not wait for it.
     async fn compute(&mut self, slot: super::inference::Slot) -> Result<Vec<FrameWindow>, End> {
-        let Some(mut opened) = self.opened.take() else { return Ok(Vec::new()) };
-        let job = self.state.inference.run_in(slot, "session_edit", 0, move || {
-            let windows = opened.edit.compute(opened.window);
-            (opened, windows)
-        });
+        let Some(mut opened) = self.opened.take() else {
+            return Ok(Vec::new());
+        };
+        let job = self
+            .state
+            .inference
+            .run_in(slot, "session_edit", 0, move || {
+                let windows = opened.edit.compute(opened.window);
+                (opened, windows)
+            });
         let cancel = self.state.shutdown.clone();
         let joined = tokio::select! {
             biased;
@@ -291,7 +389,11 @@ impl Session {
             joined = job => Some(joined),
         };
         let (opened, windows) = match joined {
-            None => return Err(self.close(close_code::AWAY, "server shutting down", End::Shutdown).await),
+            None => {
+                return Err(self
+                    .close(close_code::AWAY, "server shutting down", End::Shutdown)
+                    .await)
+            }
             Some(Ok(done)) => done,
             Some(Err(err)) => return Err(self.fail(err).await),
         };
@@ -308,7 +410,11 @@ impl Session {
         let mut changed = 0;
         for w in windows {
             changed += w.end - w.start;
-            let msg = if binary { binary_frames(seq, &w) } else { self.text(&frames_msg(seq, w))? };
+            let msg = if binary {
+                binary_frames(seq, &w)
+            } else {
+                self.text(&frames_msg(seq, w))?
+            };
             self.socket.send(msg).await.map_err(|_| End::Client)?;
         }
         self.state.metrics.count_frames("session_edit", changed);
@@ -317,13 +423,23 @@ impl Session {
 
     async fn on_export(&mut self, seq: u64, format: wire::ExportFormat) -> Result<(), End> {
         let Some(opened) = &self.opened else {
-            return self.send_error(Some(seq), AppError::invalid("type", "send open first")).await;
+            return self
+                .send_error(Some(seq), AppError::invalid("type", "send open first"))
+                .await;
         };
         let anim = opened.edit.animation();
         let msg = match format {
-            wire::ExportFormat::Json => ServerMessage::Exported { seq, animation: Some(convert::animation_out(anim)), csv: None },
+            wire::ExportFormat::Json => ServerMessage::Exported {
+                seq,
+                animation: Some(convert::animation_out(anim)),
+                csv: None,
+            },
             wire::ExportFormat::Csv => match livelink::write(anim) {
-                Ok(text) => ServerMessage::Exported { seq, animation: None, csv: Some(text) },
+                Ok(text) => ServerMessage::Exported {
+                    seq,
+                    animation: None,
+                    csv: Some(text),
+                },
                 Err(err) => return self.send_error(Some(seq), err.into()).await,
             },
         };
@@ -332,14 +448,22 @@ impl Session {
 
     async fn send_busy(&mut self, batch: &[EditMsg]) -> Result<(), End> {
         for e in batch {
-            self.send(&ServerMessage::Busy { seq: e.seq, retry_after_ms: RETRY_AFTER_MS }).await?;
+            self.send(&ServerMessage::Busy {
+                seq: e.seq,
+                retry_after_ms: RETRY_AFTER_MS,
+            })
+            .await?;
         }
         Ok(())
     }
 
     async fn send_error(&mut self, seq: Option<u64>, err: AppError) -> Result<(), End> {
         err.log();
-        self.send(&ServerMessage::Error { seq, error: err.detail() }).await
+        self.send(&ServerMessage::Error {
+            seq,
+            error: err.detail(),
+        })
+        .await
     }
 
     async fn send(&mut self, msg: &ServerMessage) -> Result<(), End> {
@@ -349,21 +473,27 @@ impl Session {
 
     fn text(&self, msg: &ServerMessage) -> Result<Message, End> {
         // Serialising our own types cannot fail short of a bug; end the session if it does.
-        serde_json::to_string(msg).map(|t| Message::Text(t.into())).map_err(|err| {
-            tracing::error!(cause = %err, "cannot serialise a server message");
-            End::Failed
-        })
+        serde_json::to_string(msg)
+            .map(|t| Message::Text(t.into()))
+            .map_err(|err| {
+                tracing::error!(cause = %err, "cannot serialise a server message");
+                End::Failed
+            })
     }
 
     /// A server error: logged, reported, and the session closed with 1011.
     async fn fail(&mut self, err: AppError) -> End {
         let _ = self.send_error(None, err).await;
-        self.close(close_code::ERROR, "internal error", End::Failed).await
+        self.close(close_code::ERROR, "internal error", End::Failed)
+            .await
     }
 
     /// Sends a Close frame, then waits briefly for the client's so the handshake completes.
     async fn close(&mut self, code: u16, reason: &'static str, end: End) -> End {
-        let frame = CloseFrame { code, reason: reason.into() };
+        let frame = CloseFrame {
+            code,
+            reason: reason.into(),
+        };
         if self.socket.send(Message::Close(Some(frame))).await.is_err() {
             return end;
         }
@@ -374,7 +504,10 @@ impl Session {
                 }
             }
         };
-        if tokio::time::timeout(Duration::from_secs(1), drain).await.is_err() {
+        if tokio::time::timeout(Duration::from_secs(1), drain)
+            .await
+            .is_err()
+        {
             warn!("client did not answer Close");
         }
         end
@@ -391,7 +524,12 @@ fn seq_of(text: &str) -> Option<u64> {
 }
 
 fn frames_msg(seq: u64, w: FrameWindow) -> ServerMessage {
-    ServerMessage::Frames { seq, start: w.start, end: w.end, weights: convert::rows(&w.weights) }
+    ServerMessage::Frames {
+        seq,
+        start: w.start,
+        end: w.end,
+        weights: convert::rows(&w.weights),
+    }
 }
 
 fn binary_frames(seq: u64, w: &FrameWindow) -> Message {
@@ -415,7 +553,11 @@ struct TokenBucket {
 impl TokenBucket {
     fn new(per_sec: u32) -> Self {
         let per_sec = f64::from(per_sec.max(1));
-        Self { per_sec, tokens: per_sec, last: Instant::now() }
+        Self {
+            per_sec,
+            tokens: per_sec,
+            last: Instant::now(),
+        }
     }
 
     /// Takes one token if there is one.

@@ -33,7 +33,11 @@ fn app() -> Router {
 
 /// A smooth animation over the 52 ARKit channels.
 fn animation(frames: usize) -> wire::Animation {
-    let row = |t: usize| (0..ARKIT.len()).map(|c| 0.3 + 0.2 * ((t as f32 * 0.1) + c as f32).sin()).collect();
+    let row = |t: usize| {
+        (0..ARKIT.len())
+            .map(|c| 0.3 + 0.2 * ((t as f32 * 0.1) + c as f32).sin())
+            .collect()
+    };
     wire::Animation {
         fps: 60.0,
         names: ARKIT.iter().map(|s| s.to_string()).collect(),
@@ -43,12 +47,19 @@ fn animation(frames: usize) -> wire::Animation {
 }
 
 fn edit_request(anim: wire::Animation, edits: Vec<wire::EditOp>) -> wire::EditRequest {
-    wire::EditRequest { animation: Some(anim), edits, ..Default::default() }
+    wire::EditRequest {
+        animation: Some(anim),
+        edits,
+        ..Default::default()
+    }
 }
 
 fn post<T: Serialize>(uri: &str, body: &T) -> Request<Body> {
     let bytes = serde_json::to_vec(body).expect("serialise");
-    Request::post(uri).header(header::CONTENT_TYPE, wire::JSON).body(Body::from(bytes)).expect("request")
+    Request::post(uri)
+        .header(header::CONTENT_TYPE, wire::JSON)
+        .body(Body::from(bytes))
+        .expect("request")
 }
 
 fn get(uri: &str) -> Request<Body> {
@@ -61,11 +72,18 @@ async fn send(app: Router, req: Request<Body>) -> Response {
 
 async fn body<T: DeserializeOwned>(res: Response) -> T {
     let bytes = to_bytes(res.into_body(), usize::MAX).await.expect("body");
-    serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&bytes)))
+    serde_json::from_slice(&bytes)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&bytes)))
 }
 
 /// Sends `req` and checks it fails with `status`, `code` and `field`.
-async fn expect_error(app: Router, req: Request<Body>, status: StatusCode, code: wire::ErrorCode, field: Option<&str>) {
+async fn expect_error(
+    app: Router,
+    req: Request<Body>,
+    status: StatusCode,
+    code: wire::ErrorCode,
+    field: Option<&str>,
+) {
     let res = send(app, req).await;
     assert_eq!(res.status(), status);
     let err: wire::ErrorBody = body(res).await;
@@ -88,8 +106,14 @@ async fn not_ready_before_the_bundle_and_during_shutdown() {
     let loading = AppState::new(Config::from_defaults());
     let res = send(crate::router(loading.clone()), get("/readyz")).await;
     assert_eq!(res.status(), StatusCode::SERVICE_UNAVAILABLE);
-    expect_error(crate::router(loading), post("/v1/controls", &animation(4)),
-        StatusCode::SERVICE_UNAVAILABLE, wire::ErrorCode::NotReady, None).await;
+    expect_error(
+        crate::router(loading),
+        post("/v1/controls", &animation(4)),
+        StatusCode::SERVICE_UNAVAILABLE,
+        wire::ErrorCode::NotReady,
+        None,
+    )
+    .await;
     let state = state_with(Config::from_defaults());
     state.shutdown.cancel();
     let res = send(crate::router(state), get("/readyz")).await;
@@ -99,10 +123,33 @@ async fn not_ready_before_the_bundle_and_during_shutdown() {
 
 #[tokio::test]
 async fn unknown_route_and_method() {
-    expect_error(app(), get("/v1/nope"), StatusCode::NOT_FOUND, wire::ErrorCode::NotFound, None).await;
-    expect_error(app(), get("/v1/edit"), StatusCode::METHOD_NOT_ALLOWED, wire::ErrorCode::MethodNotAllowed, None).await;
-    let delete = Request::delete("/nope").body(Body::empty()).expect("request");
-    expect_error(app(), delete, StatusCode::NOT_FOUND, wire::ErrorCode::NotFound, None).await;
+    expect_error(
+        app(),
+        get("/v1/nope"),
+        StatusCode::NOT_FOUND,
+        wire::ErrorCode::NotFound,
+        None,
+    )
+    .await;
+    expect_error(
+        app(),
+        get("/v1/edit"),
+        StatusCode::METHOD_NOT_ALLOWED,
+        wire::ErrorCode::MethodNotAllowed,
+        None,
+    )
+    .await;
+    let delete = Request::delete("/nope")
+        .body(Body::empty())
+        .expect("request");
+    expect_error(
+        app(),
+        delete,
+        StatusCode::NOT_FOUND,
+        wire::ErrorCode::NotFound,
+        None,
+    )
+    .await;
 }
 
 #[tokio::test]
@@ -110,7 +157,10 @@ async fn the_editor_is_served_at_the_root() {
     let dir = std::env::temp_dir().join(format!("facedit-static-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     std::fs::write(dir.join("index.html"), "<title>facedit</title>").expect("index");
-    let app = crate::router(state_with(Config { static_dir: dir.clone(), ..Config::from_defaults() }));
+    let app = crate::router(state_with(Config {
+        static_dir: dir.clone(),
+        ..Config::from_defaults()
+    }));
     let res = send(app, get("/")).await;
     assert_eq!(res.status(), StatusCode::OK);
     let html = to_bytes(res.into_body(), usize::MAX).await.expect("body");
@@ -140,43 +190,113 @@ async fn edit_without_edits_returns_the_input() {
 #[tokio::test]
 async fn edit_changes_the_edited_range() {
     let anim = animation(64);
-    let op = wire::EditOp::CloseMouth { start: 10, end: 30, ramp: 2 };
-    let res = send(app(), post("/v1/edit", &edit_request(anim.clone(), vec![op]))).await;
+    let op = wire::EditOp::CloseMouth {
+        start: 10,
+        end: 30,
+        ramp: 2,
+    };
+    let res = send(
+        app(),
+        post("/v1/edit", &edit_request(anim.clone(), vec![op])),
+    )
+    .await;
     assert_eq!(res.status(), StatusCode::OK);
     let out: wire::Animation = body(res).await;
-    assert_eq!((out.names.len(), out.frames.len()), (anim.names.len(), anim.frames.len()));
+    assert_eq!(
+        (out.names.len(), out.frames.len()),
+        (anim.names.len(), anim.frames.len())
+    );
     assert_ne!(out.frames[20], anim.frames[20]);
 }
 
 #[tokio::test]
 async fn bad_edits_name_their_field() {
-    let unknown = wire::EditOp::Offset { control: "nose_length".into(), start: 0, end: 4, amount: 1.0, ramp: 0 };
-    expect_error(app(), post("/v1/edit", &edit_request(animation(8), vec![unknown])),
-        StatusCode::UNPROCESSABLE_ENTITY, wire::ErrorCode::Invalid, Some("edits[0].control")).await;
-    let past_end = wire::EditOp::CloseMouth { start: 2, end: 9, ramp: 0 };
-    let ok = wire::EditOp::CloseMouth { start: 0, end: 2, ramp: 0 };
-    expect_error(app(), post("/v1/edit", &edit_request(animation(8), vec![ok, past_end])),
-        StatusCode::UNPROCESSABLE_ENTITY, wire::ErrorCode::Invalid, Some("edits[1].end")).await;
-    let both = wire::EditOp::Set { control: "lips_inner_vertical".into(), start: 0, end: 2,
-        value: Some(1.0), values: Some(vec![1.0, 2.0]), ramp: 0 };
-    expect_error(app(), post("/v1/edit", &edit_request(animation(8), vec![both])),
-        StatusCode::UNPROCESSABLE_ENTITY, wire::ErrorCode::Invalid, Some("edits[0].value")).await;
+    let unknown = wire::EditOp::Offset {
+        control: "nose_length".into(),
+        start: 0,
+        end: 4,
+        amount: 1.0,
+        ramp: 0,
+    };
+    expect_error(
+        app(),
+        post("/v1/edit", &edit_request(animation(8), vec![unknown])),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        wire::ErrorCode::Invalid,
+        Some("edits[0].control"),
+    )
+    .await;
+    let past_end = wire::EditOp::CloseMouth {
+        start: 2,
+        end: 9,
+        ramp: 0,
+    };
+    let ok = wire::EditOp::CloseMouth {
+        start: 0,
+        end: 2,
+        ramp: 0,
+    };
+    expect_error(
+        app(),
+        post("/v1/edit", &edit_request(animation(8), vec![ok, past_end])),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        wire::ErrorCode::Invalid,
+        Some("edits[1].end"),
+    )
+    .await;
+    let both = wire::EditOp::Set {
+        control: "lips_inner_vertical".into(),
+        start: 0,
+        end: 2,
+        value: Some(1.0),
+        values: Some(vec![1.0, 2.0]),
+        ramp: 0,
+    };
+    expect_error(
+        app(),
+        post("/v1/edit", &edit_request(animation(8), vec![both])),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        wire::ErrorCode::Invalid,
+        Some("edits[0].value"),
+    )
+    .await;
 }
 
 #[tokio::test]
 async fn bad_animations_name_their_field() {
     let mut ragged = animation(5);
     ragged.frames[3].pop();
-    expect_error(app(), post("/v1/edit", &edit_request(ragged, vec![])),
-        StatusCode::UNPROCESSABLE_ENTITY, wire::ErrorCode::Invalid, Some("animation.frames[3]")).await;
+    expect_error(
+        app(),
+        post("/v1/edit", &edit_request(ragged, vec![])),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        wire::ErrorCode::Invalid,
+        Some("animation.frames[3]"),
+    )
+    .await;
     // JSON has no infinity: a number too large for f32 is how one arrives.
     let mut huge = serde_json::to_value(animation(5)).expect("json");
     huge["frames"][2][7] = serde_json::json!(1e39);
-    expect_error(app(), post("/v1/controls", &huge),
-        StatusCode::UNPROCESSABLE_ENTITY, wire::ErrorCode::Invalid, Some("frames[2][7]")).await;
-    let wrong_fps = wire::Animation { fps: 0.0, ..animation(3) };
-    expect_error(app(), post("/v1/controls", &wrong_fps),
-        StatusCode::UNPROCESSABLE_ENTITY, wire::ErrorCode::Invalid, Some("fps")).await;
+    expect_error(
+        app(),
+        post("/v1/controls", &huge),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        wire::ErrorCode::Invalid,
+        Some("frames[2][7]"),
+    )
+    .await;
+    let wrong_fps = wire::Animation {
+        fps: 0.0,
+        ..animation(3)
+    };
+    expect_error(
+        app(),
+        post("/v1/controls", &wrong_fps),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        wire::ErrorCode::Invalid,
+        Some("fps"),
+    )
+    .await;
 }
 
 #[tokio::test]
@@ -188,27 +308,72 @@ async fn malformed_bodies_are_400_with_a_path() {
     let err: wire::ErrorBody = body(res).await;
     assert_eq!(err.error.code, wire::ErrorCode::BadRequest);
     // Inside an internally tagged enum serde buffers the op, so the path stops at the op.
-    assert_eq!(err.error.field.as_deref(), Some("edits[0]"), "{}", err.error.message);
-    assert!(err.error.message.contains("expected a string"), "{}", err.error.message);
+    assert_eq!(
+        err.error.field.as_deref(),
+        Some("edits[0]"),
+        "{}",
+        err.error.message
+    );
+    assert!(
+        err.error.message.contains("expected a string"),
+        "{}",
+        err.error.message
+    );
 }
 
 #[tokio::test]
 async fn limits_answer_413_and_415() {
-    let config = Config { max_body_bytes: 2048, max_frames: 10, ..Config::from_defaults() };
+    let config = Config {
+        max_body_bytes: 2048,
+        max_frames: 10,
+        ..Config::from_defaults()
+    };
     let app = crate::router(state_with(config));
-    expect_error(app.clone(), post("/v1/controls", &animation(40)),
-        StatusCode::PAYLOAD_TOO_LARGE, wire::ErrorCode::PayloadTooLarge, None).await;
-    let few_names = wire::Animation { names: vec!["jawOpen".into()], frames: vec![vec![0.5]; 11], ..animation(0) };
-    expect_error(app.clone(), post("/v1/controls", &few_names),
-        StatusCode::PAYLOAD_TOO_LARGE, wire::ErrorCode::TooManyFrames, Some("frames")).await;
-    let text = Request::post("/v1/controls").header(header::CONTENT_TYPE, "text/plain").body(Body::from("x")).expect("req");
-    expect_error(app, text, StatusCode::UNSUPPORTED_MEDIA_TYPE, wire::ErrorCode::UnsupportedMediaType, None).await;
+    expect_error(
+        app.clone(),
+        post("/v1/controls", &animation(40)),
+        StatusCode::PAYLOAD_TOO_LARGE,
+        wire::ErrorCode::PayloadTooLarge,
+        None,
+    )
+    .await;
+    let few_names = wire::Animation {
+        names: vec!["jawOpen".into()],
+        frames: vec![vec![0.5]; 11],
+        ..animation(0)
+    };
+    expect_error(
+        app.clone(),
+        post("/v1/controls", &few_names),
+        StatusCode::PAYLOAD_TOO_LARGE,
+        wire::ErrorCode::TooManyFrames,
+        Some("frames"),
+    )
+    .await;
+    let text = Request::post("/v1/controls")
+        .header(header::CONTENT_TYPE, "text/plain")
+        .body(Body::from("x"))
+        .expect("req");
+    expect_error(
+        app,
+        text,
+        StatusCode::UNSUPPORTED_MEDIA_TYPE,
+        wire::ErrorCode::UnsupportedMediaType,
+        None,
+    )
+    .await;
 }
 
 #[tokio::test]
 async fn clean_checks_strength() {
-    expect_error(app(), post("/v1/clean?strength=1.5", &animation(8)),
-        StatusCode::UNPROCESSABLE_ENTITY, wire::ErrorCode::Invalid, Some("strength")).await;
+    expect_error(
+        app(),
+        post("/v1/clean?strength=1.5", &animation(8)),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        wire::ErrorCode::Invalid,
+        Some("strength"),
+    )
+    .await;
     let res = send(app(), post("/v1/clean?strength=0.5", &animation(8))).await;
     assert_eq!(res.status(), StatusCode::OK);
     assert_eq!(body::<wire::Animation>(res).await.frames.len(), 8);
@@ -216,22 +381,36 @@ async fn clean_checks_strength() {
 
 #[tokio::test]
 async fn synthesize_from_measured_controls() {
-    let curves: wire::ControlCurves = body(send(app(), post("/v1/controls", &animation(16))).await).await;
+    let curves: wire::ControlCurves =
+        body(send(app(), post("/v1/controls", &animation(16))).await).await;
     let res = send(app(), post("/v1/synthesize", &curves)).await;
     assert_eq!(res.status(), StatusCode::OK);
     let out: wire::Animation = body(res).await;
     assert_eq!(out.frames.len(), 16);
     assert_eq!(out.names.len(), 52);
-    let unknown = wire::ControlCurves { names: vec!["nose_length".into()], frames: vec![vec![1.0]], fps: 30.0 };
-    expect_error(app(), post("/v1/synthesize", &unknown),
-        StatusCode::UNPROCESSABLE_ENTITY, wire::ErrorCode::Invalid, Some("names[0]")).await;
+    let unknown = wire::ControlCurves {
+        names: vec!["nose_length".into()],
+        frames: vec![vec![1.0]],
+        fps: 30.0,
+    };
+    expect_error(
+        app(),
+        post("/v1/synthesize", &unknown),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        wire::ErrorCode::Invalid,
+        Some("names[0]"),
+    )
+    .await;
 }
 
 #[tokio::test]
 async fn model_and_version_describe_the_bundle() {
     let info: wire::ModelInfo = body(send(app(), get("/v1/model")).await).await;
     assert_eq!(info.controls.len(), 12);
-    assert!(info.controls.iter().all(|c| c.unit == "cm" && c.typical_range[0] <= c.typical_range[1]));
+    assert!(info
+        .controls
+        .iter()
+        .all(|c| c.unit == "cm" && c.typical_range[0] <= c.typical_range[1]));
     assert_eq!(info.presets.len(), 5);
     let version: wire::VersionInfo = body(send(app(), get("/v1/version")).await).await;
     assert_eq!(version.api, "v1");
@@ -242,25 +421,58 @@ async fn model_and_version_describe_the_bundle() {
 
 #[tokio::test]
 async fn overload_answers_503() {
-    let config = Config { inference_concurrency: 1, queue_timeout_ms: 10, ..Config::from_defaults() };
+    let config = Config {
+        inference_concurrency: 1,
+        queue_timeout_ms: 10,
+        ..Config::from_defaults()
+    };
     let state = state_with(config);
     let _held = state.inference.acquire().await.expect("the only slot");
-    let res = send(crate::router(state.clone()), post("/v1/controls", &animation(4))).await;
+    let res = send(
+        crate::router(state.clone()),
+        post("/v1/controls", &animation(4)),
+    )
+    .await;
     assert_eq!(res.status(), StatusCode::SERVICE_UNAVAILABLE);
-    assert_eq!(res.headers().get(header::RETRY_AFTER).map(|v| v.as_bytes()), Some(&b"1"[..]));
-    assert_eq!(body::<wire::ErrorBody>(res).await.error.code, wire::ErrorCode::Overloaded);
+    assert_eq!(
+        res.headers().get(header::RETRY_AFTER).map(|v| v.as_bytes()),
+        Some(&b"1"[..])
+    );
+    assert_eq!(
+        body::<wire::ErrorBody>(res).await.error.code,
+        wire::ErrorCode::Overloaded
+    );
 }
 
 #[tokio::test]
 async fn metrics_expose_latency_per_route() {
     let state = state_with(Config::from_defaults());
-    let _ = send(crate::router(state.clone()), post("/v1/controls", &animation(4))).await;
+    let _ = send(
+        crate::router(state.clone()),
+        post("/v1/controls", &animation(4)),
+    )
+    .await;
     let res = send(crate::router(state), get("/metrics")).await;
     assert_eq!(res.status(), StatusCode::OK);
-    let text = String::from_utf8(to_bytes(res.into_body(), usize::MAX).await.expect("body").to_vec()).expect("utf-8");
-    assert!(text.contains("facedit_http_request_duration_seconds_bucket"), "{text}");
+    let text = String::from_utf8(
+        to_bytes(res.into_body(), usize::MAX)
+            .await
+            .expect("body")
+            .to_vec(),
+    )
+    .expect("utf-8");
+    assert!(
+        text.contains("facedit_http_request_duration_seconds_bucket"),
+        "{text}"
+    );
     assert!(text.contains("route=\"/v1/controls\""), "{text}");
-    assert!(text.contains("facedit_inference_duration_seconds"), "{text}");
+    assert!(
+        text.contains("facedit_inference_duration_seconds"),
+        "{text}"
+    );
     assert!(text.contains("facedit_active_sessions"), "{text}");
-    assert!(text.contains("facedit_frames_processed_total{op=\"controls\"} 4"), "{text}");
+    assert!(
+        text.contains("facedit_frames_processed_total{op=\"controls\"} 4"),
+        "{text}"
+    );
 }
