@@ -26,7 +26,11 @@ const bundle = loadBundle(BUNDLE_DIR);
 const closure = bundle.json.closure;
 
 // Page helpers -----------------------------------------------------------------------------------
-const shot = (page, name, fullPage = false) => page.screenshot({ path: path.join(ARTIFACTS, name), fullPage });
+/** Screenshot into tests/artifacts; earlier tests' toasts are dismissed first unless `keepMessages`. */
+async function shot(page, name, { fullPage = false, keepMessages = false } = {}) {
+  if (!keepMessages) await page.evaluate(() => document.querySelectorAll('.msg').forEach((m) => m.remove()));
+  await page.screenshot({ path: path.join(ARTIFACTS, name), fullPage });
+}
 const idle = (page) => page.evaluate(() => window.facedit.waitIdle());
 
 async function waitOpen(page, timeout = 60000) {
@@ -212,7 +216,7 @@ const tests = [
       }, sel);
       await sleep(400);
       await shot(page, 'demo-after-close-mouth.png');
-      await shot(page, 'demo-after-close-mouth-full.png', true); // with the blendshape list
+      await shot(page, 'demo-after-close-mouth-full.png', { fullPage: true }); // with the blendshape list
       const target = await curve(page, 'lips_inner_vertical', 'target');
       const measured = await curve(page, 'lips_inner_vertical', 'measured');
       const n = sel.end - sel.start;
@@ -336,7 +340,7 @@ const tests = [
       await page.waitForFunction(() => document.getElementById('conn').dataset.state === 'lost', null, { timeout: 20000 });
       const msg = await page.waitForSelector('.msg.warn', { timeout: 5000 });
       check(/Lost the connection/.test(await msg.textContent()), 'no lost-connection message');
-      await shot(page, 'reconnect-lost.png');
+      await shot(page, 'reconnect-lost.png', { keepMessages: true });
       await service.start();
       await page.waitForFunction(() => document.getElementById('conn').dataset.state === 'open', null, { timeout: 30000 });
       await idle(page);
