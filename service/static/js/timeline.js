@@ -482,8 +482,10 @@ export class Timeline extends EventTarget {
       ctx.lineTo(width, y);
       ctx.stroke();
       ctx.setLineDash([]);
-      ctx.fillStyle = 'rgba(224, 49, 49, 0.7)';
       ctx.font = '10px system-ui, sans-serif';
+      ctx.fillStyle = 'rgba(255, 255, 255, 0.85)';
+      ctx.fillRect(width - 44, y - 11, 40, 10);
+      ctx.fillStyle = 'rgba(224, 49, 49, 0.8)';
       ctx.fillText('closed', width - 40, y - 2);
     }
     // Original dashed, requested (target) thin, edited (measured) solid on top.
