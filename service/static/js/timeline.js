@@ -482,16 +482,20 @@ export class Timeline extends EventTarget {
       ctx.lineTo(width, y);
       ctx.stroke();
       ctx.setLineDash([]);
-      ctx.font = '10px system-ui, sans-serif';
-      ctx.fillStyle = 'rgba(255, 255, 255, 0.85)';
-      ctx.fillRect(width - 44, y - 11, 40, 10);
-      ctx.fillStyle = 'rgba(224, 49, 49, 0.8)';
-      ctx.fillText('closed', width - 40, y - 2);
     }
     // Original dashed, requested (target) thin, edited (measured) solid on top.
     this.curve(lane, doc.original, muted, 1.2, [5, 4]);
     if (this.showTarget) this.curve(lane, doc.target, TARGET, 1.6, [3, 3], doc.original);
     this.curve(lane, doc.measured, color, 1.8, []);
+    if (thr !== null) {
+      // The label on top of the curves, on a light plate.
+      const y = Math.round(this.yOf(lane, thr)) + 0.5;
+      ctx.font = '10px system-ui, sans-serif';
+      ctx.fillStyle = 'rgba(255, 255, 255, 0.85)';
+      ctx.fillRect(width - 44, y - 11, 40, 10);
+      ctx.fillStyle = 'rgba(224, 49, 49, 0.85)';
+      ctx.fillText('closed', width - 40, y - 2);
+    }
     ctx.restore();
   }
 
