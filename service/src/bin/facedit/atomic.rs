@@ -15,8 +15,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
     let dir = parent_dir(path);
     fs::create_dir_all(dir)?;
     let guard = TempFile { path: temp_path(path) };
+    // create_new: never truncate a temporary file some other writer still owns.
     let mut file = OpenOptions::new().write(true).create_new(true).open(&guard.path)?;
     file.write_all(bytes)?;
+    // Data on disk before the rename: otherwise a crash right after it can leave a complete
+    // name with empty or partial content on delayed-allocation file systems (ext4, xfs).
     file.sync_all()?;
     drop(file);
     fs::rename(&guard.path, path)?;

@@ -15,6 +15,7 @@ use crate::backend::JobError;
 /// Reads a JSON animation (`{"fps", "names", "frames", "timecodes"?}`).
 pub fn read_animation(input: &[u8]) -> Result<Animation, JobError> {
     let wire: proto::Animation = serde_json::from_slice(input).map_err(json_error)?;
+    // Ragged rows fail here (naming the row); validate() then checks fps, NaN/Inf and timecodes.
     let frames = frames_from_rows(&wire.frames, wire.names.len()).map_err(invalid)?;
     let anim = Animation { fps: wire.fps, names: wire.names, frames, timecodes: wire.timecodes };
     anim.validate().map_err(invalid)?;
@@ -54,6 +55,8 @@ fn rows(frames: &Array2<f32>) -> Vec<Vec<f32>> {
 /// The pipeline request for an edit script; presets are expanded on the bundle's rig. Errors
 /// name the offending entry (`edits[2]`).
 pub fn edit_request(script: &proto::EditRequest, bundle: &Bundle) -> Result<EditRequest, JobError> {
+    // Presets expand on the bundle's own rig (its closure targets, its blink length), as at the
+    // service's HTTP edge, so a script edits the same way in-process and with --server.
     let rig = ControlRig::from_bundle(bundle);
     let mut edits = Vec::new();
     for (i, op) in script.edits.iter().enumerate() {
@@ -93,6 +96,7 @@ fn edit(op: &proto::EditOp, rig: &ControlRig) -> Result<Vec<Edit>, String> {
     })
 }
 
+/// `set` carries a constant or per-frame values; the wire form makes both optional.
 fn set_value(value: &Option<f32>, values: &Option<Vec<f32>>) -> Result<SetValue, String> {
     match (value, values) {
         (Some(v), None) => Ok(SetValue::Constant(*v)),
@@ -101,6 +105,7 @@ fn set_value(value: &Option<f32>, values: &Option<Vec<f32>>) -> Result<SetValue,
     }
 }
 
+/// A lock's frame range is both bounds or none (every frame).
 fn lock(i: usize, wire: &proto::Lock) -> Result<Lock, JobError> {
     let range = match (wire.start, wire.end) {
         (Some(start), Some(end)) => Some(FrameRange { start, end }),

@@ -32,6 +32,7 @@ impl Local {
     }
 
     fn run(&self, op: &Operation, job: &Job, input: &[u8]) -> Result<(Output, usize), JobError> {
+        // synthesize reads control curves, every other operation an animation.
         if let Operation::Synthesize = op {
             let curves = convert::read_curves(input)?;
             let frames = curves.frames.nrows();
@@ -77,6 +78,7 @@ fn pipeline(err: PipelineError) -> JobError {
     }
 }
 
+/// Decodes a take: Live Link Face CSV (fps from its timecodes) or a JSON animation.
 fn read_animation(format: TakeFormat, input: &[u8]) -> Result<Animation, JobError> {
     match format {
         TakeFormat::Csv => {
@@ -87,6 +89,7 @@ fn read_animation(format: TakeFormat, input: &[u8]) -> Result<Animation, JobErro
     }
 }
 
+/// Encodes the output animation in the job's output format.
 fn write_animation(anim: &Animation, format: TakeFormat) -> Result<Vec<u8>, JobError> {
     match format {
         TakeFormat::Csv => livelink::write(anim).map(String::into_bytes).map_err(pipeline),

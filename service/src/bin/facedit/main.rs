@@ -183,15 +183,15 @@ fn print_plan(jobs: &[Job], force: bool, newer_than: Option<std::time::SystemTim
 
 /// In-process on the bundle, or the service at `--server`.
 fn backend(args: &EngineArgs) -> anyhow::Result<Box<dyn Backend>> {
-    #[cfg(test)]
-    if let Some(local) = tests::synthetic_backend() {
-        return Ok(local);
-    }
     if let Some(server) = &args.server {
         let policy = RetryPolicy { max_retries: args.retries, ..RetryPolicy::default() };
         let timeout = Duration::from_secs(args.request_timeout_s);
         let remote = remote::Remote::new(server, args.api_key.clone(), policy, timeout).map_err(anyhow::Error::msg)?;
         return Ok(Box::new(remote));
+    }
+    #[cfg(test)]
+    if let Some(local) = tests::synthetic_backend() {
+        return Ok(local);
     }
     let local = local::Local::load(&args.bundle)
         .map_err(|e| anyhow::anyhow!("{e} (pass --bundle DIR, or --server URL to use a running service)"))?;

@@ -58,6 +58,8 @@ impl Remote {
             builder = builder.header("authorization", format!("Bearer {key}"));
         }
         let mut response = builder.send(&req.body[..]).map_err(classify_transport)?;
+        // Statuses are classified here (the agent has http_status_as_error off), so the body
+        // of an error answer, the service's JSON error, is still read.
         let status = response.status().as_u16();
         let retry_after = header(&response, "retry-after").and_then(|v| parse_retry_after(&v));
         let body = response
@@ -85,6 +87,7 @@ impl Backend for Remote {
     }
 }
 
+/// A blocking agent with one overall deadline per request and a short connect timeout.
 fn agent(timeout: Duration) -> Agent {
     Agent::config_builder()
         .timeout_global(Some(timeout))
@@ -101,6 +104,8 @@ fn header(response: &ureq::http::Response<ureq::Body>, name: &str) -> Option<Str
 /// Network-level failures: the ones a restarting or briefly unreachable service gives are retried.
 fn classify_transport(err: ureq::Error) -> Attempt<JobError> {
     use ureq::Error as E;
+    // Io covers a connection reset mid-request (a pod stopped by a rollout). Every request is
+    // idempotent (the output is only written on success), so sending it again is safe.
     let transient = matches!(err, E::ConnectionFailed | E::HostNotFound | E::Io(_) | E::Timeout(_));
     let err = JobError::Transport(err.to_string());
     if transient {
@@ -155,6 +160,7 @@ fn edit_body(script: &EditRequest, format: TakeFormat, input: &[u8]) -> Result<E
     Ok(body)
 }
 
+/// Newlines in a CSV body: its frames plus the header.
 fn bytecount_lines(bytes: &[u8]) -> usize {
     bytes.iter().filter(|b| **b == b'\n').count()
 }

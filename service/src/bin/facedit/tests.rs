@@ -241,3 +241,96 @@ fn killed_batch_leaves_only_complete_outputs_and_resumes() {
     let expect = format!("{takes} takes: {} written, {} up to date, 0 failed", takes - complete.len(), complete.len());
     assert!(stderr.contains(&expect), "expected {expect:?} in {stderr}");
 }
+
+/// The service on the synthetic bundle, on a loopback port, in its own thread and runtime;
+/// dropping the guard shuts it down.
+struct Service {
+    base: String,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Service {
+    fn start() -> Self {
+        use facedit_service::{config::Config, pipeline::Engine, AppState};
+        let bundle = synthetic_bundle();
+        let models = synthetic_models(&bundle);
+        let engine = Engine::new(std::sync::Arc::new(bundle), std::sync::Arc::new(models)).unwrap();
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        listener.set_nonblocking(true).unwrap();
+        let base = format!("http://{}", listener.local_addr().unwrap());
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let thread = std::thread::spawn(move || {
+            let runtime = tokio::runtime::Runtime::new().unwrap();
+            runtime.block_on(async move {
+                let listener = tokio::net::TcpListener::from_std(listener).unwrap();
+                let state = AppState::with_engine(Config::from_defaults(), engine);
+                let _ = facedit_service::run(listener, state, async move { let _ = stopped.await; }).await;
+            });
+        });
+        Self { base, stop: Some(stop), thread: Some(thread) }
+    }
+}
+
+impl Drop for Service {
+    fn drop(&mut self) {
+        if let Some(stop) = self.stop.take() {
+            let _ = stop.send(());
+        }
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
+/// Runs `facedit` without the synthetic in-process backend (so `--server` is what answers).
+fn facedit_remote(args: &[&str]) -> (i32, String) {
+    let exe = std::env::current_exe().expect("test executable");
+    let output = Process::new(exe)
+        .args(["tests::cli_child_process", "--exact", "--nocapture", "--test-threads=1"])
+        .env(CHILD_ARGS, args.join("\u{1f}"))
+        .env_remove(SYNTHETIC)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("spawn the CLI");
+    (output.status.code().unwrap_or(-1), String::from_utf8_lossy(&output.stderr).into_owned())
+}
+
+/// `--server` against the real service (same synthetic engine): every subcommand works, the
+/// outputs are byte-identical to the in-process ones, and a vanished server is retried, then
+/// reported per take.
+#[test]
+fn server_mode_matches_in_process_and_reports_an_unreachable_server() {
+    let dir = TempDir::new("e2e-server");
+    let input = dir.path().join("in");
+    library(&input);
+    fs::remove_file(input.join("s2/broken.csv")).unwrap();
+    let path = |p: &str| dir.path().join(p).to_string_lossy().into_owned();
+    let service = Service::start();
+    let server = ["--server", service.base.as_str()];
+    let (code, stderr) = facedit_remote(&[&["clean", &path("in"), "-o", &path("remote"), "-j", "2"][..], &server].concat());
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(facedit(&["clean", &path("in"), "-o", &path("local")]).0, 0);
+    for take in ["s1/a.csv", "s1/deep/b.csv", "s2/c.csv", "s2/j.json"] {
+        let (remote, local) = (fs::read(dir.path().join("remote").join(take)), fs::read(dir.path().join("local").join(take)));
+        assert_eq!(remote.unwrap(), local.unwrap(), "{take}: both modes give the same bytes");
+    }
+    write(&dir.path().join("s.json"), r#"{"edits": [{"op": "smile", "start": 0, "end": 3, "amount": 0.2}]}"#);
+    let steps: [&[&str]; 3] = [
+        &["edit", &path("in"), "-o", &path("edited"), "-e", &path("s.json")],
+        &["controls", &path("edited"), "-o", &path("curves")],
+        &["synthesize", &path("curves"), "-o", &path("synth"), "--format", "csv"],
+    ];
+    for step in steps {
+        let (code, stderr) = facedit_remote(&[step, &server].concat());
+        assert_eq!(code, 0, "{step:?}: {stderr}");
+    }
+    assert_eq!(files_under(&dir.path().join("synth")).len(), 4);
+
+    let base = service.base.clone();
+    drop(service);
+    let args = ["controls", &path("in"), "-o", &path("gone"), "--server", &base, "--retries", "1"];
+    let (code, stderr) = facedit_remote(&args);
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("4 failed") && stderr.contains("cannot reach the server"), "{stderr}");
+}
