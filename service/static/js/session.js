@@ -69,7 +69,9 @@ export class Session extends EventTarget {
   connect() {
     clearTimeout(this.retryTimer);
     if (this.ws) {
+      // The old socket (a mode change) says nothing more: its frames belong to the old state.
       this.ws.onclose = null;
+      this.ws.onmessage = null;
       this.ws.close();
     }
     this.inFlight = null;
