@@ -57,6 +57,8 @@ pub struct MixReport {
     pub after: ProcStats,
     /// `/proc/loadavg` at the start and the end (the machine is shared).
     pub loadavg: [String; 2],
+    /// The server's inference time by op over the run.
+    pub inference: String,
 }
 
 /// A 60 fps take of `frames` frames over every channel of the model (smooth, 0.1–0.5).
@@ -93,6 +95,7 @@ pub async fn run_mix(target: &Target, info: &ModelInfo, mix: &Mix, duration: Dur
     let anim = take(info, mix.take_frames);
     let sockets = open_all(target, &anim, mix.sessions, &mut report).await;
     let tally = Arc::new(Mutex::new(Tally::default()));
+    let inference_before = crate::metrics::inference(target.addr).await;
     let start = Instant::now();
     let deadline = start + duration;
     let live = Arc::new(AtomicUsize::new(sockets.len()));
@@ -118,6 +121,9 @@ pub async fn run_mix(target: &Target, info: &ModelInfo, mix: &Mix, duration: Dur
     while rest.join_next().await.is_some() {}
     report.tally.absorb(std::mem::take(&mut *lock(&tally)));
     report.elapsed = start.elapsed();
+    let inference_after = crate::metrics::inference(target.addr).await;
+    let slots = std::thread::available_parallelism().map_or(1, |n| n.get());
+    report.inference = crate::metrics::describe(&inference_before, &inference_after, report.elapsed.as_secs_f64(), slots);
     tokio::time::sleep(Duration::from_millis(500)).await;
     report.after = target.stats();
     report.loadavg[1] = loadavg();
@@ -262,5 +268,6 @@ pub fn print_report(label: &str, r: &MixReport, mix: &Mix) {
     println!("  REST /v1/edit: {:.1} req/s ok, statuses {:?}, {}", t.rest_ok() as f64 / secs, t.rest_status, t.rest_latency.summary());
     println!("  server: before {} | peak rss {:.1} MiB fds {} threads {} | after {}", r.before,
         crate::server::mib(r.peak.rss_kib), r.peak.fds, r.peak.threads, r.after);
+    println!("  server pipeline: {}", r.inference);
     println!("  machine load average: {} at start, {} at end", r.loadavg[0], r.loadavg[1]);
 }

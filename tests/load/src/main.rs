@@ -12,6 +12,7 @@
 mod faults;
 mod http;
 mod load;
+mod metrics;
 mod server;
 mod session;
 mod stats;
