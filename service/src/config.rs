@@ -42,6 +42,11 @@ pub struct Config {
         value_parser = clap::value_parser!(u64).range(1..).map(|v| v as usize))]
     pub max_frames: usize,
 
+    /// Most edit operations (and most locks) in one request or session message.
+    #[arg(long, env = "FACEDIT_MAX_EDITS", default_value_t = 1000,
+        value_parser = clap::value_parser!(u64).range(1..).map(|v| v as usize))]
+    pub max_edits: usize,
+
     /// Most WebSocket sessions open at once; further ones are answered 503 too_many_sessions.
     #[arg(long, env = "FACEDIT_MAX_SESSIONS", default_value_t = 64,
         value_parser = clap::value_parser!(u64).range(1..).map(|v| v as usize))]

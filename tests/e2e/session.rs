@@ -410,6 +410,64 @@ async fn limits_on_sessions_and_message_rate() -> Result<(), Error> {
 }
 
 #[tokio::test]
+async fn no_inference_slot_answers_busy_and_leaves_the_state_alone() -> Result<(), Error> {
+    let config = Config {
+        inference_concurrency: 1,
+        queue_timeout_ms: 20,
+        ..Config::from_defaults()
+    };
+    let server = Server::start_with(config).await;
+    let info = model(&server).await;
+    let anim = animation(&info.channels, 64, info.fps);
+    let mut client = server.session().await?;
+    let (_, window) = open(&mut client, &anim, SessionOptions::default()).await?;
+    let held = server.state.inference.acquire().await?;
+    client
+        .send(&edit(
+            1,
+            EditOp::CloseMouth {
+                start: 10,
+                end: 30,
+                ramp: 2,
+            },
+        ))
+        .await?;
+    match client.recv_json().await? {
+        ServerMessage::Busy {
+            seq,
+            retry_after_ms,
+        } => assert!(seq == 1 && retry_after_ms > 0),
+        other => return Err(format!("expected busy, got {other:?}").into()),
+    }
+    let refused = server.post_json("/v1/controls", &anim, wire::JSON).await;
+    assert_eq!(refused.status, 503);
+    assert_eq!(
+        refused.json::<wire::ErrorBody>().error.code,
+        ErrorCode::Overloaded
+    );
+    assert_eq!(
+        export(&mut client, 2).await?.frames,
+        anim.frames,
+        "a busy edit changed the state"
+    );
+    drop(held);
+    let mut local = anim.frames.clone();
+    client
+        .send(&edit(
+            3,
+            EditOp::CloseMouth {
+                start: 10,
+                end: 30,
+                ramp: 2,
+            },
+        ))
+        .await?;
+    assert_eq!(computed(&mut client, &mut local, window).await?.seq, 3);
+    server.stop(Duration::from_secs(10)).await?;
+    Ok(())
+}
+
+#[tokio::test]
 async fn shutdown_closes_open_sessions_with_1001_and_waits_for_them() -> Result<(), Error> {
     let server = Server::start().await;
     let info = model(&server).await;

@@ -155,6 +155,8 @@ pub struct EditTarget<'a> {
     pub frames: usize,
     /// Its column names (what locks may name).
     pub names: &'a [String],
+    /// Most edits (and most locks) in one request.
+    pub max_edits: usize,
 }
 
 /// Wire edits and locks → a pipeline edit request; `ops_field` is `edits` (REST) or `ops` (session).
@@ -165,6 +167,15 @@ pub fn edit_request(
     target: &EditTarget<'_>,
     ops_field: &str,
 ) -> Result<EditRequest, AppError> {
+    for (field, n) in [(ops_field, ops.len()), ("locks", locks.len())] {
+        if n > target.max_edits {
+            let message = format!(
+                "{n} is more than the limit of {} per request",
+                target.max_edits
+            );
+            return Err(AppError::invalid(field, message));
+        }
+    }
     let mut edits = Vec::with_capacity(ops.len());
     for (i, op) in ops.iter().enumerate() {
         edits.extend(edit_op(op, target).map_err(|e| e.within(&format!("{ops_field}[{i}]")))?);
@@ -179,124 +190,97 @@ pub fn edit_request(
 
 /// One wire op → one edit, or the edits a preset expands to. Field paths are relative to the op.
 fn edit_op(op: &wire::EditOp, t: &EditTarget<'_>) -> Result<Vec<Edit>, AppError> {
-    use wire::EditOp as W;
-    let one = |control: &str, start, end, op, ramp| -> Result<Vec<Edit>, AppError> {
-        let range = t.range(start, end, ramp)?;
-        Ok(vec![Edit {
+    let (start, end, ramp) = span(op);
+    let range = t.range(start, end, ramp)?;
+    match asked(op, t.frames, end - start)? {
+        Asked::Curve(control, op) => Ok(vec![Edit {
             control: t.control(control)?,
             range,
             op,
             ramp,
-        }])
-    };
-    match op {
+        }]),
+        Asked::Preset(preset) => Ok(preset.expand(range, ramp, t.rig)),
+    }
+}
+
+/// What a wire op asks for, its values checked: an operation on one curve, or a preset.
+enum Asked<'a> {
+    Curve(&'a str, EditOp),
+    Preset(Preset),
+}
+
+/// The range and ramp every op has.
+fn span(op: &wire::EditOp) -> (usize, usize, usize) {
+    use wire::EditOp as W;
+    match *op {
+        W::Set {
+            start, end, ramp, ..
+        }
+        | W::Offset {
+            start, end, ramp, ..
+        }
+        | W::Scale {
+            start, end, ramp, ..
+        }
+        | W::Smooth {
+            start, end, ramp, ..
+        }
+        | W::CloseMouth { start, end, ramp }
+        | W::OpenMouth {
+            start, end, ramp, ..
+        }
+        | W::InsertBlink { start, end, ramp }
+        | W::Smile {
+            start, end, ramp, ..
+        }
+        | W::RaiseBrows {
+            start, end, ramp, ..
+        } => (start, end, ramp),
+    }
+}
+
+/// Checks an op's own values (`len` = frames in its range) and maps it to the pipeline's terms.
+fn asked(op: &wire::EditOp, frames: usize, len: usize) -> Result<Asked<'_>, AppError> {
+    use wire::EditOp as W;
+    Ok(match op {
         W::Set {
             control,
-            start,
-            end,
             value,
             values,
-            ramp,
-        } => one(
+            ..
+        } => Asked::Curve(
             control,
-            *start,
-            *end,
-            EditOp::Set(set_value(
-                *value,
-                values.as_deref(),
-                end.saturating_sub(*start),
-            )?),
-            *ramp,
+            EditOp::Set(set_value(*value, values.as_deref(), len)?),
         ),
         W::Offset {
-            control,
-            start,
-            end,
-            amount,
-            ramp,
-        } => one(
-            control,
-            *start,
-            *end,
-            EditOp::Offset(finite(*amount, "amount")?),
-            *ramp,
-        ),
+            control, amount, ..
+        } => Asked::Curve(control, EditOp::Offset(finite(*amount, "amount")?)),
         W::Scale {
-            control,
-            start,
-            end,
-            factor,
-            ramp,
-        } => one(
-            control,
-            *start,
-            *end,
-            EditOp::Scale(finite(*factor, "factor")?),
-            *ramp,
-        ),
+            control, factor, ..
+        } => Asked::Curve(control, EditOp::Scale(finite(*factor, "factor")?)),
         W::Smooth {
-            control,
-            start,
-            end,
-            radius,
-            ramp,
-        } => {
-            if *radius == 0 || *radius > t.frames {
-                return Err(AppError::invalid(
-                    "radius",
-                    format!("radius must be 1 to {} frames", t.frames),
-                ));
-            }
-            one(
-                control,
-                *start,
-                *end,
-                EditOp::Smooth { radius: *radius },
-                *ramp,
-            )
+            control, radius, ..
+        } if (1..=frames).contains(radius) => {
+            Asked::Curve(control, EditOp::Smooth { radius: *radius })
         }
-        W::CloseMouth { start, end, ramp } => t.preset(Preset::CloseMouth, *start, *end, *ramp),
-        W::OpenMouth {
-            start,
-            end,
-            value,
-            ramp,
-        } => t.preset(
-            Preset::OpenMouth {
-                value: non_negative(*value, "value")?,
-            },
-            *start,
-            *end,
-            *ramp,
-        ),
-        W::InsertBlink { start, end, ramp } => t.preset(Preset::InsertBlink, *start, *end, *ramp),
-        W::Smile {
-            start,
-            end,
-            amount,
-            ramp,
-        } => t.preset(
-            Preset::Smile {
-                amount: finite(*amount, "amount")?,
-            },
-            *start,
-            *end,
-            *ramp,
-        ),
-        W::RaiseBrows {
-            start,
-            end,
-            amount,
-            ramp,
-        } => t.preset(
-            Preset::RaiseBrows {
-                amount: finite(*amount, "amount")?,
-            },
-            *start,
-            *end,
-            *ramp,
-        ),
-    }
+        W::Smooth { .. } => {
+            return Err(AppError::invalid(
+                "radius",
+                format!("radius must be 1 to {frames} frames"),
+            ))
+        }
+        W::CloseMouth { .. } => Asked::Preset(Preset::CloseMouth),
+        W::OpenMouth { value, .. } => Asked::Preset(Preset::OpenMouth {
+            value: non_negative(*value, "value")?,
+        }),
+        W::InsertBlink { .. } => Asked::Preset(Preset::InsertBlink),
+        W::Smile { amount, .. } => Asked::Preset(Preset::Smile {
+            amount: finite(*amount, "amount")?,
+        }),
+        W::RaiseBrows { amount, .. } => Asked::Preset(Preset::RaiseBrows {
+            amount: finite(*amount, "amount")?,
+        }),
+    })
 }
 
 /// `value` xor `values` (one per frame of the range, finite).
@@ -367,7 +351,17 @@ fn lock(l: &wire::Lock, t: &EditTarget<'_>) -> Result<Lock, AppError> {
     })
 }
 
-impl EditTarget<'_> {
+impl<'a> EditTarget<'a> {
+    /// Edits of `anim`, with the controls of `rig`, at most `max_edits` of them.
+    pub fn of(rig: &'a ControlRig, anim: &'a Animation, max_edits: usize) -> Self {
+        EditTarget {
+            rig,
+            frames: anim.len(),
+            names: &anim.names,
+            max_edits,
+        }
+    }
+
     /// Checks `start..end` (end exclusive) against the animation and the ramp against its length.
     fn range(&self, start: usize, end: usize, ramp: usize) -> Result<FrameRange, AppError> {
         if end > self.frames {
@@ -401,34 +395,11 @@ impl EditTarget<'_> {
             )),
         }
     }
-
-    /// Expands a preset over a checked range.
-    fn preset(
-        &self,
-        preset: Preset,
-        start: usize,
-        end: usize,
-        ramp: usize,
-    ) -> Result<Vec<Edit>, AppError> {
-        Ok(preset.expand(self.range(start, end, ramp)?, ramp, self.rig))
-    }
 }
 
 /// The loaded bundle → the body of `GET /v1/model`.
 pub fn model_info(bundle: &Bundle) -> wire::ModelInfo {
-    let controls = bundle
-        .controls
-        .iter()
-        .map(|c| wire::ControlInfo {
-            id: c.id.clone(),
-            unit: c.unit.clone(),
-            region: c.region.clone(),
-            pairs: c.pairs.clone(),
-            neutral: c.neutral,
-            typical_range: c.typical_range,
-            description: c.description.clone(),
-        })
-        .collect();
+    let controls = bundle.controls.iter().map(control_info).collect();
     let regions = bundle
         .regions
         .iter()
@@ -438,7 +409,6 @@ pub fn model_info(bundle: &Bundle) -> wire::ModelInfo {
             outputs: r.outputs.clone(),
         })
         .collect();
-    let c = &bundle.closure;
     wire::ModelInfo {
         name: bundle.name.clone(),
         fps: bundle.fps,
@@ -450,16 +420,33 @@ pub fn model_info(bundle: &Bundle) -> wire::ModelInfo {
         controls,
         regions,
         presets: PRESETS.iter().map(|p| p.to_string()).collect(),
-        closure: wire::ClosureInfo {
-            mouth_threshold_cm: c.mouth_threshold_cm,
-            eyelid_threshold_cm: c.eyelid_threshold_cm,
-            mouth_closed_cm: c.mouth_closed_cm,
-            eyelid_closed_cm: c.eyelid_closed_cm,
-        },
+        closure: closure(bundle),
         blink: wire::BlinkInfo {
             duration_frames: bundle.blink.duration_frames,
         },
         geometry: geometry(bundle),
+    }
+}
+
+fn control_info(c: &crate::bundle::ControlSpec) -> wire::ControlInfo {
+    wire::ControlInfo {
+        id: c.id.clone(),
+        unit: c.unit.clone(),
+        region: c.region.clone(),
+        pairs: c.pairs.clone(),
+        neutral: c.neutral,
+        typical_range: c.typical_range,
+        description: c.description.clone(),
+    }
+}
+
+fn closure(bundle: &Bundle) -> wire::ClosureInfo {
+    let c = &bundle.closure;
+    wire::ClosureInfo {
+        mouth_threshold_cm: c.mouth_threshold_cm,
+        eyelid_threshold_cm: c.eyelid_threshold_cm,
+        mouth_closed_cm: c.mouth_closed_cm,
+        eyelid_closed_cm: c.eyelid_closed_cm,
     }
 }
 

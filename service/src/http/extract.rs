@@ -10,6 +10,7 @@ use axum::extract::{FromRequest, FromRequestParts, Request};
 use axum::http::request::Parts;
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
+use facedit_proto as wire;
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
@@ -157,6 +158,30 @@ pub fn csv_animation(bytes: &[u8], max_frames: usize) -> Result<Animation, AppEr
         });
     }
     Ok(anim)
+}
+
+/// The animation of a body that carries it either as JSON (`animation`) or as CSV text
+/// (`animation_csv`): exactly one of them. Returns it with the format it came in.
+pub fn animation_source(
+    animation: Option<wire::Animation>,
+    csv: Option<String>,
+    max_frames: usize,
+) -> Result<(Animation, Format), AppError> {
+    match (animation, csv) {
+        (Some(a), None) => {
+            let anim = convert::animation_in(a, max_frames).map_err(|e| e.within("animation"))?;
+            Ok((anim, Format::Json))
+        }
+        (None, Some(csv)) => {
+            let anim =
+                csv_animation(csv.as_bytes(), max_frames).map_err(|e| e.within("animation_csv"))?;
+            Ok((anim, Format::Csv))
+        }
+        _ => Err(AppError::invalid(
+            "animation",
+            "give exactly one of animation or animation_csv",
+        )),
+    }
 }
 
 /// A query string of type `T`; a rejection names the parameter when it can.

@@ -7,7 +7,7 @@ use facedit_proto as wire;
 
 use super::convert;
 use super::error::AppError;
-use super::extract::{csv_animation, AnimationBody, AnimationReply, Format, Json, Query};
+use super::extract::{animation_source, AnimationBody, AnimationReply, Format, Json, Query};
 use crate::AppState;
 
 /// `POST /v1/controls`: animation (JSON or CSV) → control curves at the animation's rate.
@@ -32,35 +32,11 @@ pub async fn edit_animation(
     Json(req): Json<wire::EditRequest>,
 ) -> Result<AnimationReply, AppError> {
     let engine = state.engine()?;
-    let max = state.config.max_frames;
-    let (anim, format) = match (req.animation, req.animation_csv) {
-        (Some(a), None) => (
-            convert::animation_in(a, max).map_err(|e| e.within("animation"))?,
-            Format::Json,
-        ),
-        (None, Some(csv)) => (
-            csv_animation(csv.as_bytes(), max).map_err(|e| e.within("animation_csv"))?,
-            Format::Csv,
-        ),
-        _ => {
-            return Err(AppError::invalid(
-                "animation",
-                "give exactly one of animation or animation_csv",
-            ))
-        }
-    };
-    let target = convert::EditTarget {
-        rig: engine.rig(),
-        frames: anim.len(),
-        names: &anim.names,
-    };
-    let edit = convert::edit_request(
-        &req.edits,
-        &req.locks,
-        convert::mode(req.mode),
-        &target,
-        "edits",
-    )?;
+    let (anim, format) =
+        animation_source(req.animation, req.animation_csv, state.config.max_frames)?;
+    let target = convert::EditTarget::of(engine.rig(), &anim, state.config.max_edits);
+    let mode = convert::mode(req.mode);
+    let edit = convert::edit_request(&req.edits, &req.locks, mode, &target, "edits")?;
     let frames = anim.len();
     let out = state
         .inference

@@ -15,11 +15,11 @@ use axum::extract::State;
 use axum::response::Response;
 use facedit_proto::{self as wire, BinaryFrames, ClientMessage, ServerMessage};
 use futures::FutureExt;
-use tracing::{info, warn};
+use tracing::{info, warn, Instrument};
 
 use super::convert;
 use super::error::AppError;
-use super::extract::{csv_animation, parse_json};
+use super::extract::{animation_source, parse_json};
 use crate::pipeline::edit::Mode;
 use crate::pipeline::engine::Engine;
 use crate::pipeline::livelink;
@@ -47,9 +47,15 @@ pub async fn open_session(
     // Taken now, not in the upgrade callback, so that shutdown cannot miss a session in between.
     let token = state.tracker.token();
     let ws = ws.max_message_size(state.config.max_body_bytes);
-    Ok(ws.on_upgrade(move |socket| async move {
-        let _held = (token, permit);
-        session(socket, state, engine, uuid::Uuid::new_v4().to_string()).await;
+    // axum runs the session on a task of its own: carry the request's span (and request id) there.
+    let request = tracing::Span::current();
+    Ok(ws.on_upgrade(move |socket| {
+        let id = uuid::Uuid::new_v4().to_string();
+        async move {
+            let _held = (token, permit);
+            session(socket, state, engine, id).await;
+        }
+        .instrument(request)
     }))
 }
 
@@ -249,70 +255,57 @@ impl Session {
         options: wire::SessionOptions,
     ) -> Result<(), End> {
         if self.opened.is_some() {
-            return self
-                .send_error(
-                    None,
-                    AppError::invalid("type", "the session is already open"),
-                )
-                .await;
+            let err = AppError::invalid("type", "the session is already open");
+            return self.send_error(None, err).await;
         }
-        let anim = match self.open_animation(animation, csv) {
-            Ok(anim) => anim,
-            Err(err) => return self.send_error(None, err).await,
-        };
+        match self.start(animation, csv, &options).await {
+            Ok(opened) => {
+                let msg = ServerMessage::Opened {
+                    session: self.id.clone(),
+                    fps: opened.edit.animation().fps,
+                    frames: opened.frames,
+                    names: opened.names.clone(),
+                    window_frames: opened.window,
+                    controls: convert::curves_out(opened.edit.controls()),
+                };
+                self.opened = Some(opened);
+                self.send(&msg).await
+            }
+            Err(err) => self.send_error(None, err).await,
+        }
+    }
+
+    /// Checks the animation and opens the pipeline's session on it (inference, off-thread).
+    /// (`&mut`: a shared `&Session` is not `Send`, and the future must be.)
+    async fn start(
+        &mut self,
+        animation: Option<wire::Animation>,
+        csv: Option<String>,
+        options: &wire::SessionOptions,
+    ) -> Result<Opened, AppError> {
+        let (anim, _) = animation_source(animation, csv, self.state.config.max_frames)?;
         let (engine, frames, names) = (self.engine.clone(), anim.len(), anim.names.clone());
-        let edit = match self
+        let open = move || EditSession::open(engine, anim);
+        let edit = self
             .state
             .inference
-            .run("session_open", frames, move || {
-                EditSession::open(engine, anim)
-            })
-            .await
-        {
-            Ok(edit) => edit,
-            Err(err) => return self.send_error(None, err).await,
-        };
+            .run("session_open", frames, open)
+            .await?;
+        // The server's window is the default and the largest: it bounds one message's size.
         let max_window = self.state.config.window_frames;
         let window = options
             .window_frames
             .unwrap_or(max_window)
             .clamp(1, max_window);
-        let msg = ServerMessage::Opened {
-            session: self.id.clone(),
-            fps: edit.animation().fps,
-            frames,
-            names: names.clone(),
-            window_frames: window,
-            controls: convert::curves_out(edit.controls()),
-        };
-        let mode = convert::mode(options.mode);
-        self.opened = Some(Opened {
+        let (binary, mode) = (options.binary, convert::mode(options.mode));
+        Ok(Opened {
             edit,
             names,
             frames,
             window,
-            binary: options.binary,
+            binary,
             mode,
-        });
-        self.send(&msg).await
-    }
-
-    fn open_animation(
-        &self,
-        animation: Option<wire::Animation>,
-        csv: Option<String>,
-    ) -> Result<crate::pipeline::anim::Animation, AppError> {
-        let max = self.state.config.max_frames;
-        match (animation, csv) {
-            (Some(a), None) => convert::animation_in(a, max).map_err(|e| e.within("animation")),
-            (None, Some(csv)) => {
-                csv_animation(csv.as_bytes(), max).map_err(|e| e.within("animation_csv"))
-            }
-            _ => Err(AppError::invalid(
-                "animation",
-                "give exactly one of animation or animation_csv",
-            )),
-        }
+        })
     }
 
     /// Stages every edit of the batch, computes once, streams the changed frames, then `done`.
@@ -365,6 +358,7 @@ impl Session {
             rig: self.engine.rig(),
             frames: opened.frames,
             names: &opened.names,
+            max_edits: self.state.config.max_edits,
         };
         let req = convert::edit_request(&e.ops, &e.locks, opened.mode, &target, "ops")?;
         Ok(opened.edit.stage(&req)?)

@@ -263,6 +263,30 @@ async fn bad_edits_name_their_field() {
 }
 
 #[tokio::test]
+async fn too_many_edits_are_refused() {
+    let app = crate::router(state_with(Config {
+        max_edits: 3,
+        ..Config::from_defaults()
+    }));
+    let ops = vec![
+        wire::EditOp::CloseMouth {
+            start: 0,
+            end: 2,
+            ramp: 0
+        };
+        4
+    ];
+    expect_error(
+        app,
+        post("/v1/edit", &edit_request(animation(8), ops)),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        wire::ErrorCode::Invalid,
+        Some("edits"),
+    )
+    .await;
+}
+
+#[tokio::test]
 async fn bad_animations_name_their_field() {
     let mut ragged = animation(5);
     ragged.frames[3].pop();
