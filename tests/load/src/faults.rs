@@ -339,11 +339,22 @@ async fn bundle(opts: &ServerOpts) -> anyhow::Result<bool> {
             continue;
         };
         let stderr = String::from_utf8_lossy(&out.stderr);
-        let last = stderr.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("").chars().take(300).collect::<String>();
-        println!("bundle {name}: exit {:?} after {took:.2} s; last stderr line: {last}", out.status.code());
+        let last = error_summary(&stderr);
+        println!("bundle {name}: exit {:?} after {took:.2} s; error: {last}", out.status.code());
         pass &= !out.status.success() && !last.is_empty();
     }
     Ok(pass)
+}
+
+/// The `Error:` line and its causes from a failed start's stderr, on one line (no backtrace).
+fn error_summary(stderr: &str) -> String {
+    let Some(at) = stderr.find("Error: ") else {
+        return stderr.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("").to_owned();
+    };
+    let text = &stderr[at..];
+    let text = text.split("Stack backtrace:").next().unwrap_or(text);
+    let joined = text.split_whitespace().collect::<Vec<_>>().join(" ");
+    joined.chars().take(400).collect()
 }
 
 /// Copies the bundle to `to` and damages `file` there: JSON is cut in half, ONNX has bytes flipped.
