@@ -51,8 +51,8 @@ class TrainConfig:
     alpha: float = 1.0              # distance-loss weight for the autoencoder (cm**2)
     reg_alpha: float = 0.0          # distance-loss weight for the regressor (0 = the paper's MSE + L2 only)
     noise: float = 0.2              # share of control samples hit by salt-and-pepper noise
-    reg_epochs: int = 100
-    ae_epochs: int = 40
+    reg_epochs: int = 120
+    ae_epochs: int = 50
     holden_epochs: int = 40
     holden: bool = True             # also train the Holden et al. baseline
     regions: tuple[str, ...] = tuple(REGION_OUTPUTS)
