@@ -39,7 +39,8 @@ export class Service {
     this.url = `http://127.0.0.1:${port}`;
   }
 
-  async start(timeoutMs = 120000) {
+  /** Starts it and waits for /readyz; through cargo allow for its build lock (other cargo jobs). */
+  async start(timeoutMs = this.started || process.env.FACEDIT_SERVICE_BIN ? 120000 : 900000) {
     const flags = ['--bind', `127.0.0.1:${this.port}`, '--bundle', this.bundle];
     // The first start goes through cargo; a restart (the reconnect test) runs the binary cargo built,
     // since cargo would wait for the build lock of any other cargo job on the machine.
