@@ -326,6 +326,12 @@ fn server_mode_matches_in_process_and_reports_an_unreachable_server() {
         assert_eq!(code, 0, "{step:?}: {stderr}");
     }
     assert_eq!(files_under(&dir.path().join("synth")).len(), 4);
+    let (code, stderr) = facedit(&["edit", &path("in"), "-o", &path("edited-local"), "-e", &path("s.json")]);
+    assert_eq!(code, 0, "{stderr}");
+    for take in ["s1/a.csv", "s2/j.json"] {
+        let remote = fs::read(dir.path().join("edited").join(take)).unwrap();
+        assert_eq!(remote, fs::read(dir.path().join("edited-local").join(take)).unwrap(), "{take}: same edit");
+    }
 
     let base = service.base.clone();
     drop(service);
