@@ -71,7 +71,7 @@ async fn json_round_trip_controls_synthesize_edit() {
 }
 
 /// A Live Link Face CSV of `frames` frames: PascalCase channels, two head rotations, timecodes.
-fn csv_take(channels: &[String], frames: usize) -> String {
+pub(crate) fn csv_take(channels: &[String], frames: usize) -> String {
     let mut names: Vec<String> = channels.iter().map(|c| pascal(c)).collect();
     names.extend(["HeadYaw".to_owned(), "HeadPitch".to_owned()]);
     let wire = animation(&names, frames, 60.0);
@@ -95,7 +95,7 @@ fn pascal(name: &str) -> String {
 }
 
 /// Same names in the same order, same timecodes, rotation columns unchanged.
-fn assert_csv_layout_kept(sent: &str, answer: &str) {
+pub(crate) fn assert_csv_layout_kept(sent: &str, answer: &str) {
     let (sent, answer) = (
         livelink::parse(sent, None).expect("sent"),
         livelink::parse(answer, None).expect("answer"),

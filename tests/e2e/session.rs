@@ -194,6 +194,57 @@ async fn session_streams_changed_frames_of_several_edits() -> Result<(), Error> 
 }
 
 #[tokio::test]
+async fn a_session_opens_on_csv_and_exports_csv() -> Result<(), Error> {
+    let server = Server::start().await;
+    let info = model(&server).await;
+    let take = crate::rest::csv_take(&info.channels, 90);
+    let msg = ClientMessage::Open {
+        animation: None,
+        animation_csv: Some(take.clone()),
+        options: SessionOptions::default(),
+    };
+    let mut client = server.session().await?;
+    client.send(&msg).await?;
+    let ServerMessage::Opened {
+        frames,
+        window_frames,
+        ..
+    } = client.recv_json().await?
+    else {
+        return Err("expected opened".into());
+    };
+    assert_eq!(frames, 90);
+    let mut local = vec![Vec::new(); frames];
+    client
+        .send(&edit(
+            1,
+            EditOp::InsertBlink {
+                start: 30,
+                end: 45,
+                ramp: 0,
+            },
+        ))
+        .await?;
+    computed(&mut client, &mut local, window_frames).await?;
+    client
+        .send(&ClientMessage::Export {
+            seq: 2,
+            format: wire::ExportFormat::Csv,
+        })
+        .await?;
+    match client.recv_json().await? {
+        ServerMessage::Exported {
+            seq: 2,
+            csv: Some(csv),
+            animation: None,
+        } => crate::rest::assert_csv_layout_kept(&take, &csv),
+        other => return Err(format!("expected a CSV export, got {other:?}").into()),
+    }
+    server.stop(Duration::from_secs(10)).await?;
+    Ok(())
+}
+
+#[tokio::test]
 async fn bad_messages_get_an_error_and_the_session_stays_open() -> Result<(), Error> {
     let server = Server::start().await;
     let info = model(&server).await;
