@@ -169,6 +169,20 @@ impl RegionModel {
         Ok(out.slice(ndarray::s![.., ..t]).to_owned())
     }
 
+    /// Runs on the symbolic plan, never a concretised one (benchmarks: what concretising buys).
+    #[doc(hidden)]
+    pub fn run_symbolic(&self, input: ArrayView2<f32>) -> Result<Array2<f32>, RuntimeError> {
+        match &self.backend {
+            Backend::Tract(net) => {
+                let t = input.ncols();
+                let padded = pad_edge(input, t.div_ceil(self.multiple) * self.multiple);
+                let out = net.run_plan(&net.symbolic, padded, &self.name)?;
+                Ok(out.slice(ndarray::s![.., ..t]).to_owned())
+            }
+            Backend::Function(_) => self.run(input),
+        }
+    }
+
     /// Builds the plans for these lengths now, so that first requests do not pay for it.
     pub fn warm(&self, lengths: &[usize]) -> Result<(), RuntimeError> {
         if let Backend::Tract(net) = &self.backend {
@@ -188,7 +202,10 @@ impl TractNet {
         let frames = TDim::from(k.clone()) * multiple as i64;
         let fact = f32::fact([1.to_dim(), n_in.to_dim(), frames]);
         model.set_input_fact(0, fact.into()).map_err(err)?;
-        let decluttered = model.into_typed().and_then(|m| m.into_decluttered()).map_err(err)?;
+        let mut decluttered = model.into_typed().and_then(|m| m.into_decluttered()).map_err(err)?;
+        let rewritten = rewrite_elu(&mut decluttered).map_err(err)?;
+        let decluttered = decluttered.into_decluttered().map_err(err)?;
+        tracing::debug!(region, elu = rewritten, "activations rewritten");
         let symbolic = decluttered.clone().into_optimized().and_then(|m| m.into_runnable()).map_err(err)?;
         Ok(TractNet { decluttered, k, multiple, symbolic, plans: RwLock::new(HashMap::new()) })
     }
@@ -212,8 +229,11 @@ impl TractNet {
     }
 
     fn run(&self, padded: Array2<f32>, region: &str) -> Result<Array2<f32>, RuntimeError> {
-        let t = padded.ncols();
-        let plan = self.plan(t, region).unwrap_or_else(|_| self.symbolic.clone());
+        let plan = self.plan(padded.ncols(), region).unwrap_or_else(|_| self.symbolic.clone());
+        self.run_plan(&plan, padded, region)
+    }
+
+    fn run_plan(&self, plan: &Plan, padded: Array2<f32>, region: &str) -> Result<Array2<f32>, RuntimeError> {
         let err = |e: TractError| RuntimeError::Run { region: region.to_owned(), message: format!("{e:#}") };
         let tensor: Tensor = padded.insert_axis(Axis(0)).into();
         let out = plan.run(tvec!(tensor.into())).map_err(err)?;
@@ -221,6 +241,51 @@ impl TractNet {
         let out3: Array3<f32> = view.to_owned().into_dimensionality().map_err(|e| err(e.into()))?;
         Ok(out3.index_axis_move(Axis(0), 0))
     }
+}
+
+/// tract-onnx expands ONNX `Elu` (alpha 1) into `Iff(0 < x, x, exp(x) − 1)`: a bool tensor and
+/// a select per activation, about a fifth of the run time of these networks. The same function
+/// is `max(x, exp(min(x, 0)) − 1)` (for x < 0, eˣ − 1 > x), which tract runs as plain float
+/// passes. Returns how many activations were rewritten; anything else is left alone.
+fn rewrite_elu(model: &mut TypedModel) -> TractResult<usize> {
+    use tract_onnx::tract_core::ops::{logic::Iff, math};
+    let candidates: Vec<(usize, OutletId)> = model
+        .nodes()
+        .iter()
+        .filter(|n| n.op_is::<Iff>() && n.inputs.len() == 3)
+        .filter_map(|n| is_elu(model, n.inputs[0], n.inputs[1], n.inputs[2]).then_some((n.id, n.inputs[1])))
+        .collect();
+    for (id, x) in &candidates {
+        let name = model.node(*id).name.clone();
+        let rank = model.outlet_fact(*x)?.rank();
+        let mut patch = TypedModelPatch::default();
+        let xt = patch.tap_model(model, *x)?;
+        let zero = patch.add_const(format!("{name}.zero"), tensor0(0f32).broadcast_into_rank(rank)?)?;
+        let one = patch.add_const(format!("{name}.one"), tensor0(1f32).broadcast_into_rank(rank)?)?;
+        let neg = patch.wire_node(format!("{name}.min0"), math::min(), &[xt, zero])?[0];
+        let neg = patch.wire_node(format!("{name}.exp"), math::exp(), &[neg])?[0];
+        let neg = patch.wire_node(format!("{name}.minus1"), math::sub(), &[neg, one])?[0];
+        let out = patch.wire_node(format!("{name}.max"), math::max(), &[xt, neg])?[0];
+        patch.shunt_outside(model, OutletId::new(*id, 0), out)?;
+        patch.apply(model)?;
+    }
+    Ok(candidates.len())
+}
+
+/// `cond = 0 < x`, `neg = exp(x) − 1`: the ELU pattern with alpha 1.
+fn is_elu(model: &TypedModel, cond: OutletId, x: OutletId, neg: OutletId) -> bool {
+    let node = |o: OutletId| model.node(o.node);
+    let is_scalar = |o: OutletId, v: f32| {
+        model.outlet_fact(o).ok().and_then(|f| f.konst.clone()).is_some_and(|k| {
+            k.len() == 1 && k.cast_to_scalar::<f32>().is_ok_and(|s| s == v)
+        })
+    };
+    let c = node(cond);
+    let n = node(neg);
+    let lt = c.op().name() == "LT" && c.inputs.len() == 2 && c.inputs[1] == x && is_scalar(c.inputs[0], 0.0);
+    let sub = n.op().name() == "Sub" && n.inputs.len() == 2 && is_scalar(n.inputs[1], 1.0);
+    let exp = sub && node(n.inputs[0]).op().name() == "Exp" && node(n.inputs[0]).inputs.first() == Some(&x);
+    lt && exp
 }
 
 /// `(C, T)` -> `(C, len)`, repeating the last frame.
@@ -284,11 +349,13 @@ mod tests {
         let bundle = Bundle::load(&dir).unwrap();
         let models = Models::load(&dir, &bundle).unwrap();
         let r = &models.regions()[0];
+        let Backend::Tract(net) = &r.backend else { panic!() };
+        let iffs = net.decluttered.nodes().iter().filter(|n| n.op().name() == "Iff").count();
+        assert_eq!(iffs, 0, "every ELU is rewritten");
         for t in [1usize, 7, 8, 202] {
             let x = Array2::from_elem((r.n_in(), t), 0.3f32);
             assert_eq!(r.run(x.view()).unwrap().dim(), (r.n_out(), t));
         }
-        let Backend::Tract(net) = &r.backend else { panic!() };
         assert!(net.plans.read().unwrap().contains_key(&208));
     }
 }

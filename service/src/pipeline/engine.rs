@@ -21,7 +21,8 @@
 //! target (Gauss-Newton on the landmark gaps, weights kept in [0, 1], locks respected). Both steps
 //! touch only the edited frames, so the locality above still holds.
 
-use std::sync::Arc;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
 
 use ndarray::{s, Array2, ArrayView2, Axis};
 
@@ -34,7 +35,9 @@ use crate::bundle::Bundle;
 use crate::runtime::{Models, RuntimeError};
 
 /// Fixed-point iterations of the fidelity correction.
-const CORRECTION_ITERS: usize = 3;
+const CORRECTION_ITERS: usize = 1;
+/// Most cached f(original) windows per edit state.
+const BASELINE_CACHE: usize = 64;
 /// Gauss-Newton steps of the output-space projection.
 const PROJECTION_ITERS: usize = 12;
 /// Stop correcting once every edited frame is within this distance of its target (cm).
@@ -352,6 +355,8 @@ pub(crate) struct EditState {
     clusters: Vec<Vec<Cluster>>,
     /// Per region, f(original) at the caller's frames (regenerate mode only, computed lazily).
     regen_base: Vec<Option<Array2<f32>>>,
+    /// f(original) per (region, window start, window end), model rate.
+    baselines: Arc<Mutex<HashMap<(usize, usize, usize), Arc<Array2<f32>>>>>,
 }
 
 /// What `stage` changed, for the next `update`.
@@ -377,6 +382,7 @@ impl EditState {
             output: anim.clone(),
             clusters: vec![Vec::new(); n],
             regen_base: vec![None; n],
+            baselines: Arc::default(),
         })
     }
 
@@ -490,9 +496,8 @@ impl EditState {
     /// Runs one cluster: network windows, delta, fidelity correction.
     fn compute_cluster(&self, r: usize, changed: (usize, usize)) -> Result<Cluster, PipelineError> {
         let win = Window::new(&self.engine, &self.prep.timeline, changed);
-        let om = self.prep.timeline.to_model_range(self.prep.original.view(), win.wa, win.wb);
         let weights = self.prep.model_weights.slice(s![win.wa..win.wb, ..]);
-        let fo = self.engine.run_region(r, self.engine.region_inputs(r, om.view(), weights, 0, win.len()).view())?;
+        let fo = self.baseline(r, &win)?;
         let targets = self.targets(r, changed);
         let mut curves = self.edited.clone();
         let mut delta;
@@ -500,7 +505,7 @@ impl EditState {
         loop {
             let em = self.prep.timeline.to_model_range(curves.view(), win.wa, win.wb);
             let fe = self.engine.run_region(r, self.engine.region_inputs(r, em.view(), weights, 0, win.len()).view())?;
-            delta = win.delta_at_caller(&self.prep.timeline, fe - &fo);
+            delta = win.delta_at_caller(&self.prep.timeline, fe - &*fo);
             if iter == CORRECTION_ITERS || targets.is_empty() || !self.correct(r, &win, &delta, &targets, &mut curves) {
                 break;
             }
@@ -547,6 +552,24 @@ impl EditState {
                 delta[[row, j]] = w[c] - base;
             }
         }
+    }
+
+    /// f(original) on a window, cached: a session edits the same stretch again and again.
+    fn baseline(&self, r: usize, win: &Window) -> Result<Arc<Array2<f32>>, PipelineError> {
+        let key = (r, win.wa, win.wb);
+        if let Some(hit) = self.baselines.lock().ok().and_then(|c| c.get(&key).cloned()) {
+            return Ok(hit);
+        }
+        let om = self.prep.timeline.to_model_range(self.prep.original.view(), win.wa, win.wb);
+        let weights = self.prep.model_weights.slice(s![win.wa..win.wb, ..]);
+        let fo = Arc::new(self.engine.run_region(r, self.engine.region_inputs(r, om.view(), weights, 0, win.len()).view())?);
+        if let Ok(mut cache) = self.baselines.lock() {
+            if cache.len() >= BASELINE_CACHE {
+                cache.clear();
+            }
+            cache.insert(key, fo.clone());
+        }
+        Ok(fo)
     }
 
     /// (frame, control) cells of region `r` in `changed` whose edited value differs.

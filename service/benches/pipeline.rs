@@ -1,0 +1,135 @@
+//! Benchmarks of the pipeline and of tract inference (a `harness = false` bench printing stats).
+//!
+//! Run pinned to one core: `taskset -c 0 cargo bench -p facedit-service --bench pipeline`.
+//! Needs the committed bundle (`models/default`, or `$FACEDIT_BUNDLE`); the real take comes
+//! from `$FACEDIT_DATA` (default `../shared/data`), a synthetic animation otherwise.
+
+use std::hint::black_box;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use facedit_service::bundle::Bundle;
+use facedit_service::pipeline::edit::{Edit, EditOp, EditRequest, FrameRange, Mode, Preset, SetValue};
+use facedit_service::pipeline::{data_dir, livelink, Animation, EditSession, Engine};
+use facedit_service::runtime::Models;
+use ndarray::{s, Array2};
+
+/// Times `f` for about `budget` after a warm-up; prints median, p10, p90 and mean.
+fn bench(label: &str, budget: Duration, mut f: impl FnMut()) -> f64 {
+    for _ in 0..10 {
+        f();
+    }
+    let mut samples = Vec::new();
+    let start = Instant::now();
+    while start.elapsed() < budget || samples.len() < 20 {
+        let t = Instant::now();
+        f();
+        samples.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    samples.sort_by(f64::total_cmp);
+    let q = |p: f64| samples[((samples.len() - 1) as f64 * p) as usize];
+    let mean = samples.iter().sum::<f64>() / samples.len() as f64;
+    println!("{label:<52} median {:>8.3} ms  p10 {:>8.3}  p90 {:>8.3}  mean {:>8.3}  (n={})", q(0.5), q(0.1), q(0.9), mean, samples.len());
+    q(0.5)
+}
+
+fn bundle_dir() -> PathBuf {
+    std::env::var("FACEDIT_BUNDLE")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/default"))
+}
+
+/// The first `n` frames of the apfel take (30 fps), or a synthetic animation.
+fn scene(engine: &Engine, n: usize) -> Animation {
+    let path = data_dir().join("takes/alexdjulin/apfel.csv");
+    if let Ok(text) = std::fs::read_to_string(&path) {
+        if let Ok(a) = livelink::parse(&text, None) {
+            let frames = a.frames.slice(s![..n.min(a.len()), ..]).to_owned();
+            let timecodes = a.timecodes.map(|t| t[..frames.nrows()].to_vec());
+            return Animation { fps: a.fps, names: a.names, frames, timecodes };
+        }
+    }
+    let names = engine.bundle().channels.clone();
+    let frames = Array2::from_shape_fn((n, names.len()), |(t, c)| 0.3 + 0.2 * ((t + c) as f32 * 0.1).sin());
+    Animation { fps: 30.0, names, frames, timecodes: None }
+}
+
+fn inference(models: &Models, bundle: &Bundle) {
+    println!("## tract inference per region (concretised plan per padded length)");
+    for &t in &[64usize, 128, 202, 512, 1024] {
+        let mut total = 0.0;
+        for r in models.regions() {
+            r.warm(&[t]).expect("plan");
+            let x = Array2::from_shape_fn((r.n_in(), t), |(c, j)| 0.5 + 0.3 * ((c + j) as f32 * 0.05).sin());
+            total += bench(&format!("tract {} T={t}", r.name()), Duration::from_millis(700), || {
+                black_box(r.run(x.view()).expect("run"));
+            });
+        }
+        println!("{:<52} median sum {total:.3} ms", format!("tract all {} regions T={t}", bundle.regions.len()));
+    }
+    println!("## tract, symbolic plan (no concretisation), T=202 — the first probe's setting");
+    for r in models.regions() {
+        let x = Array2::from_elem((r.n_in(), 208), 0.5f32);
+        bench(&format!("tract symbolic {} T=208", r.name()), Duration::from_millis(700), || {
+            black_box(r.run_symbolic(x.view()).expect("run"));
+        });
+    }
+}
+
+fn pipeline(engine: &Engine) {
+    let anim = scene(engine, 202);
+    let rig = engine.rig();
+    let range = FrameRange { start: 80, end: 100 };
+    let mut edits = Preset::CloseMouth.expand(range, 3, rig);
+    edits.extend(Preset::InsertBlink.expand(FrameRange { start: 150, end: 152 }, 0, rig));
+    edits.extend(Preset::RaiseBrows { amount: 0.3 }.expand(FrameRange { start: 20, end: 60 }, 5, rig));
+    println!("## full pipeline, 202 frames ({} fps real take), three regions edited", anim.fps);
+    for mode in [Mode::Preserve, Mode::Regenerate] {
+        let req = EditRequest { edits: edits.clone(), locks: vec![], mode };
+        bench(&format!("Engine::edit 202 frames {mode:?}"), Duration::from_secs(2), || {
+            black_box(engine.edit(&anim, &req).expect("edit"));
+        });
+    }
+    bench("Engine::clean 202 frames strength 1", Duration::from_secs(2), || {
+        black_box(engine.clean(&anim, 1.0).expect("clean"));
+    });
+    bench("Engine::controls 202 frames", Duration::from_secs(1), || {
+        black_box(engine.controls(&anim).expect("controls"));
+    });
+    let curves = engine.controls(&anim).expect("controls");
+    bench("Engine::synthesize 202 frames", Duration::from_secs(1), || {
+        black_box(engine.synthesize(&curves).expect("synthesize"));
+    });
+}
+
+fn session(engine: &Engine) {
+    for len in [202usize, 1800] {
+        let anim = scene(engine, len);
+        let mut session = EditSession::open(engine.clone(), anim).expect("open");
+        let mut i = 0u32;
+        println!("## session: one 64-frame edit (lips_inner_vertical set, ramp 4), {len}-frame take");
+        bench(&format!("EditSession stage+compute 64 frames of {len}"), Duration::from_secs(2), || {
+            i += 1;
+            let value = if i % 2 == 0 { 0.1 } else { 1.2 };
+            let edit = Edit { control: "lips_inner_vertical".into(), range: FrameRange { start: 60, end: 124 }, op: EditOp::Set(SetValue::Constant(value)), ramp: 4 };
+            session.stage(&EditRequest { edits: vec![edit], ..Default::default() }).expect("stage");
+            black_box(session.compute(64).expect("compute"));
+        });
+    }
+}
+
+fn main() {
+    let dir = bundle_dir();
+    if !dir.join("bundle.json").exists() {
+        eprintln!("no bundle at {}: nothing to benchmark", dir.display());
+        return;
+    }
+    let bundle = Arc::new(Bundle::load(&dir).expect("bundle"));
+    let models = Arc::new(Models::load(&dir, &bundle).expect("models"));
+    println!("bundle {} ({}), receptive field {}, padding multiple {}", bundle.name, bundle.created, bundle.receptive_field, bundle.padding_multiple);
+    inference(&models, &bundle);
+    let engine = Engine::new(bundle, models).expect("engine");
+    pipeline(&engine);
+    session(&engine);
+}
