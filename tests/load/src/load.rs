@@ -188,7 +188,7 @@ async fn sample_until(target: &Target, deadline: Instant, sample: Option<Duratio
         tokio::time::sleep(Duration::from_millis(250).min(deadline.saturating_duration_since(Instant::now()))).await;
         let now = target.stats();
         peak = ProcStats { rss_kib: peak.rss_kib.max(now.rss_kib), hwm_kib: now.hwm_kib,
-            fds: peak.fds.max(now.fds), threads: peak.threads.max(now.threads) };
+            fds: peak.fds.max(now.fds), threads: peak.threads.max(now.threads), cpu_secs: now.cpu_secs };
         if let (Some(at), Some(every)) = (next_print, sample) {
             if Instant::now() >= at {
                 let interval = std::mem::take(&mut *lock(tally));
@@ -268,6 +268,6 @@ pub fn print_report(label: &str, r: &MixReport, mix: &Mix) {
     println!("  REST /v1/edit: {:.1} req/s ok, statuses {:?}, {}", t.rest_ok() as f64 / secs, t.rest_status, t.rest_latency.summary());
     println!("  server: before {} | peak rss {:.1} MiB fds {} threads {} | after {}", r.before,
         crate::server::mib(r.peak.rss_kib), r.peak.fds, r.peak.threads, r.after);
-    println!("  server pipeline: {}", r.inference);
+    println!("  server pipeline: {}; server CPU {:.1} s over {:.1} s wall", r.inference, r.after.cpu_secs - r.before.cpu_secs, secs);
     println!("  machine load average: {} at start, {} at end", r.loadavg[0], r.loadavg[1]);
 }

@@ -43,6 +43,8 @@ pub struct ProcStats {
     pub fds: usize,
     /// OS threads.
     pub threads: u64,
+    /// CPU time used so far (user + system), seconds.
+    pub cpu_secs: f64,
 }
 
 impl std::fmt::Display for ProcStats {
@@ -159,5 +161,18 @@ pub fn proc_stats(pid: u32) -> std::io::Result<ProcStats> {
             .and_then(|v| v.parse::<u64>().ok()).unwrap_or(0)
     };
     let fds = std::fs::read_dir(format!("/proc/{pid}/fd"))?.count();
-    Ok(ProcStats { rss_kib: field("VmRSS:"), hwm_kib: field("VmHWM:"), fds, threads: field("Threads:") })
+    let cpu_secs = cpu_secs(pid).unwrap_or(0.0);
+    Ok(ProcStats { rss_kib: field("VmRSS:"), hwm_kib: field("VmHWM:"), fds, threads: field("Threads:"), cpu_secs })
+}
+
+/// utime + stime of `/proc/<pid>/stat`, in seconds.
+fn cpu_secs(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the command name (which may hold spaces) start at state; utime is field 14.
+    let rest = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    // SAFETY: sysconf only reads a constant of the system.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    Some(ticks / if hz > 0 { hz as f64 } else { 100.0 })
 }

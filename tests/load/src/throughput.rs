@@ -36,19 +36,25 @@ pub async fn clean(opts: &ServerOpts, frames: &[usize], repeat: usize) -> anyhow
         let body = Bytes::from(serde_json::to_vec(&load::take(&info, n))?);
         let mut walls = Vec::new();
         let mut infer = Vec::new();
+        let mut cpu = Vec::new();
         for _ in 0..repeat {
             let before = inference_secs(&mut http, "clean").await;
+            let cpu_before = target.stats().cpu_secs;
             let start = Instant::now();
             let (status, _) = http.post_json("/v1/clean", body.clone()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
             walls.push(start.elapsed().as_secs_f64());
             anyhow::ensure!(status == 200, "/v1/clean answered {status}");
             infer.push(inference_secs(&mut http, "clean").await - before);
+            cpu.push(target.stats().cpu_secs - cpu_before);
         }
+        cpu.sort_by(f64::total_cmp);
         walls.sort_by(f64::total_cmp);
         infer.sort_by(f64::total_cmp);
         let (wall, inf) = (walls[walls.len() / 2], infer[infer.len() / 2]);
-        println!("  {n:>7} frames ({:.1} MiB JSON): wall {:.3} s = {:.0} frames/s; pipeline {:.3} s = {:.0} frames/s/core (median of {repeat}); {}",
-            body.len() as f64 / 1048576.0, wall, n as f64 / wall, inf, n as f64 / inf, target.stats());
+        let cpu = cpu[cpu.len() / 2];
+        println!("  {n:>7} frames ({:.1} MiB JSON): wall {wall:.3} s = {:.0} frames/s; pipeline {inf:.3} s = {:.0} frames/s in the slot; \
+            server CPU {cpu:.2} s = {:.0} frames per CPU-second (medians of {repeat}); {}",
+            body.len() as f64 / 1048576.0, n as f64 / wall, n as f64 / inf, n as f64 / cpu.max(1e-9), target.stats());
     }
     target.stop().await;
     Ok(())
