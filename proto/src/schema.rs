@@ -53,6 +53,7 @@ pub fn ws_schema() -> Value {
     })
 }
 
+/// Every route: the editing routes here, the rest in [`add_info_paths`].
 fn paths(gen: &mut SchemaGenerator) -> Value {
     let anim_in = animation_body(gen);
     let anim_out = animation_answer(gen);
@@ -97,6 +98,12 @@ fn paths(gen: &mut SchemaGenerator) -> Value {
             vec![],
         ),
     );
+    add_info_paths(&mut p, gen);
+    Value::Object(p)
+}
+
+/// The description, version, session and operational routes.
+fn add_info_paths(p: &mut Map<String, Value>, gen: &mut SchemaGenerator) {
     p.insert(
         "/v1/model".into(),
         get(
@@ -145,7 +152,6 @@ fn paths(gen: &mut SchemaGenerator) -> Value {
             gen,
         ),
     );
-    Value::Object(p)
 }
 
 fn post(
