@@ -108,6 +108,11 @@ def cmd_synth(a):
     synth_corpus(Path(a.out), a.seconds, a.seed, a.data_root, a.facegood)
 
 
+def cmd_retrain_ae(a):
+    from .train import retrain_autoencoder
+    retrain_autoencoder(Path(a.run), a.region, a.alpha, a.noise)
+
+
 def cmd_ablate(a):
     from .ablation import ablate
     cfg = config_from_args(a)
@@ -149,6 +154,13 @@ def parser() -> argparse.ArgumentParser:
     ab.add_argument("--epochs", type=int, default=60, help="regressor epochs per variant")
     ab.add_argument("--variants", nargs="*", default=[], help="subset of variants (default: all)")
     ab.set_defaults(fn=cmd_ablate)
+
+    r = sub.add_parser("retrain-ae", help="retrain one region's autoencoder with another alpha / noise")
+    r.add_argument("--run", default=str(MODELS_DIR / "runs" / "default"), help="run directory with checkpoint.pt")
+    r.add_argument("--region", default="lower_face", help="region whose autoencoder is retrained")
+    r.add_argument("--alpha", type=float, default=1.0, help=HELP["alpha"])
+    r.add_argument("--noise", type=float, default=0.2, help=HELP["noise"])
+    r.set_defaults(fn=cmd_retrain_ae)
 
     s = sub.add_parser("synth-corpus", help="write generated training material (tagged by kind) to a directory")
     s.add_argument("--out", required=True, help="output directory (one .npz per take plus index.json)")

@@ -6,7 +6,8 @@
   (runs of frames with the gap below the threshold); a ground-truth event is a true positive when
   the output also closes within +-2 frames of it; an output event that meets no ground-truth event
   is a false positive (runs closer than 2 frames are merged into one event). As in the paper, TPR = TP / actual closures and FPR = FP / actual closures.
-  The threshold is chosen on the *validation* takes, then reported on the test takes.
+  The threshold is chosen on the *validation* takes (plus the real train takes when validation
+  holds too few closures), never on the test takes, and then reported on the test takes.
 - Fig. 9: robustness to exaggerated inputs (2x amplitude, spikes, held extremes, 30% salt and
   pepper): share of frames with any output outside [-0.05, 1.05], and jerk relative to natural data.
 - HF retention: share of the inner-lip gap's spectral energy above 3 Hz kept by the output.
@@ -147,7 +148,8 @@ NOTES = """## Notes
   with salt-and-pepper noise, loss MSE + alpha * rig distance loss); Holden et al. is the one-layer
   conv autoencoder + two-layer regressor into its latent (5.1); the ridge floor regresses the
   weights on the controls over +-8 frames.
-- Closure thresholds are chosen on the validation takes (never on test) within 0.1-0.3 cm; the
+- Closure thresholds are chosen on the validation takes (never on test) within 0.1-0.3 cm, with the
+  real train takes added to the pool when validation has fewer than 10 closures there; the
   speech test take (`neurosync-trainer/testset`) has almost no inner-lip gap below 0.2 cm, so the
   mouth-closure events come mostly from the emotion and range-of-motion takes, and there are few
   of them: read TPR/FPR with their closure counts.
@@ -172,7 +174,7 @@ def evaluate(run: Path, bundle: Path | None = None, write: bool = True, ablation
         mods = load_models(ckpt, region)
         e = ckpt["regions"][region]
         ridge = np.asarray(e["ridge"])
-        for take in test + val:
+        for take in test + val + D.split_takes(real, "train"):
             x, y = region_arrays(take, rig, region, cfg)
             for s in systems:
                 preds[(s, region, take.id)] = predict(s, mods, ridge, e["stats"], x, multiple)
@@ -208,8 +210,13 @@ def evaluate(run: Path, bundle: Path | None = None, write: bool = True, ablation
             c_test = curves(s, test, key)
             sweep[s] = [dict(zip(("tpr", "fpr", "closures"), rates(c_test, thr))) for thr in THRESHOLDS]
         # threshold from the validation takes: the smallest one where the full system reaches
-        # TPR >= 0.95 at FPR <= 0.2 with >= 5 closures; else the best TPR - FPR
-        c_val = curves("full", val, key)
+        # TPR >= 0.95 at FPR <= 0.2 with >= 10 closures; else the best TPR - FPR. The validation
+        # takes have almost no inner-lip gap below 0.3 cm, so when they hold < 10 closures in the
+        # range the real train takes join the pool (never the test takes).
+        pool = val
+        if max(rates(curves("full", val, key), t)[2] for t in THRESHOLDS if t <= CHOICE_RANGE[1]) < 10:
+            pool = val + D.split_takes(real, "train")
+        c_val = curves("full", pool, key)
         vr = [rates(c_val, thr) for thr in THRESHOLDS]
         # only thresholds a user would call "closed" on this rig (neutral gap 0.33 cm) qualify
         allowed = [i for i, t in enumerate(THRESHOLDS) if CHOICE_RANGE[0] <= t <= CHOICE_RANGE[1]]
@@ -218,7 +225,8 @@ def evaluate(run: Path, bundle: Path | None = None, write: bool = True, ablation
         chosen[key] = float(THRESHOLDS[i])
         fig8[key] = {"thresholds_cm": THRESHOLDS.tolist(), "sweep": sweep, "chosen_threshold_cm": chosen[key],
                      "at_chosen": {s: sweep[s][i] for s in systems},
-                     "validation_at_chosen": dict(zip(("tpr", "fpr", "closures"), vr[i]))}
+                     "selection_at_chosen": dict(zip(("tpr", "fpr", "closures"), vr[i])),
+                     "selection_pool": "validation" if pool is val else "validation + real train takes"}
     res["fig8"] = fig8
 
     # --- closure preset targets: median apex of real closures below the chosen thresholds ----
@@ -334,7 +342,7 @@ def format_tables(res: dict, systems) -> str:
     for key in ("mouth", "eyelid"):
         f = res["fig8"][key]
         lines += ["", f"Fig. 8 - {key} closures at the chosen threshold {f['chosen_threshold_cm']} cm "
-                  f"(chosen on validation): " + ", ".join(
+                  f"(chosen on {f.get('selection_pool', 'validation')}): " + ", ".join(
                       f"{LABELS[s]} TPR {v['tpr']:.3f} FPR {v['fpr']:.3f}" for s, v in f["at_chosen"].items())
                   + f" ({f['at_chosen']['full']['closures']} closures)"]
     lines += ["", "Fig. 9 - robustness (share of frames out of [-0.05, 1.05] / jerk vs natural), regressor -> full:", ""]
@@ -425,7 +433,9 @@ def write_bundle(bundle: Path, res: dict, preds: dict, test: list[D.Take], rig: 
     b["evaluation"] = {k: v for k, v in res.items() if k != "fig8"}
     b["evaluation"]["fig8"] = {k: {kk: vv for kk, vv in v.items() if kk != "sweep"} for k, v in res["fig8"].items()}
     b["closure"] = dict(res["closure"])
-    b["training"]["closure_fit"] = ("evaluate: thresholds from the Fig. 8 sweep on the validation takes "
-                                    "(0.1-0.3 cm), targets = median apex of real train-take closures below them")
+    b["training"]["closure_fit"] = ("evaluate: thresholds from the Fig. 8 sweep (0.1-0.3 cm) on "
+                                    f"{res['fig8']['mouth']['selection_pool']} (mouth), "
+                                    f"{res['fig8']['eyelid']['selection_pool']} (eyelids); targets = median apex "
+                                    "of real train-take closures below them")
     (bundle / "bundle.json").write_text(json.dumps(b, indent=1))
     write_checksums(bundle)

@@ -291,6 +291,10 @@ def write_model_card(out: Path, b: dict) -> None:
     lines += ["", "## Training", "",
               f"- device: {t['device']}; wall time {t['seconds']} s; seed {t['seed']}.",
               f"- generated material: {json.dumps(t.get('generated', []))} (tagged by kind; never in val/test).",
+              f"- overrides after the main run: {json.dumps(t.get('overrides', []))}.",
+              "- reproduce: `python -m facedit_models train --run-dir runs/default` then, for each override,",
+              "  `python -m facedit_models retrain-ae --run runs/default --region R --alpha A --noise N`,",
+              "  then `export` and `evaluate`.",
               "- split by take (fixed list in `facedit_models.data.SPLIT`):"]
     for s, ids in by_split.items():
         lines.append(f"  - {s}: {', '.join(ids)}")

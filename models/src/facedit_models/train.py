@@ -410,3 +410,33 @@ def load_models(ckpt: dict, region: str) -> dict[str, nn.Module]:
         hol.load_state_dict(e["holden"])
         out["holden"] = hol.eval()
     return out
+
+
+def retrain_autoencoder(run: Path, region: str, alpha: float, noise: float) -> Path:
+    """Retrain one region's autoencoder on its trained regressor with another alpha / noise and
+    write it into the run's checkpoint (the override is recorded in `training.overrides`)."""
+    ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
+    cfg = Config.from_dict(ckpt["config"])
+    cfg.train.alpha, cfg.train.noise = alpha, noise
+    torch.set_num_threads(cfg.train.threads)
+    t0 = time.time()
+    root = data_root(cfg)
+    rig = Rig.load(root / "rig")
+    real = D.load_real_takes(root, cfg.data.fps)
+    corpus, _ = build_corpus(cfg, rig, real)
+    e = ckpt["regions"][region]
+    stats = {k: np.asarray(v) for k, v in e["stats"].items()}
+    torch.manual_seed(cfg.train.seed)
+    stacked, hist = train_autoencoder(region, load_models(ckpt, region)["regressor"], windows(corpus, rig, region, cfg),
+                                      windows(D.split_takes(real, "val"), rig, region, cfg), stats, rig, cfg)
+    return save_override(run, ckpt, region, stacked.state_dict(), alpha, noise, time.time() - t0)
+
+
+def save_override(run: Path, ckpt: dict, region: str, state: dict, alpha: float, noise: float, seconds: float) -> Path:
+    ckpt["regions"][region]["stacked"] = state
+    ckpt["training"].setdefault("overrides", []).append(
+        {"region": region, "autoencoder": {"alpha": alpha, "noise": noise}, "seconds": round(seconds, 1)})
+    ckpt["training"]["seconds"] = round(ckpt["training"]["seconds"] + seconds, 1)
+    torch.save(ckpt, run / "checkpoint.pt")
+    log.info("%s autoencoder replaced (alpha %g, noise %g)", region, alpha, noise)
+    return run
