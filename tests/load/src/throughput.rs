@@ -68,7 +68,11 @@ pub async fn session_memory(opts: &ServerOpts, lengths: &[usize], k: usize) -> a
         let info = load::model_info(&target).await?;
         let anim = load::take(&info, n);
         // One open-and-close first, so allocator pools and plans for this length exist already.
-        open_one(&target, &anim).await?;
+        if let Err(err) = open_one(&target, &anim).await {
+            println!("  {n:>6} frames: cannot open a session: {err}");
+            target.stop().await;
+            continue;
+        }
         tokio::time::sleep(Duration::from_millis(300)).await;
         let before = target.stats();
         let mut held = Vec::new();
