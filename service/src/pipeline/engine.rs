@@ -36,6 +36,9 @@ use crate::runtime::{Models, RuntimeError};
 
 /// Fixed-point iterations of the fidelity correction.
 const CORRECTION_ITERS: usize = 1;
+/// Re-run the network with corrected inputs only when it misses a target by more than this
+/// (cm); smaller misses are left to the projection, which costs no inference.
+const CORRECTION_RERUN_CM: f32 = 0.2;
 /// Most cached f(original) windows per edit state.
 const BASELINE_CACHE: usize = 64;
 /// Gauss-Newton steps of the output-space projection.
@@ -582,7 +585,7 @@ impl EditState {
     }
 
     /// One correction step: measures the composed output on the target frames and moves the
-    /// input curves by the remaining error. Returns false once every target is within tolerance.
+    /// input curves by the remaining error. Returns whether the miss is worth another network run.
     fn correct(&self, r: usize, win: &Window, delta: &Array2<f32>, targets: &[(usize, usize)], curves: &mut Array2<f32>) -> bool {
         let plan = &self.engine.regions()[r];
         let rig = self.engine.rig();
@@ -607,7 +610,7 @@ impl EditState {
             let target = self.edited[[t, k]];
             curves[[t, k]] = (curves[[t, k]] + err).clamp((lo - margin).min(target), (hi + margin).max(target));
         }
-        worst > CORRECTION_TOL_CM
+        worst > CORRECTION_RERUN_CM
     }
 
     /// The output value of region `r`'s output `j` (caller column `col`) at frame `t`.
