@@ -206,3 +206,24 @@ fn edit_fidelity_on_a_real_take() {
         }
     }
 }
+
+#[test]
+fn tiny_and_odd_animations_do_not_panic() {
+    fn assert_send_sync<T: Send + Sync>() {}
+    assert_send_sync::<Engine>();
+    assert_send_sync::<crate::pipeline::EditSession>();
+    let e = synthetic_engine();
+    for (t, fps) in [(1usize, 30.0), (3, 30.0), (5, 1.0), (40, 1000.0), (9, 24.0)] {
+        let a = wave_animation(t, fps);
+        let edits = vec![set("lips_inner_vertical", 0, t, 0.05, 100), set("eyelid_right", t - 1, t, 0.0, 0)];
+        for mode in [Mode::Preserve, Mode::Regenerate] {
+            let out = e.edit(&a, &req(edits.clone(), mode)).unwrap();
+            assert_eq!(out.frames.dim(), a.frames.dim());
+        }
+        assert_eq!(e.clean(&a, 0.5).unwrap().frames.dim(), a.frames.dim());
+        let mut s = crate::pipeline::EditSession::open(e.clone(), a.clone()).unwrap();
+        s.stage(&req(edits, Mode::Preserve)).unwrap();
+        let windows = s.compute(1).unwrap();
+        assert!(windows.iter().all(|w| w.end - w.start == 1));
+    }
+}
