@@ -25,7 +25,7 @@ import torch
 from . import data as D
 from .arkit import CHANNEL_INDEX, CONTROLS, EYE_LOOK, REGION_CONTROLS, REGION_OUTPUTS
 from .config import Config
-from .export import padded_run, runs_below, write_checksums
+from .export import closure_defaults, padded_run, runs_below, write_checksums
 from .rig import Rig
 from .train import data_root, lagged, load_models, region_arrays, take_controls
 
@@ -155,6 +155,9 @@ NOTES = """## Notes
   of them: read TPR/FPR with their closure counts.
 - Out-of-range share counts frames where any output channel leaves [-0.05, 1.05]; jerk is the mean
   absolute third difference, divided by that of the ground-truth weights of the same takes.
+- The corpus ablation trains the regressor only, for 25 epochs, one seed; more data also means
+  more gradient steps per epoch, so read it as indicative. Its closure counts predate event merging.
+- What was tried for the missed targets, with numbers: `models/README.md`, "Status".
 """
 
 
@@ -229,14 +232,11 @@ def evaluate(run: Path, bundle: Path | None = None, write: bool = True, ablation
                      "selection_pool": "validation" if pool is val else "validation + real train takes"}
     res["fig8"] = fig8
 
-    # --- closure preset targets: median apex of real closures below the chosen thresholds ----
+    # --- closure preset targets: median apex of the real train-take closures below the 5th
+    # percentile of the gap (export's rule), independent of the detection threshold
     train_real = D.split_takes(real, "train")
-    ctrain = np.concatenate([take_controls(t, rig) for t in train_real])
-    targets = {}
-    for key, names in (("mouth", ["lips_inner_vertical"]), ("eyelid", ["eyelid_left", "eyelid_right"])):
-        apex = [ctrain[s:e, CONTROLS.index(n)].min() for n in names
-                for s, e in runs_below(ctrain[:, CONTROLS.index(n)], chosen[key])]
-        targets[key] = float(np.median(apex)) if apex else chosen[key] / 2
+    defaults = closure_defaults(train_real, rig)
+    targets = {"mouth": defaults["mouth_closed_cm"], "eyelid": defaults["eyelid_closed_cm"]}
 
     # --- Fig. 9: robustness -------------------------------------------------------------------
     rng = np.random.default_rng(0)
@@ -436,6 +436,6 @@ def write_bundle(bundle: Path, res: dict, preds: dict, test: list[D.Take], rig: 
     b["training"]["closure_fit"] = ("evaluate: thresholds from the Fig. 8 sweep (0.1-0.3 cm) on "
                                     f"{res['fig8']['mouth']['selection_pool']} (mouth), "
                                     f"{res['fig8']['eyelid']['selection_pool']} (eyelids); targets = median apex "
-                                    "of real train-take closures below them")
+                                    "of real train-take closures below the 5th percentile of the gap")
     (bundle / "bundle.json").write_text(json.dumps(b, indent=1))
     write_checksums(bundle)
