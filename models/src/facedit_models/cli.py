@@ -43,6 +43,7 @@ HELP = {
     "beta": "weight of the L2 penalty (mean squared conv weight)",
     "alpha": "weight of the rig distance loss for the autoencoder",
     "noise": "mean share of control samples replaced by salt-and-pepper noise (autoencoder training)",
+    "closure_weight": "extra autoencoder distance-loss weight on closed-gap frames (target < 0.25 cm)",
     "reg_alpha": "weight of the rig distance loss for the regressor (0 = paper)",
     "early_stop": "stop after this many epochs without validation improvement (0 = never)",
     "reg_epochs": "regressor epochs (the best validation epoch is kept)",

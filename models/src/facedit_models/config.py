@@ -49,6 +49,7 @@ class TrainConfig:
     early_stop: int = 20            # stop after this many epochs without validation improvement (0 = never)
     beta: float = 1e-2              # beta * mean(p**2) over conv weights (the paper's L2 term)
     alpha: float = 1.0              # distance-loss weight for the autoencoder (cm**2)
+    closure_weight: float = 0.0     # extra distance-loss weight on gap frames whose target is < 0.25 cm (AE)
     reg_alpha: float = 0.0          # distance-loss weight for the regressor (0 = the paper's MSE + L2 only)
     noise: float = 0.2              # share of control samples hit by salt-and-pepper noise
     reg_epochs: int = 120

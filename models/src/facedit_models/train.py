@@ -149,14 +149,23 @@ class DistanceLoss:
     weights, so the distances measure exactly what the region changes.
     """
 
-    def __init__(self, rig: Rig, region: str):
+    def __init__(self, rig: Rig, region: str, closure_weight: float = 0.0, closure_cm: float = 0.25):
         self.rig = TorchRig(rig, REGION_CONTROLS[region])
         self.idx = torch.as_tensor([CHANNEL_INDEX[n] for n in REGION_OUTPUTS[region]])
+        # closures are rare frames: optionally weight the gap controls more where the target is closed
+        gaps = [k for k, c in enumerate(REGION_CONTROLS[region]) if c in ("lips_inner_vertical", "eyelid_left", "eyelid_right")]
+        self.gaps, self.cw, self.ccm = gaps, closure_weight, closure_cm
 
     def __call__(self, pred: torch.Tensor, full: torch.Tensor) -> torch.Tensor:
         face = full.clone()
         face[:, self.idx] = pred
-        return ((self.rig(face) - self.rig(full)) ** 2).mean()
+        target = self.rig(full)
+        err = (self.rig(face) - target) ** 2                              # (B, K, T)
+        if self.cw > 0 and self.gaps:
+            w = torch.ones_like(err)
+            w[:, self.gaps] += self.cw * (target[:, self.gaps] < self.ccm).float()
+            err = err * w
+        return err.mean()
 
 
 # ----------------------------------------------------------------------------------------------
@@ -242,7 +251,7 @@ def train_autoencoder(region: str, reg: Regressor, tr: dict, va: dict, stats: di
         p.requires_grad_(False)
     ae = AutoEncoder(tr["y"].shape[1], m.ae_width, m.depth, m.blocks, m.ae_residual)
     stacked = Stacked(reg, ae)
-    dist = DistanceLoss(rig, region)
+    dist = DistanceLoss(rig, region, tc.closure_weight)
     n_c = len(REGION_CONTROLS[region])
     lo = torch.as_tensor(stats["min"][:n_c], dtype=torch.float32)
     hi = torch.as_tensor(stats["max"][:n_c], dtype=torch.float32)
