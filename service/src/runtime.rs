@@ -59,7 +59,7 @@ pub struct RegionModel {
 }
 
 enum Backend {
-    Tract(TractNet),
+    Tract(Box<TractNet>),
     Function(RegionFn),
 }
 
@@ -101,7 +101,7 @@ impl Models {
                     n_in: r.inputs.len(),
                     n_out: r.outputs.len(),
                     multiple: bundle.padding_multiple,
-                    backend: Backend::Tract(net),
+                    backend: Backend::Tract(Box::new(net)),
                 })
             })
             .collect::<Result<_, RuntimeError>>()?;

@@ -359,8 +359,11 @@ pub(crate) struct EditState {
     /// Per region, f(original) at the caller's frames (regenerate mode only, computed lazily).
     regen_base: Vec<Option<Array2<f32>>>,
     /// f(original) per (region, window start, window end), model rate.
-    baselines: Arc<Mutex<HashMap<(usize, usize, usize), Arc<Array2<f32>>>>>,
+    baselines: Arc<Mutex<BaselineCache>>,
 }
+
+/// f(original) per (region, window start, window end), shared by clones of a state.
+type BaselineCache = HashMap<(usize, usize, usize), Arc<Array2<f32>>>;
 
 /// What `stage` changed, for the next `update`.
 #[derive(Debug, Clone, Default)]
@@ -627,6 +630,7 @@ impl EditState {
     }
 
     /// Recomposes region `r`'s output columns on caller frames `a..b`, marking changed frames.
+    #[allow(clippy::needless_range_loop)] // `t` indexes the input, the output and `changed_out`
     fn compose_rows(&mut self, r: usize, a: usize, b: usize, changed_out: &mut [bool]) {
         let outputs = self.engine.regions()[r].outputs.clone();
         let edited = !self.clusters[r].is_empty();

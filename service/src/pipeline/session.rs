@@ -141,9 +141,9 @@ mod tests {
                 assert!(w.end - w.start <= 16 && w.weights.nrows() == w.end - w.start);
                 (w.start..w.end).for_each(|t| covered[t] = true);
             }
-            for t in 0..anim.len() {
+            for (t, c) in covered.iter().enumerate() {
                 let changed = before.frames.row(t) != session.animation().frames.row(t);
-                assert_eq!(covered[t], changed, "frame {t}");
+                assert_eq!(*c, changed, "frame {t}");
             }
         }
     }
