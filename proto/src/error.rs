@@ -40,7 +40,11 @@ pub enum ErrorCode {
     NotFound,
     /// 405: the route exists with another method.
     MethodNotAllowed,
-    /// 429: more WebSocket messages per second than the configured limit.
+    /// 401: no API key, or one that is not valid (when access control is on).
+    Unauthorized,
+    /// 403: the request's browser origin is not in the allow-list.
+    Forbidden,
+    /// 429: more WebSocket messages, or requests of one API key, per second than the limit.
     RateLimited,
     /// 503: the bundle is not loaded yet, or the service is shutting down.
     NotReady,

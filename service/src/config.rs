@@ -86,6 +86,20 @@ pub struct Config {
     /// (the variable takes 1/0, true/false, yes/no, on/off).
     #[arg(long, env = "FACEDIT_LOG_JSON", value_parser = clap::builder::BoolishValueParser::new())]
     pub log_json: bool,
+
+    /// API keys file (`<id> <sha256 hex of the key> [requests/s]` per line, re-read on change and
+    /// on SIGHUP); when set, every /v1 route needs a key (`Authorization: Bearer`; see
+    /// http::auth). Unset: no access control. /healthz, /readyz, /metrics stay open.
+    #[arg(long, env = "FACEDIT_API_KEYS_FILE")]
+    pub api_keys_file: Option<PathBuf>,
+
+    /// Requests per second each API key may make (burst of the same size; 0 = unlimited).
+    #[arg(long, env = "FACEDIT_KEY_REQUESTS_PER_SEC", default_value_t = 50)]
+    pub key_requests_per_sec: u32,
+
+    /// Browser origins allowed to call the API, comma-separated (others get 403); empty: no CORS.
+    #[arg(long, env = "FACEDIT_CORS_ORIGINS", value_delimiter = ',')]
+    pub cors_origins: Vec<String>,
 }
 
 impl Config {

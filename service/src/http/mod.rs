@@ -9,6 +9,7 @@
 //! - [`inference`]: bounded, off-thread execution of pipeline calls (503 when saturated).
 //! - [`metrics`]: Prometheus metrics and their middleware.
 
+pub mod auth;
 pub mod convert;
 pub mod error;
 pub mod extract;
@@ -63,12 +64,14 @@ pub fn router(state: AppState) -> Router {
             state.clone(),
             metrics::track,
         ))
+        .layer(middleware::from_fn_with_state(auth::Auth::from_config(&state.config), auth::require_key))
         .layer(middleware::from_fn_with_state(
             state.clone(),
             request_timeout,
         ))
         .layer(DefaultBodyLimit::max(body_limit));
-    routes.layer(layers).with_state(state)
+    let cors = tower::util::option_layer(auth::cors(&state.config));
+    routes.layer(layers).layer(cors).with_state(state)
 }
 
 /// The web editor's files; anything else not routed is our JSON 404.
