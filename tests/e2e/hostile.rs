@@ -722,3 +722,37 @@ async fn malformed_requests_get_a_4xx_json_error_and_the_server_keeps_serving() 
         .await
         .expect("stop");
 }
+
+/// A keys file holding the hash of `key` (the service's own hash function).
+fn keys_file(key: &str) -> std::path::PathBuf {
+    let hex: String = facedit_service::http::auth::hash_key(key).iter().map(|b| format!("{b:02x}")).collect();
+    let path = std::env::temp_dir().join(format!("facedit-e2e-keys-{}", std::process::id()));
+    std::fs::write(&path, format!("e2e {hex}\n")).expect("keys file");
+    path
+}
+
+#[tokio::test]
+async fn strangers_get_nothing_on_a_real_port() {
+    let key = "e2e-key-that-is-long-enough";
+    let mut config = Config::from_defaults();
+    config.api_keys_file = Some(keys_file(key));
+    let server = Server::start_with(config).await;
+    // No key, a wrong key: 401 with the JSON error, on REST and on the WebSocket upgrade.
+    for headers in [vec![], vec![("authorization", "Bearer wrong-key")]] {
+        let reply = server.request("GET", "/v1/model", &headers, Vec::new()).await.expect("GET");
+        assert_eq!(reply.status, 401, "{}", reply.text());
+        assert_eq!(reply.json::<ErrorBody>().error.code, wire::ErrorCode::Unauthorized);
+    }
+    let refused = tokio_tungstenite::connect_async(format!("ws://{}/v1/session", server.addr)).await;
+    match refused {
+        Err(tokio_tungstenite::tungstenite::Error::Http(res)) => assert_eq!(res.status().as_u16(), 401),
+        other => panic!("the upgrade without a key was not refused: {:?}", other.map(|(_, r)| r.status())),
+    }
+    // The right key gets in, through the header and, for the upgrade, through the query.
+    let bearer = format!("Bearer {key}");
+    assert_eq!(server.request("GET", "/v1/model", &[("authorization", &bearer)], Vec::new()).await.expect("GET").status, 200);
+    let url = format!("ws://{}/v1/session?api_key={key}", server.addr);
+    assert!(tokio_tungstenite::connect_async(url).await.is_ok(), "the upgrade with the key");
+    assert_eq!(server.get("/healthz").await.status, 200, "probes stay open");
+    server.stop(std::time::Duration::from_secs(10)).await.expect("stop");
+}
