@@ -15,7 +15,7 @@ suite() {
 }
 
 py=$(bash tests/setup-python.sh) || { echo "python setup failed"; exit 1; }
-suite rust cargo test --release --workspace
+suite rust cargo test --release --workspace --no-fail-fast
 suite python "$py" -m pytest -q models/tests tests/deploy
 suite browser bash tests/browser/run.sh
 
