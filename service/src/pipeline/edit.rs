@@ -15,6 +15,9 @@ pub const MAX_RAMP: usize = 100_000;
 /// Largest accepted control value or offset (cm), against absurd requests.
 pub const MAX_CM: f32 = 100.0;
 
+/// Preset closure targets are at most this fraction of the closure threshold.
+pub const CLOSED_FRACTION: f32 = 0.8;
+
 /// Caller frames `start..end` (end exclusive).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct FrameRange {
@@ -58,11 +61,12 @@ pub struct Edit {
 /// Common edits, expanded into plain `Edit`s.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Preset {
-    /// Lips together: `lips_inner_vertical` set to `closure.mouth_closed_cm`.
+    /// Lips together: `lips_inner_vertical` set to `closure.mouth_closed_cm` (at most 0.8 ×
+    /// `closure.mouth_threshold_cm`).
     CloseMouth,
     /// `lips_inner_vertical` set to `value` cm.
     OpenMouth { value: f32 },
-    /// Both eyelids set to `closure.eyelid_closed_cm`; with `ramp` 0 the ramp is half the
+    /// Both eyelids set to `closure.eyelid_closed_cm` (at most 0.8 × `eyelid_threshold_cm`); with `ramp` 0 the ramp is half the
     /// bundle's typical blink length, which gives a natural close-and-open around the range.
     InsertBlink,
     /// Mouth corners pulled away from the upper-lip centre by `amount` cm.
@@ -102,14 +106,19 @@ impl Preset {
     /// The plain edits this preset stands for.
     pub fn expand(&self, range: FrameRange, ramp: usize, rig: &ControlRig) -> Vec<Edit> {
         let closure = rig.closure();
+        // A preset must end below the bundle's closure threshold, or the mouth / lid it closes
+        // does not count as closed; a bundle whose target sits above its threshold gets a target
+        // just under the threshold instead.
+        let mouth = closure.mouth_closed_cm.min(CLOSED_FRACTION * closure.mouth_threshold_cm);
+        let lid = closure.eyelid_closed_cm.min(CLOSED_FRACTION * closure.eyelid_threshold_cm);
         let edit = |control: &str, op: EditOp, ramp: usize| Edit { control: control.to_owned(), range, op, ramp };
         let set = |v: f32| EditOp::Set(SetValue::Constant(v));
         match self {
-            Preset::CloseMouth => vec![edit("lips_inner_vertical", set(closure.mouth_closed_cm), ramp)],
+            Preset::CloseMouth => vec![edit("lips_inner_vertical", set(mouth), ramp)],
             Preset::OpenMouth { value } => vec![edit("lips_inner_vertical", set(*value), ramp)],
             Preset::InsertBlink => {
                 let ramp = if ramp == 0 { (rig.blink_frames() / 2).max(1) } else { ramp };
-                ["eyelid_left", "eyelid_right"].map(|c| edit(c, set(closure.eyelid_closed_cm), ramp)).to_vec()
+                ["eyelid_left", "eyelid_right"].map(|c| edit(c, set(lid), ramp)).to_vec()
             }
             Preset::Smile { amount } => {
                 ["lip_corner_left", "lip_corner_right"].map(|c| edit(c, EditOp::Offset(*amount), ramp)).to_vec()
@@ -277,6 +286,8 @@ mod tests {
         let range = FrameRange { start: 3, end: 5 };
         let close = Preset::CloseMouth.expand(range, 2, &r);
         assert_eq!(close[0].op, EditOp::Set(SetValue::Constant(r.closure().mouth_closed_cm)));
+        let EditOp::Set(SetValue::Constant(lid)) = Preset::InsertBlink.expand(range, 0, &r)[0].op else { panic!() };
+        assert!(lid < r.closure().eyelid_threshold_cm);
         let blink = Preset::InsertBlink.expand(range, 0, &r);
         assert_eq!(blink.len(), 2);
         assert_eq!(blink[0].ramp, (r.blink_frames() / 2).max(1));

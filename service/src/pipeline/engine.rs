@@ -665,16 +665,19 @@ fn gauss_newton(rig: &ControlRig, w: &mut ndarray::Array1<f32>, ks: &[usize], ch
         if now <= f64::from(CORRECTION_TOL_CM) / 2.0 {
             break;
         }
-        let (jac, resid) = rig.gap_system(w.view(), ks, chans, goal);
-        let Some(step) = bounded_step(w, chans, &jac, &resid) else { break };
-        let accepted = [1.0, 0.5, 0.25, 0.125].iter().find_map(|alpha| {
-            let mut cand = w.clone();
-            for (j, &c) in chans.iter().enumerate() {
-                cand[c] = (f64::from(cand[c]) + alpha * step[j]).clamp(0.0, 1.0) as f32;
-            }
-            let (v, _) = rig.jacobian(cand.view(), ks, &[]);
-            (err(&v) < now).then_some(cand)
-        });
+        // Two directions: scale the gap vectors (linear, fast far from the goal) or follow the
+        // distances themselves (needs only what is measured; finishes where a gap direction
+        // cannot be held). The better after a step-halving line search wins.
+        let (gap_j, gap_r) = rig.gap_system(w.view(), ks, chans, goal);
+        let (_, dist_j) = rig.jacobian(w.view(), ks, chans);
+        let dist_r: Vec<f64> = goal.iter().zip(&values).map(|(g, v)| g - v).collect();
+        let steps = [bounded_step(w, chans, &gap_j, &gap_r), bounded_step(w, chans, &dist_j, &dist_r)];
+        let accepted = steps
+            .iter()
+            .flatten()
+            .filter_map(|step| line_search(rig, w, ks, chans, step, &err, now))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, cand)| cand);
         match accepted {
             Some(cand) => {
                 *w = cand;
@@ -684,6 +687,27 @@ fn gauss_newton(rig: &ControlRig, w: &mut ndarray::Array1<f32>, ks: &[usize], ch
         }
     }
     moved
+}
+
+/// The first of Δw, Δw/2, Δw/4, Δw/8 (clamped to [0, 1]) that lowers `err` below `now`.
+fn line_search(
+    rig: &ControlRig,
+    w: &ndarray::Array1<f32>,
+    ks: &[usize],
+    chans: &[usize],
+    step: &[f64],
+    err: &dyn Fn(&[f64]) -> f64,
+    now: f64,
+) -> Option<(f64, ndarray::Array1<f32>)> {
+    [1.0, 0.5, 0.25, 0.125].iter().find_map(|alpha| {
+        let mut cand = w.clone();
+        for (j, &c) in chans.iter().enumerate() {
+            cand[c] = (f64::from(cand[c]) + alpha * step[j]).clamp(0.0, 1.0) as f32;
+        }
+        let (v, _) = rig.jacobian(cand.view(), ks, &[]);
+        let e = err(&v);
+        (e < now).then_some((e, cand))
+    })
 }
 
 /// Minimum-norm step `Δw = Jᵀ (J Jᵀ + λI)⁻¹ r` over the channels not pinned at a bound they
@@ -789,4 +813,5 @@ impl Window {
 
 #[cfg(test)]
 pub(crate) mod tests;
+
 

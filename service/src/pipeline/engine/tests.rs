@@ -156,6 +156,25 @@ fn clean_and_synthesize() {
     assert!(matches!(e.synthesize(&bad), Err(PipelineError::Invalid { field, .. }) if field == "names[0]"));
 }
 
+/// The frame nearest the middle where eyeBlink = 1 (squint, wide 0) closes both lids on the rig.
+fn closable_apex(e: &Engine, a: &Animation, threshold: f32) -> FrameRange {
+    let mut blinked = a.clone();
+    for (c, name) in a.names.iter().enumerate() {
+        let v = match name.to_ascii_lowercase().as_str() {
+            "eyeblinkleft" | "eyeblinkright" => 1.0,
+            "eyesquintleft" | "eyesquintright" | "eyewideleft" | "eyewideright" => 0.0,
+            _ => continue,
+        };
+        blinked.frames.column_mut(c).fill(v);
+    }
+    let c = e.controls(&blinked).unwrap();
+    let (l, r) = (e.rig().index("eyelid_left").unwrap(), e.rig().index("eyelid_right").unwrap());
+    let ok = |t: usize| (t..t + 2).all(|u| c.frames[[u, l]] < 0.7 * threshold && c.frames[[u, r]] < 0.7 * threshold);
+    let mid = a.len() / 2;
+    let t = (0..mid - 20).flat_map(|d| [mid + d, mid - d]).find(|t| ok(*t)).expect("a closable frame");
+    FrameRange { start: t, end: t + 2 }
+}
+
 /// Fraction of `range` frames where `control` measured on `anim` is below `threshold`.
 fn closed_fraction(e: &Engine, anim: &Animation, control: &str, range: (usize, usize), threshold: f32) -> f32 {
     let c = e.controls(anim).unwrap();
@@ -197,8 +216,10 @@ fn edit_fidelity_on_a_real_take() {
             let frac = closed_fraction(&e, &out, "lips_inner_vertical", (range.start, range.end), closure.mouth_threshold_cm);
             assert!(frac >= 0.95, "{take} {mode:?}: mouth closed on {:.0}% of frames", frac * 100.0);
         }
-        // A blink where the eyes are open.
-        let apex = FrameRange { start: a.len() / 2, end: a.len() / 2 + 2 };
+        // A blink where the eyes are open and the rig can close them: the gaze channels are
+        // pass-through, and with a raised gaze even eyeBlink = 1 leaves the rig's lid above the
+        // threshold, so the apex is the frame nearest the middle where a full blink would count.
+        let apex = closable_apex(&e, &a, closure.eyelid_threshold_cm);
         let out = e.edit(&a, &req(Preset::InsertBlink.expand(apex, 0, e.rig()), Mode::Preserve)).unwrap();
         for lid in ["eyelid_left", "eyelid_right"] {
             let frac = closed_fraction(&e, &out, lid, (apex.start, apex.end), closure.eyelid_threshold_cm);
