@@ -14,6 +14,10 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 RUNS=${FUZZ_RUNS:-20000}
+# FUZZ_KEEP_GOING=1: do not stop at a crash (libFuzzer -fork=1 -ignore_crashes=1), to count
+# executions and collect every distinct crash past a known one.
+KEEP_GOING=()
+[ "${FUZZ_KEEP_GOING:-0}" = 1 ] && KEEP_GOING=(-fork=1 -ignore_crashes=1)
 SANITIZER=${FUZZ_SANITIZER:-none}
 TARGETS=("$@")
 [ ${#TARGETS[@]} -gt 0 ] || TARGETS=(livelink_csv json_bodies ws_message)
@@ -34,7 +38,7 @@ for target in "${TARGETS[@]}"; do
   scratch=$(mktemp -d)
   mkdir -p "artifacts/$target"
   echo "== $target: $RUNS runs"
-  if "$bin" -runs="$RUNS" -max_len=65536 -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
+  if "$bin" "${KEEP_GOING[@]}" -runs="$RUNS" -max_len=65536 -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
       -artifact_prefix="artifacts/$target/" "$scratch" "corpus/$target" 2>&1 | tail -n 12; then
     echo "OK $target"
   else

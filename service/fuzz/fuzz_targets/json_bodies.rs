@@ -34,6 +34,6 @@ fuzz_target!(|data: &[u8]| {
     let _ = parse_json::<wire::CleanQuery>(data);
     let Ok(req) = parse_json::<wire::EditRequest>(data) else { return };
     let Some(anim) = req.animation.and_then(|a| convert::animation_in(a, 36_000).ok()) else { return };
-    let target = EditTarget { rig, frames: anim.len(), names: &anim.names };
+    let target = EditTarget { rig, frames: anim.len(), names: &anim.names, max_edits: 1000 };
     let _ = convert::edit_request(&req.edits, &req.locks, convert::mode(req.mode), &target, "edits");
 });

@@ -30,7 +30,7 @@ fuzz_target!(|data: &[u8]| {
     }
     match parse_json::<ClientMessage>(data) {
         Ok(ClientMessage::Edit { ops, locks, .. }) => {
-            let target = EditTarget { rig: rig(), frames: 600, names: names() };
+            let target = EditTarget { rig: rig(), frames: 600, names: names(), max_edits: 1000 };
             let _ = convert::edit_request(&ops, &locks, Mode::Preserve, &target, "ops");
         }
         Ok(ClientMessage::Open { animation: Some(anim), .. }) => {
