@@ -22,6 +22,9 @@ pub struct TimecodeTimes {
     pub has_gaps: bool,
 }
 
+/// Frame rate given to a one-frame take (nothing to derive it from): Live Link Face's timecode rate.
+const SINGLE_FRAME_FPS: f64 = 60.0;
+
 /// Standard timecode rates, used to snap the rate measured at second boundaries.
 const TIMECODE_RATES: [f64; 10] = [24.0, 25.0, 30.0, 48.0, 50.0, 60.0, 72.0, 90.0, 100.0, 120.0];
 
@@ -137,6 +140,8 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
     let frames = Array2::from_shape_vec((n, names.len()), values)
         .map_err(|e| PipelineError::invalid("csv", e.to_string()))?;
     let (fps, timecodes) = match tc_col {
+        // One frame has no rate to derive: the fallback, else the timecode rate.
+        Some(_) if timecodes.len() == 1 => (fallback_fps.unwrap_or(SINGLE_FRAME_FPS), Some(timecodes)),
         Some(_) => (timecode_times(&timecodes)?.fps, Some(timecodes)),
         None => (fallback_fps.ok_or_else(|| PipelineError::invalid("Timecode", "no Timecode column and no fps given"))?, None),
     };
@@ -221,6 +226,18 @@ mod tests {
         assert_eq!(timecode_times(&tcs).unwrap().fps, 59.94);
         let tcs: Vec<String> = (0..200).map(|i| make_timecode(i as f64 / 59.88)).collect();
         assert_eq!(timecode_times(&tcs).unwrap().fps, 59.88);
+    }
+
+    #[test]
+    fn one_frame_round_trips() {
+        let text = "Timecode,BlendShapeCount,JawOpen\n00:00:01:02.500,1,0.25\n";
+        let a = parse(text, None).unwrap();
+        assert_eq!((a.len(), a.fps), (1, SINGLE_FRAME_FPS));
+        let b = parse(&write(&a).unwrap(), None).unwrap();
+        assert_eq!(a, b);
+        let mut c = a.clone();
+        c.timecodes = None;
+        assert_eq!(parse(&write(&c).unwrap(), None).unwrap().len(), 1);
     }
 
     #[test]
