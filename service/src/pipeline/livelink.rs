@@ -159,6 +159,10 @@ fn is_lost_frame(record: &csv::StringRecord, cols: &[usize]) -> bool {
 /// otherwise timecodes generated from `fps` at a 60 fps timecode rate.
 pub fn write(anim: &Animation) -> Result<String, PipelineError> {
     anim.validate()?;
+    let reserved = |n: &str| n.trim().eq_ignore_ascii_case("timecode") || n.trim().eq_ignore_ascii_case("blendshapecount");
+    if let Some(i) = anim.names.iter().position(|n| reserved(n)) {
+        return Err(PipelineError::invalid(format!("names[{i}]"), "a Live Link Face CSV reserves this column name"));
+    }
     let mut w = csv::Writer::from_writer(Vec::new());
     let io = |e: csv::Error| PipelineError::invalid("csv", e.to_string());
     let mut header = vec!["Timecode".to_owned(), "BlendShapeCount".to_owned()];
@@ -238,6 +242,11 @@ mod tests {
         let mut c = a.clone();
         c.timecodes = None;
         assert_eq!(parse(&write(&c).unwrap(), None).unwrap().len(), 1);
+        // The fuzzer's input: an odd header, one frame, an fps given.
+        let d = parse("\"Timek\"\"d\"\n\"0\n", Some(30.0)).unwrap();
+        assert_eq!(parse(&write(&d).unwrap(), Some(30.0)).unwrap().frames.dim(), d.frames.dim());
+        c.names[0] = "timecode".into();
+        assert!(write(&c).is_err());
     }
 
     #[test]
