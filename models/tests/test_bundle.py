@@ -46,6 +46,9 @@ def test_header_fields(bundle):
     assert [c["id"] for c in bundle["controls"]] == list(CONTROLS)
     for k in ("mouth_threshold_cm", "eyelid_threshold_cm", "mouth_closed_cm", "eyelid_closed_cm"):
         assert bundle["closure"][k] > 0
+    # The presets' targets must count as closed under the bundle's own thresholds.
+    for part in ("mouth", "eyelid"):
+        assert bundle["closure"][f"{part}_closed_cm"] < bundle["closure"][f"{part}_threshold_cm"]
     assert bundle["blink"]["duration_frames"] > 0
     g = bundle["geometry"]
     assert g["units"] == "cm" and len(g["channels"]) == 51

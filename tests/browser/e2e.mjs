@@ -386,12 +386,9 @@ const tests = [
       await page.click('button[data-preset="insert_blink"]');
       await idle(page);
       const lid = (await curve(page, 'eyelid_left', 'measured')).slice(at, at + 20);
-      // The preset's apex is the bundle's eyelid_closed_cm; a bundle whose target is not below its own
-      // threshold cannot pass a threshold test, so the lid is held to the target then (and it is said).
-      const bound = Math.max(closure.eyelid_threshold_cm, closure.eyelid_closed_cm + 0.03);
-      if (closure.eyelid_closed_cm >= closure.eyelid_threshold_cm) {
-        console.log(`    note: bundle eyelid_closed_cm ${closure.eyelid_closed_cm} ≥ eyelid_threshold_cm ${closure.eyelid_threshold_cm}; lid checked against ${bound.toFixed(3)} cm`);
-      }
+      // The bundle's blink target lies below its own closure threshold (export guarantees it), so
+      // an inserted blink must close the lid by the bundle's definition.
+      const bound = closure.eyelid_threshold_cm;
       fidelity(Math.min(...lid) < bound, `the lid only closed to ${Math.min(...lid).toFixed(3)} cm`);
     },
   },

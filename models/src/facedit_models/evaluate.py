@@ -236,7 +236,10 @@ def evaluate(run: Path, bundle: Path | None = None, write: bool = True, ablation
     # percentile of the gap (export's rule), independent of the detection threshold
     train_real = D.split_takes(real, "train")
     defaults = closure_defaults(train_real, rig)
-    targets = {"mouth": defaults["mouth_closed_cm"], "eyelid": defaults["eyelid_closed_cm"]}
+    # A preset target must be closed by the bundle's own definition, so strictly below the chosen
+    # detection threshold: captured closures often stop short of contact, and their median apex
+    # can sit above a threshold chosen for detection (eyelids: 0.137 cm apex vs 0.12 cm).
+    targets = {k: min(defaults[f"{k}_closed_cm"], 0.5 * chosen[k]) for k in ("mouth", "eyelid")}
 
     # --- Fig. 9: robustness -------------------------------------------------------------------
     rng = np.random.default_rng(0)
