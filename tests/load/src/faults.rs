@@ -112,7 +112,7 @@ async fn vanish(opts: &ServerOpts) -> anyhow::Result<bool> {
     healthy_edit(&target, &info).await.map_err(|e| anyhow::anyhow!(e))?;
     let base = target.stats();
     let mut socks = open_n(&target, &info, 32, 600).await?;
-    let drag = load::drag(&info, &Mix { sessions: 0, rest: 0, edit_rate: 30.0, take_frames: 600, rest_frames: 0 })?;
+    let drag = load::drag(&info, &Mix { sessions: 0, rest: 0, edit_rate: 30.0, take_frames: 600, rest_frames: 0, binary: false })?;
     for i in 0..30u64 {
         for ws in socks.iter_mut() {
             let _ = session::send(ws, &ClientMessage::Edit { seq: i, ops: vec![drag.op(i)], locks: vec![] }).await;
@@ -284,7 +284,7 @@ async fn sigterm(opts: &ServerOpts) -> anyhow::Result<bool> {
     let mut target = Target::start(opts, &[]).await?;
     let info = load::model_info(&target).await?;
     let socks = open_n(&target, &info, 16, 600).await?;
-    let mix = Mix { sessions: 16, rest: 0, edit_rate: 30.0, take_frames: 600, rest_frames: 0 };
+    let mix = Mix { sessions: 16, rest: 0, edit_rate: 30.0, take_frames: 600, rest_frames: 0, binary: false };
     let tally = Arc::new(Mutex::new(Tally::default()));
     let mut tasks = JoinSet::new();
     for ws in socks {

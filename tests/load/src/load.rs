@@ -35,6 +35,9 @@ pub struct Mix {
     /// Frames of each REST request's animation (60 fps).
     #[arg(long, default_value_t = 300)]
     pub rest_frames: usize,
+    /// Sessions ask for binary frames (little-endian f32) instead of JSON `frames`.
+    #[arg(long)]
+    pub binary: bool,
 }
 
 /// What one run measured.
@@ -93,7 +96,7 @@ pub async fn run_mix(target: &Target, info: &ModelInfo, mix: &Mix, duration: Dur
     let mut report = MixReport { before: target.stats(), ..Default::default() };
     report.loadavg[0] = loadavg();
     let anim = take(info, mix.take_frames);
-    let sockets = open_all(target, &anim, mix.sessions, &mut report).await;
+    let sockets = open_all(target, &anim, mix, &mut report).await;
     let tally = Arc::new(Mutex::new(Tally::default()));
     let inference_before = crate::metrics::inference(target.addr).await;
     let start = Instant::now();
@@ -143,15 +146,17 @@ fn count_end(report: &mut MixReport, ended: Ended) {
 }
 
 /// Connects and opens `n` sessions, four opens at a time (a ramp, not a thundering herd).
-async fn open_all(target: &Target, anim: &wire::Animation, n: usize, report: &mut MixReport) -> Vec<Box<Ws>> {
+async fn open_all(target: &Target, anim: &wire::Animation, mix: &Mix, report: &mut MixReport) -> Vec<Box<Ws>> {
+    let n = mix.sessions;
+    let options = facedit_proto::SessionOptions { binary: mix.binary, ..Default::default() };
     let gate = Arc::new(Semaphore::new(4));
     let mut set = JoinSet::new();
     for _ in 0..n {
-        let (gate, anim, addr) = (gate.clone(), anim.clone(), target.addr);
+        let (gate, anim, addr, options) = (gate.clone(), anim.clone(), target.addr, options.clone());
         set.spawn(async move {
             let _permit = gate.acquire_owned().await;
             match session::connect(addr).await {
-                Connect::Open(mut ws) => match session::open(&mut ws, &anim, Duration::from_secs(30)).await {
+                Connect::Open(mut ws) => match session::open_with(&mut ws, &anim, options, Duration::from_secs(30)).await {
                     Ok(took) => Ok((ws, took)),
                     Err(e) => Err(Err(e)),
                 },
@@ -255,8 +260,8 @@ async fn rest_client(addr: std::net::SocketAddr, body: Bytes, deadline: Instant,
 pub fn print_report(label: &str, r: &MixReport, mix: &Mix) {
     let t = &r.tally;
     let secs = r.elapsed.as_secs_f64().max(1e-9);
-    println!("== {label}: {} sessions x {} edits/s ({}-frame takes), {} REST clients ({} frames), {:.1} s",
-        mix.sessions, mix.edit_rate, mix.take_frames, mix.rest, mix.rest_frames, secs);
+    println!("== {label}: {} sessions x {} edits/s ({}-frame takes{}), {} REST clients ({} frames), {:.1} s",
+        mix.sessions, mix.edit_rate, mix.take_frames, if mix.binary { ", binary frames" } else { "" }, mix.rest, mix.rest_frames, secs);
     println!("  sessions: opened {} refused {:?} failed {} lost {} | open {}", r.opened, r.refused, r.failed.len(), r.lost,
         r.open_latency.summary());
     if let Some(first) = r.failed.first() {

@@ -37,8 +37,15 @@ pub async fn connect(addr: SocketAddr) -> Connect {
 
 /// Sends `open` with `anim` and waits for `opened` (at most `limit`).
 pub async fn open(ws: &mut Ws, anim: &wire::Animation, limit: Duration) -> Result<Duration, String> {
+    open_with(ws, anim, SessionOptions::default(), limit).await
+}
+
+/// [`open`] with session options (binary frames, window size, mode).
+pub async fn open_with(ws: &mut Ws, anim: &wire::Animation, options: SessionOptions, limit: Duration)
+    -> Result<Duration, String>
+{
     let start = Instant::now();
-    let msg = ClientMessage::Open { animation: Some(anim.clone()), animation_csv: None, options: SessionOptions::default() };
+    let msg = ClientMessage::Open { animation: Some(anim.clone()), animation_csv: None, options };
     send(ws, &msg).await?;
     let wait = async {
         loop {
@@ -149,7 +156,11 @@ fn on_message(msg: Option<Result<Message, tungstenite::Error>>, pending: &mut Ha
             }
             true
         }
-        Some(Ok(Message::Binary(_) | Message::Ping(_) | Message::Pong(_) | Message::Frame(_))) => true,
+        Some(Ok(Message::Binary(_))) => {
+            lock(tally).windows += 1;
+            true
+        }
+        Some(Ok(Message::Ping(_) | Message::Pong(_) | Message::Frame(_))) => true,
         Some(Ok(Message::Close(frame))) => {
             ended.close_code = frame.map(|f| u16::from(f.code));
             ended.lost = ended.close_code != Some(1001);
