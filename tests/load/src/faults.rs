@@ -23,7 +23,7 @@ use crate::session::{self, Connect, Drag, Ws};
 use crate::tally::Tally;
 
 /// Every scenario name, in the order they run.
-pub const ALL: &[&str] = &["vanish", "half-open", "slow-readers", "sigterm", "bundle"];
+pub const ALL: &[&str] = &["vanish", "half-open", "slow-readers", "sigterm", "bundle", "heavy-edit"];
 
 /// Runs the named scenarios; true when every one passed.
 pub async fn run(opts: &ServerOpts, only: &[String]) -> anyhow::Result<bool> {
@@ -35,6 +35,7 @@ pub async fn run(opts: &ServerOpts, only: &[String]) -> anyhow::Result<bool> {
             "slow-readers" => slow_readers(opts).await?,
             "sigterm" => sigterm(opts).await?,
             "bundle" => bundle(opts).await?,
+            "heavy-edit" => heavy_edit(opts).await?,
             other => anyhow::bail!("unknown scenario {other:?}; known: {ALL:?}"),
         };
         println!("{} {name}", if pass { "PASS" } else { "FAIL" });
@@ -378,4 +379,34 @@ fn corrupt_copy(from: &Path, to: &Path, file: &str) -> anyhow::Result<PathBuf> {
     }
     std::fs::write(&path, bytes)?;
     Ok(to.to_path_buf())
+}
+
+/// One `/v1/edit` within every limit (a 20000-frame take, 1000 `smooth` ops of radius 20000 over
+/// the whole take, ~11 MiB): how long it holds an inference slot after its request timed out.
+async fn heavy_edit(opts: &ServerOpts) -> anyhow::Result<bool> {
+    let target = Target::start(opts, &[]).await?;
+    let info = load::model_info(&target).await?;
+    let n = 20_000;
+    let op = facedit_proto::EditOp::Smooth { control: info.controls[0].id.clone(), start: 0, end: n, radius: n, ramp: 0 };
+    let req = facedit_proto::EditRequest { animation: Some(load::take(&info, n)), edits: vec![op; 1000], ..Default::default() };
+    let body = hyper::body::Bytes::from(serde_json::to_vec(&req)?);
+    let before = crate::metrics::inference(target.addr).await.get("edit").copied().unwrap_or_default();
+    let mut http = Http::connect(target.addr).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let start = Instant::now();
+    let status = http.post_json("/v1/edit", body.clone()).await.map(|(s, _)| s).map_err(|e| e.to_string());
+    let answered = start.elapsed();
+    let mut held = None;
+    while start.elapsed() < Duration::from_secs(300) {
+        let now = crate::metrics::inference(target.addr).await.get("edit").copied().unwrap_or_default();
+        if now.1 > before.1 {
+            held = Some(now.0 - before.0);
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    println!("heavy-edit: 1000 smooth ops (radius {n}) on a {n}-frame take, {:.1} MiB body", body.len() as f64 / 1048576.0);
+    println!("  answer {status:?} after {:.1} s; the inference slot was held {held:?} s", answered.as_secs_f64());
+    target.stop().await;
+    // Passes when the work stops with its answer (the slot is not held past the request timeout).
+    Ok(held.is_some_and(|h| h <= answered.as_secs_f64() + 1.0))
 }
