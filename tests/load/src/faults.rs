@@ -256,7 +256,7 @@ async fn slow_reader(ws: Box<Ws>, control: String, deadline: Instant) -> usize {
         while Instant::now() < deadline {
             seq += 1;
             let op = facedit_proto::EditOp::Offset { control: control.clone(), start: 0, end: 3600,
-                amount: if seq % 2 == 0 { 0.01 } else { -0.01 }, ramp: 0 };
+                amount: if seq & 1 == 0 { 0.01 } else { -0.01 }, ramp: 0 };
             let Ok(text) = serde_json::to_string(&ClientMessage::Edit { seq, ops: vec![op], locks: vec![] }) else { break };
             match tokio::time::timeout(Duration::from_secs(1), sink.send(Message::text(text))).await {
                 Ok(Ok(())) => tokio::time::sleep(Duration::from_millis(33)).await,
