@@ -218,3 +218,12 @@ fn openapi_lists_every_route() {
         assert!(doc["paths"].get(route).is_some(), "{route} missing");
     }
 }
+
+#[test]
+fn binary_frames_header_whose_length_overflows_is_refused() {
+    // end - start = 2^31 rows of 2^31 channels: 4 * rows * channels wraps to 0 on 64 bits.
+    let mut bytes = vec![0u8; BinaryFrames::HEADER];
+    bytes[12..16].copy_from_slice(&(1u32 << 31).to_le_bytes());
+    bytes[16..20].copy_from_slice(&(1u32 << 31).to_le_bytes());
+    assert_eq!(BinaryFrames::decode(&bytes), None);
+}

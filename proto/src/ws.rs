@@ -153,7 +153,9 @@ impl BinaryFrames {
         let seq = u64::from_le_bytes(head.get(0..8)?.try_into().ok()?);
         let (start, end, channels) = (u32_at(8)?, u32_at(12)?, u32_at(16)?);
         let rows = end.checked_sub(start)? as usize;
-        if body.len() != 4 * rows * channels as usize {
+        // Checked: a hostile header must not wrap the expected length round to the body's.
+        let expected = rows.checked_mul(channels as usize)?.checked_mul(4)?;
+        if body.len() != expected {
             return None;
         }
         let weights = body

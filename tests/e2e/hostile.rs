@@ -22,11 +22,7 @@ const BAD: &[u16] = &[400, 422];
 
 /// Cases that fail today, with the owner's fix; reported by the test but not counted, so that
 /// the suite stays green until the fix lands (then the test says to drop the entry).
-const KNOWN: &[(&str, &str)] = &[(
-    "session route without upgrade",
-    "axum's WebSocketUpgrade rejection answers text/plain; http::session::open_session should take \
-     Result<WebSocketUpgrade, WebSocketUpgradeRejection> and answer AppError::BadRequest",
-)];
+const KNOWN: &[(&str, &str)] = &[];
 const TOO_BIG: &[u16] = &[413];
 
 fn json(name: &'static str, path: &str, body: impl Into<Vec<u8>>, expect: &'static [u16]) -> Case {

@@ -10,6 +10,7 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
+use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::{close_code, CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::State;
 use axum::response::Response;
@@ -32,8 +33,13 @@ const RETRY_AFTER_MS: u64 = 100;
 /// `GET /v1/session`: upgrades to a WebSocket, within the open-session limit.
 pub async fn open_session(
     State(state): State<AppState>,
-    ws: WebSocketUpgrade,
+    ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
 ) -> Result<Response, AppError> {
+    // A plain GET (no upgrade headers) gets our JSON error, not axum's text/plain rejection.
+    let ws = ws.map_err(|rejection| AppError::BadRequest {
+        field: None,
+        message: rejection.body_text(),
+    })?;
     if state.shutdown.is_cancelled() {
         return Err(AppError::NotReady);
     }
@@ -46,7 +52,11 @@ pub async fn open_session(
         .map_err(|_| AppError::TooManySessions { limit })?;
     // Taken now, not in the upgrade callback, so that shutdown cannot miss a session in between.
     let token = state.tracker.token();
-    let ws = ws.max_message_size(state.config.max_body_bytes);
+    // A whole take may travel in one frame: the frame limit must follow the message limit
+    // (tungstenite's default frame limit is 16 MiB whatever the message limit says).
+    let ws = ws
+        .max_message_size(state.config.max_body_bytes)
+        .max_frame_size(state.config.max_body_bytes);
     // axum runs the session on a task of its own: carry the request's span (and request id) there.
     let request = tracing::Span::current();
     Ok(ws.on_upgrade(move |socket| {
