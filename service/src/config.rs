@@ -77,6 +77,11 @@ pub struct Config {
         value_parser = clap::value_parser!(u64).range(1..).map(|v| v as usize))]
     pub window_frames: usize,
 
+    /// How long a new WebSocket may take to send its `open` message before it is closed (1008)
+    /// and its session slot given back, in seconds: idle sockets must not lock editors out.
+    #[arg(long, env = "FACEDIT_SESSION_OPEN_TIMEOUT_SECS", default_value_t = 10)]
+    pub session_open_timeout_secs: u64,
+
     /// On shutdown, how long to wait for sessions to close after sending them Close 1001, in
     /// seconds.
     #[arg(long, env = "FACEDIT_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
@@ -124,6 +129,11 @@ impl Config {
     /// Longest a REST request may take.
     pub fn request_timeout(&self) -> Duration {
         Duration::from_secs(self.request_timeout_secs)
+    }
+
+    /// How long a new session may wait before sending `open`.
+    pub fn session_open_timeout(&self) -> Duration {
+        Duration::from_secs(self.session_open_timeout_secs)
     }
 
     /// How long shutdown waits for sessions.

@@ -544,3 +544,40 @@ async fn shutdown_closes_open_sessions_with_1001_and_waits_for_them() -> Result<
     assert!(state.tracker.is_empty(), "a session outlived run");
     Ok(())
 }
+
+#[tokio::test]
+async fn a_socket_that_never_opens_is_closed_and_frees_its_slot() -> Result<(), Error> {
+    let config = Config {
+        max_sessions: 1,
+        session_open_timeout_secs: 1,
+        ..Config::from_defaults()
+    };
+    let server = Server::start_with(config).await;
+    let info = model(&server).await;
+    let mut idle = server.session().await?;
+    match idle.recv().await? {
+        Received::Close(code) => assert_eq!(code, Some(1008)),
+        _ => return Err("an unopened socket got a message other than Close".into()),
+    }
+    // The slot is given back once the socket is gone: a real editor then gets in and works.
+    drop(idle);
+    let mut client = None;
+    for _ in 0..50 {
+        match server.session().await {
+            Ok(c) => {
+                client = Some(c);
+                break;
+            }
+            Err(_) => tokio::time::sleep(Duration::from_millis(100)).await,
+        }
+    }
+    let mut client = client.ok_or("the unopened socket's slot was never given back")?;
+    open(
+        &mut client,
+        &animation(&info.channels, 32, info.fps),
+        SessionOptions::default(),
+    )
+    .await?;
+    server.stop(Duration::from_secs(10)).await?;
+    Ok(())
+}

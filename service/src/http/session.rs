@@ -78,6 +78,8 @@ enum End {
     Shutdown,
     /// A server error; Close 1011 was sent.
     Failed,
+    /// No `open` arrived in time; Close 1008 was sent.
+    NeverOpened,
 }
 
 /// One message read from the client.
@@ -138,12 +140,19 @@ impl Session {
     /// The message loop: one message at a time, in order, until the client or shutdown ends it.
     async fn serve(&mut self) -> End {
         let cancel = self.state.shutdown.clone();
+        // From the upgrade, not per message: bad messages must not keep an unopened slot alive.
+        let open_by = tokio::time::Instant::now() + self.state.config.session_open_timeout();
         loop {
+            let unopened = self.opened.is_none();
             let next = match self.inbox.pop_front() {
                 Some(next) => Some(next),
                 None => tokio::select! {
                     biased;
                     _ = cancel.cancelled() => None,
+                    _ = tokio::time::sleep_until(open_by), if unopened => {
+                        let reason = "no open message in time";
+                        return self.close(close_code::POLICY, reason, End::NeverOpened).await;
+                    }
                     next = self.recv() => Some(next),
                 },
             };
