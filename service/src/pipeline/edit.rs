@@ -203,6 +203,11 @@ pub(crate) fn apply(curves: &mut Array2<f32>, k: usize, e: &Edit, neutral: f32) 
     let len = curves.nrows();
     let before = curves.column(k).to_owned();
     let (a, b) = touched(e, len);
+    // Window sums in O(1) per frame: a wide smooth over a long range must not cost range × radius.
+    let prefix = match e.op {
+        EditOp::Smooth { .. } => prefix_sums(&before),
+        _ => Vec::new(),
+    };
     let mut col: ArrayViewMut1<f32> = curves.column_mut(k);
     for t in a..b {
         let w = ease(t, e.range, e.ramp);
@@ -212,15 +217,29 @@ pub(crate) fn apply(curves: &mut Array2<f32>, k: usize, e: &Edit, neutral: f32) 
             EditOp::Set(SetValue::PerFrame(vals)) => vals[t.clamp(e.range.start, e.range.end - 1) - e.range.start],
             EditOp::Offset(d) => c + d,
             EditOp::Scale(s) => neutral + s * (c - neutral),
-            EditOp::Smooth { radius } => box_mean(&before, t, *radius),
+            EditOp::Smooth { radius } => box_mean(&prefix, t, *radius),
         };
         col[t] = (c + w * (target - c)).max(0.0);
     }
 }
 
-fn box_mean(x: &ndarray::Array1<f32>, t: usize, r: usize) -> f32 {
-    let (a, b) = (t.saturating_sub(r), (t + r + 1).min(x.len()));
-    x.slice(ndarray::s![a..b]).sum() / (b - a) as f32
+/// Running sums `p[i] = x[0] + … + x[i-1]`, in f64 so that long takes do not drift.
+fn prefix_sums(x: &ndarray::Array1<f32>) -> Vec<f64> {
+    let mut p = Vec::with_capacity(x.len() + 1);
+    let mut acc = 0.0f64;
+    p.push(acc);
+    for &v in x {
+        acc += f64::from(v);
+        p.push(acc);
+    }
+    p
+}
+
+/// Mean of the frames within `r` of `t` (clipped to the take), from `prefix_sums`.
+fn box_mean(prefix: &[f64], t: usize, r: usize) -> f32 {
+    let len = prefix.len() - 1;
+    let (a, b) = (t.saturating_sub(r), t.saturating_add(r).saturating_add(1).min(len));
+    ((prefix[b] - prefix[a]) / (b - a) as f64) as f32
 }
 
 #[cfg(test)]
@@ -261,6 +280,18 @@ mod tests {
         let mut s = Array2::from_shape_vec((5, 1), vec![0.0, 0.0, 3.0, 0.0, 0.0]).unwrap();
         apply(&mut s, 0, &edit(EditOp::Smooth { radius: 1 }, 2, 3, 0), 0.0);
         assert_eq!(s[[2, 0]], 1.0);
+    }
+
+    #[test]
+    fn wide_smooth_is_the_clipped_window_mean() {
+        let x: Vec<f32> = (0..200).map(|t| ((t * 37) % 11) as f32 * 0.1).collect();
+        let mut c = Array2::from_shape_vec((200, 1), x.clone()).unwrap();
+        apply(&mut c, 0, &edit(EditOp::Smooth { radius: 30 }, 0, 200, 0), 0.0);
+        for t in [0usize, 10, 100, 185, 199] {
+            let (a, b) = (t.saturating_sub(30), (t + 31).min(200));
+            let naive = x[a..b].iter().sum::<f32>() / (b - a) as f32;
+            assert!((c[[t, 0]] - naive).abs() < 1e-5, "frame {t}: {} vs {naive}", c[[t, 0]]);
+        }
     }
 
     #[test]
