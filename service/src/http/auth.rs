@@ -32,6 +32,7 @@ use sha2::{Digest, Sha256};
 use tower_http::cors::{AllowOrigin, CorsLayer};
 use tracing::{error, info, warn};
 
+use super::rate::TokenBucket;
 use crate::config::Config;
 
 /// Paths that never need a key (probes and scrapers).
@@ -114,7 +115,7 @@ struct Inner {
     keys: RwLock<Vec<Key>>,
     /// When the file was last checked, and its (modified, length) then.
     seen: Mutex<(Instant, Option<(SystemTime, u64)>)>,
-    buckets: Mutex<HashMap<String, Bucket>>,
+    buckets: Mutex<HashMap<String, TokenBucket>>,
     per_sec: u32,
     origins: Vec<HeaderValue>,
 }
@@ -233,7 +234,7 @@ impl Auth {
             return Ok(());
         }
         let mut buckets = lock(&self.inner.buckets);
-        let bucket = buckets.entry(id.to_owned()).or_insert_with(|| Bucket::new(per_sec));
+        let bucket = buckets.entry(id.to_owned()).or_insert_with(|| TokenBucket::new(per_sec));
         if bucket.take(per_sec) {
             Ok(())
         } else {
@@ -288,31 +289,6 @@ fn percent_decode(s: &str) -> String {
         }
     }
     String::from_utf8_lossy(&out).into_owned()
-}
-
-/// Requests per second with a burst of the same size.
-struct Bucket {
-    tokens: f64,
-    last: Instant,
-}
-
-impl Bucket {
-    fn new(per_sec: u32) -> Self {
-        Bucket { tokens: f64::from(per_sec), last: Instant::now() }
-    }
-
-    fn take(&mut self, per_sec: u32) -> bool {
-        let rate = f64::from(per_sec);
-        let now = Instant::now();
-        self.tokens = (self.tokens + now.duration_since(self.last).as_secs_f64() * rate).min(rate);
-        self.last = now;
-        if self.tokens >= 1.0 {
-            self.tokens -= 1.0;
-            true
-        } else {
-            false
-        }
-    }
 }
 
 /// Why a request was refused.

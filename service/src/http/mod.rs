@@ -16,6 +16,7 @@ pub mod extract;
 pub mod handlers;
 pub mod inference;
 pub mod metrics;
+mod rate;
 pub mod session;
 #[cfg(test)]
 mod tests;

@@ -8,7 +8,7 @@
 //! session sends Close 1001; `run` waits for it through the `TaskTracker`.
 
 use std::collections::VecDeque;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::{close_code, CloseFrame, Message, WebSocket, WebSocketUpgrade};
@@ -25,6 +25,7 @@ use crate::pipeline::edit::Mode;
 use crate::pipeline::engine::Engine;
 use crate::pipeline::livelink;
 use crate::pipeline::session::{EditSession, FrameWindow};
+use super::rate::TokenBucket;
 use crate::AppState;
 
 /// How long a client is asked to wait after `busy`.
@@ -233,7 +234,7 @@ impl Session {
 
     /// Rate-limits and parses a text message; a refused one keeps its `seq` when it has one.
     fn parse(&mut self, text: &str) -> Incoming {
-        if !self.bucket.take() {
+        if !self.bucket.take(self.state.config.session_messages_per_sec) {
             let err = AppError::RateLimited {
                 limit: self.state.config.session_messages_per_sec,
             };
@@ -556,48 +557,9 @@ fn binary_frames(seq: u64, w: &FrameWindow) -> Message {
     Message::Binary(frames.encode().into())
 }
 
-/// Messages per second with a burst of the same size.
-struct TokenBucket {
-    per_sec: f64,
-    tokens: f64,
-    last: Instant,
-}
-
-impl TokenBucket {
-    fn new(per_sec: u32) -> Self {
-        let per_sec = f64::from(per_sec.max(1));
-        Self {
-            per_sec,
-            tokens: per_sec,
-            last: Instant::now(),
-        }
-    }
-
-    /// Takes one token if there is one.
-    fn take(&mut self) -> bool {
-        let now = Instant::now();
-        let refill = now.duration_since(self.last).as_secs_f64() * self.per_sec;
-        self.tokens = (self.tokens + refill).min(self.per_sec);
-        self.last = now;
-        if self.tokens >= 1.0 {
-            self.tokens -= 1.0;
-            true
-        } else {
-            false
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn bucket_allows_a_burst_then_refuses() {
-        let mut bucket = TokenBucket::new(3);
-        assert!((0..3).all(|_| bucket.take()));
-        assert!(!bucket.take());
-    }
 
     #[test]
     fn seq_is_read_from_bad_messages() {
