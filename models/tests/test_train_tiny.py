@@ -45,3 +45,22 @@ def test_tiny_training_run(rig):
         assert hol(tr["x"][:2]).shape == tr["y"][:2].shape
         W = fit_ridge(takes, rig, region, cfg, stats)
         assert W.shape[1] == tr["y"].shape[1]
+
+
+def test_autoencoder_can_keep_regressor_bn_statistics(rig):
+    """With ae_freeze_reg_bn the regressor inside the stacked system keeps its batch-norm running
+    statistics (and so its clean-input behaviour); by default (paper 4.3) they follow the noisy inputs."""
+    takes = synthetic_takes(rig)
+    region = "lower_face"
+    for freeze in (False, True):
+        torch.manual_seed(0)
+        cfg = Config()
+        cfg.model.width, cfg.model.ae_width, cfg.model.blocks = 4, 4, 1
+        cfg.train.ae_freeze_reg_bn = freeze
+        stats = input_stats(takes, rig, region, cfg)
+        tr, va = windows(takes[:2], rig, region, cfg), windows(takes[2:], rig, region, cfg)
+        reg, _ = train_regressor(region, tr, va, stats, cfg, epochs=1)
+        stacked, _ = train_autoencoder(region, reg, tr, va, stats, rig, cfg, epochs=1)
+        same = all(torch.equal(a, b) for (n, a), b in zip(reg.state_dict().items(), stacked.regressor.state_dict().values())
+                   if "running" in n)
+        assert same is freeze

@@ -45,6 +45,8 @@ def ablate(cfg: Config, out: Path, epochs: int = 60, variants: list[str] | None 
     res = {}
     for name in variants or list(VARIANTS):
         c = copy.deepcopy(cfg)
+        # every variant starts from the real takes alone, whatever the configured defaults switch on
+        c.data.mirror, c.data.warp, c.data.procedural_seconds, c.data.facegood = False, False, 0.0, False
         for k, v in VARIANTS[name].items():
             setattr(c.data, k, v)
         t0 = time.time()

@@ -43,6 +43,7 @@ HELP = {
     "beta": "weight of the L2 penalty (mean squared conv weight)",
     "alpha": "weight of the rig distance loss for the autoencoder",
     "noise": "mean share of control samples replaced by salt-and-pepper noise (autoencoder training)",
+    "ae_freeze_reg_bn": "keep the regressor's batch-norm statistics fixed while the autoencoder trains (paper: updated)",
     "closure_weight": "extra autoencoder distance-loss weight on closed-gap frames (target < 0.25 cm)",
     "reg_alpha": "weight of the rig distance loss for the regressor (0 = paper)",
     "early_stop": "stop after this many epochs without validation improvement (0 = never)",
@@ -104,6 +105,11 @@ def cmd_evaluate(a):
              ablation=Path(a.ablation) if a.ablation else None)
 
 
+def cmd_val_report(a):
+    from .evaluate import validation_report
+    print(json.dumps(validation_report(Path(a.run), a.noise), indent=1))
+
+
 def cmd_synth(a):
     from .synth import synth_corpus
     synth_corpus(Path(a.out), a.seconds, a.seed, a.data_root, a.facegood)
@@ -111,7 +117,7 @@ def cmd_synth(a):
 
 def cmd_retrain_ae(a):
     from .train import retrain_autoencoder
-    retrain_autoencoder(Path(a.run), a.region, a.alpha, a.noise)
+    retrain_autoencoder(Path(a.run), a.region, a.alpha, a.noise, a.freeze_reg_bn)
 
 
 def cmd_ablate(a):
@@ -147,6 +153,11 @@ def parser() -> argparse.ArgumentParser:
                    help="ablation.json from `ablate` to include (skipped when missing)")
     v.set_defaults(fn=cmd_evaluate)
 
+    vr = sub.add_parser("val-report", help="validation-take figures (clean / noisy MSE, closures) to choose variants on")
+    vr.add_argument("--run", default=str(MODELS_DIR / "runs" / "default"), help="run directory with checkpoint.pt")
+    vr.add_argument("--noise", type=float, default=0.1, help="salt-and-pepper share for the noisy MSE")
+    vr.set_defaults(fn=cmd_val_report)
+
     ab = sub.add_parser("ablate", help="corpus-extension ablation (regressor only, real test takes)",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     for obj in (DataConfig(), ModelConfig(), TrainConfig()):
@@ -161,6 +172,7 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--region", default="lower_face", help="region whose autoencoder is retrained")
     r.add_argument("--alpha", type=float, default=1.0, help=HELP["alpha"])
     r.add_argument("--noise", type=float, default=0.2, help=HELP["noise"])
+    r.add_argument("--freeze-reg-bn", type=_bool, default=False, metavar="BOOL", help=HELP["ae_freeze_reg_bn"])
     r.set_defaults(fn=cmd_retrain_ae)
 
     s = sub.add_parser("synth-corpus", help="write generated training material (tagged by kind) to a directory")

@@ -21,15 +21,15 @@ class DataConfig:
     warp: bool = False              # time-warped + amplitude-jittered copies of the train takes
     warp_copies: int = 2            # how many warped copies per train take
     procedural_seconds: float = 0.0  # seconds of procedural speech (0 = off)
-    facegood: bool = False          # FACEGOOD speech mapped onto ARKit names
+    facegood: bool = True           # FACEGOOD speech mapped onto ARKit names
 
 
 @dataclass
 class ModelConfig:
     depth: int = 3                  # U-Net pooling levels; padding_multiple = 2**depth
-    width: int = 32                 # channels at the top level, doubled at each level down
+    width: int = 16                 # channels at the top level, doubled at each level down (16: the 3 ms budget)
     blocks: int = 2                 # BN -> Conv1d(k=3) -> ELU blocks per level
-    ae_width: int = 32              # autoencoder top-level width (same family, same depth)
+    ae_width: int = 16              # autoencoder top-level width (same family, same depth)
     ae_residual: bool = True        # autoencoder = w + U-Net(w), zero-initialised head (starts as identity)
     # conditioning: extra inputs appended after each region's controls
     eyelids_gaze: bool = True       # eyeLook* channels into the eyelid networks
@@ -51,10 +51,11 @@ class TrainConfig:
     alpha: float = 1.0              # distance-loss weight for the autoencoder (cm**2)
     closure_weight: float = 0.0     # extra distance-loss weight on gap frames whose target is < 0.25 cm (AE)
     reg_alpha: float = 0.0          # distance-loss weight for the regressor (0 = the paper's MSE + L2 only)
-    noise: float = 0.2              # share of control samples hit by salt-and-pepper noise
-    reg_epochs: int = 120
-    ae_epochs: int = 50
-    holden_epochs: int = 40
+    noise: float = 0.1              # mean share of control samples hit by salt-and-pepper noise
+    ae_freeze_reg_bn: bool = False  # keep the regressor's batch-norm statistics fixed while the AE trains
+    reg_epochs: int = 80
+    ae_epochs: int = 40
+    holden_epochs: int = 20
     holden: bool = True             # also train the Holden et al. baseline
     regions: tuple[str, ...] = tuple(REGION_OUTPUTS)
     run_dir: str = "runs/default"   # relative to models/ unless absolute

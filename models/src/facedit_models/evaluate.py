@@ -92,7 +92,7 @@ def jerk(y: np.ndarray) -> float:
     return float(np.abs(np.diff(y, n=3, axis=1)).mean())
 
 
-def perturb(x: np.ndarray, kind: str, n_c: int, stats: dict, neutral: np.ndarray, rng) -> np.ndarray:
+def perturb(x: np.ndarray, kind: str, n_c: int, stats: dict, neutral: np.ndarray, rng, share: float = 0.3) -> np.ndarray:
     """The Fig. 9 inputs: unrealistic edits of the control rows (conditioning rows untouched)."""
     x = x.copy()
     c = x[:n_c]
@@ -106,8 +106,8 @@ def perturb(x: np.ndarray, kind: str, n_c: int, stats: dict, neutral: np.ndarray
     elif kind == "held extremes":
         for s in range(0, T, 90):
             c[:, s:s + 30] = np.where(rng.random((n_c, 1)) < 0.5, lo, hi)
-    elif kind == "salt & pepper 30%":
-        hit = rng.random(c.shape) < 0.3
+    elif kind.startswith("salt & pepper"):  # "salt & pepper 30%" is the Fig. 9 row (share 0.3)
+        hit = rng.random(c.shape) < share
         c[:] = np.where(hit, np.where(rng.random(c.shape) < 0.5, lo, hi), c)
     return x
 
@@ -442,3 +442,57 @@ def write_bundle(bundle: Path, res: dict, preds: dict, test: list[D.Take], rig: 
                                     "of real train-take closures below the 5th percentile of the gap")
     (bundle / "bundle.json").write_text(json.dumps(b, indent=1))
     write_checksums(bundle)
+
+
+def validation_report(run: Path, noise: float = 0.1) -> dict:
+    """Figures on the validation takes (and, for closures, the real train takes) only, for choosing
+    between runs or autoencoder variants without looking at the test takes.
+
+    Per region: MSE of the regressor and the full system on clean controls and on controls with
+    salt-and-pepper noise (each control sample replaced by its train min or max with
+    probability `noise`, fixed seed); mouth / eyelid closure TPR and FPR at 0.2
+    and 0.3 cm on the validation + real train takes.
+    """
+    ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
+    cfg = Config.from_dict(ckpt["config"])
+    root = data_root(cfg)
+    rig = Rig.load(root / "rig")
+    real = D.load_real_takes(root, cfg.data.fps)
+    val, train_real = D.split_takes(real, "val"), D.split_takes(real, "train")
+    multiple = 2 ** cfg.model.depth
+    out: dict = {"run": str(run), "val_takes": [t.id for t in val], "regions": {}}
+    preds: dict = {}
+    for region in cfg.train.regions:
+        mods = load_models(ckpt, region)
+        e = ckpt["regions"][region]
+        n_c = len(REGION_CONTROLS[region])
+        row: dict = {}
+        for s in ("regressor", "full"):
+            clean, noisy = [], []
+            for i, t in enumerate(val):
+                x, y = region_arrays(t, rig, region, cfg)
+                clean.append(((padded_run(mods[s], x, multiple) - y) ** 2).ravel())
+                xn = perturb(x, "salt & pepper", n_c, e["stats"], None, np.random.default_rng(1000 + i), share=noise)
+                noisy.append(((padded_run(mods[s], xn, multiple) - y) ** 2).ravel())
+            row[s] = {"clean": float(np.concatenate(clean).mean()), "noisy": float(np.concatenate(noisy).mean())}
+        out["regions"][region] = row
+        if region in ("lower_face", "eyelids"):
+            for t in val + train_real:
+                x, _ = region_arrays(t, rig, region, cfg)
+                for s in ("regressor", "full"):
+                    preds[(s, region, t.id)] = padded_run(mods[s], x, multiple)
+    closures: dict = {}
+    for key, region, names in (("mouth", "lower_face", ["lips_inner_vertical"]),
+                               ("eyelid", "eyelids", ["eyelid_left", "eyelid_right"])):
+        if region not in cfg.train.regions:
+            continue
+        closures[key] = {}
+        for s in ("regressor", "full"):
+            c = []
+            for t in val + train_real:
+                gt = take_controls(t, rig)
+                pc = rig.controls(face_with(t, region, preds[(s, region, t.id)]))
+                c += [(gt[:, CONTROLS.index(n)], pc[:, CONTROLS.index(n)]) for n in names]
+            closures[key][s] = {f"{thr} cm": dict(zip(("tpr", "fpr", "closures"), rates(c, thr))) for thr in (0.2, 0.3)}
+    out["closures_val_and_train"] = closures
+    return out

@@ -220,7 +220,7 @@ def export(run: Path, out: Path, name: str = "facedit-default") -> Path:
     real = D.load_real_takes(root, cfg.data.fps)
     train_real = D.split_takes(real, "train")
     multiple = 2 ** cfg.model.depth
-    regions, rf = {}, 0
+    regions, rf, params = {}, 0, {}
     entries, norm = [], {"in_graph": True}
     for region in cfg.train.regions:
         mods = load_models(ckpt, region)
@@ -230,6 +230,9 @@ def export(run: Path, out: Path, name: str = "facedit-default") -> Path:
         export_onnx(mods["full"], n_in, out / f"{region}.onnx")
         export_onnx(mods["regressor"], n_in, out / f"{region}.regressor.onnx")
         rf = max(rf, receptive_field(mods["full"], n_in, multiple))
+        n_reg = sum(p.numel() for p in mods["regressor"].parameters())
+        n_ae = sum(p.numel() for p in mods["full"].autoencoder.parameters())
+        params[region] = {"regressor": n_reg, "autoencoder": n_ae, "total": n_reg + n_ae}
         entries.append({"name": region, "file": f"{region}.onnx", "regressor_file": f"{region}.regressor.onnx",
                         "sha256": sha256(out / f"{region}.onnx"), "inputs": e["inputs"], "outputs": e["outputs"],
                         "input_name": "input", "output_name": "output"})
@@ -255,7 +258,7 @@ def export(run: Path, out: Path, name: str = "facedit-default") -> Path:
         "geometry": rig.to_bundle(),
         "regions": entries,
         "normalisation": norm,
-        "training": {**ckpt["training"], "config": ckpt["config"], "blink_fit": blink_src,
+        "training": {**ckpt["training"], "config": ckpt["config"], "parameters": params, "blink_fit": blink_src,
                      "closure_fit": "export: 5th percentile / median apex on the real train takes",
                      "takes": [take_record(t) for t in real]},
         "evaluation": {},
@@ -286,14 +289,22 @@ def write_model_card(out: Path, b: dict) -> None:
         f"- frame rate {b['fps']} fps, training window {b['window']} frames, padding multiple {b['padding_multiple']},",
         f"  receptive field {b['receptive_field']} frames each side (measured by perturbation).",
     ]
+    m = t.get("config", {}).get("model", {})
+    if m:
+        lines.append(f"- U-Net depth {m['depth']}, {m['blocks']} blocks per level, width {m['width']} (regressor) / "
+                     f"{m['ae_width']} (autoencoder) channels at the top level, doubled per level down.")
     for r in b["regions"]:
-        lines.append(f"- `{r['name']}`: inputs {', '.join(r['inputs'])} -> {len(r['outputs'])} channels.")
+        n = t.get("parameters", {}).get(r["name"])
+        size = (f"; {n['total']:,} parameters (regressor {n['regressor']:,} + autoencoder {n['autoencoder']:,})"
+                if n else "")
+        lines.append(f"- `{r['name']}`: inputs {', '.join(r['inputs'])} -> {len(r['outputs'])} channels{size}.")
     lines += ["", "## Training", "",
               f"- device: {t['device']}; wall time {t['seconds']} s; seed {t['seed']}.",
               f"- generated material: {json.dumps(t.get('generated', []))} (tagged by kind; never in val/test).",
               f"- overrides after the main run: {json.dumps(t.get('overrides', []))}.",
               "- reproduce: `python -m facedit_models train --run-dir runs/default` then, for each override,",
-              "  `python -m facedit_models retrain-ae --run runs/default --region R --alpha A --noise N`,",
+              "  `python -m facedit_models retrain-ae --run runs/default --region R --alpha A --noise N`",
+              "  (plus `--freeze-reg-bn true` where the override says `freeze_reg_bn`),",
               "  then `export` and `evaluate`.",
               "- split by take (fixed list in `facedit_models.data.SPLIT`):"]
     for s, ids in by_split.items():
@@ -302,10 +313,16 @@ def write_model_card(out: Path, b: dict) -> None:
               "- ARKit reference rig: yunik1004/SAiD@bb7b180 (Apache-2.0); only landmark rows are shipped."]
     for folder, license, src in lic:
         lines.append(f"- `{folder}` takes: {src} ({license}).")
+    if any(g.get("kind") == D.FACEGOOD for g in t.get("generated", [])):
+        from .facegood import LICENSE as FG_LICENSE, SOURCE as FG_SOURCE
+        lines.append(f"- FACEGOOD speech (another rig, mapped onto ARKit names by `facegood.py`; train split only, "
+                     f"reported as its own kind): {FG_SOURCE} ({FG_LICENSE}).")
     lines += ["- Real takes are read from the data root at training time; no data file is in the bundle.", "",
               "## Evaluation", "", "See `EVALUATION.md` (real held-out test takes only) and `bundle.json` `evaluation`.",
               "", "## Limitations", "",
               "- ~14.6 minutes of real capture from about four performers, only ~20 s continuous speech;",
               "  the paper trained on ~85 minutes. Expect weaker generalisation to unseen speakers and styles.",
+              "- Generated / mapped material (see `generated` above) only ever enters the train split; FACEGOOD",
+              "  speech is Mandarin from another rig, its eyes and brows constant, so it teaches lower-face timing only.",
               "- Controls are distances on one fixed rig; other characters are driven only through their ARKit weights.", ""]
     (out / "MODEL_CARD.md").write_text("\n".join(lines))

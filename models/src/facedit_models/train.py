@@ -243,8 +243,9 @@ def train_regressor(region: str, tr: dict, va: dict, stats: dict, cfg: Config, e
 
 def train_autoencoder(region: str, reg: Regressor, tr: dict, va: dict, stats: dict, rig: Rig, cfg: Config,
                       epochs: int | None = None):
-    """The regressor is frozen except its batch-norm statistics (paper 4.3); the stacked system is
-    trained as a denoiser from salt-and-pepper controls to the clean target weights."""
+    """The regressor is frozen except its batch-norm statistics (paper 4.3; with
+    `ae_freeze_reg_bn` those stay fixed too); the stacked system is trained as a denoiser from
+    salt-and-pepper controls to the clean target weights."""
     m, tc = cfg.model, cfg.train
     reg = copy.deepcopy(reg)
     for p in reg.parameters():
@@ -269,8 +270,13 @@ def train_autoencoder(region: str, reg: Regressor, tr: dict, va: dict, stats: di
             loss = loss + tc.beta * l2_penalty(ae)
         return loss
 
+    def train_mode():
+        stacked.train()
+        if tc.ae_freeze_reg_bn:  # the regressor keeps the statistics of clean inputs
+            stacked.regressor.eval()
+
     return fit(stacked, ae.parameters(), loss_fn, tr, va, tc.ae_epochs if epochs is None else epochs, cfg,
-               f"{region} autoencoder", train_mode=stacked.train)
+               f"{region} autoencoder", train_mode=train_mode)
 
 
 def train_holden(region: str, tr: dict, va: dict, stats: dict, cfg: Config, epochs: int | None = None):
@@ -421,12 +427,12 @@ def load_models(ckpt: dict, region: str) -> dict[str, nn.Module]:
     return out
 
 
-def retrain_autoencoder(run: Path, region: str, alpha: float, noise: float) -> Path:
+def retrain_autoencoder(run: Path, region: str, alpha: float, noise: float, freeze_reg_bn: bool = False) -> Path:
     """Retrain one region's autoencoder on its trained regressor with another alpha / noise and
     write it into the run's checkpoint (the override is recorded in `training.overrides`)."""
     ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
     cfg = Config.from_dict(ckpt["config"])
-    cfg.train.alpha, cfg.train.noise = alpha, noise
+    cfg.train.alpha, cfg.train.noise, cfg.train.ae_freeze_reg_bn = alpha, noise, freeze_reg_bn
     torch.set_num_threads(cfg.train.threads)
     t0 = time.time()
     root = data_root(cfg)
@@ -438,13 +444,17 @@ def retrain_autoencoder(run: Path, region: str, alpha: float, noise: float) -> P
     torch.manual_seed(cfg.train.seed)
     stacked, hist = train_autoencoder(region, load_models(ckpt, region)["regressor"], windows(corpus, rig, region, cfg),
                                       windows(D.split_takes(real, "val"), rig, region, cfg), stats, rig, cfg)
-    return save_override(run, ckpt, region, stacked.state_dict(), alpha, noise, time.time() - t0)
+    return save_override(run, ckpt, region, stacked.state_dict(), alpha, noise, time.time() - t0, freeze_reg_bn)
 
 
-def save_override(run: Path, ckpt: dict, region: str, state: dict, alpha: float, noise: float, seconds: float) -> Path:
+def save_override(run: Path, ckpt: dict, region: str, state: dict, alpha: float, noise: float, seconds: float,
+                  freeze_reg_bn: bool = False) -> Path:
     ckpt["regions"][region]["stacked"] = state
+    ae = {"alpha": alpha, "noise": noise}
+    if freeze_reg_bn:
+        ae["freeze_reg_bn"] = True
     ckpt["training"].setdefault("overrides", []).append(
-        {"region": region, "autoencoder": {"alpha": alpha, "noise": noise}, "seconds": round(seconds, 1)})
+        {"region": region, "autoencoder": ae, "seconds": round(seconds, 1)})
     ckpt["training"]["seconds"] = round(ckpt["training"]["seconds"] + seconds, 1)
     torch.save(ckpt, run / "checkpoint.pt")
     log.info("%s autoencoder replaced (alpha %g, noise %g)", region, alpha, noise)
