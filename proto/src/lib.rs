@@ -8,6 +8,7 @@
 //! - [`edit`]: edit operations, presets, locks and the edit / clean request bodies.
 //! - [`info`]: model description, version, health and readiness bodies.
 //! - [`error`]: the one error body every 4xx / 5xx answer carries.
+//! - [`rig`]: the reference rig's description and its binary mesh / blendshape layout.
 //! - [`ws`]: the WebSocket session messages and the binary frame layout.
 //! - [`schema`]: builds the OpenAPI document and the WebSocket JSON Schema from these types;
 //!   the committed `openapi.json` and `ws.schema.json` are checked against it by tests.
@@ -16,6 +17,7 @@ pub mod anim;
 pub mod edit;
 pub mod error;
 pub mod info;
+pub mod rig;
 pub mod schema;
 pub mod ws;
 
@@ -29,6 +31,7 @@ pub use info::{
     BlinkInfo, BundleVersion, ClosureInfo, ControlInfo, GeometryInfo, Health, LandmarkInfo,
     ModelInfo, Readiness, RegionInfo, VersionInfo,
 };
+pub use rig::{RigGeometry, RigInfo, SparseDelta};
 pub use ws::{BinaryFrames, ClientMessage, ExportFormat, ServerMessage, SessionOptions};
 
 /// The API version every route is mounted under (`/v1/...`).
@@ -39,3 +42,6 @@ pub const JSON: &str = "application/json";
 
 /// The media type of Live Link Face CSV bodies.
 pub const CSV: &str = "text/csv";
+
+/// The media type of binary bodies (`GET /v1/rig/geometry`).
+pub const OCTET_STREAM: &str = "application/octet-stream";

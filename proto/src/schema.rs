@@ -7,7 +7,7 @@ use schemars::generate::{SchemaGenerator, SchemaSettings};
 use schemars::JsonSchema;
 use serde_json::{json, Map, Value};
 
-use crate::{anim, edit, error, info, ws};
+use crate::{anim, edit, error, info, rig, ws};
 
 /// The committed OpenAPI document, as served at `GET /v1/openapi.json`.
 pub const OPENAPI_JSON: &str = include_str!("../openapi.json");
@@ -130,6 +130,7 @@ fn add_info_paths(p: &mut Map<String, Value>, gen: &mut SchemaGenerator) {
         ),
     );
     p.insert("/v1/session".into(), session_path(gen));
+    add_rig_paths(p, gen);
     p.insert(
         "/healthz".into(),
         get("Liveness", answer(gen.subschema_for::<info::Health>()), gen),
@@ -151,6 +152,29 @@ fn add_info_paths(p: &mut Map<String, Value>, gen: &mut SchemaGenerator) {
         "description": "Prometheus text format", "content": {"text/plain": {}}}}),
             gen,
         ),
+    );
+}
+
+/// The reference rig: its description and its binary geometry (404 without `--rig-dir`).
+fn add_rig_paths(p: &mut Map<String, Value>, gen: &mut SchemaGenerator) {
+    let mut info = answer(gen.subschema_for::<rig::RigInfo>());
+    add_errors(&mut info, gen, &["404"]);
+    p.insert(
+        "/v1/rig".into(),
+        json!({"get": {"summary": "The reference rig: vertex and triangle counts, blendshape \
+            names (ARKit camelCase), units, bounds; 404 when the service runs without --rig-dir",
+            "responses": info}}),
+    );
+    let mut geometry = json!({"200": {"description": "Little-endian: magic `FRIG`, u32 version \
+        (1), u32 V, u32 F, u32 S; f32 x 3V neutral positions (m); u32 x 3F triangle indices; then \
+        per shape (order of RigInfo.shapes) u32 n, u32 x n ascending vertex indices, f32 x 3n \
+        deltas (m). Pose = neutral + sum of w x delta.",
+        "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}}});
+    add_errors(&mut geometry, gen, &["404"]);
+    p.insert(
+        "/v1/rig/geometry".into(),
+        json!({"get": {"summary": "The rig's mesh and sparse blendshape deltas (binary)",
+            "responses": geometry}}),
     );
 }
 

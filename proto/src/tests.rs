@@ -211,6 +211,8 @@ fn openapi_lists_every_route() {
         "/v1/model",
         "/v1/version",
         "/v1/session",
+        "/v1/rig",
+        "/v1/rig/geometry",
         "/healthz",
         "/readyz",
         "/metrics",
@@ -226,4 +228,75 @@ fn binary_frames_header_whose_length_overflows_is_refused() {
     bytes[12..16].copy_from_slice(&(1u32 << 31).to_le_bytes());
     bytes[16..20].copy_from_slice(&(1u32 << 31).to_le_bytes());
     assert_eq!(BinaryFrames::decode(&bytes), None);
+}
+
+#[test]
+fn rig_info_snapshot() {
+    let info = RigInfo {
+        vertices: 3,
+        triangles: 1,
+        shapes: vec!["jawOpen".into()],
+        units: "m".into(),
+        axes: "+x left".into(),
+        bounds_min: [-1.0, 0.0, 0.5],
+        bounds_max: [1.0, 2.0, 0.5],
+        geometry: "/v1/rig/geometry".into(),
+        geometry_bytes: 88,
+    };
+    snapshot(
+        &info,
+        json!({"vertices": 3, "triangles": 1, "shapes": ["jawOpen"], "units": "m",
+        "axes": "+x left", "bounds_min": [-1.0, 0.0, 0.5], "bounds_max": [1.0, 2.0, 0.5],
+        "geometry": "/v1/rig/geometry", "geometry_bytes": 88}),
+    );
+}
+
+fn small_rig() -> RigGeometry {
+    RigGeometry {
+        neutral: vec![0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0],
+        triangles: vec![0, 1, 2],
+        shapes: vec![
+            SparseDelta {
+                indices: vec![2],
+                deltas: vec![0.0, -0.5, 0.25],
+            },
+            SparseDelta::default(),
+        ],
+    }
+}
+
+#[test]
+fn rig_geometry_layout_and_round_trip() {
+    let rig = small_rig();
+    let bytes = rig.encode();
+    // header 20, neutral 36, triangles 12, shape 0: 4 + 4 + 12, shape 1: 4.
+    assert_eq!(bytes.len(), 92);
+    assert_eq!(bytes.len(), rig.encoded_len());
+    assert_eq!(&bytes[..4], b"FRIG");
+    assert_eq!(&bytes[4..8], &1u32.to_le_bytes());
+    assert_eq!(&bytes[8..20], &[3, 0, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0]);
+    assert_eq!(&bytes[20..24], &0f32.to_le_bytes());
+    assert_eq!(&bytes[56..60], &0u32.to_le_bytes()); // first triangle index
+    assert_eq!(&bytes[68..72], &1u32.to_le_bytes()); // shape 0 moves one vertex
+    assert_eq!(&bytes[72..76], &2u32.to_le_bytes()); // ... vertex 2
+    assert_eq!(&bytes[80..84], &(-0.5f32).to_le_bytes());
+    assert_eq!(RigGeometry::decode(&bytes), Some(rig));
+}
+
+#[test]
+fn rig_geometry_decode_refuses_bad_bodies() {
+    let bytes = small_rig().encode();
+    assert_eq!(RigGeometry::decode(&bytes[..bytes.len() - 1]), None);
+    let mut longer = bytes.clone();
+    longer.extend_from_slice(&[0; 4]);
+    assert_eq!(RigGeometry::decode(&longer), None);
+    let mut magic = bytes.clone();
+    magic[0] = b'X';
+    assert_eq!(RigGeometry::decode(&magic), None);
+    let mut index = bytes.clone();
+    index[56..60].copy_from_slice(&3u32.to_le_bytes()); // vertex 3 of 3
+    assert_eq!(RigGeometry::decode(&index), None);
+    let mut huge = bytes;
+    huge[8..12].copy_from_slice(&u32::MAX.to_le_bytes());
+    assert_eq!(RigGeometry::decode(&huge), None);
 }
