@@ -70,6 +70,11 @@ impl Server {
     /// Starts `run` with `config` and the shared engine.
     pub async fn start_with(config: Config) -> Server {
         let engine = tokio::task::spawn_blocking(engine).await.expect("engine");
+        Self::start_on(config, engine).await
+    }
+
+    /// Starts `run` with `config` on `engine` (e.g. one whose networks fail on demand).
+    pub async fn start_on(config: Config, engine: Engine) -> Server {
         let state = AppState::with_engine(config, engine);
         let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
         let addr = listener.local_addr().expect("addr");

@@ -82,6 +82,12 @@ pub struct Config {
     #[arg(long, env = "FACEDIT_SESSION_OPEN_TIMEOUT_SECS", default_value_t = 10)]
     pub session_open_timeout_secs: u64,
 
+    /// How long a client may take to send a request's headers, and how long an idle keep-alive
+    /// connection stays open, in seconds: stalled or trickling clients must not hold sockets.
+    #[arg(long, env = "FACEDIT_HEADER_READ_TIMEOUT_SECS", default_value_t = 10,
+        value_parser = clap::value_parser!(u64).range(1..))]
+    pub header_read_timeout_secs: u64,
+
     /// On shutdown, how long to wait for sessions to close after sending them Close 1001, in
     /// seconds.
     #[arg(long, env = "FACEDIT_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
@@ -134,6 +140,11 @@ impl Config {
     /// How long a new session may wait before sending `open`.
     pub fn session_open_timeout(&self) -> Duration {
         Duration::from_secs(self.session_open_timeout_secs)
+    }
+
+    /// How long a connection may take to send request headers (or sit idle between requests).
+    pub fn header_read_timeout(&self) -> Duration {
+        Duration::from_secs(self.header_read_timeout_secs)
     }
 
     /// How long shutdown waits for sessions.

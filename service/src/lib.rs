@@ -12,6 +12,7 @@ pub mod config;
 pub mod http;
 pub mod pipeline;
 pub mod runtime;
+pub mod serve;
 
 use std::future::Future;
 use std::path::Path;
@@ -129,33 +130,32 @@ pub fn router(state: AppState) -> Router {
 }
 
 /// Serves `listener` until `shutdown` completes (or `state.shutdown` is cancelled), then shuts
-/// down in two steps: HTTP requests drain through axum's graceful shutdown, which does not wait
-/// for WebSockets; so the token tells every session to send Close 1001, and this waits for them
-/// (at most the configured grace) through the tracker.
+/// down in two steps: HTTP requests drain through the accept loop's graceful shutdown, which
+/// does not wait for WebSockets; so the token tells every session to send Close 1001, and this
+/// waits for them (at most the configured grace) through the tracker.
 pub async fn run(
     listener: TcpListener,
     state: AppState,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
-    let (token, tracker, grace) = (
+    let (token, tracker, grace, header_timeout) = (
         state.shutdown.clone(),
         state.tracker.clone(),
         state.config.shutdown_grace(),
+        state.config.header_read_timeout(),
     );
-    let signal = {
+    {
         let token = token.clone();
-        async move {
+        tokio::spawn(async move {
             tokio::select! {
                 _ = shutdown => {}
                 _ = token.cancelled() => {}
             }
             info!("shutting down: readiness off, draining requests, closing sessions");
             token.cancel();
-        }
-    };
-    axum::serve(listener, router(state))
-        .with_graceful_shutdown(signal)
-        .await?;
+        });
+    }
+    serve::serve(listener, router(state), header_timeout, token).await;
     tracker.close();
     if tokio::time::timeout(grace, tracker.wait()).await.is_err() {
         warn!(

@@ -162,11 +162,19 @@ impl RegionModel {
             return Ok(Array2::zeros((self.n_out, 0)));
         }
         let padded = pad_edge(input, t.div_ceil(self.multiple) * self.multiple);
-        let out = match &self.backend {
-            Backend::Tract(net) => net.run(padded, &self.name)?,
-            Backend::Function(f) => f(padded.view()),
-        };
-        Ok(out.slice(ndarray::s![.., ..t]).to_owned())
+        // A panic inside the network (a tract bug on some shape) becomes this call's error, so
+        // that a session survives it (see `pipeline::session`, which then recomputes everything).
+        let ran = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match &self.backend {
+            Backend::Tract(net) => net.run(padded, &self.name),
+            Backend::Function(f) => Ok(f(padded.view())),
+        }));
+        let out = ran.map_err(|panic| RuntimeError::Run { region: self.name.clone(), message: format!("the network panicked: {}", panic_message(&*panic)) })??;
+        let out = out.slice(ndarray::s![.., ..t]).to_owned();
+        // A network that blows up must fail the call: NaN would reach clients as JSON null.
+        if let Some(bad) = out.iter().find(|v| !v.is_finite()) {
+            return Err(RuntimeError::Run { region: self.name.clone(), message: format!("the network produced a non-finite weight ({bad})") });
+        }
+        Ok(out)
     }
 
     /// Runs on the symbolic plan, never a concretised one (benchmarks: what concretising buys).
@@ -192,6 +200,11 @@ impl RegionModel {
         }
         Ok(())
     }
+}
+
+/// The text of a caught panic, when it has one.
+fn panic_message(panic: &(dyn std::any::Any + Send)) -> &str {
+    panic.downcast_ref::<&str>().copied().or_else(|| panic.downcast_ref::<String>().map(String::as_str)).unwrap_or("no message")
 }
 
 impl TractNet {

@@ -161,12 +161,10 @@ def declared_env(path) -> set[str]:
 def test_every_variable_set_is_one_the_binaries_read():
     service = declared_env(ROOT / "service" / "src" / "config.rs")
     cli = declared_env(ROOT / "service" / "src" / "bin" / "facedit" / "cli.rs")
-    # Read by the access-control work (issue 5); wired here ahead of it.
-    pending = {"FACEDIT_API_KEYS_FILE"}
     objs = objects("overlays/production")
     used = set(objs[("ConfigMap", "facedit-config")]["data"]) | {
         e["name"] for e in container(objs[("Deployment", "facedit")]).get("env", [])}
-    unknown = {v for v in used if v.startswith("FACEDIT_")} - service - pending
+    unknown = {v for v in used if v.startswith("FACEDIT_")} - service
     assert not unknown, f"the service has no option for {sorted(unknown)}"
     job_env = {e["name"] for e in container(objects("batch")[("Job", "facedit-clean")])["env"]}
     # FACEDIT_SHARDS only feeds the --shard argument; FACEDIT_LOG_JSON is read by the CLI's logger.

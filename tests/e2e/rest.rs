@@ -196,3 +196,44 @@ async fn operational_routes() {
         .await
         .expect("stop");
 }
+
+/// Reads until the server closes the connection (or `limit` passes); returns what it sent and
+/// whether it closed.
+async fn read_until_closed(tcp: &mut tokio::net::TcpStream, limit: std::time::Duration) -> (Vec<u8>, bool) {
+    use tokio::io::AsyncReadExt;
+    let mut got = Vec::new();
+    let mut buf = [0u8; 1024];
+    let deadline = tokio::time::Instant::now() + limit;
+    loop {
+        match tokio::time::timeout_at(deadline, tcp.read(&mut buf)).await {
+            Ok(Ok(0)) | Ok(Err(_)) => return (got, true),
+            Ok(Ok(n)) => got.extend_from_slice(&buf[..n]),
+            Err(_) => return (got, false),
+        }
+    }
+}
+
+#[tokio::test]
+async fn stalled_and_idle_connections_are_closed_after_the_header_timeout() {
+    use tokio::io::AsyncWriteExt;
+    let config = facedit_service::config::Config {
+        header_read_timeout_secs: 1,
+        ..facedit_service::config::Config::from_defaults()
+    };
+    let server = Server::start_with(config).await;
+    let limit = std::time::Duration::from_secs(5);
+    // Half a request, then silence (slowloris): the server gives up on it.
+    let mut stalled = tokio::net::TcpStream::connect(server.addr).await.expect("connect");
+    stalled.write_all(b"POST /v1/edit HTTP/1.1\r\nHost: x\r\nContent-Le").await.expect("write");
+    let (_, closed) = read_until_closed(&mut stalled, limit).await;
+    assert!(closed, "a stalled request was still open after {limit:?}");
+    // A keep-alive connection is answered, then closed once it has been idle as long.
+    let mut idle = tokio::net::TcpStream::connect(server.addr).await.expect("connect");
+    idle.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n").await.expect("write");
+    let (answer, closed) = read_until_closed(&mut idle, limit).await;
+    assert!(answer.starts_with(b"HTTP/1.1 200"), "{}", String::from_utf8_lossy(&answer));
+    assert!(closed, "an idle keep-alive connection was still open after {limit:?}");
+    // Meanwhile (and after) the server serves as usual.
+    assert_eq!(server.get("/healthz").await.status, 200);
+    server.stop(std::time::Duration::from_secs(10)).await.expect("stop");
+}

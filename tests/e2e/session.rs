@@ -581,3 +581,53 @@ async fn a_socket_that_never_opens_is_closed_and_frees_its_slot() -> Result<(), 
     server.stop(Duration::from_secs(10)).await?;
     Ok(())
 }
+
+#[tokio::test]
+async fn a_model_that_throws_fails_the_edit_not_the_session() -> Result<(), Error> {
+    use facedit_service::pipeline::engine::Engine;
+    use facedit_service::pipeline::testutil::{faulty_models, synthetic_bundle, Fault};
+    use std::sync::atomic::{AtomicU8, Ordering};
+    use std::sync::Arc;
+    let switch = Arc::new(AtomicU8::new(Fault::None as u8));
+    let bundle = synthetic_bundle();
+    let models = faulty_models(&bundle, switch.clone());
+    let engine = Engine::new(Arc::new(bundle), Arc::new(models))?;
+    let server = Server::start_on(Config::from_defaults(), engine).await;
+    let info = model(&server).await;
+    let anim = animation(&info.channels, 128, info.fps);
+    let mut client = server.session().await?;
+    let (_, window) = open(&mut client, &anim, SessionOptions::default()).await?;
+    let mut local = anim.frames.clone();
+    let control = info.controls[0].id.clone();
+    let ops = vec![
+        EditOp::CloseMouth { start: 10, end: 40, ramp: 2 },
+        offset(&control, 50, 70, 0.05),
+        offset(&control, 80, 100, -0.05),
+        offset(&control, 20, 30, 0.02),
+    ];
+    let faults = [Fault::None, Fault::Panic, Fault::NonFinite, Fault::None];
+    for (seq, (op, fault)) in (1..).zip(ops.iter().zip(faults)) {
+        switch.store(fault as u8, Ordering::SeqCst);
+        client.send(&edit(seq, op.clone())).await?;
+        if fault == Fault::None {
+            assert_eq!(computed(&mut client, &mut local, window).await?.seq, seq);
+            continue;
+        }
+        match client.recv_json().await? {
+            ServerMessage::Error { seq: Some(s), error } if s == seq => {
+                assert_eq!(error.code, ErrorCode::Internal, "{}", error.message)
+            }
+            other => return Err(format!("{fault:?}: expected an internal error for {seq}, got {other:?}").into()),
+        }
+    }
+    // The failed edits were accepted: once the model works again they are in the animation,
+    // which equals the same four edits in one REST request.
+    let state = export(&mut client, 5).await?;
+    assert_eq!(state.frames, local);
+    let req = wire::EditRequest { animation: Some(anim), edits: ops, ..Default::default() };
+    let rest: wire::Animation = server.post_json("/v1/edit", &req, wire::JSON).await.json();
+    let worst = rest.frames.iter().flatten().zip(state.frames.iter().flatten()).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+    assert!(worst < 1e-4, "session and REST differ by {worst}");
+    server.stop(Duration::from_secs(10)).await?;
+    Ok(())
+}

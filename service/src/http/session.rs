@@ -346,7 +346,12 @@ impl Session {
         let Some((&last, folded)) = staged.split_last() else {
             return Ok(());
         };
-        let windows = self.compute(slot).await?;
+        let windows = match self.compute(slot).await? {
+            Ok(windows) => windows,
+            // Inference failed: the edits stay staged and the session open; the next edit
+            // recomputes the whole animation (see `EditSession::compute`).
+            Err(err) => return self.send_error(Some(last), err).await,
+        };
         let changed = self.send_windows(last, windows).await?;
         self.state.metrics.folded(folded.len());
         self.send(&ServerMessage::Done {
@@ -384,10 +389,11 @@ impl Session {
         Ok(opened.edit.stage(&req)?)
     }
 
-    /// Runs `compute` on the blocking pool; shutdown does not wait for it.
-    async fn compute(&mut self, slot: super::inference::Slot) -> Result<Vec<FrameWindow>, End> {
+    /// Runs `compute` on the blocking pool; shutdown does not wait for it. The inner error is
+    /// the pipeline's (the session goes on); the outer one ends the session.
+    async fn compute(&mut self, slot: super::inference::Slot) -> Result<Result<Vec<FrameWindow>, AppError>, End> {
         let Some(mut opened) = self.opened.take() else {
-            return Ok(Vec::new());
+            return Ok(Ok(Vec::new()));
         };
         let job = self
             .state
@@ -412,10 +418,7 @@ impl Session {
             Some(Err(err)) => return Err(self.fail(err).await),
         };
         self.opened = Some(opened);
-        match windows {
-            Ok(windows) => Ok(windows),
-            Err(err) => Err(self.fail(err.into()).await),
-        }
+        Ok(windows.map_err(AppError::from))
     }
 
     /// Sends each window as `frames` (or binary); returns the number of frames sent.

@@ -500,3 +500,27 @@ async fn metrics_expose_latency_per_route() {
         "{text}"
     );
 }
+
+#[tokio::test]
+async fn a_model_that_throws_answers_500_and_the_service_recovers() {
+    use crate::pipeline::testutil::{faulty_models, Fault};
+    use std::sync::atomic::{AtomicU8, Ordering};
+    let switch = Arc::new(AtomicU8::new(Fault::None as u8));
+    let bundle = synthetic_bundle();
+    let models = faulty_models(&bundle, switch.clone());
+    let engine = Engine::new(Arc::new(bundle), Arc::new(models)).expect("engine");
+    let app = crate::router(AppState::with_engine(Config::from_defaults(), engine));
+    let op = wire::EditOp::CloseMouth { start: 10, end: 30, ramp: 2 };
+    let request = || post("/v1/edit", &edit_request(animation(64), vec![op.clone()]));
+    for fault in [Fault::NonFinite, Fault::Panic] {
+        switch.store(fault as u8, Ordering::SeqCst);
+        let res = send(app.clone(), request()).await;
+        assert_eq!(res.status(), StatusCode::INTERNAL_SERVER_ERROR, "{fault:?}");
+        let err: wire::ErrorBody = body(res).await;
+        assert_eq!(err.error.code, wire::ErrorCode::Internal, "{fault:?}: {}", err.error.message);
+        // The slot the failed call held is free again and the next request succeeds.
+        switch.store(Fault::None as u8, Ordering::SeqCst);
+        let res = send(app.clone(), request()).await;
+        assert_eq!(res.status(), StatusCode::OK, "after {fault:?}");
+    }
+}

@@ -3,6 +3,7 @@
 //! message when they are absent. Public (hidden) so that the HTTP tests can use them too.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::Arc;
 
 use ndarray::{Array2, ArrayView2};
@@ -105,7 +106,11 @@ pub fn synthetic_bundle() -> Bundle {
 /// `control − neutral` (so the rig measures the control back), other outputs are a small
 /// smoothed function of the inputs. Fully convolutional with a receptive field of 1 frame.
 pub fn synthetic_models(bundle: &Bundle) -> Models {
-    let fns: Vec<RegionFn> = bundle
+    Models::from_functions(bundle, synthetic_fns(bundle))
+}
+
+fn synthetic_fns(bundle: &Bundle) -> Vec<RegionFn> {
+    bundle
         .regions
         .iter()
         .map(|r| {
@@ -115,6 +120,36 @@ pub fn synthetic_models(bundle: &Bundle) -> Models {
                 .map(|o| CONTROLS.iter().find(|c| c.2 == o).and_then(|c| r.inputs.iter().position(|i| i == c.0)))
                 .collect();
             let f: RegionFn = Arc::new(move |x: ArrayView2<f32>| synthetic_net(x, &drivers));
+            f
+        })
+        .collect()
+}
+
+/// What the networks of [`faulty_models`] do while their switch holds this value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Fault {
+    /// Behave like [`synthetic_models`].
+    None = 0,
+    /// Return NaN weights (a network that blows up numerically).
+    NonFinite = 1,
+    /// Panic (a crash inside inference).
+    Panic = 2,
+}
+
+/// [`synthetic_models`] behind a switch that makes every network fail on demand: the "model
+/// that throws" of the fault tests. Store a [`Fault`] as `u8` in `switch` to change it.
+pub fn faulty_models(bundle: &Bundle, switch: Arc<AtomicU8>) -> Models {
+    let fns = synthetic_fns(bundle)
+        .into_iter()
+        .zip(&bundle.regions)
+        .map(|(healthy, r)| {
+            let (switch, name) = (switch.clone(), r.name.clone());
+            let f: RegionFn = Arc::new(move |x: ArrayView2<f32>| match switch.load(Ordering::SeqCst) {
+                v if v == Fault::NonFinite as u8 => healthy(x).mapv(|_| f32::NAN),
+                v if v == Fault::Panic as u8 => panic!("injected fault in {name}"),
+                _ => healthy(x),
+            });
             f
         })
         .collect();

@@ -141,10 +141,10 @@ async fn vanish(opts: &ServerOpts) -> anyhow::Result<bool> {
 }
 
 /// 64 connections that send half a request line and stall, plus as many upgraded sessions as the
-/// limit allows that never send `open`: the server must keep serving REST, and free everything
-/// when they go. Reports whether idle sockets are ever closed by the server.
+/// limit allows that never send `open`: the server must keep serving REST, close the stalled
+/// requests after its header-read timeout (5 s here), and free everything when they go.
 async fn half_open(opts: &ServerOpts) -> anyhow::Result<bool> {
-    let target = Target::start(opts, &["--max-sessions", "16"]).await?;
+    let target = Target::start(opts, &["--max-sessions", "16", "--header-read-timeout-secs", "5"]).await?;
     let info = load::model_info(&target).await?;
     let base = target.stats();
     let mut stalled = Vec::new();
@@ -162,8 +162,9 @@ async fn half_open(opts: &ServerOpts) -> anyhow::Result<bool> {
     let during = target.stats();
     let rest = rest_probe(&target).await;
     let seventeenth = healthy_edit(&target, &info).await;
-    tokio::time::sleep(Duration::from_secs(35)).await;
+    tokio::time::sleep(HALF_OPEN_WAIT).await;
     let closed_by_server = count_closed(&mut stalled).await;
+    let stalled_count = stalled.len();
     let later = target.stats();
     drop(stalled);
     drop(idle);
@@ -172,13 +173,19 @@ async fn half_open(opts: &ServerOpts) -> anyhow::Result<bool> {
     let after = target.stats();
     let fresh = healthy_edit(&target, &info).await;
     println!("half-open: 64 stalled half-sent requests + 16 upgraded sessions that never send open (limit 16)");
-    println!("  before {base}\n  during {during}\n  +35 s  {later}\n  after  {after}");
+    println!("  before {base}\n  during {during}\n  +{} s  {later}\n  after  {after}", HALF_OPEN_WAIT.as_secs());
     println!("  REST /v1/model while held: {rest:?}; a 17th session: {seventeenth:?}");
-    println!("  stalled requests closed by the server within 35 s: {closed_by_server}/64; active_sessions after: {sessions_left}; fresh edit: {fresh:?}");
-    let pass = rest.is_ok() && sessions_left == 0.0 && after.fds <= base.fds + 2 && fresh.is_ok();
+    println!(
+        "  stalled requests closed by the server within {} s: {closed_by_server}/64; active_sessions after: {sessions_left}; fresh edit: {fresh:?}",
+        HALF_OPEN_WAIT.as_secs()
+    );
+    let pass = rest.is_ok() && closed_by_server == stalled_count && sessions_left == 0.0 && after.fds <= base.fds + 2 && fresh.is_ok();
     target.stop().await;
     Ok(pass)
 }
+
+/// How long `half_open` holds its sockets: past the 5 s header-read timeout it sets.
+const HALF_OPEN_WAIT: Duration = Duration::from_secs(12);
 
 /// Times one `GET /v1/model` on a fresh connection.
 async fn rest_probe(target: &Target) -> Result<Duration, String> {

@@ -1,0 +1,69 @@
+//! The HTTP/1 accept loop. `axum::serve` gives hyper no timer, so a client that sends half a
+//! request (or opens a keep-alive connection and goes quiet) holds its socket forever; a few
+//! thousand of those exhaust the process's file descriptors. This loop serves each connection
+//! with hyper directly, with a header-read timeout (which hyper also applies to idle keep-alive
+//! connections waiting for their next request), `TCP_NODELAY` (small WebSocket frames must not
+//! wait on Nagle's algorithm) and upgrades for the WebSocket route.
+
+use std::pin::pin;
+use std::time::Duration;
+
+use axum::Router;
+use hyper::server::conn::http1;
+use hyper_util::rt::{TokioIo, TokioTimer};
+use hyper_util::service::TowerToHyperService;
+use tokio::net::{TcpListener, TcpStream};
+use tokio_util::sync::CancellationToken;
+use tokio_util::task::TaskTracker;
+use tracing::{debug, warn};
+
+/// Pause after a failed `accept` (e.g. out of file descriptors) so the loop does not spin.
+const ACCEPT_BACKOFF: Duration = Duration::from_millis(50);
+
+/// Accepts and serves connections until `stop` is cancelled, then stops accepting, lets every
+/// connection finish its request in flight (idle ones close at once) and returns when all have.
+/// Upgraded connections (WebSockets) are no longer hyper's once upgraded: the caller waits
+/// for those itself.
+pub async fn serve(listener: TcpListener, app: Router, header_read_timeout: Duration, stop: CancellationToken) {
+    let connections = TaskTracker::new();
+    loop {
+        let stream = tokio::select! {
+            _ = stop.cancelled() => break,
+            accepted = listener.accept() => match accepted {
+                Ok((stream, _)) => stream,
+                Err(err) => {
+                    warn!(cause = %err, "accept failed");
+                    tokio::time::sleep(ACCEPT_BACKOFF).await;
+                    continue;
+                }
+            },
+        };
+        connections.spawn(serve_connection(stream, app.clone(), header_read_timeout, stop.clone()));
+    }
+    drop(listener);
+    connections.close();
+    connections.wait().await;
+}
+
+/// One connection: HTTP/1 with upgrades, until the peer closes, a header read times out, or
+/// `stop` asks for a graceful close.
+async fn serve_connection(stream: TcpStream, app: Router, header_read_timeout: Duration, stop: CancellationToken) {
+    if let Err(err) = stream.set_nodelay(true) {
+        debug!(cause = %err, "cannot set TCP_NODELAY");
+    }
+    let mut conn = pin!(http1::Builder::new()
+        .timer(TokioTimer::new())
+        .header_read_timeout(header_read_timeout)
+        .serve_connection(TokioIo::new(stream), TowerToHyperService::new(app))
+        .with_upgrades());
+    let result = tokio::select! {
+        result = conn.as_mut() => result,
+        _ = stop.cancelled() => {
+            conn.as_mut().graceful_shutdown();
+            conn.await
+        }
+    };
+    if let Err(err) = result {
+        debug!(cause = %err, "connection ended with an error");
+    }
+}
