@@ -119,6 +119,24 @@ fn session(engine: &Engine) {
     }
 }
 
+/// One step of an editor drag as the load generator sends it (`set` on lips_inner_vertical over
+/// 16 frames, ramp 4, 3 frames further each step) on a 600-frame 60 fps take, all windows out.
+fn drag(engine: &Engine) {
+    let names = engine.bundle().channels.clone();
+    let frames = Array2::from_shape_fn((600, names.len()), |(t, c)| 0.3 + 0.2 * ((t + c) as f32 * 0.05).sin());
+    let mut session = EditSession::open(engine.clone(), Animation { fps: 60.0, names, frames, timecodes: None }).expect("open");
+    let mut step = 0usize;
+    println!("## session: one drag step (16 frames, ramp 4), 600-frame 60 fps take (the load generator's edit)");
+    bench("EditSession drag step 16 frames of 600 @60fps", Duration::from_secs(2), || {
+        step += 1;
+        let start = 100 + (3 * step) % 400;
+        let value = 0.5 + 0.4 * ((step as f32) * 0.3).sin();
+        let edit = Edit { control: "lips_inner_vertical".into(), range: FrameRange { start, end: start + 16 }, op: EditOp::Set(SetValue::Constant(value)), ramp: 4 };
+        session.stage(&EditRequest { edits: vec![edit], ..Default::default() }).expect("stage");
+        black_box(session.compute(64).expect("compute"));
+    });
+}
+
 fn main() {
     let dir = bundle_dir();
     if !dir.join("bundle.json").exists() {
@@ -132,4 +150,5 @@ fn main() {
     let engine = Engine::new(bundle, models).expect("engine");
     pipeline(&engine);
     session(&engine);
+    drag(&engine);
 }
