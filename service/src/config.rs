@@ -111,6 +111,12 @@ pub struct Config {
     /// Browser origins allowed to call the API, comma-separated (others get 403); empty: no CORS.
     #[arg(long, env = "FACEDIT_CORS_ORIGINS", value_delimiter = ',')]
     pub cors_origins: Vec<String>,
+
+    /// Reference rig directory (Neutral.obj + one OBJ per ARKit blendshape, e.g.
+    /// ../shared/data/rig/arkit), read at start and served at GET /v1/rig for the editor's 3-D face;
+    /// a missing or bad directory stops the service. Unset: no rig (/v1/rig answers 404).
+    #[arg(long, env = "FACEDIT_RIG_DIR")]
+    pub rig_dir: Option<PathBuf>,
 }
 
 impl Config {

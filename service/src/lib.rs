@@ -3,6 +3,7 @@
 //!
 //! # Layout
 //! - [`bundle`], [`runtime`], [`pipeline`]: the model bundle, tract, and the pure editing pipeline.
+//! - [`rig`]: the reference rig's mesh and blendshapes (`--rig-dir`), for the editor's 3-D face.
 //! - [`config`]: the typed configuration (flags and environment).
 //! - [`http`]: routes, handlers, errors, metrics and the WebSocket session.
 //! - here: [`AppState`], [`router`], [`run`] and [`init_tracing`], what `main` and tests call.
@@ -11,6 +12,7 @@ pub mod bundle;
 pub mod config;
 pub mod http;
 pub mod pipeline;
+pub mod rig;
 pub mod runtime;
 pub mod serve;
 
@@ -30,6 +32,7 @@ use crate::config::Config;
 use crate::http::error::AppError;
 use crate::http::inference::Inference;
 use crate::http::metrics::Metrics;
+use crate::http::rig::RigBodies;
 use crate::pipeline::engine::{Engine, PipelineError};
 use crate::runtime::{Models, RuntimeError};
 
@@ -61,6 +64,8 @@ pub struct AppState {
     pub shutdown: CancellationToken,
     /// Every session task, so that `run` can wait for them.
     pub tracker: TaskTracker,
+    /// The reference rig's answers (`--rig-dir`), or None: `/v1/rig` answers 404.
+    pub rig: Option<Arc<RigBodies>>,
 }
 
 impl AppState {
@@ -80,7 +85,14 @@ impl AppState {
             inference,
             shutdown: CancellationToken::new(),
             tracker: TaskTracker::new(),
+            rig: None,
         }
+    }
+
+    /// The same state serving `rig` at `/v1/rig` (set before serving; see [`rig::Rig::load`]).
+    pub fn with_rig(mut self, rig: &rig::Rig) -> Self {
+        self.rig = Some(Arc::new(RigBodies::of(rig)));
+        self
     }
 
     /// State with a bundle already loaded (tests, tools).
@@ -101,6 +113,9 @@ impl AppState {
     pub async fn load(&self) -> Result<(), LoadError> {
         let dir = self.config.bundle.clone();
         let engine = tokio::task::spawn_blocking(move || load_engine(&dir)).await??;
+        if let Some(rig) = &self.rig {
+            rig.warn_unknown_shapes(&engine.bundle().channels);
+        }
         self.set_engine(engine);
         info!(bundle = %self.config.bundle.display(), "bundle loaded");
         Ok(())

@@ -4,6 +4,7 @@
 use anyhow::Context;
 use clap::Parser;
 use facedit_service::config::Config;
+use facedit_service::rig::Rig;
 use facedit_service::AppState;
 use tokio::net::TcpListener;
 use tracing::{error, info};
@@ -12,11 +13,26 @@ use tracing::{error, info};
 async fn main() -> anyhow::Result<()> {
     let config = Config::parse();
     facedit_service::init_tracing(config.log_json);
+    // The rig is small (milliseconds) and a bad one is a configuration error: fail before binding.
+    let rig = config
+        .rig_dir
+        .as_deref()
+        .map(Rig::load)
+        .transpose()
+        .context("loading the rig (--rig-dir)")?;
     let listener = TcpListener::bind(config.bind)
         .await
         .with_context(|| format!("binding {}", config.bind))?;
     info!(addr = %listener.local_addr()?, bundle = %config.bundle.display(), "listening");
-    let state = AppState::new(config);
+    let mut state = AppState::new(config);
+    if let Some(rig) = &rig {
+        info!(
+            vertices = rig.neutral.len(),
+            shapes = rig.shapes.len(),
+            "rig loaded"
+        );
+        state = state.with_rig(rig);
+    }
     // Serve health checks while the networks load; /readyz turns 200 when they are in.
     let loader = tokio::spawn({
         let state = state.clone();

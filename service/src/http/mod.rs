@@ -8,6 +8,7 @@
 //! - [`session`]: the WebSocket session loop.
 //! - [`inference`]: bounded, off-thread execution of pipeline calls (503 when saturated).
 //! - [`metrics`]: Prometheus metrics and their middleware.
+//! - [`rig`]: the reference rig's description and binary geometry.
 
 pub mod auth;
 pub mod convert;
@@ -17,6 +18,7 @@ pub mod handlers;
 pub mod inference;
 pub mod metrics;
 mod rate;
+pub mod rig;
 pub mod session;
 #[cfg(test)]
 mod tests;
@@ -47,6 +49,8 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/version", get(handlers::report_version))
         .route("/v1/openapi.json", get(handlers::openapi_document))
         .route("/v1/session", get(session::open_session))
+        .route("/v1/rig", get(rig::describe_rig))
+        .route(rig::GEOMETRY_PATH, get(rig::rig_geometry))
         .route("/healthz", get(handlers::liveness))
         .route("/readyz", get(handlers::readiness))
         .route("/metrics", get(metrics::render_metrics))
