@@ -5,6 +5,7 @@
 //
 // Screenshots go to tests/artifacts/ (gitignored). Prints `N passed, N failed` last; exits 1 on failure.
 
+import crypto from 'node:crypto';
 import fs from 'node:fs';
 import path from 'node:path';
 import { ARTIFACTS, ROOT, Service, check, freePort, launch, newPage, runTests, sleep } from './harness.mjs';
@@ -15,6 +16,12 @@ import { unitTests } from './unit.mjs';
 const BUNDLE_DIR = process.env.FACEDIT_BUNDLE ?? path.join(ROOT, 'models/default');
 const DATA = process.env.FACEDIT_DATA ?? path.join(ROOT, '../shared/data');
 const REAL_TAKE = process.env.REAL_TAKE ?? path.join(DATA, 'takes/neurosync-trainer/testset.csv');
+// The reference rig for the 3-D face (read by the service at start, never copied).
+const RIG_DIR = path.join(DATA, 'rig/arkit');
+const RIG_SKIP = fs.existsSync(path.join(RIG_DIR, 'Neutral.obj')) ? null : `no rig at ${RIG_DIR} (set FACEDIT_DATA): the service runs without --rig-dir`;
+const RIG_FLAGS = RIG_SKIP ? [] : ['--rig-dir', RIG_DIR];
+// The auth test starts a second service from the binary run.sh built (cargo would wait for its lock).
+const SERVICE_BIN = process.env.FACEDIT_SERVICE_BIN ?? path.join(ROOT, 'target/release/facedit-service');
 
 fs.mkdirSync(ARTIFACTS, { recursive: true });
 // Development aid: FACEDIT_SKIP_FIDELITY=1 reports instead of failing the checks that need a trained
@@ -126,6 +133,33 @@ async function selectRange(page, start, end) {
   return page.evaluate(() => window.facedit.timeline.selection);
 }
 
+/** `v` lines of an OBJ file, flat x y z (the test's own reader, independent of the service's). */
+const objVertices = (text) => text.split('\n').filter((l) => l.startsWith('v ')).flatMap((l) => l.trim().split(/\s+/).slice(1, 4).map(Number));
+
+/**
+ * Renders the 3-D face now and reads it back: the fraction of pixels that are not background, and
+ * (against the previous call's pixels) the fraction that changed and the mean height of the
+ * changed ones (0 = top of the canvas, 1 = bottom).
+ */
+function meshPixels(page) {
+  return page.evaluate(() => {
+    const mesh = window.facedit.face3d;
+    const px = mesh.pixels();
+    const w = mesh.gl.drawingBufferWidth, h = mesh.gl.drawingBufferHeight;
+    const prev = window.__meshPrev;
+    let face = 0, changed = 0, rows = 0;
+    for (let i = 0; i < px.length; i += 4) {
+      if (Math.abs(px[i] - 252) + Math.abs(px[i + 1] - 252) + Math.abs(px[i + 2] - 253) > 24) face++;
+      if (prev && prev.length === px.length && Math.abs(px[i] - prev[i]) + Math.abs(px[i + 1] - prev[i + 1]) + Math.abs(px[i + 2] - prev[i + 2]) > 40) {
+        changed++;
+        rows += 1 - Math.floor(i / 4 / w) / h; // readPixels starts at the bottom row
+      }
+    }
+    window.__meshPrev = px;
+    return { face: face / (w * h), changed: changed / (w * h), changedAt: changed ? rows / changed : null, w, h };
+  });
+}
+
 // Tests ------------------------------------------------------------------------------------------
 const tests = [
   ...unitTests,
@@ -147,6 +181,43 @@ const tests = [
       const unlabeled = await page.evaluate(() => [...document.querySelectorAll('button, input, select')]
         .filter((el) => !(el.getAttribute('aria-label') || el.labels?.length || el.textContent.trim())).map((el) => el.id || el.outerHTML.slice(0, 60)));
       check(unlabeled.length === 0, `controls without a label: ${unlabeled}`);
+    },
+  },
+  {
+    name: '3-D face: the rig from GET /v1/rig renders in WebGL, positions as the OBJ files say',
+    skip: RIG_SKIP,
+    fn: async ({ page }) => {
+      await page.waitForFunction(() => window.facedit.face3d && window.facedit.faceView === 'mesh', null, { timeout: 20000 });
+      const info = await page.evaluate(() => {
+        const { rig, face3d } = window.facedit;
+        const hidden = (id) => document.getElementById(id).hidden;
+        return { V: rig.V, F: rig.F, S: rig.shapes.length, bytes: rig.info.geometry_bytes, renderer: face3d.renderer(),
+          meshShown: !hidden('face3d') && hidden('face'), noteShown: !hidden('face-note'), names: rig.info.shapes };
+      });
+      console.log(`    rig: ${info.V} vertices, ${info.F} triangles, ${info.S} shapes, ${info.bytes} bytes of geometry; WebGL on ${info.renderer}`);
+      check(info.V === 1220 && info.F === 2304 && info.S === 51, `rig ${info.V}/${info.F}/${info.S}`);
+      check(info.meshShown && !info.noteShown, 'the 3-D face is not what the preview shows');
+      check(bundle.json.channels.includes('jawOpen') && info.names.every((n) => bundle.json.channels.includes(n)), 'rig shapes that are not bundle channels');
+      // What the page decoded equals the files (read here with the test's own reader).
+      const neutral = objVertices(fs.readFileSync(path.join(RIG_DIR, 'Neutral.obj'), 'utf8'));
+      const jaw = objVertices(fs.readFileSync(path.join(RIG_DIR, 'jawOpen.obj'), 'utf8'));
+      const sample = [0, 1, 17, 300, 611, 1000, 1219];
+      const got = await page.evaluate((sample) => {
+        const { rig } = window.facedit;
+        const s = rig.shapes.find((x) => x.name === 'jawOpen');
+        return sample.map((v) => {
+          const i = s.indices.indexOf(v);
+          return [0, 1, 2].map((a) => [rig.neutral[v * 3 + a], i < 0 ? 0 : s.deltas[i * 3 + a]]);
+        });
+      }, sample);
+      sample.forEach((v, r) => [0, 1, 2].forEach((a) => {
+        const [n, d] = got[r][a];
+        check(Math.abs(n - neutral[v * 3 + a]) < 1e-7, `neutral vertex ${v}[${a}]: page ${n}, file ${neutral[v * 3 + a]}`);
+        check(Math.abs(d - (jaw[v * 3 + a] - neutral[v * 3 + a])) < 1e-7, `jawOpen delta ${v}[${a}]: page ${d}`);
+      }));
+      const px = await meshPixels(page);
+      check(px.face > 0.25, `the 3-D face covers only ${(100 * px.face).toFixed(1)} % of its canvas`);
+      await page.locator('.face-wrap').screenshot({ path: path.join(ARTIFACTS, 'mesh-neutral.png') });
     },
   },
   {
@@ -228,6 +299,38 @@ const tests = [
       const far = new Set(farFrames(T, ctx.edits, reachAt(fps)));
       const changed = (await pageChangedFrames(page)).filter((t) => far.has(t));
       check(changed.length === 0, `page: far frames changed: ${changed.slice(0, 10)}`);
+    },
+  },
+  {
+    name: '3-D face: A (mouth open) and B (closed by the edit) differ at the mouth; blends only on a new frame',
+    skip: RIG_SKIP,
+    fn: async ({ page, sel }) => {
+      // The frame of the selection where the original mouth is the most open.
+      const lips = (await curve(page, 'lips_inner_vertical', 'original')).slice(sel.start, sel.end);
+      const f = sel.start + lips.indexOf(Math.max(...lips));
+      console.log(`    frame ${f}: the original inner-lip gap is ${lips[f - sel.start].toFixed(2)} cm`);
+      await page.evaluate((f) => window.facedit.timeline.setCursor(f), f);
+      await page.click('#ab-a');
+      await meshPixels(page);
+      await page.locator('.face-wrap').screenshot({ path: path.join(ARTIFACTS, 'mesh-A-original-open.png') });
+      await page.click('#ab-b');
+      const px = await meshPixels(page);
+      await page.locator('.face-wrap').screenshot({ path: path.join(ARTIFACTS, 'mesh-B-edited-closed.png') });
+      console.log(`    A → B: ${(100 * px.changed).toFixed(2)} % of the pixels changed, centred at ${(100 * px.changedAt).toFixed(0)} % of the height`);
+      check(px.face > 0.25, 'blank face');
+      check(px.changed > 0.01, `closing the mouth changed only ${(100 * px.changed).toFixed(2)} % of the pixels`);
+      check(px.changedAt > 0.55, `the change is not at the mouth (mean height ${px.changedAt.toFixed(2)})`);
+      // Same frame, same weights: drawing again blends nothing; another frame blends once.
+      const blends = await page.evaluate(() => {
+        const { face3d, timeline } = window.facedit;
+        const b0 = face3d.stats.blends;
+        document.getElementById('ab-b').click();
+        document.getElementById('ab-b').click();
+        const b1 = face3d.stats.blends;
+        timeline.setCursor(Math.round(timeline.cursor) + 1);
+        return [b0, b1, face3d.stats.blends];
+      });
+      check(blends[1] === blends[0] && blends[2] === blends[0] + 1, `blends ${blends}`);
     },
   },
   {
@@ -510,9 +613,96 @@ const tests = [
       check(worst < 250, `the page froze for ${worst.toFixed(0)} ms during the drag`);
       const d = await page.evaluate(() => { const { doc } = window.facedit; const k = doc.ids.indexOf('lips_inner_vertical'); return doc.measured[18300 * doc.K + k] - doc.original[18300 * doc.K + k]; });
       fidelity(Math.abs(d) > 0.01, `the drag did not reach the face (${d})`);
+      if (!RIG_SKIP) {
+        // The 3-D face on the long take: blend + draw of one new frame (what playback costs per frame).
+        const meshMs = await page.evaluate(() => {
+          const { face3d, doc } = window.facedit;
+          const t0 = performance.now();
+          for (let i = 0; i < 40; i++) face3d.draw(doc.weights, doc.C, 20000 + 7 * i, doc.anim.names);
+          face3d.gl.finish();
+          return (performance.now() - t0) / 40;
+        });
+        console.log(`    3-D face on the long take: ${meshMs.toFixed(2)} ms per new frame (blend + normals + draw)`);
+        check(meshMs < 30, `a new frame of the 3-D face costs ${meshMs.toFixed(1)} ms`);
+      }
     },
   },
 ];
+
+tests.push({
+  name: '3-D face without WebGL: the landmark drawing stays, with a note',
+  skip: RIG_SKIP,
+  fn: async (ctx) => {
+    const page = await ctx.context.newPage();
+    try {
+      // A browser without WebGL: every WebGL context request fails.
+      await page.addInitScript(() => {
+        const get = HTMLCanvasElement.prototype.getContext;
+        HTMLCanvasElement.prototype.getContext = function (kind, ...rest) {
+          return /webgl/i.test(kind) ? null : get.call(this, kind, ...rest);
+        };
+      });
+      await page.goto(ctx.base);
+      await page.waitForFunction(() => window.facedit?.rig && !document.getElementById('face-note').hidden, null, { timeout: 20000 });
+      const st = await page.evaluate(() => {
+        const c = document.getElementById('face');
+        const px = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+        let drawn = 0;
+        for (let i = 3; i < px.length; i += 4) if (px[i] > 0) drawn++;
+        return { note: document.getElementById('face-note').textContent, view: window.facedit.faceView, face2d: !c.hidden,
+          mesh: !document.getElementById('face3d').hidden, drawn: drawn / (c.width * c.height), picker: !document.getElementById('face-view-row').hidden };
+      });
+      await page.locator('.side .card').first().screenshot({ path: path.join(ARTIFACTS, 'mesh-fallback-no-webgl.png') });
+      check(/WebGL is not available/.test(st.note), `note: ${st.note}`);
+      check(st.view === 'landmarks' && st.face2d && !st.mesh && !st.picker, `fallback state ${JSON.stringify(st)}`);
+      check(st.drawn > 0.1, `the landmark face is blank (${st.drawn})`);
+    } finally {
+      await page.close();
+    }
+  },
+});
+
+tests.push({
+  name: 'API key: the page asks for one, says when it is refused, then works with it (fetch and WebSocket)',
+  skip: fs.existsSync(SERVICE_BIN) ? null : `no service binary at ${SERVICE_BIN}`,
+  fn: async (ctx) => {
+    const key = 'browser-test-key-1';
+    const file = path.join(ARTIFACTS, 'api-keys.txt');
+    fs.writeFileSync(file, `browser ${crypto.createHash('sha256').update(key).digest('hex')}\n`);
+    const svc = new Service({ port: await freePort(), bundle: BUNDLE_DIR, bin: SERVICE_BIN, log: path.join(ARTIFACTS, 'service-auth.log'),
+      flags: ['--api-keys-file', file, ...RIG_FLAGS] });
+    await svc.start();
+    const page = await newPage(ctx.context, `${svc.url}/`);
+    const errorShown = (re) => page.waitForFunction((src) => [...document.querySelectorAll('.msg.error')].some((m) => new RegExp(src).test(m.textContent)), re.source, { timeout: 10000 });
+    try {
+      await errorShown(/needs an API key/);
+      const st = await page.evaluate(() => ({ conn: document.getElementById('conn').textContent, form: !document.getElementById('key-form').hidden, focus: document.activeElement?.id }));
+      check(/API key needed/.test(st.conn) && st.form && st.focus === 'api-key', `without a key: ${JSON.stringify(st)}`);
+      await shot(page, 'auth-key-needed.png', { keepMessages: true });
+      await page.fill('#api-key', 'not-the-key');
+      await page.click('#api-key-use');
+      await errorShown(/refused the API key/);
+      check(/API key refused/.test(await page.textContent('#conn')), 'the pill does not say the key was refused');
+      await page.fill('#api-key', key);
+      await page.press('#api-key', 'Enter');
+      await page.waitForFunction(() => window.facedit.model && /ready/.test(document.getElementById('conn').textContent), null, { timeout: 20000 });
+      if (!RIG_SKIP) await page.waitForFunction(() => window.facedit.faceView === 'mesh', null, { timeout: 20000 });
+      // The session's WebSocket carries the key as ?api_key=: it opens and edits stream back.
+      await loadDemo(page, 'talk-8s');
+      const from = await lanePoint(page, 'lips_inner_vertical', 120);
+      await drag(page, from, { x: from.x, y: from.y - 20 });
+      await idle(page);
+      const res = await page.evaluate((key) => ({ frames: window.facedit.stats.frames, session: sessionStorage.getItem('facedit.apiKey') === key,
+        local: Object.keys(localStorage).filter((k) => localStorage.getItem(k) === key).length }), key);
+      check(res.frames > 0, 'no frames streamed back with the key');
+      check(res.session && res.local === 0, `key storage: ${JSON.stringify(res)}`);
+      await shot(page, 'auth-with-key.png');
+    } finally {
+      await page.close();
+      await svc.stop();
+    }
+  },
+});
 
 const FIREFOX = ['/usr/bin/firefox-esr', '/usr/bin/firefox'].find((f) => fs.existsSync(f));
 tests.push({
@@ -565,15 +755,17 @@ let result = { passed: 0, failed: 1 };
 try {
   let base = process.env.BASE_URL;
   if (!base) {
-    service = new Service({ port: await freePort(), bundle: BUNDLE_DIR });
+    if (RIG_SKIP) console.log(`note: ${RIG_SKIP}; the 3-D face tests are skipped`);
+    service = new Service({ port: await freePort(), bundle: BUNDLE_DIR, flags: RIG_FLAGS });
     await service.start();
     base = service.url;
   }
   browser = await launch();
   const ctx = { context: browser.context, base: `${base}/`, service };
   result = await runTests(tests, ctx);
-  // Failed WebSocket connections while the service is down (the reconnect test) are expected.
-  const errors = (ctx.page?.errors ?? []).filter((e) => !/WebSocket connection to .* failed/.test(e));
+  // Failed WebSocket connections while the service is down (the reconnect test) are expected, and
+  // so are the page's failed fetches then (on a lost socket it asks /v1/version whether a key is why).
+  const errors = (ctx.page?.errors ?? []).filter((e) => !/WebSocket connection to .* failed|net::ERR_CONNECTION_REFUSED/.test(e));
   if (errors.length) console.log(`page errors:\n  ${errors.join('\n  ')}`);
 } catch (e) {
   console.log(`FAIL setup: ${e.stack ?? e}`);

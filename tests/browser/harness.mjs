@@ -14,9 +14,11 @@ export const ARTIFACTS = path.join(ROOT, 'tests/artifacts');
 export const CHROMIUM = process.env.CHROMIUM ?? '/usr/bin/chromium';
 
 // Flags known to work on these machines (see the rust machine notes): no sandbox as root, no GPU,
-// nothing that phones home (the network is closed and Chromium would retry for ever).
-const CHROMIUM_FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
-  '--disable-background-networking', '--disable-component-update', '--disable-sync'];
+// nothing that phones home (the network is closed and Chromium would retry for ever). WebGL then
+// runs on SwiftShader (ANGLE, CPU): Chromium 156 gives it with --disable-gpu already; newer ones
+// want --enable-unsafe-swiftshader for it, so it is named (the 3-D face tests fail without WebGL).
+const CHROMIUM_FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--enable-unsafe-swiftshader', '--disable-quic',
+  '--no-first-run', '--disable-background-networking', '--disable-component-update', '--disable-sync'];
 
 /** A free TCP port on 127.0.0.1. */
 export function freePort() {
@@ -30,22 +32,27 @@ export function freePort() {
   });
 }
 
-/** The service process: `cargo run --release -p facedit-service --bin facedit-service -- --bind … --bundle …`. */
+/**
+ * The service process: `cargo run --release -p facedit-service --bin facedit-service -- --bind … --bundle …
+ * [flags]` (`flags`: more options, e.g. `--rig-dir`); `bin` runs that binary instead of cargo.
+ */
 export class Service {
-  constructor({ port, bundle = path.join(ROOT, 'models/default'), log = path.join(ARTIFACTS, 'service.log') }) {
+  constructor({ port, bundle = path.join(ROOT, 'models/default'), log = path.join(ARTIFACTS, 'service.log'), flags = [], bin = null }) {
     this.port = port;
     this.bundle = bundle;
+    this.flags = flags;
+    this.bin = bin;
     this.logPath = log;
     this.url = `http://127.0.0.1:${port}`;
   }
 
   /** Starts it and waits for /readyz; through cargo allow for its build lock (other cargo jobs). */
-  async start(timeoutMs = this.started || process.env.FACEDIT_SERVICE_BIN ? 120000 : 900000) {
-    const flags = ['--bind', `127.0.0.1:${this.port}`, '--bundle', this.bundle];
+  async start(timeoutMs = this.started || this.bin || process.env.FACEDIT_SERVICE_BIN ? 120000 : 900000) {
+    const flags = ['--bind', `127.0.0.1:${this.port}`, '--bundle', this.bundle, ...this.flags];
     // The first start goes through cargo; a restart (the reconnect test) runs the binary cargo built,
     // since cargo would wait for the build lock of any other cargo job on the machine.
     // FACEDIT_SERVICE_BIN runs a prebuilt binary from the start.
-    const bin = process.env.FACEDIT_SERVICE_BIN ?? (this.started ? path.join(ROOT, 'target/release/facedit-service') : null);
+    const bin = this.bin ?? process.env.FACEDIT_SERVICE_BIN ?? (this.started ? path.join(ROOT, 'target/release/facedit-service') : null);
     const [cmd, args] = bin
       ? [bin, flags]
       : ['cargo', ['run', '--quiet', '--release', '-p', 'facedit-service', '--bin', 'facedit-service', '--', ...flags]];

@@ -7,6 +7,8 @@ import { DEMOS, generateDemo } from '../../service/static/demo/generate.js';
 import { Doc } from '../../service/static/js/state.js';
 import { Brush, preset, rangeOp } from '../../service/static/js/tools.js';
 import { Model } from '../../service/static/js/model.js';
+import { decodeRig } from '../../service/static/js/rig.js';
+import { authMessage, wsUrl } from '../../service/static/js/api.js';
 
 const throws = (fn, re) => {
   try {
@@ -123,6 +125,61 @@ export const unitTests = [
       check(col(doc).slice(10, 20).every((v) => Math.abs(v - closed) < 1e-7), 'close mouth');
       doc.commit(preset(doc, 'smile', { start: 70, end: 80 }, { ramp: 0, amount: 0.4 }), 'smile');
       check(Math.abs(col(doc, 1)[75] - 3.4) < 1e-6 && col(doc, 1)[69] === 3, 'smile');
+    },
+  },
+  {
+    name: 'unit: rig geometry decoding (layout of proto/src/rig.rs) and its refusals',
+    fn: () => {
+      // 3 vertices, 1 triangle, 2 shapes: shape 0 moves vertex 2, shape 1 nothing.
+      const words = [0, 1, 3, 1, 2, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 1, 2, 1, 2, 0, -0.5, 0.25, 0];
+      const buf = new ArrayBuffer(words.length * 4);
+      const dv = new DataView(buf);
+      new Uint8Array(buf).set([70, 82, 73, 71]); // "FRIG"
+      const floats = new Set([5, 6, 7, 8, 9, 10, 11, 12, 13, 19, 20, 21]);
+      words.forEach((w, i) => { if (i > 0) floats.has(i) ? dv.setFloat32(i * 4, w, true) : dv.setUint32(i * 4, w, true); });
+      const info = { vertices: 3, triangles: 1, shapes: ['jawOpen', 'mouthClose'] };
+      const rig = decodeRig(buf, info);
+      check(rig.V === 3 && rig.F === 1 && rig.shapes.length === 2, `counts ${rig.V} ${rig.F}`);
+      check(rig.neutral[3] === 1 && Array.from(rig.triangles).join() === '0,1,2', 'neutral / triangles');
+      check(rig.shapes[0].name === 'jawOpen' && rig.shapes[0].indices[0] === 2 && rig.shapes[0].deltas[1] === -0.5, 'shape 0');
+      check(rig.shapes[1].indices.length === 0, 'shape 1 moves nothing');
+      const refuses = (b, re, inf = info) => {
+        try {
+          decodeRig(b, inf);
+        } catch (e) {
+          check(re.test(e.message), `wrong message: ${e.message}`);
+          return;
+        }
+        check(false, `accepted a bad body (${re})`);
+      };
+      refuses(buf.slice(0, buf.byteLength - 4), /ends early/);
+      const longer = new Uint8Array(buf.byteLength + 4);
+      longer.set(new Uint8Array(buf));
+      refuses(longer.buffer, /too many/);
+      const badIndex = buf.slice(0);
+      new DataView(badIndex).setUint32(14 * 4, 3, true); // triangle corner 3 of 3 vertices
+      refuses(badIndex, /does not have/);
+      refuses(buf, /GET \/v1\/rig says 4 vertices/, { ...info, vertices: 4 });
+      const magic = buf.slice(0);
+      new Uint8Array(magic)[0] = 88;
+      refuses(magic, /not a version-1/);
+    },
+  },
+  {
+    name: 'unit: API key on the WebSocket URL and the refusal messages',
+    fn: () => {
+      const store = new Map();
+      globalThis.sessionStorage = { getItem: (k) => store.get(k) ?? null, setItem: (k, v) => store.set(k, v), removeItem: (k) => store.delete(k) };
+      try {
+        const loc = { href: 'https://example.test:8443/editor/' };
+        check(wsUrl('/v1/session', loc) === 'wss://example.test:8443/v1/session', wsUrl('/v1/session', loc));
+        store.set('facedit.apiKey', 'k y&z');
+        check(wsUrl('/v1/session', { href: 'http://127.0.0.1:8080/' }) === 'ws://127.0.0.1:8080/v1/session?api_key=k+y%26z', 'key in the query');
+        check(/needs an API key/.test(authMessage(401, false)) && /refused the API key/.test(authMessage(401, true)), '401 messages');
+        check(/origin/.test(authMessage(403, true)), '403 message');
+      } finally {
+        delete globalThis.sessionStorage;
+      }
     },
   },
 ];

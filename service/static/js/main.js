@@ -7,6 +7,9 @@ import { Session } from './session.js';
 import { Doc } from './state.js';
 import { Timeline } from './timeline.js';
 import { FacePreview } from './face.js';
+import { MeshPreview } from './mesh.js';
+import { loadRig } from './rig.js';
+import { AuthError, apiFetch, apiKey, setApiKey, wsUrl } from './api.js';
 import { Brush, preset, rangeOp } from './tools.js';
 import { DEMOS, generateDemo } from '../demo/generate.js';
 import { ICONS } from './icons.js';
@@ -59,6 +62,10 @@ async function ensureModel() {
   try {
     app.model = await loadModel();
   } catch (e) {
+    if (e instanceof AuthError) {
+      showAuth(e);
+      throw e;
+    }
     setConn('lost', 'service unreachable');
     throw new Error(`Cannot reach the facedit service (${e.message}). Is it running?`);
   }
@@ -74,8 +81,8 @@ async function openAnimation(anim, name, csv = null) {
   app.name = name;
   app.pendingOpen = true;
   $('take-name').textContent = `${name} — ${frameCount(anim)} frames at ${+anim.fps.toFixed(3)} fps`;
-  const url = `${location.protocol === 'https:' ? 'wss' : 'ws'}://${location.host}/v1/session`;
-  const session = new Session(url, {
+  // A function: a key entered later is used by the next (re)connection.
+  const session = new Session(() => wsUrl('/v1/session'), {
     pending: () => (app.doc ? app.doc.takePending() : null),
     restore: () => app.doc.replay(),
     requeue: () => app.doc?.requeue(),
@@ -109,6 +116,8 @@ function onState({ state, retryIn, code }) {
     // Once per outage, not at every retry.
     if (app.doc && app.wasOpen) say(`Lost the connection to the service (code ${code}). Reconnecting; your edits are kept and will be re-applied.`, 'warn');
     app.wasOpen = false;
+    // A refused upgrade only shows as a closed socket: ask a plain route whether the key is why.
+    apiFetch('/v1/version').catch((e) => { if (e instanceof AuthError) showAuth(e); });
   } else setConn('idle', 'not connected');
   updateButtons();
 }
@@ -473,7 +482,11 @@ function render() {
   const t = Math.min(doc.T - 1, Math.max(0, Math.round(timeline.cursor)));
   const src = app.ab === 'A' ? doc.anim.frames : doc.weights;
   const ghost = $('ghost').checked ? (app.ab === 'A' ? doc.weights : doc.anim.frames) : null;
-  face.draw(src, doc.C, t, doc.binding, app.ab === 'A' ? 'A · original' : 'B · edited', ghost);
+  const label = app.ab === 'A' ? 'A · original' : 'B · edited';
+  if (app.faceView === 'mesh') {
+    app.face3d.draw(src, doc.C, t, doc.anim.names, ghost);
+    $('face-label').textContent = label;
+  } else face.draw(src, doc.C, t, doc.binding, label, ghost);
   const fps = doc.anim.fps;
   const s = t / fps;
   $('time').textContent = `frame ${t} / ${doc.T - 1} · ${Math.floor(s / 60)}:${(s % 60).toFixed(2).padStart(5, '0')}`;
@@ -662,7 +675,8 @@ $('demo-load').addEventListener('click', () => loadDemo($('demo-select').value))
 // Start: the model description, so a missing service is reported before the user picks a file;
 // retried every 2 s while the service is unreachable or still loading its bundle.
 function startup(first = true) {
-  ensureModel().then((m) => {
+  clearTimeout(app.startupTimer);
+  ensureModel().then(async (m) => {
     setConn('idle', `service ready · ${m.info.name ?? 'model'} @ ${m.fps} fps`);
     // The neutral face until an animation is open.
     face.setGeometry(m.geometry);
@@ -670,10 +684,85 @@ function startup(first = true) {
       const J = m.geometry.channels.length;
       face.draw(new Float32Array(J), J, 0, Int32Array.from(m.geometry.channels, (_, j) => j), 'neutral');
     }
+    await setupMesh();
   }).catch((e) => {
+    // A missing key waits for the user; anything else is retried (service starting or down).
+    if (e instanceof AuthError) return;
     if (first) say(e.message, 'error');
-    setTimeout(() => startup(false), 2000);
+    app.startupTimer = setTimeout(() => startup(false), 2000);
   });
+}
+
+// 3-D face -----------------------------------------------------------------------------------------
+/** Shows the rig's mesh when the service has one (GET /v1/rig) and WebGL works; else the 2-D face. */
+async function setupMesh() {
+  if (app.rig !== undefined) return;
+  try {
+    app.rig = await loadRig();
+  } catch (e) {
+    if (e instanceof AuthError) throw e;
+    app.rig = null;
+    return faceNote(`The service's rig could not be read (${e.message}): showing the landmark drawing.`);
+  }
+  if (!app.rig) return; // no --rig-dir: the landmark drawing is the preview
+  const mesh = new MeshPreview($('face3d'));
+  if (!mesh.ok) return faceNote('WebGL is not available in this browser: showing the 2-D landmark drawing instead of the 3-D face.');
+  mesh.setRig(app.rig);
+  mesh.onLost = () => {
+    setFaceView('landmarks');
+    $('face-view-row').hidden = true;
+    faceNote('The WebGL context was lost: showing the 2-D landmark drawing.');
+  };
+  app.face3d = mesh;
+  $('face-view-row').hidden = false;
+  $('face3d').title = `${app.rig.info.vertices} vertices, ${app.rig.info.shapes.length} blendshapes · ${mesh.renderer()}`;
+  setFaceView('mesh');
+}
+function faceNote(text) {
+  $('face-note').textContent = text;
+  $('face-note').hidden = false;
+}
+function setFaceView(view) {
+  app.faceView = view === 'mesh' && app.face3d ? 'mesh' : 'landmarks';
+  $('face-view').value = app.faceView;
+  $('face3d').hidden = app.faceView !== 'mesh';
+  $('face-label').hidden = app.faceView !== 'mesh';
+  $('face').hidden = app.faceView === 'mesh';
+  if (app.doc) render();
+  else if (app.faceView === 'mesh') {
+    app.face3d.drawNeutral();
+    $('face-label').textContent = 'neutral';
+  }
+}
+$('face-view').addEventListener('change', () => setFaceView($('face-view').value));
+app.faceView = 'landmarks';
+
+// API key --------------------------------------------------------------------------------------------
+/** Says why the service refused, shows the key field and puts the focus there. */
+function showAuth(e) {
+  setConn('lost', e.status === 403 ? 'origin not allowed' : e.hadKey ? 'API key refused' : 'API key needed');
+  // Once per distinct refusal, not at every retry.
+  if (app.lastAuth !== e.message || !document.querySelector('.msg.error')) say(e.message, 'error');
+  app.lastAuth = e.message;
+  if (e.status !== 403) {
+    $('key-form').hidden = false;
+    if (document.activeElement?.tagName !== 'INPUT') $('api-key').focus();
+  }
+}
+$('key-form').addEventListener('submit', (e) => {
+  e.preventDefault();
+  setApiKey($('api-key').value);
+  $('api-key').value = '';
+  $('api-key').placeholder = apiKey() ? 'key set for this tab' : 'required by this service';
+  app.lastAuth = null;
+  for (const m of document.querySelectorAll('.msg.error')) m.remove();
+  // Start over with the key: the model, the rig, and a session that was refused.
+  startup();
+  if (app.session && app.session.state !== 'open' && app.session.openMsg) app.session.connect();
+});
+if (apiKey()) {
+  $('key-form').hidden = false;
+  $('api-key').placeholder = 'key set for this tab';
 }
 startup();
 app.loadDemo = loadDemo;

@@ -4,6 +4,8 @@
 // pose = neutral + Σ_j w_j · deltas[j] (cm). Controls are mean distances between landmark pairs,
 // exactly as models/BUNDLE.md defines them, so the page can turn streamed weights into curves.
 
+import { apiFetch } from './api.js';
+
 /** Regions in display order, with the labels the page shows. */
 export const REGIONS = [
   { id: 'lower_face', label: 'Lower face' },
@@ -123,9 +125,9 @@ function regionOf(id) {
   return 'lower_face';
 }
 
-/** Fetches GET /v1/model and builds the Model. */
+/** Fetches GET /v1/model (with the API key, if any) and builds the Model. */
 export async function loadModel(base = '') {
-  const res = await fetch(`${base}/v1/model`);
+  const res = await apiFetch(`${base}/v1/model`);
   if (!res.ok) throw new Error(`GET /v1/model answered ${res.status}`);
   return new Model(await res.json());
 }

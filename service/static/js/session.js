@@ -12,7 +12,8 @@ const BINARY_HEADER = 20; // seq u64, start u32, end u32, channels u32 (little-e
 
 export class Session extends EventTarget {
   /**
-   * @param {string} url ws:// or wss:// URL of /v1/session
+   * @param {string|function(): string} url ws:// or wss:// URL of /v1/session (a function is
+   *   called at every connection, so that a new API key applies to the next one)
    * @param {object} hooks `restore()` → ops replaying the current edits (after a reconnect),
    *   `pending()` → {ops, locks} to send now, or null when nothing is waiting.
    */
@@ -76,7 +77,7 @@ export class Session extends EventTarget {
     }
     this.inFlight = null;
     this.setState('connecting');
-    const ws = new WebSocket(this.url);
+    const ws = new WebSocket(typeof this.url === 'function' ? this.url() : this.url);
     ws.binaryType = 'arraybuffer';
     this.ws = ws;
     ws.onopen = () => ws.send(JSON.stringify(this.openMsg));
