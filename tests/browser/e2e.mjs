@@ -707,7 +707,7 @@ tests.push({
 const FIREFOX = ['/usr/bin/firefox-esr', '/usr/bin/firefox'].find((f) => fs.existsSync(f));
 tests.push({
   name: 'Firefox (when installed): a demo take opens, a drag streams back',
-  skip: !FIREFOX ? 'no Firefox on this machine (apt-get install firefox-esr)'
+  skip: !FIREFOX ? 'no Firefox on this machine (tests/browser/setup.sh installs firefox-esr)'
     : process.env.STATIC_FROM_DISK ? 'STATIC_FROM_DISK serves Chromium only' : null,
   fn: async (ctx) => {
     // Stock Firefox speaks WebDriver BiDi, which puppeteer-core drives without a patched build.
@@ -738,7 +738,10 @@ tests.push({
       }
       await page.mouse.up();
       await page.evaluate(() => window.facedit.waitIdle());
-      const st = await page.evaluate(() => ({ ...window.facedit.stats, undo: window.facedit.doc.undoStack.length }));
+      const st = await page.evaluate(() => ({ ...window.facedit.stats, undo: window.facedit.doc.undoStack.length, view: window.facedit.faceView, renderer: window.facedit.face3d?.renderer() }));
+      // Headless Firefox has no WebGL on this GPU-less machine (webgl.force-enabled and Mesa's
+      // software GL did not change that), so here it shows the 2-D face with its note.
+      console.log(`    Firefox face view: ${st.view} (${st.renderer ?? 'no WebGL'})`);
       await page.screenshot({ path: path.join(ARTIFACTS, 'firefox-after-drag.png') });
       check(st.undo === 1 && st.sent >= 2 && st.frames > 0, `Firefox: ${JSON.stringify(st)}`);
       check(errors.length === 0, `Firefox page errors: ${errors}`);
