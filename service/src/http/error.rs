@@ -37,6 +37,8 @@ pub enum AppError {
     UnsupportedMediaType { found: String },
     #[error("no such route")]
     NotFound,
+    #[error("this service has no rig: start it with --rig-dir (FACEDIT_RIG_DIR)")]
+    NoRig,
     #[error("method not allowed on this route")]
     MethodNotAllowed,
     #[error("more than {limit} messages per second")]
@@ -76,7 +78,7 @@ impl AppError {
                 StatusCode::PAYLOAD_TOO_LARGE
             }
             Self::UnsupportedMediaType { .. } => StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            Self::NotFound => StatusCode::NOT_FOUND,
+            Self::NotFound | Self::NoRig => StatusCode::NOT_FOUND,
             Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             Self::RateLimited { .. } => StatusCode::TOO_MANY_REQUESTS,
             Self::NotReady
@@ -95,7 +97,7 @@ impl AppError {
             Self::PayloadTooLarge { .. } => (ErrorCode::PayloadTooLarge, None),
             Self::TooManyFrames { field, .. } => (ErrorCode::TooManyFrames, Some(field.clone())),
             Self::UnsupportedMediaType { .. } => (ErrorCode::UnsupportedMediaType, None),
-            Self::NotFound => (ErrorCode::NotFound, None),
+            Self::NotFound | Self::NoRig => (ErrorCode::NotFound, None),
             Self::MethodNotAllowed => (ErrorCode::MethodNotAllowed, None),
             Self::RateLimited { .. } => (ErrorCode::RateLimited, None),
             Self::NotReady => (ErrorCode::NotReady, None),

@@ -6,10 +6,11 @@
 
 use axum::body::Bytes;
 use axum::extract::State;
-use axum::http::{header, HeaderValue, StatusCode};
+use axum::http::{header, HeaderValue};
 use axum::response::{IntoResponse, Response};
 use facedit_proto as wire;
 
+use super::error::AppError;
 use super::extract::Json;
 use crate::pipeline::names::canonical_index;
 use crate::rig::Rig;
@@ -82,31 +83,15 @@ impl RigBodies {
     }
 }
 
-/// The answer of both routes when the service runs without a rig.
-#[derive(Debug)]
-pub struct NoRig;
-
-impl IntoResponse for NoRig {
-    fn into_response(self) -> Response {
-        // Built here rather than as an `AppError` variant: a 404 whose message names the flag.
-        let error = wire::ErrorDetail {
-            code: wire::ErrorCode::NotFound,
-            message: "this service has no rig: start it with --rig-dir (FACEDIT_RIG_DIR)".into(),
-            field: None,
-        };
-        (StatusCode::NOT_FOUND, axum::Json(wire::ErrorBody { error })).into_response()
-    }
-}
-
 /// `GET /v1/rig`: vertex and triangle counts, shape names, units, bounds.
-pub async fn describe_rig(State(state): State<AppState>) -> Result<Json<wire::RigInfo>, NoRig> {
-    let rig = state.rig.as_ref().ok_or(NoRig)?;
+pub async fn describe_rig(State(state): State<AppState>) -> Result<Json<wire::RigInfo>, AppError> {
+    let rig = state.rig.as_ref().ok_or(AppError::NoRig)?;
     Ok(Json(rig.info.clone()))
 }
 
 /// `GET /v1/rig/geometry`: the binary mesh and sparse blendshape deltas.
-pub async fn rig_geometry(State(state): State<AppState>) -> Result<Response, NoRig> {
-    let rig = state.rig.as_ref().ok_or(NoRig)?;
+pub async fn rig_geometry(State(state): State<AppState>) -> Result<Response, AppError> {
+    let rig = state.rig.as_ref().ok_or(AppError::NoRig)?;
     let content_type = [(
         header::CONTENT_TYPE,
         HeaderValue::from_static(wire::OCTET_STREAM),
