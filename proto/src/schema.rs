@@ -22,7 +22,8 @@ pub fn openapi() -> Value {
         s.meta_schema = None;
     });
     let mut gen = SchemaGenerator::new(settings);
-    let paths = paths(&mut gen);
+    let mut paths = paths(&mut gen);
+    add_access_control(&mut paths, &mut gen);
     json!({
         "openapi": "3.1.0",
         "info": {
@@ -34,8 +35,34 @@ pub fn openapi() -> Value {
                 WebSocket at `/v1/session`, described by `ws.schema.json`."
         },
         "paths": paths,
-        "components": { "schemas": gen.take_definitions(true) },
+        "components": {
+            "schemas": gen.take_definitions(true),
+            "securitySchemes": {
+                "bearer": {"type": "http", "scheme": "bearer",
+                    "description": "An API key, when the service runs with --api-keys-file"},
+                "apiKey": {"type": "apiKey", "in": "header", "name": "X-API-Key"},
+                "apiKeyQuery": {"type": "apiKey", "in": "query", "name": "api_key",
+                    "description": "The WebSocket upgrade only: browsers cannot set its headers"},
+            },
+        },
     })
+}
+
+/// Every `/v1` route needs a key when access control is on (off by default: the empty
+/// requirement), and may then answer 401 (no or unknown key), 403 (origin not allowed) or 429
+/// (the key's rate); see the service's `http::auth`.
+fn add_access_control(paths: &mut Value, gen: &mut SchemaGenerator) {
+    let Some(paths) = paths.as_object_mut() else { return };
+    for (path, item) in paths.iter_mut().filter(|(p, _)| p.starts_with("/v1/")) {
+        let mut security = vec![json!({}), json!({"bearer": []}), json!({"apiKey": []})];
+        if path == "/v1/session" {
+            security.push(json!({"apiKeyQuery": []}));
+        }
+        for op in item.as_object_mut().into_iter().flat_map(|m| m.values_mut()) {
+            op["security"] = Value::Array(security.clone());
+            add_errors(&mut op["responses"], gen, &["401", "403", "429"]);
+        }
+    }
 }
 
 /// The JSON Schema (2020-12) of every WebSocket text message, client and server.
