@@ -331,6 +331,23 @@ const tests = [
         return [b0, b1, face3d.stats.blends];
       });
       check(blends[1] === blends[0] && blends[2] === blends[0] + 1, `blends ${blends}`);
+      // The irises follow the gaze channels: looking up and to the face's left moves both up,
+      // the left eye outwards (+x) and the right eye inwards (+x too).
+      const irises = await page.evaluate(() => {
+        const { face3d } = window.facedit;
+        const names = face3d.rig.shapes.map((s) => s.name);
+        const centres = (look) => {
+          const w = new Float32Array(names.length);
+          for (const [n, v] of Object.entries(look)) w[names.indexOf(n)] = v;
+          face3d.draw(w, names.length, 0, names);
+          return face3d.holes.filter((h) => h.eye).map((h) => [h.centre[0] > 0, h.centreUV[0] * h.half[0], h.centreUV[1] * h.half[1]]);
+        };
+        const ahead = centres({});
+        const look = centres({ eyeLookUpLeft: 1, eyeLookUpRight: 1, eyeLookOutLeft: 1, eyeLookInRight: 1 });
+        return ahead.map(([left, x, y], i) => ({ left, dx: look[i][1] - x, dy: look[i][2] - y }));
+      });
+      console.log(`    irises looking up-left: ${irises.map((e) => `${e.left ? 'left' : 'right'} eye dx ${(1000 * e.dx).toFixed(1)} mm dy ${(1000 * e.dy).toFixed(1)} mm`).join(', ')}`);
+      check(irises.length === 2 && irises.every((e) => e.dy > 0.002 && e.dx > 0.002), `irises did not follow the gaze: ${JSON.stringify(irises)}`);
     },
   },
   {

@@ -66,6 +66,9 @@ const GHOST = [0.13, 0.15, 0.16, 0.75];
 const BACKGROUND = [0.988, 0.988, 0.992, 1];
 const SCLERA = [0.93, 0.91, 0.88, 1];
 const CAVITY = [0.23, 0.08, 0.09, 1];
+// Iris travel (m) at full eyeLook weight: about 30 degrees of rotation of a 12 mm eyeball.
+const GAZE_X = 0.006;
+const GAZE_Y = 0.0045;
 
 export class MeshPreview {
   /** `ok` is false when the browser has no WebGL (the caller keeps the 2-D preview). */
@@ -124,6 +127,7 @@ export class MeshPreview {
     this.normals = new Float32Array(rig.neutral.length);
     this.ghostPos = new Float32Array(rig.neutral.length);
     this.weights = new Float32Array(rig.shapes.length).fill(NaN);
+    this.shapeIndex = new Map(rig.shapes.map((shape, i) => [shape.name, i]));
     this.ghostWeights = new Float32Array(rig.shapes.length).fill(NaN);
     const wide = rig.V > 65535;
     if (wide && !(gl instanceof WebGL2RenderingContext) && !gl.getExtension('OES_element_index_uint')) throw new Error('the rig has too many vertices for this WebGL');
@@ -239,7 +243,8 @@ export class MeshPreview {
 
   /**
    * An ellipse behind each hole, covering its current outline with a margin, a little behind its
-   * deepest point (deeper for the mouth, a cavity); eyes keep their iris at the neutral centre.
+   * deepest point (deeper for the mouth, a cavity); the iris sits at the neutral centre moved by
+   * the frame's gaze (eyeLook* weights).
    */
   placeBackdrops() {
     const p = this.pos;
@@ -253,7 +258,8 @@ export class MeshPreview {
       const cx = (x0 + x1) / 2, cy = (y0 + y1) / 2;
       const hx = (x1 - x0) * 0.6 + 0.001, hy = (y1 - y0) * 0.6 + 0.001, z = z0 - (hole.eye ? 0.008 : 0.012);
       hole.half = [hx, hy];
-      hole.centreUV = [(hole.centre[0] - cx) / hx, (hole.centre[1] - cy) / hy];
+      const [gx, gy] = hole.eye ? this.gaze(hole.centre[0] > 0 ? 'Left' : 'Right') : [0, 0];
+      hole.centreUV = [(hole.centre[0] + gx - cx) / hx, (hole.centre[1] + gy - cy) / hy];
       const corners = [[-1, -1], [1, -1], [1, 1], [-1, 1]];
       [0, 1, 2, 0, 2, 3].forEach((c, i) => {
         const [u, v] = corners[c], o = h * 18 + i * 3;
@@ -261,6 +267,19 @@ export class MeshPreview {
         this.backdropUV.set([u, v, 0], o);
       });
     });
+  }
+
+  /**
+   * The iris offset (m) of one eye from the current weights: eyeLookOut/In move it sideways
+   * (+x is the face's left, so "out" on the left eye is +x), eyeLookUp/Down vertically.
+   */
+  gaze(side) {
+    const w = (dir) => {
+      const i = this.shapeIndex.get(`eyeLook${dir}${side}`);
+      return i === undefined || Number.isNaN(this.weights[i]) ? 0 : this.weights[i];
+    };
+    const outward = side === 'Left' ? 1 : -1;
+    return [outward * (w('Out') - w('In')) * GAZE_X, (w('Up') - w('Down')) * GAZE_Y];
   }
 
   uploadPose() {
