@@ -32,8 +32,9 @@ pub struct Config {
     #[arg(long, env = "FACEDIT_STATIC_DIR", default_value = "service/static")]
     pub static_dir: PathBuf,
 
-    /// Largest request body and largest WebSocket message, in bytes.
-    #[arg(long, env = "FACEDIT_MAX_BODY_BYTES", default_value_t = 16 * 1024 * 1024,
+    /// Largest request body and largest WebSocket message, in bytes (the default takes a
+    /// `--max-frames` take of 52 channels as JSON or Live Link Face CSV, about 20 MiB).
+    #[arg(long, env = "FACEDIT_MAX_BODY_BYTES", default_value_t = 32 * 1024 * 1024,
         value_parser = clap::value_parser!(u64).range(1024..).map(|v| v as usize))]
     pub max_body_bytes: usize,
 
@@ -51,6 +52,13 @@ pub struct Config {
     #[arg(long, env = "FACEDIT_MAX_SESSIONS", default_value_t = 64,
         value_parser = clap::value_parser!(u64).range(1..).map(|v| v as usize))]
     pub max_sessions: usize,
+
+    /// Most frames all open sessions may hold together: a session keeps about 1.8 KiB per frame
+    /// of its take (weights, controls, cached network outputs), so this bounds their memory
+    /// (the default, about 1 GiB). An `open` past it gets a `too_many_sessions` error.
+    #[arg(long, env = "FACEDIT_SESSION_FRAMES_BUDGET", default_value_t = 600_000,
+        value_parser = clap::value_parser!(u32).range(1..))]
+    pub session_frames_budget: u32,
 
     /// Most messages per second a session may send (a token bucket with a burst of the same
     /// size); further ones get an `error` message with code rate_limited.

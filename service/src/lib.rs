@@ -60,6 +60,8 @@ pub struct AppState {
     pub inference: Inference,
     /// One permit per session that may be open.
     pub sessions: Arc<Semaphore>,
+    /// One permit per frame open sessions may hold (`--session-frames-budget`).
+    pub session_frames: Arc<Semaphore>,
     /// Cancelled when shutdown starts: readiness goes false, sessions send Close 1001.
     pub shutdown: CancellationToken,
     /// Every session task, so that `run` can wait for them.
@@ -79,6 +81,7 @@ impl AppState {
         );
         Self {
             sessions: Arc::new(Semaphore::new(config.max_sessions)),
+            session_frames: Arc::new(Semaphore::new(config.session_frames_budget as usize)),
             config: Arc::new(config),
             engine: Arc::new(OnceLock::new()),
             metrics,

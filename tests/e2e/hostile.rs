@@ -562,7 +562,7 @@ fn envelope_cases(anim: &wire::Animation) -> Vec<Case> {
         body: body.clone(),
         expect: &[415],
     };
-    let big = vec![b' '; 17 * 1024 * 1024];
+    let big = vec![b' '; 33 * 1024 * 1024];
     vec![
         with_type("content type text/plain", Some("text/plain")),
         with_type("content type application/xml", Some("application/xml")),
@@ -585,7 +585,7 @@ fn envelope_cases(anim: &wire::Animation) -> Vec<Case> {
             expect: &[400, 415, 422],
         },
         Case {
-            name: "oversize body (17 MiB > 16 MiB)",
+            name: "oversize body (33 MiB > 32 MiB)",
             method: "POST",
             path: "/v1/edit".into(),
             content_type: Some(wire::JSON),

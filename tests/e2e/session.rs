@@ -631,3 +631,40 @@ async fn a_model_that_throws_fails_the_edit_not_the_session() -> Result<(), Erro
     server.stop(Duration::from_secs(10)).await?;
     Ok(())
 }
+
+#[tokio::test]
+async fn open_sessions_share_a_budget_of_frames() -> Result<(), Error> {
+    let config = Config { session_frames_budget: 100, ..Config::from_defaults() };
+    let server = Server::start_with(config).await;
+    let info = model(&server).await;
+    let take = animation(&info.channels, 64, info.fps);
+    let mut first = server.session().await?;
+    open(&mut first, &take, SessionOptions::default()).await?;
+    // 64 + 64 frames > 100: the second open is refused, and its socket stays usable.
+    let mut second = server.session().await?;
+    let msg = ClientMessage::Open { animation: Some(take.clone()), animation_csv: None, options: SessionOptions::default() };
+    second.send(&msg).await?;
+    match second.recv_json().await? {
+        ServerMessage::Error { error, .. } => assert_eq!(error.code, ErrorCode::TooManySessions, "{}", error.message),
+        other => return Err(format!("expected a budget error, got {other:?}").into()),
+    }
+    // A take that fits in what is left opens; once the first session ends, a full one does too.
+    let mut small = server.session().await?;
+    open(&mut small, &animation(&info.channels, 30, info.fps), SessionOptions::default()).await?;
+    drop(first);
+    let mut opened = false;
+    for _ in 0..50 {
+        second.send(&msg).await?;
+        match second.recv_json().await? {
+            ServerMessage::Opened { .. } => {
+                opened = true;
+                break;
+            }
+            ServerMessage::Error { .. } => tokio::time::sleep(Duration::from_millis(100)).await,
+            other => return Err(format!("unexpected {other:?}").into()),
+        }
+    }
+    assert!(opened, "the first session's frames were never given back");
+    server.stop(Duration::from_secs(10)).await?;
+    Ok(())
+}

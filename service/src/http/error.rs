@@ -49,6 +49,8 @@ pub enum AppError {
     Overloaded,
     #[error("the limit of {limit} open sessions is reached")]
     TooManySessions { limit: usize },
+    #[error("open sessions hold too many frames to take {frames} more (budget {budget}); retry later or open a shorter take")]
+    SessionFramesBudget { frames: usize, budget: u32 },
     #[error("the request took longer than {secs} s")]
     Timeout { secs: u64 },
     #[error("internal error")]
@@ -84,6 +86,7 @@ impl AppError {
             Self::NotReady
             | Self::Overloaded
             | Self::TooManySessions { .. }
+            | Self::SessionFramesBudget { .. }
             | Self::Timeout { .. } => StatusCode::SERVICE_UNAVAILABLE,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
@@ -103,6 +106,7 @@ impl AppError {
             Self::NotReady => (ErrorCode::NotReady, None),
             Self::Overloaded => (ErrorCode::Overloaded, None),
             Self::TooManySessions { .. } => (ErrorCode::TooManySessions, None),
+            Self::SessionFramesBudget { .. } => (ErrorCode::TooManySessions, None),
             Self::Timeout { .. } => (ErrorCode::Timeout, None),
             Self::Internal(_) => (ErrorCode::Internal, None),
         };

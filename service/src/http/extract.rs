@@ -149,6 +149,12 @@ pub fn csv_animation(bytes: &[u8], max_frames: usize) -> Result<Animation, AppEr
         field: None,
         message: format!("CSV is not UTF-8: {e}"),
     })?;
+    // Over the limit in rows already: refused before a full parse (a hostile body must not
+    // cost one, nor be judged on what the parse finds first).
+    let rows = text.lines().filter(|l| !l.trim().is_empty()).count().saturating_sub(1);
+    if rows > max_frames {
+        return Err(AppError::TooManyFrames { field: "frames".into(), frames: rows, limit: max_frames });
+    }
     let anim = livelink::parse(text, None)?;
     if anim.len() > max_frames {
         return Err(AppError::TooManyFrames {

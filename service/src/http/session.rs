@@ -16,6 +16,7 @@ use axum::extract::State;
 use axum::response::Response;
 use facedit_proto::{self as wire, BinaryFrames, ClientMessage, ServerMessage};
 use futures::FutureExt;
+use tokio::sync::OwnedSemaphorePermit;
 use tracing::{info, warn, Instrument};
 
 use super::convert;
@@ -105,6 +106,8 @@ struct Opened {
     window: usize,
     binary: bool,
     mode: Mode,
+    /// This session's share of `--session-frames-budget`, given back when it ends.
+    _frames: OwnedSemaphorePermit,
 }
 
 /// Runs one session to its end.
@@ -305,6 +308,10 @@ impl Session {
     ) -> Result<Opened, AppError> {
         let (anim, _) = animation_source(animation, csv, self.state.config.max_frames)?;
         let (engine, frames, names) = (self.engine.clone(), anim.len(), anim.names.clone());
+        let budget = self.state.config.session_frames_budget;
+        let refused = || AppError::SessionFramesBudget { frames, budget };
+        let share = u32::try_from(frames).map_err(|_| refused())?;
+        let frames_permit = self.state.session_frames.clone().try_acquire_many_owned(share).map_err(|_| refused())?;
         let open = move || EditSession::open(engine, anim);
         let edit = self
             .state
@@ -325,6 +332,7 @@ impl Session {
             window,
             binary,
             mode,
+            _frames: frames_permit,
         })
     }
 
