@@ -157,6 +157,8 @@ NOTES = """## Notes
   absolute third difference, divided by that of the ground-truth weights of the same takes.
 - The corpus ablation trains the regressor only, for 25 epochs, one seed; more data also means
   more gradient steps per epoch, so read it as indicative. Its closure counts predate event merging.
+  It was measured with the width-32 regressor, before the width-16 retrain (issue #6), and is
+  repeated here as the evidence for the corpus choice, not as a figure of this bundle.
 - What was tried for the missed targets, with numbers: `models/README.md`, "Status".
 """
 

@@ -324,5 +324,7 @@ def write_model_card(out: Path, b: dict) -> None:
               "  the paper trained on ~85 minutes. Expect weaker generalisation to unseen speakers and styles.",
               "- Generated / mapped material (see `generated` above) only ever enters the train split; FACEGOOD",
               "  speech is Mandarin from another rig, its eyes and brows constant, so it teaches lower-face timing only.",
-              "- Controls are distances on one fixed rig; other characters are driven only through their ARKit weights.", ""]
+              "- Controls are distances on one fixed rig; other characters are driven only through their ARKit weights.",
+              "- Targets met and missed, with numbers: `EVALUATION.md` (Targets); what was tried and what is left:",
+              "  `models/README.md` (Status).", ""]
     (out / "MODEL_CARD.md").write_text("\n".join(lines))
