@@ -729,7 +729,12 @@ tests.push({
   fn: async (ctx) => {
     // Stock Firefox speaks WebDriver BiDi, which puppeteer-core drives without a patched build.
     const { default: puppeteer } = await import('puppeteer-core');
-    const browser = await puppeteer.launch({ browser: 'firefox', executablePath: FIREFOX, headless: true });
+    // Headed on run.sh's Xvfb display when there is one: headless Firefox has no WebGL without a GPU.
+    const display = process.env.FIREFOX_DISPLAY;
+    const browser = await puppeteer.launch({
+      browser: 'firefox', executablePath: FIREFOX, headless: !display,
+      ...(display ? { env: { ...process.env, DISPLAY: display } } : {}),
+    });
     try {
       const page = await browser.newPage();
       await page.setViewport({ width: 1440, height: 960 });
@@ -756,9 +761,8 @@ tests.push({
       await page.mouse.up();
       await page.evaluate(() => window.facedit.waitIdle());
       const st = await page.evaluate(() => ({ ...window.facedit.stats, undo: window.facedit.doc.undoStack.length, view: window.facedit.faceView, renderer: window.facedit.face3d?.renderer() }));
-      // Headless Firefox has no WebGL on this GPU-less machine (webgl.force-enabled and Mesa's
-      // software GL did not change that), so here it shows the 2-D face with its note.
       console.log(`    Firefox face view: ${st.view} (${st.renderer ?? 'no WebGL'})`);
+      if (display && !RIG_SKIP) check(st.view === 'mesh', `Firefox on ${display} did not show the 3-D face: ${JSON.stringify(st)}`);
       await page.screenshot({ path: path.join(ARTIFACTS, 'firefox-after-drag.png') });
       check(st.undo === 1 && st.sent >= 2 && st.frames > 0, `Firefox: ${JSON.stringify(st)}`);
       check(errors.length === 0, `Firefox page errors: ${errors}`);

@@ -24,9 +24,21 @@ if [ -z "${BASE_URL:-}" ] && ! cargo build --release -p facedit-service --bin fa
   echo "0 passed, 1 failed"
   exit 1
 fi
+# A virtual display for headed Firefox (its headless mode has no WebGL here); Chromium stays headless.
+xvfb_pid=""
+if [ -z "${FIREFOX_DISPLAY:-}" ] && [ -x /usr/bin/Xvfb ]; then
+  for n in $(seq 90 99); do
+    [ -e "/tmp/.X11-unix/X$n" ] || [ -e "/tmp/.X$n-lock" ] && continue
+    Xvfb ":$n" -screen 0 1440x960x24 -nolisten tcp >/dev/null 2>&1 &
+    xvfb_pid=$!
+    export FIREFOX_DISPLAY=":$n"
+    break
+  done
+fi
 log=$(mktemp)
 FACEDIT_BUNDLE=$bundle node "$here/e2e.mjs" 2>&1 | tee "$log"
 status=${PIPESTATUS[0]}
+[ -n "$xvfb_pid" ] && kill "$xvfb_pid" 2>/dev/null
 # A crash before the summary (a syntax error, say) still ends with the summary line.
 if ! tail -n 1 "$log" | grep -Eq '^[0-9]+ passed, [0-9]+ failed$'; then
   echo "0 passed, 1 failed"

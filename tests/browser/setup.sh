@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Installs what the browser tests need: Debian's Chromium and Firefox ESR (when missing), and
+# Installs what the browser tests need: Debian's Chromium, Firefox ESR and Xvfb (when missing), and
 # playwright-core (Chromium) and puppeteer-core (Firefox, over WebDriver BiDi) from
 # package-lock.json. Playwright's own browser downloads cannot work here (no internet at test
 # time), so the tests drive the system browsers.
@@ -8,6 +8,8 @@ cd "$(dirname "$0")"
 missing=""
 [ -x /usr/bin/chromium ] || missing="$missing chromium"
 [ -x /usr/bin/firefox-esr ] || [ -x /usr/bin/firefox ] || missing="$missing firefox-esr"
+# Headless Firefox offers no WebGL without a GPU; headed under Xvfb it renders with Mesa's llvmpipe.
+[ -x /usr/bin/Xvfb ] || missing="$missing xvfb"
 if [ -n "$missing" ]; then
   echo "setup: installing Debian's$missing"
   sudo_=""
