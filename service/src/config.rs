@@ -122,9 +122,15 @@ pub struct Config {
 
     /// Reference rig directory (Neutral.obj + one OBJ per ARKit blendshape, e.g.
     /// ../shared/data/rig/arkit), read at start and served at GET /v1/rig for the editor's 3-D face;
-    /// a missing or bad directory stops the service. Unset: no rig (/v1/rig answers 404).
+    /// a missing or bad directory stops the service. Unset: the data directory's rig/arkit when it
+    /// has one, else no rig (/v1/rig answers 404).
     #[arg(long, env = "FACEDIT_RIG_DIR")]
     pub rig_dir: Option<PathBuf>,
+
+    /// The shared data directory (see ../shared/data/README.md); only its rig/arkit is read, and
+    /// only when --rig-dir is unset.
+    #[arg(long, env = "FACEDIT_DATA", default_value = "../shared/data")]
+    pub data_dir: PathBuf,
 }
 
 impl Config {
