@@ -21,8 +21,10 @@ use tract_onnx::prelude::*;
 
 use crate::bundle::Bundle;
 
-/// Most concretised plans kept per region; lengths beyond it run on the symbolic plan.
-const MAX_PLANS: usize = 256;
+/// Most concretised plans kept per region (each holds its own packed weights, about 3 MB for the
+/// width-16 networks); further lengths are planned for each call and not kept, so requests of
+/// ever-new lengths cost time, not memory.
+const MAX_PLANS: usize = 48;
 
 /// Why a network could not be loaded or run.
 #[derive(Debug, thiserror::Error)]
@@ -229,6 +231,7 @@ impl TractNet {
             return Ok(p);
         }
         let err = |e: TractError| RuntimeError::Load { region: region.to_owned(), message: format!("{e:#}") };
+        let started = std::time::Instant::now();
         let subs = HashMap::from([(self.k.clone(), TDim::Val((t / self.multiple) as i64))]);
         let plan = self.decluttered.set_symbols(&subs).and_then(|m| m.into_optimized()).and_then(|m| m.into_runnable());
         let plan = plan.map_err(err)?;
@@ -237,7 +240,7 @@ impl TractNet {
                 map.insert(t, plan.clone());
             }
         }
-        tracing::debug!(region, frames = t, "plan built");
+        tracing::debug!(region, frames = t, ms = started.elapsed().as_secs_f64() * 1e3, "plan built");
         Ok(plan)
     }
 
