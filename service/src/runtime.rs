@@ -12,9 +12,9 @@
 //! `run` takes any length `T ≥ 1`, pads to the next multiple by repeating the last frame (the
 //! bundle contract) and crops the output back to `T`.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::path::Path;
-use std::sync::{Arc, RwLock};
+use std::sync::{Arc, Mutex, RwLock};
 
 use ndarray::{Array2, Array3, ArrayView2, Axis};
 use tract_onnx::prelude::*;
@@ -67,11 +67,13 @@ enum Backend {
 
 /// A decluttered network plus its cache of per-length optimised plans.
 struct TractNet {
-    decluttered: TypedModel,
+    decluttered: Arc<TypedModel>,
     k: Symbol,
     multiple: usize,
     symbolic: Plan,
-    plans: RwLock<HashMap<usize, Plan>>,
+    plans: Arc<RwLock<HashMap<usize, Plan>>>,
+    /// Lengths whose plan a background thread is building.
+    building: Arc<Mutex<HashSet<usize>>>,
 }
 
 impl std::fmt::Debug for RegionModel {
@@ -204,6 +206,25 @@ impl RegionModel {
     }
 }
 
+/// Binds the frame axis to `t` frames and optimises: a plan tract runs faster than the symbolic one.
+fn build_plan(model: &TypedModel, k: &Symbol, multiple: usize, t: usize, region: &str) -> Result<Plan, RuntimeError> {
+    let err = |e: TractError| RuntimeError::Load { region: region.to_owned(), message: format!("{e:#}") };
+    let started = std::time::Instant::now();
+    let subs = HashMap::from([(k.clone(), TDim::Val((t / multiple) as i64))]);
+    let plan = model.set_symbols(&subs).and_then(|m| m.into_optimized()).and_then(|m| m.into_runnable()).map_err(err)?;
+    tracing::debug!(region, frames = t, ms = started.elapsed().as_secs_f64() * 1e3, "plan built");
+    Ok(plan)
+}
+
+/// Caches `plan` unless the cache is full (see [`MAX_PLANS`]).
+fn keep_plan(plans: &RwLock<HashMap<usize, Plan>>, t: usize, plan: &Plan) {
+    if let Ok(mut map) = plans.write() {
+        if map.len() < MAX_PLANS {
+            map.insert(t, plan.clone());
+        }
+    }
+}
+
 /// The text of a caught panic, when it has one.
 fn panic_message(panic: &(dyn std::any::Any + Send)) -> &str {
     panic.downcast_ref::<&str>().copied().or_else(|| panic.downcast_ref::<String>().map(String::as_str)).unwrap_or("no message")
@@ -222,31 +243,67 @@ impl TractNet {
         let decluttered = decluttered.into_decluttered().map_err(err)?;
         tracing::debug!(region, elu = rewritten, "activations rewritten");
         let symbolic = decluttered.clone().into_optimized().and_then(|m| m.into_runnable()).map_err(err)?;
-        Ok(TractNet { decluttered, k, multiple, symbolic, plans: RwLock::new(HashMap::new()) })
+        Ok(TractNet {
+            decluttered: Arc::new(decluttered),
+            k,
+            multiple,
+            symbolic,
+            plans: Arc::default(),
+            building: Arc::default(),
+        })
     }
 
-    /// The optimised plan for exactly `t` frames (a multiple of the padding multiple).
+    /// The optimised plan for exactly `t` frames (a multiple of the padding multiple), built now
+    /// if it is not cached yet (`warm`).
     fn plan(&self, t: usize, region: &str) -> Result<Plan, RuntimeError> {
-        if let Some(p) = self.plans.read().ok().and_then(|m| m.get(&t).cloned()) {
+        if let Some(p) = self.cached(t) {
             return Ok(p);
         }
-        let err = |e: TractError| RuntimeError::Load { region: region.to_owned(), message: format!("{e:#}") };
-        let started = std::time::Instant::now();
-        let subs = HashMap::from([(self.k.clone(), TDim::Val((t / self.multiple) as i64))]);
-        let plan = self.decluttered.set_symbols(&subs).and_then(|m| m.into_optimized()).and_then(|m| m.into_runnable());
-        let plan = plan.map_err(err)?;
-        if let Ok(mut map) = self.plans.write() {
-            if map.len() < MAX_PLANS {
-                map.insert(t, plan.clone());
-            }
-        }
-        tracing::debug!(region, frames = t, ms = started.elapsed().as_secs_f64() * 1e3, "plan built");
+        let plan = build_plan(&self.decluttered, &self.k, self.multiple, t, region)?;
+        keep_plan(&self.plans, t, &plan);
         Ok(plan)
     }
 
+    fn cached(&self, t: usize) -> Option<Plan> {
+        self.plans.read().ok().and_then(|m| m.get(&t).cloned())
+    }
+
+    /// Runs on the plan for this length when it is cached. Otherwise on the symbolic plan, while
+    /// a background thread builds the concrete one: building takes 20–40 ms, which would
+    /// otherwise land on the request (a drag meets a new window length every few edits).
     fn run(&self, padded: Array2<f32>, region: &str) -> Result<Array2<f32>, RuntimeError> {
-        let plan = self.plan(padded.ncols(), region).unwrap_or_else(|_| self.symbolic.clone());
+        let t = padded.ncols();
+        let plan = self.cached(t).unwrap_or_else(|| {
+            self.build_in_background(t, region);
+            self.symbolic.clone()
+        });
         self.run_plan(&plan, padded, region)
+    }
+
+    /// Starts building the plan for `t` frames unless one is being built or the cache is full.
+    fn build_in_background(&self, t: usize, region: &str) {
+        let full = self.plans.read().map_or(true, |m| m.len() >= MAX_PLANS);
+        let started = !full && self.building.lock().is_ok_and(|mut b| b.insert(t));
+        if !started {
+            return;
+        }
+        let (model, k, multiple) = (self.decluttered.clone(), self.k.clone(), self.multiple);
+        let (plans, building, region) = (self.plans.clone(), self.building.clone(), region.to_owned());
+        let spawned = std::thread::Builder::new().name("facedit-plan".into()).spawn(move || {
+            match build_plan(&model, &k, multiple, t, &region) {
+                Ok(plan) => keep_plan(&plans, t, &plan),
+                Err(err) => tracing::warn!(region, frames = t, cause = %err, "cannot build a plan; the symbolic one serves"),
+            }
+            if let Ok(mut b) = building.lock() {
+                b.remove(&t);
+            }
+        });
+        if let Err(err) = spawned {
+            tracing::warn!(cause = %err, "cannot start a plan builder");
+            if let Ok(mut b) = self.building.lock() {
+                b.remove(&t);
+            }
+        }
     }
 
     fn run_plan(&self, plan: &Plan, padded: Array2<f32>, region: &str) -> Result<Array2<f32>, RuntimeError> {
@@ -372,6 +429,27 @@ mod tests {
             let x = Array2::from_elem((r.n_in(), t), 0.3f32);
             assert_eq!(r.run(x.view()).unwrap().dim(), (r.n_out(), t));
         }
-        assert!(net.plans.read().unwrap().contains_key(&208));
+        // The concrete plan for 202 frames (padded to 208) is built in the background.
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+        while net.cached(208).is_none() {
+            assert!(std::time::Instant::now() < deadline, "the 208-frame plan was never built");
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        assert!(net.building.lock().unwrap().is_empty());
+    }
+
+    #[test]
+    fn the_symbolic_plan_serving_a_new_length_agrees_with_the_concrete_one() {
+        let Some(dir) = default_bundle_dir() else { return };
+        let bundle = Bundle::load(&dir).unwrap();
+        let models = Models::load(&dir, &bundle).unwrap();
+        for r in models.regions() {
+            let x = Array2::from_shape_fn((r.n_in(), 202), |(c, j)| 0.4 + 0.3 * ((c + j) as f32 * 0.07).sin());
+            let symbolic = r.run_symbolic(x.view()).unwrap();
+            r.warm(&[202]).unwrap();
+            let concrete = r.run(x.view()).unwrap();
+            let worst = (&symbolic - &concrete).iter().fold(0.0f32, |m, d| m.max(d.abs()));
+            assert!(worst < 1e-5, "{}: symbolic and concrete plans differ by {worst}", r.name());
+        }
     }
 }
