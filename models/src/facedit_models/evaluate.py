@@ -163,12 +163,16 @@ NOTES = """## Notes
 """
 
 
-def evaluate(run: Path, bundle: Path | None = None, write: bool = True, ablation: Path | None = None) -> dict:
+def load_run(run: Path) -> tuple[dict, Config, Rig, list]:
+    """A run directory's checkpoint and config, the rig and the real takes it was trained on."""
     ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
     cfg = Config.from_dict(ckpt["config"])
     root = data_root(cfg)
-    rig = Rig.load(root / "rig")
-    real = D.load_real_takes(root, cfg.data.fps)
+    return ckpt, cfg, Rig.load(root / "rig"), D.load_real_takes(root, cfg.data.fps)
+
+
+def evaluate(run: Path, bundle: Path | None = None, write: bool = True, ablation: Path | None = None) -> dict:
+    ckpt, cfg, rig, real = load_run(run)
     test, val = D.split_takes(real, "test"), D.split_takes(real, "val")
     multiple = 2 ** cfg.model.depth
     neutral_c = rig.controls(np.zeros((1, 52)))[0]
@@ -455,11 +459,7 @@ def validation_report(run: Path, noise: float = 0.1) -> dict:
     probability `noise`, fixed seed); mouth / eyelid closure TPR and FPR at 0.2
     and 0.3 cm on the validation + real train takes.
     """
-    ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
-    cfg = Config.from_dict(ckpt["config"])
-    root = data_root(cfg)
-    rig = Rig.load(root / "rig")
-    real = D.load_real_takes(root, cfg.data.fps)
+    ckpt, cfg, rig, real = load_run(run)
     val, train_real = D.split_takes(real, "val"), D.split_takes(real, "train")
     multiple = 2 ** cfg.model.depth
     out: dict = {"run": str(run), "val_takes": [t.id for t in val], "regions": {}}
