@@ -22,8 +22,8 @@ use tract_onnx::prelude::*;
 use crate::bundle::Bundle;
 
 /// Most concretised plans kept per region (each holds its own packed weights, about 3 MB for the
-/// width-16 networks); further lengths are planned for each call and not kept, so requests of
-/// ever-new lengths cost time, not memory.
+/// width-16 networks); further lengths run on the symbolic plan, so requests of ever-new lengths
+/// cost time, not memory.
 const MAX_PLANS: usize = 48;
 
 /// Why a network could not be loaded or run.
