@@ -31,7 +31,13 @@ if [ -z "${FIREFOX_DISPLAY:-}" ] && [ -x /usr/bin/Xvfb ]; then
     [ -e "/tmp/.X11-unix/X$n" ] || [ -e "/tmp/.X$n-lock" ] && continue
     Xvfb ":$n" -screen 0 1440x960x24 -nolisten tcp >/dev/null 2>&1 &
     xvfb_pid=$!
-    export FIREFOX_DISPLAY=":$n"
+    sleep 1
+    if kill -0 "$xvfb_pid" 2>/dev/null; then
+      export FIREFOX_DISPLAY=":$n"
+    else
+      echo "note: Xvfb did not start on :$n; Firefox runs headless (no WebGL, no 3-D face check)"
+      xvfb_pid=""
+    fi
     break
   done
 fi
