@@ -113,12 +113,28 @@ impl ControlRig {
     /// Landmark positions for one frame of canonical weights.
     fn positions(&self, w: ArrayView1<f32>, pos: &mut [[f64; 3]]) {
         for (p, slot) in pos.iter_mut().enumerate() {
-            *slot = self.points[p];
-            for (c, d) in &self.deltas[p] {
-                let wc = f64::from(w[*c]);
-                (0..3).for_each(|x| slot[x] += wc * d[x]);
+            *slot = self.position(w, p);
+        }
+    }
+
+    /// The positions of only the landmarks that controls `ks` measure (the rest of `pos` is left
+    /// as it was): the projection evaluates one or two controls a hundred times per frame.
+    fn positions_of(&self, w: ArrayView1<f32>, ks: &[usize], pos: &mut [[f64; 3]]) {
+        for &k in ks {
+            for &(a, b) in &self.pairs[k] {
+                pos[a] = self.position(w, a);
+                pos[b] = self.position(w, b);
             }
         }
+    }
+
+    fn position(&self, w: ArrayView1<f32>, p: usize) -> [f64; 3] {
+        let mut at = self.points[p];
+        for (c, d) in &self.deltas[p] {
+            let wc = f64::from(w[*c]);
+            (0..3).for_each(|x| at[x] += wc * d[x]);
+        }
+        at
     }
 
     /// The landmark gap vectors of controls `ks` as a linear system in `channels` at one frame:
@@ -127,7 +143,7 @@ impl ControlRig {
     /// this converges where the distance itself, not smooth where lips meet, does not.
     pub fn gap_system(&self, w: ArrayView1<f32>, ks: &[usize], channels: &[usize], goal: &[f64]) -> (Array2<f64>, Vec<f64>) {
         let mut pos = vec![[0.0f64; 3]; self.points.len()];
-        self.positions(w, &mut pos);
+        self.positions_of(w, ks, &mut pos);
         let mut column = vec![None; w.len()];
         channels.iter().enumerate().for_each(|(j, c)| column[*c] = Some(j));
         let rows: usize = ks.iter().map(|&k| 3 * self.pairs[k].len()).sum();
@@ -156,7 +172,7 @@ impl ControlRig {
     /// one frame `w`: `(values (len ks), jacobian (len ks, len channels))`.
     pub fn jacobian(&self, w: ArrayView1<f32>, ks: &[usize], channels: &[usize]) -> (Vec<f64>, Array2<f64>) {
         let mut pos = vec![[0.0f64; 3]; self.points.len()];
-        self.positions(w, &mut pos);
+        self.positions_of(w, ks, &mut pos);
         let mut column = vec![None; w.len()];
         channels.iter().enumerate().for_each(|(j, c)| column[*c] = Some(j));
         let mut jac = Array2::zeros((ks.len(), channels.len()));
