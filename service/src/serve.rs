@@ -25,6 +25,8 @@ const ACCEPT_BACKOFF: Duration = Duration::from_millis(50);
 /// Upgraded connections (WebSockets) are no longer hyper's once upgraded: the caller waits
 /// for those itself.
 pub async fn serve(listener: TcpListener, app: Router, header_read_timeout: Duration, stop: CancellationToken) {
+    let mut http = http1::Builder::new();
+    http.timer(TokioTimer::new()).header_read_timeout(header_read_timeout);
     let connections = TaskTracker::new();
     loop {
         let stream = tokio::select! {
@@ -38,7 +40,7 @@ pub async fn serve(listener: TcpListener, app: Router, header_read_timeout: Dura
                 }
             },
         };
-        connections.spawn(serve_connection(stream, app.clone(), header_read_timeout, stop.clone()));
+        connections.spawn(serve_connection(stream, http.clone(), app.clone(), stop.clone()));
     }
     drop(listener);
     connections.close();
@@ -47,13 +49,11 @@ pub async fn serve(listener: TcpListener, app: Router, header_read_timeout: Dura
 
 /// One connection: HTTP/1 with upgrades, until the peer closes, a header read times out, or
 /// `stop` asks for a graceful close.
-async fn serve_connection(stream: TcpStream, app: Router, header_read_timeout: Duration, stop: CancellationToken) {
+async fn serve_connection(stream: TcpStream, http: http1::Builder, app: Router, stop: CancellationToken) {
     if let Err(err) = stream.set_nodelay(true) {
         debug!(cause = %err, "cannot set TCP_NODELAY");
     }
-    let mut conn = pin!(http1::Builder::new()
-        .timer(TokioTimer::new())
-        .header_read_timeout(header_read_timeout)
+    let mut conn = pin!(http
         .serve_connection(TokioIo::new(stream), TowerToHyperService::new(app))
         .with_upgrades());
     let result = tokio::select! {

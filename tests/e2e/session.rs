@@ -584,15 +584,11 @@ async fn a_socket_that_never_opens_is_closed_and_frees_its_slot() -> Result<(), 
 
 #[tokio::test]
 async fn a_model_that_throws_fails_the_edit_not_the_session() -> Result<(), Error> {
-    use facedit_service::pipeline::engine::Engine;
-    use facedit_service::pipeline::testutil::{faulty_models, synthetic_bundle, Fault};
+    use facedit_service::pipeline::testutil::{faulty_engine, Fault};
     use std::sync::atomic::{AtomicU8, Ordering};
     use std::sync::Arc;
     let switch = Arc::new(AtomicU8::new(Fault::None as u8));
-    let bundle = synthetic_bundle();
-    let models = faulty_models(&bundle, switch.clone());
-    let engine = Engine::new(Arc::new(bundle), Arc::new(models))?;
-    let server = Server::start_on(Config::from_defaults(), engine).await;
+    let server = Server::start_on(Config::from_defaults(), faulty_engine(switch.clone())).await;
     let info = model(&server).await;
     let anim = animation(&info.channels, 128, info.fps);
     let mut client = server.session().await?;

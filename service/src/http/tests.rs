@@ -503,13 +503,10 @@ async fn metrics_expose_latency_per_route() {
 
 #[tokio::test]
 async fn a_model_that_throws_answers_500_and_the_service_recovers() {
-    use crate::pipeline::testutil::{faulty_models, Fault};
+    use crate::pipeline::testutil::{faulty_engine, Fault};
     use std::sync::atomic::{AtomicU8, Ordering};
     let switch = Arc::new(AtomicU8::new(Fault::None as u8));
-    let bundle = synthetic_bundle();
-    let models = faulty_models(&bundle, switch.clone());
-    let engine = Engine::new(Arc::new(bundle), Arc::new(models)).expect("engine");
-    let app = crate::router(AppState::with_engine(Config::from_defaults(), engine));
+    let app = crate::router(AppState::with_engine(Config::from_defaults(), faulty_engine(switch.clone())));
     let op = wire::EditOp::CloseMouth { start: 10, end: 30, ramp: 2 };
     let request = || post("/v1/edit", &edit_request(animation(64), vec![op.clone()]));
     for fault in [Fault::NonFinite, Fault::Panic] {

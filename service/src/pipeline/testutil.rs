@@ -156,6 +156,13 @@ pub fn faulty_models(bundle: &Bundle, switch: Arc<AtomicU8>) -> Models {
     Models::from_functions(bundle, fns)
 }
 
+/// An engine on [`synthetic_bundle`] whose networks fail on demand (see [`faulty_models`]).
+pub fn faulty_engine(switch: Arc<AtomicU8>) -> crate::pipeline::engine::Engine {
+    let bundle = synthetic_bundle();
+    let models = faulty_models(&bundle, switch);
+    crate::pipeline::engine::Engine::new(Arc::new(bundle), Arc::new(models)).expect("synthetic engine")
+}
+
 fn synthetic_net(x: ArrayView2<f32>, drivers: &[Option<usize>]) -> Array2<f32> {
     let t = x.ncols();
     let tap = |c: usize, j: usize| {
