@@ -94,6 +94,9 @@ pub struct RegionInfo {
     pub inputs: Vec<String>,
     /// ARKit channels the network writes.
     pub outputs: Vec<String>,
+    /// Frames (at the model rate) each side that an output frame depends on: an edit changes
+    /// this region's output at most this far from the edited frames.
+    pub receptive_field: usize,
 }
 
 /// Body of `GET /v1/version`.

@@ -1,6 +1,7 @@
 //! Benchmarks of the pipeline and of tract inference (a `harness = false` bench printing stats).
 //!
 //! Run pinned to one core: `taskset -c 0 cargo bench -p facedit-service --bench pipeline`.
+//! Section names after `--` (`inference`, `pipeline`, `session`, `drag`) run only those.
 //! Needs the committed bundle (`models/default`, or `$FACEDIT_BUNDLE`); the real take comes
 //! from `$FACEDIT_DATA` (default `../shared/data`), a synthetic animation otherwise.
 
@@ -111,7 +112,7 @@ fn session(engine: &Engine) {
         println!("## session: one 64-frame edit (lips_inner_vertical set, ramp 4), {len}-frame take");
         bench(&format!("EditSession stage+compute 64 frames of {len}"), Duration::from_secs(2), || {
             i += 1;
-            let value = if i % 2 == 0 { 0.1 } else { 1.2 };
+            let value = if i.is_multiple_of(2) { 0.1 } else { 1.2 };
             let edit = Edit { control: "lips_inner_vertical".into(), range: FrameRange { start: 60, end: 124 }, op: EditOp::Set(SetValue::Constant(value)), ramp: 4 };
             session.stage(&EditRequest { edits: vec![edit], ..Default::default() }).expect("stage");
             black_box(session.compute(64).expect("compute"));
@@ -119,22 +120,31 @@ fn session(engine: &Engine) {
     }
 }
 
-/// One step of an editor drag as the load generator sends it (`set` on lips_inner_vertical over
-/// 16 frames, ramp 4, 3 frames further each step) on a 600-frame 60 fps take, all windows out.
+/// One step of an editor drag exactly as `facedit-load` sends it (`tests/load/src/session.rs`):
+/// `set` on the first control over 16 frames, ramp 4, 3 frames further each step, to a value
+/// swept over the control's typical range, on its synthetic 600-frame 60 fps take
+/// (`tests/load/src/load.rs`), all windows out.
 fn drag(engine: &Engine) {
     let names = engine.bundle().channels.clone();
-    let frames = Array2::from_shape_fn((600, names.len()), |(t, c)| 0.3 + 0.2 * ((t + c) as f32 * 0.05).sin());
+    let frames = Array2::from_shape_fn((600, names.len()), |(t, c)| 0.3 + 0.2 * ((t as f32 * 0.07) + c as f32 * 0.9).sin());
     let mut session = EditSession::open(engine.clone(), Animation { fps: 60.0, names, frames, timecodes: None }).expect("open");
-    let mut step = 0usize;
-    println!("## session: one drag step (16 frames, ramp 4), 600-frame 60 fps take (the load generator's edit)");
-    bench("EditSession drag step 16 frames of 600 @60fps", Duration::from_secs(2), || {
-        step += 1;
-        let start = 100 + (3 * step) % 400;
-        let value = 0.5 + 0.4 * ((step as f32) * 0.3).sin();
-        let edit = Edit { control: "lips_inner_vertical".into(), range: FrameRange { start, end: start + 16 }, op: EditOp::Set(SetValue::Constant(value)), ramp: 4 };
+    let rig = engine.rig();
+    let control = rig.ids()[0].clone();
+    let [lo, hi] = rig.typical_range(0);
+    let mut i = 0usize;
+    println!("## session: one drag step ({control} over 16 frames, ramp 4), 600-frame 60 fps take (the load generator's edit)");
+    let mut step = || {
+        i += 1;
+        let start = (i * 3) % (600 - 16);
+        let value = lo + ((i as f32 * 0.2).sin() * 0.5 + 0.5) * (hi - lo);
+        let edit = Edit { control: control.clone(), range: FrameRange { start, end: start + 16 }, op: EditOp::Set(SetValue::Constant(value)), ramp: 4 };
         session.stage(&EditRequest { edits: vec![edit], ..Default::default() }).expect("stage");
         black_box(session.compute(64).expect("compute"));
-    });
+    };
+    // The load generator's drag has covered the whole take after 200 edits; time that steady
+    // state (one cluster spanning the take), not the first edits.
+    (0..300).for_each(|_| step());
+    bench("EditSession drag step 16 frames of 600 @60fps", Duration::from_secs(3), step);
 }
 
 fn main() {
@@ -146,9 +156,24 @@ fn main() {
     let bundle = Arc::new(Bundle::load(&dir).expect("bundle"));
     let models = Arc::new(Models::load(&dir, &bundle).expect("models"));
     println!("bundle {} ({}), receptive field {}, padding multiple {}", bundle.name, bundle.created, bundle.receptive_field, bundle.padding_multiple);
-    inference(&models, &bundle);
+    if wanted("inference") {
+        inference(&models, &bundle);
+    }
     let engine = Engine::new(bundle, models).expect("engine");
-    pipeline(&engine);
-    session(&engine);
-    drag(&engine);
+    if wanted("pipeline") {
+        pipeline(&engine);
+    }
+    if wanted("session") {
+        session(&engine);
+    }
+    if wanted("drag") {
+        drag(&engine);
+    }
+}
+
+/// Whether section `name` runs: all do when no section is named on the command line (cargo
+/// passes its own `--bench` flag, which is not a section).
+fn wanted(name: &str) -> bool {
+    let named: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
+    named.is_empty() || named.iter().any(|a| a == name)
 }

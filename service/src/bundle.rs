@@ -43,7 +43,7 @@ pub struct Bundle {
     pub window: usize,
     /// Frame counts fed to a network must be a multiple of this (2^depth of the U-Net).
     pub padding_multiple: usize,
-    /// Frames each side an output frame depends on.
+    /// Frames each side an output frame depends on: the largest over the regions.
     pub receptive_field: usize,
     /// The 52 ARKit names in canonical order.
     pub channels: Vec<String>,
@@ -131,6 +131,10 @@ pub struct RegionSpec {
     pub outputs: Vec<String>,
     pub input_name: String,
     pub output_name: String,
+    /// Frames each side this region's output depends on (model frames); the bundle's
+    /// `receptive_field` when absent (bundles written before regions could differ).
+    #[serde(default)]
+    pub receptive_field: Option<usize>,
 }
 
 impl Bundle {
@@ -162,6 +166,11 @@ impl Bundle {
     /// The region spec with this name.
     pub fn region(&self, name: &str) -> Option<&RegionSpec> {
         self.regions.iter().find(|r| r.name == name)
+    }
+
+    /// Frames each side region `spec`'s output depends on.
+    pub fn receptive_field_of(&self, spec: &RegionSpec) -> usize {
+        spec.receptive_field.unwrap_or(self.receptive_field)
     }
 
     fn validate(&self) -> Result<(), BundleError> {
@@ -220,6 +229,12 @@ impl Bundle {
             }
             if let Some(o) = r.outputs.iter().find(|o| !self.channels.contains(o)) {
                 return Err(BundleError::Invalid(format!("region {} output {o} is not a channel", r.name)));
+            }
+            if r.receptive_field.is_some_and(|rf| rf > self.receptive_field) {
+                return Err(BundleError::Invalid(format!(
+                    "region {} receptive_field exceeds the bundle's ({})",
+                    r.name, self.receptive_field
+                )));
             }
             if r.file.contains('/') || r.file.contains("..") {
                 return Err(BundleError::Invalid(format!("region {} file {} is not a plain file name", r.name, r.file)));
@@ -294,7 +309,7 @@ fn parse_sum_line(line: &str) -> Option<(&str, &str)> {
 pub(crate) mod tests {
     use super::*;
 
-    use crate::pipeline::testutil::default_bundle_dir;
+    use crate::pipeline::testutil::{default_bundle_dir, synthetic_bundle_json, SYNTH_RF};
 
     #[test]
     fn sum_lines_parse_both_sha256sum_modes() {
@@ -315,6 +330,18 @@ pub(crate) mod tests {
     fn rejects_wrong_format_version() {
         let err = Bundle::from_json(r#"{"format_version": 2}"#).unwrap_err();
         assert!(matches!(err, BundleError::Parse(_) | BundleError::Invalid(_)));
+    }
+
+    #[test]
+    fn regions_may_declare_a_smaller_receptive_field() {
+        let mut json = synthetic_bundle_json();
+        json["regions"][1]["receptive_field"] = 2.into();
+        let b = Bundle::from_json(&json.to_string()).unwrap();
+        let reach: Vec<usize> = b.regions.iter().map(|r| b.receptive_field_of(r)).collect();
+        assert_eq!(reach, [SYNTH_RF, 2, SYNTH_RF]);
+        json["regions"][1]["receptive_field"] = (SYNTH_RF + 1).into();
+        let err = Bundle::from_json(&json.to_string()).unwrap_err();
+        assert!(err.to_string().contains("region eyelids receptive_field"), "{err}");
     }
 
     #[test]

@@ -407,6 +407,7 @@ pub fn model_info(bundle: &Bundle) -> wire::ModelInfo {
             name: r.name.clone(),
             inputs: r.inputs.clone(),
             outputs: r.outputs.clone(),
+            receptive_field: bundle.receptive_field_of(r),
         })
         .collect();
     wire::ModelInfo {

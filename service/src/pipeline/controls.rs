@@ -168,6 +168,16 @@ impl ControlRig {
         (jac, resid)
     }
 
+    /// Controls `ks` at one frame `w` into `out` (len ks), without allocating: the projection's
+    /// line search evaluates them a few hundred times per edited frame. Same arithmetic as the
+    /// values of [`ControlRig::jacobian`].
+    pub fn values_into(&self, w: ArrayView1<f32>, ks: &[usize], out: &mut [f64]) {
+        for (slot, &k) in out.iter_mut().zip(ks) {
+            let n = self.pairs[k].len() as f64;
+            *slot = self.pairs[k].iter().map(|&(a, b)| dist(&self.position(w, a), &self.position(w, b)).max(1e-9) / n).sum();
+        }
+    }
+
     /// Controls `ks` and their derivatives with respect to canonical channels `channels` at
     /// one frame `w`: `(values (len ks), jacobian (len ks, len channels))`.
     pub fn jacobian(&self, w: ArrayView1<f32>, ks: &[usize], channels: &[usize]) -> (Vec<f64>, Array2<f64>) {

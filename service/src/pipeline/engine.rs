@@ -82,6 +82,8 @@ pub(crate) struct RegionPlan {
     pub outputs: Vec<usize>,
     /// Controls among the inputs.
     pub controls: Vec<usize>,
+    /// Model frames each side an output frame depends on.
+    pub receptive_field: usize,
 }
 
 /// The editing engine: cheap to clone and share (`Arc` inside), `Send + Sync`. Every call is
@@ -131,7 +133,8 @@ impl Engine {
             let outputs = r.outputs.iter().map(|o| canonical_index(&bundle.channels, o).ok_or_else(|| mismatch(format!("output {o} unknown"))));
             let outputs: Vec<usize> = outputs.collect::<Result<_, _>>()?;
             let controls = inputs.iter().filter_map(|s| if let Source::Control(k) = s { Some(*k) } else { None }).collect();
-            regions.push(RegionPlan { name: r.name.clone(), inputs, outputs, controls });
+            let receptive_field = bundle.receptive_field_of(r);
+            regions.push(RegionPlan { name: r.name.clone(), inputs, outputs, controls, receptive_field });
         }
         Ok(Engine { inner: Arc::new(Inner { bundle, models, rig, regions }) })
     }
@@ -439,10 +442,10 @@ impl EditState {
             .collect()
     }
 
-    /// Groups changed frames into clusters whose effects cannot overlap.
-    fn cluster_ranges(&self, changed: &[bool]) -> Vec<(usize, usize)> {
+    /// Groups region `r`'s changed frames into clusters whose effects cannot overlap.
+    fn cluster_ranges(&self, r: usize, changed: &[bool]) -> Vec<(usize, usize)> {
         let b = self.engine.bundle();
-        let gap = (2 * b.receptive_field + 8) as f64 / b.fps;
+        let gap = (2 * self.engine.regions()[r].receptive_field + 8) as f64 / b.fps;
         let times = self.input.times();
         let mut out: Vec<(usize, usize)> = Vec::new();
         for t in (0..changed.len()).filter(|t| changed[*t]) {
@@ -455,7 +458,7 @@ impl EditState {
     }
 
     fn update_region(&mut self, r: usize, dirty: Option<&[bool]>, changed_out: &mut [bool]) -> Result<(), PipelineError> {
-        let ranges = self.cluster_ranges(&self.changed_frames(r));
+        let ranges = self.cluster_ranges(r, &self.changed_frames(r));
         let was_edited = !self.clusters[r].is_empty();
         let mut old = std::mem::take(&mut self.clusters[r]);
         let mut rows: Vec<(usize, usize)> = Vec::new();
@@ -501,7 +504,7 @@ impl EditState {
 
     /// Runs one cluster: network windows, delta, fidelity correction.
     fn compute_cluster(&self, r: usize, changed: (usize, usize)) -> Result<Cluster, PipelineError> {
-        let win = Window::new(&self.engine, &self.prep.timeline, changed);
+        let win = Window::new(&self.engine, r, &self.prep.timeline, changed);
         let weights = self.prep.model_weights.slice(s![win.wa..win.wb, ..]);
         let fo = self.baseline(r, &win)?;
         let targets = self.targets(r, changed);
@@ -658,70 +661,71 @@ impl EditState {
 /// when nothing changed.
 fn gauss_newton(rig: &ControlRig, w: &mut ndarray::Array1<f32>, ks: &[usize], chans: &[usize], goal: &[f64]) -> bool {
     let err = |v: &[f64]| goal.iter().zip(v).map(|(g, v)| (g - v).abs()).fold(0.0, f64::max);
+    let mut values = vec![0.0; ks.len()];
+    // Scratch for the two line searches' candidates, reused across iterations.
+    let mut candidates = [w.clone(), w.clone()];
     let mut moved = false;
     for _ in 0..PROJECTION_ITERS {
-        let (values, _) = rig.jacobian(w.view(), ks, &[]);
+        rig.values_into(w.view(), ks, &mut values);
         let now = err(&values);
         if now <= f64::from(CORRECTION_TOL_CM) / 2.0 {
             break;
         }
         // Two directions: scale the gap vectors (linear, fast far from the goal) or follow the
         // distances themselves (needs only what is measured; finishes where a gap direction
-        // cannot be held). The better after a step-halving line search wins.
+        // cannot be held). The better after a step-halving line search wins (the first on a tie).
         let (gap_j, gap_r) = rig.gap_system(w.view(), ks, chans, goal);
         let (_, dist_j) = rig.jacobian(w.view(), ks, chans);
         let dist_r: Vec<f64> = goal.iter().zip(&values).map(|(g, v)| g - v).collect();
         let steps = [bounded_step(w, chans, &gap_j, &gap_r), bounded_step(w, chans, &dist_j, &dist_r)];
-        let accepted = steps
-            .iter()
-            .flatten()
-            .filter_map(|step| line_search(rig, w, ks, chans, step, &err, now))
-            .min_by(|a, b| a.0.total_cmp(&b.0))
-            .map(|(_, cand)| cand);
-        match accepted {
-            Some(cand) => {
-                *w = cand;
-                moved = true;
+        let mut best: Option<(f64, usize)> = None;
+        for (i, step) in steps.iter().enumerate() {
+            let Some(step) = step else { continue };
+            let found = line_search(rig, w, &mut candidates[i], ks, chans, step, &err, now, &mut values);
+            if let Some(e) = found.filter(|e| best.is_none_or(|(b, _)| *e < b)) {
+                best = Some((e, i));
             }
-            None => break,
         }
+        let Some((_, i)) = best else { break };
+        std::mem::swap(w, &mut candidates[i]);
+        moved = true;
     }
     moved
 }
 
-/// The first of Δw, Δw/2, Δw/4, Δw/8 (clamped to [0, 1]) that lowers `err` below `now`.
+/// Writes into `cand` the first of Δw, Δw/2, Δw/4, Δw/8 (clamped to [0, 1]) that lowers `err`
+/// below `now`, and returns its error; `values` is scratch.
+#[allow(clippy::too_many_arguments)] // scratch buffers passed in so that the search allocates nothing
 fn line_search(
     rig: &ControlRig,
     w: &ndarray::Array1<f32>,
+    cand: &mut ndarray::Array1<f32>,
     ks: &[usize],
     chans: &[usize],
     step: &[f64],
     err: &dyn Fn(&[f64]) -> f64,
     now: f64,
-) -> Option<(f64, ndarray::Array1<f32>)> {
+    values: &mut [f64],
+) -> Option<f64> {
     [1.0, 0.5, 0.25, 0.125].iter().find_map(|alpha| {
-        let mut cand = w.clone();
+        cand.assign(w);
         for (j, &c) in chans.iter().enumerate() {
-            cand[c] = (f64::from(cand[c]) + alpha * step[j]).clamp(0.0, 1.0) as f32;
+            cand[c] = (f64::from(w[c]) + alpha * step[j]).clamp(0.0, 1.0) as f32;
         }
-        let (v, _) = rig.jacobian(cand.view(), ks, &[]);
-        let e = err(&v);
-        (e < now).then_some((e, cand))
+        rig.values_into(cand.view(), ks, values);
+        let e = err(values);
+        (e < now).then_some(e)
     })
 }
 
 /// Minimum-norm step `Δw = Jᵀ (J Jᵀ + λI)⁻¹ r` over the channels not pinned at a bound they
-/// would be pushed past (an active set, refined a few times).
+/// would be pushed past (an active set, refined a few times; it only ever shrinks, so the
+/// pinned columns are zeroed in place).
 fn bounded_step(w: &ndarray::Array1<f32>, chans: &[usize], jac: &Array2<f64>, resid: &[f64]) -> Option<Vec<f64>> {
     let mut active = vec![true; chans.len()];
+    let mut j_act = jac.clone();
     let mut step = vec![0.0; chans.len()];
     for _ in 0..4 {
-        let mut j_act = jac.clone();
-        for (j, a) in active.iter().enumerate() {
-            if !a {
-                j_act.column_mut(j).fill(0.0);
-            }
-        }
         let mut a = j_act.dot(&j_act.t());
         a.diag_mut().iter_mut().for_each(|d| *d += 1e-6);
         let y = solve(a, resid.to_vec())?;
@@ -731,6 +735,7 @@ fn bounded_step(w: &ndarray::Array1<f32>, chans: &[usize], jac: &Array2<f64>, re
             let pinned = (w[c] <= 0.0 && step[j] < 0.0) || (w[c] >= 1.0 && step[j] > 0.0);
             if active[j] && pinned {
                 active[j] = false;
+                j_act.column_mut(j).fill(0.0);
                 changed = true;
             }
         }
@@ -783,9 +788,9 @@ struct Window {
 }
 
 impl Window {
-    fn new(engine: &Engine, tl: &Timeline, changed: (usize, usize)) -> Window {
+    fn new(engine: &Engine, r: usize, tl: &Timeline, changed: (usize, usize)) -> Window {
         let b = engine.bundle();
-        let (rf, pm, tm) = (b.receptive_field, b.padding_multiple, tl.model_len());
+        let (rf, pm, tm) = (engine.regions()[r].receptive_field, b.padding_multiple, tl.model_len());
         let (am, bm) = tl.caller_to_model_span(changed.0, changed.1);
         let (oa, ob) = (am.saturating_sub(rf), (bm + rf).min(tm));
         let wa = oa.saturating_sub(rf) / pm * pm;

@@ -60,6 +60,11 @@ fn region_outputs(region: &str) -> Vec<&'static str> {
 /// A bundle with simple geometry: control `k` is the distance between landmarks `2k` and
 /// `2k + 1`, `SYNTH_NEUTRAL` apart, and its driver channel moves `2k + 1` by 1 cm per unit.
 pub fn synthetic_bundle() -> Bundle {
+    Bundle::from_json(&synthetic_bundle_json().to_string()).expect("synthetic bundle is valid")
+}
+
+/// The `bundle.json` of [`synthetic_bundle`], to be varied by tests.
+pub fn synthetic_bundle_json() -> serde_json::Value {
     let geo: Vec<&str> = ARKIT[..51].to_vec();
     let mut landmarks = Vec::new();
     for (k, (_, _, driver)) in CONTROLS.iter().enumerate() {
@@ -90,7 +95,7 @@ pub fn synthetic_bundle() -> Bundle {
         })
         .collect();
     let pass: Vec<&str> = ARKIT.iter().copied().filter(|c| c.starts_with("eyeLook") || *c == "tongueOut").collect();
-    let text = json!({
+    json!({
         "format_version": 1, "name": "synthetic", "fps": 30.0, "window": 64, "padding_multiple": 8,
         "receptive_field": SYNTH_RF, "channels": ARKIT.to_vec(), "rotations": ["HeadYaw"], "pass_through": pass,
         "controls": controls,
@@ -98,8 +103,7 @@ pub fn synthetic_bundle() -> Bundle {
         "blink": {"duration_frames": 7},
         "geometry": {"units": "cm", "channels": geo, "landmarks": landmarks},
         "regions": regions,
-    });
-    Bundle::from_json(&text.to_string()).expect("synthetic bundle is valid")
+    })
 }
 
 /// Networks for `synthetic_bundle`: each driver output is a 3-tap average of

@@ -191,10 +191,13 @@ fn real_take_identity_and_locality() {
     for mode in [Mode::Preserve, Mode::Regenerate] {
         assert_eq!(bits(&e.edit(&a, &req(vec![], mode)).unwrap().frames), bits(&a.frames));
     }
-    let out = e.edit(&a, &req(vec![set("lips_inner_vertical", 300, 330, 0.05, 4)], Mode::Preserve)).unwrap();
-    let reach = e.bundle().receptive_field + 4 + 4;
-    for t in (0..300 - reach).chain(330 + reach..600) {
-        assert_eq!(out.frames.row(t), a.frames.row(t), "frame {t}");
+    // Each region reaches only its own receptive field (at 30 fps, in frames) past the ramp.
+    for (control, region) in [("lips_inner_vertical", "lower_face"), ("eyelid_left", "eyelids")] {
+        let out = e.edit(&a, &req(vec![set(control, 300, 330, 0.05, 4)], Mode::Preserve)).unwrap();
+        let reach = e.bundle().receptive_field_of(e.bundle().region(region).unwrap()) + 4 + 1;
+        for t in (0..300 - reach).chain(330 + reach..600) {
+            assert_eq!(out.frames.row(t), a.frames.row(t), "{control}: frame {t}");
+        }
     }
 }
 
