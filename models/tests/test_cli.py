@@ -6,7 +6,7 @@ from facedit_models.cli import config_from_args, parser
 from facedit_models.config import Config
 
 
-@pytest.mark.parametrize("cmd", ["train", "export", "evaluate", "synth-corpus", "ablate", "retrain-ae", "val-report"])
+@pytest.mark.parametrize("cmd", ["train", "export", "evaluate", "synth-corpus", "ablate", "retrain-ae", "val-report", "graft"])
 def test_help(cmd, capsys):
     with pytest.raises(SystemExit) as e:
         parser().parse_args([cmd, "--help"])

@@ -1,6 +1,7 @@
 """A whole tiny training run on synthetic takes (no shared data): windows, trainers, ridge."""
 
 import numpy as np
+import pytest
 import torch
 
 from facedit_models import data as D
@@ -64,3 +65,39 @@ def test_autoencoder_can_keep_regressor_bn_statistics(rig):
         same = all(torch.equal(a, b) for (n, a), b in zip(reg.state_dict().items(), stacked.regressor.state_dict().values())
                    if "running" in n)
         assert same is freeze
+
+
+def tiny_checkpoint(blocks: int, seconds: float) -> dict:
+    """A checkpoint of untrained width-4 lower-face networks with `blocks` blocks per level."""
+    from facedit_models.arkit import REGION_OUTPUTS
+    from facedit_models.model import AutoEncoder, Regressor, Stacked
+    from facedit_models.train import region_inputs
+    cfg = Config()
+    cfg.model.width, cfg.model.ae_width, cfg.model.blocks = 4, 4, blocks
+    ins, outs = list(region_inputs("lower_face", cfg.model)), list(REGION_OUTPUTS["lower_face"])
+    mean, std = np.zeros(len(ins)), np.ones(len(ins))
+    reg = Regressor(len(ins), len(outs), mean, std, 4, cfg.model.depth, blocks)
+    stacked = Stacked(reg, AutoEncoder(len(outs), 4, cfg.model.depth, blocks))
+    entry = {"inputs": ins, "outputs": outs, "stats": {"mean": mean.tolist(), "std": std.tolist()},
+             "regressor": reg.state_dict(), "stacked": stacked.state_dict()}
+    return {"config": cfg.to_dict(), "regions": {"lower_face": entry}, "training": {"seconds": seconds}}
+
+
+def test_graft_takes_a_regions_networks_with_their_blocks(tmp_path):
+    from facedit_models.train import graft, load_models, region_blocks
+    for name, blocks, seconds in (("main", 2, 10.0), ("donor", 1, 5.0)):
+        (tmp_path / name).mkdir()
+        torch.save(tiny_checkpoint(blocks, seconds), tmp_path / name / "checkpoint.pt")
+    out = graft(tmp_path / "main", tmp_path / "donor", ["lower_face"], tmp_path / "mixed")
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert region_blocks(ckpt, "lower_face") == 1 and ckpt["config"]["model"]["blocks"] == 2
+    assert ckpt["training"]["seconds"] == 15.0
+    assert ckpt["training"]["overrides"][-1]["networks_from"] == str(tmp_path / "donor")
+    full = load_models(ckpt, "lower_face")["full"]
+    assert len(full.regressor.net.mid) == 1 and len(full.autoencoder.net.mid) == 1
+    # A donor trained on another corpus is refused.
+    other = tiny_checkpoint(1, 5.0)
+    other["config"]["data"]["mirror"] = not other["config"]["data"]["mirror"]
+    torch.save(other, tmp_path / "donor" / "checkpoint.pt")
+    with pytest.raises(ValueError, match="data config"):
+        graft(tmp_path / "main", tmp_path / "donor", ["lower_face"], tmp_path / "mixed2")

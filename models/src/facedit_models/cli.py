@@ -117,7 +117,12 @@ def cmd_synth(a):
 
 def cmd_retrain_ae(a):
     from .train import retrain_autoencoder
-    retrain_autoencoder(Path(a.run), a.region, a.alpha, a.noise, a.freeze_reg_bn)
+    retrain_autoencoder(Path(a.run), a.region, a.alpha, a.noise, a.freeze_reg_bn, a.epochs)
+
+
+def cmd_graft(a):
+    from .train import graft
+    graft(Path(a.run), Path(a.donor), a.regions, Path(a.out))
 
 
 def cmd_ablate(a):
@@ -173,7 +178,15 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--alpha", type=float, default=1.0, help=HELP["alpha"])
     r.add_argument("--noise", type=float, default=0.2, help=HELP["noise"])
     r.add_argument("--freeze-reg-bn", type=_bool, default=False, metavar="BOOL", help=HELP["ae_freeze_reg_bn"])
+    r.add_argument("--epochs", type=int, default=None, help="autoencoder epochs (default: the run's ae_epochs)")
     r.set_defaults(fn=cmd_retrain_ae)
+
+    g = sub.add_parser("graft", help="a run whose named regions take their networks from another run")
+    g.add_argument("--run", default=str(MODELS_DIR / "runs" / "default"), help="run directory with checkpoint.pt")
+    g.add_argument("--donor", required=True, help="run directory the regions' networks come from (same corpus and seed)")
+    g.add_argument("--regions", nargs="+", required=True, help="regions to take from the donor")
+    g.add_argument("--out", required=True, help="run directory to write (checkpoint.pt)")
+    g.set_defaults(fn=cmd_graft)
 
     s = sub.add_parser("synth-corpus", help="write generated training material (tagged by kind) to a directory")
     s.add_argument("--out", required=True, help="output directory (one .npz per take plus index.json)")

@@ -24,7 +24,7 @@ from . import data as D
 from .arkit import CHANNELS, CONTROL_PAIRS, CONTROLS, PASS_THROUGH, REGION_CONTROLS, REGION_OUTPUTS, ROTATIONS
 from .config import Config
 from .rig import Rig
-from .train import data_root, load_models, region_arrays, take_controls
+from .train import data_root, load_models, region_arrays, region_blocks, take_controls
 
 log = logging.getLogger(__name__)
 OPSET = 17
@@ -229,13 +229,15 @@ def export(run: Path, out: Path, name: str = "facedit-default") -> Path:
         n_in = len(e["inputs"])
         export_onnx(mods["full"], n_in, out / f"{region}.onnx")
         export_onnx(mods["regressor"], n_in, out / f"{region}.regressor.onnx")
-        rf = max(rf, receptive_field(mods["full"], n_in, multiple))
+        region_rf = receptive_field(mods["full"], n_in, multiple)
+        rf = max(rf, region_rf)
         n_reg = sum(p.numel() for p in mods["regressor"].parameters())
         n_ae = sum(p.numel() for p in mods["full"].autoencoder.parameters())
         params[region] = {"regressor": n_reg, "autoencoder": n_ae, "total": n_reg + n_ae}
         entries.append({"name": region, "file": f"{region}.onnx", "regressor_file": f"{region}.regressor.onnx",
                         "sha256": sha256(out / f"{region}.onnx"), "inputs": e["inputs"], "outputs": e["outputs"],
-                        "input_name": "input", "output_name": "output"})
+                        "input_name": "input", "output_name": "output",
+                        "blocks": region_blocks(ckpt, region), "receptive_field": region_rf})
         norm[region] = {"mean": [float(v) for v in e["stats"]["mean"]], "std": [float(v) for v in e["stats"]["std"]]}
         log.info("exported %s (%d -> %d)", region, n_in, len(e["outputs"]))
     old = json.loads((out / "bundle.json").read_text()) if (out / "bundle.json").exists() else {}
@@ -287,17 +289,18 @@ def write_model_card(out: Path, b: dict) -> None:
         "in the facedit service. Not for identity, emotion or speech recognition.", "",
         "## Networks", "",
         f"- frame rate {b['fps']} fps, training window {b['window']} frames, padding multiple {b['padding_multiple']},",
-        f"  receptive field {b['receptive_field']} frames each side (measured by perturbation).",
+        f"  receptive field up to {b['receptive_field']} frames each side (measured by perturbation, per region below).",
     ]
     m = t.get("config", {}).get("model", {})
     if m:
-        lines.append(f"- U-Net depth {m['depth']}, {m['blocks']} blocks per level, width {m['width']} (regressor) / "
+        lines.append(f"- U-Net depth {m['depth']}, {m['blocks']} blocks per level unless a region says otherwise, width {m['width']} (regressor) / "
                      f"{m['ae_width']} (autoencoder) channels at the top level, doubled per level down.")
     for r in b["regions"]:
         n = t.get("parameters", {}).get(r["name"])
         size = (f"; {n['total']:,} parameters (regressor {n['regressor']:,} + autoencoder {n['autoencoder']:,})"
                 if n else "")
-        lines.append(f"- `{r['name']}`: inputs {', '.join(r['inputs'])} -> {len(r['outputs'])} channels{size}.")
+        shape = f"; {r['blocks']} blocks per level, receptive field {r['receptive_field']}" if "blocks" in r else ""
+        lines.append(f"- `{r['name']}`: inputs {', '.join(r['inputs'])} -> {len(r['outputs'])} channels{size}{shape}.")
     lines += ["", "## Training", "",
               f"- device: {t['device']}; wall time {t['seconds']} s; seed {t['seed']}.",
               f"- generated material: {json.dumps(t.get('generated', []))} (tagged by kind; never in val/test).",

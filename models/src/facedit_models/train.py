@@ -250,7 +250,8 @@ def train_autoencoder(region: str, reg: Regressor, tr: dict, va: dict, stats: di
     reg = copy.deepcopy(reg)
     for p in reg.parameters():
         p.requires_grad_(False)
-    ae = AutoEncoder(tr["y"].shape[1], m.ae_width, m.depth, m.blocks, m.ae_residual)
+    # Same blocks per level as the regressor it is stacked on (regions of a grafted run differ).
+    ae = AutoEncoder(tr["y"].shape[1], m.ae_width, m.depth, len(reg.net.mid), m.ae_residual)
     stacked = Stacked(reg, ae)
     dist = DistanceLoss(rig, region, tc.closure_weight)
     n_c = len(REGION_CONTROLS[region])
@@ -411,12 +412,13 @@ def load_models(ckpt: dict, region: str) -> dict[str, nn.Module]:
     cfg = Config.from_dict(ckpt["config"])
     e = ckpt["regions"][region]
     m = cfg.model
+    blocks = region_blocks(ckpt, region)
     n_in, n_out = len(e["inputs"]), len(e["outputs"])
     mean, std = np.asarray(e["stats"]["mean"]), np.asarray(e["stats"]["std"])
-    reg = Regressor(n_in, n_out, mean, std, m.width, m.depth, m.blocks)
+    reg = Regressor(n_in, n_out, mean, std, m.width, m.depth, blocks)
     reg.load_state_dict(e["regressor"])
-    stacked = Stacked(Regressor(n_in, n_out, mean, std, m.width, m.depth, m.blocks),
-                      AutoEncoder(n_out, m.ae_width, m.depth, m.blocks, m.ae_residual))
+    stacked = Stacked(Regressor(n_in, n_out, mean, std, m.width, m.depth, blocks),
+                      AutoEncoder(n_out, m.ae_width, m.depth, blocks, m.ae_residual))
     stacked.load_state_dict(e["stacked"])
     out = {"regressor": reg.eval(), "full": stacked.eval()}
     if "holden" in e:
@@ -427,7 +429,37 @@ def load_models(ckpt: dict, region: str) -> dict[str, nn.Module]:
     return out
 
 
-def retrain_autoencoder(run: Path, region: str, alpha: float, noise: float, freeze_reg_bn: bool = False) -> Path:
+def region_blocks(ckpt: dict, region: str) -> int:
+    """Blocks per U-Net level of one region: its own (a grafted region) or the run's."""
+    return int(ckpt["regions"][region].get("blocks", ckpt["config"]["model"]["blocks"]))
+
+
+def graft(run: Path, donor: Path, regions: list[str], out: Path) -> Path:
+    """Write `out/checkpoint.pt`: `run`'s checkpoint with the named regions' networks (regressor,
+    autoencoder, Holden baseline, ridge, stats) taken from `donor`, a run on the same corpus and
+    seed that may differ in blocks per level. Each grafted region records where it came from in
+    `training.overrides`; `training.seconds` adds the donor's whole run."""
+    ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
+    other = torch.load(donor / "checkpoint.pt", weights_only=False)
+    for key in ("data", "train"):
+        mine = {k: v for k, v in ckpt["config"][key].items() if k != "run_dir"}
+        theirs = {k: v for k, v in other["config"][key].items() if k != "run_dir"}
+        if mine != theirs:
+            raise ValueError(f"{donor} was trained with another {key} config than {run}")
+    for region in regions:
+        ckpt["regions"][region] = dict(other["regions"][region], blocks=region_blocks(other, region))
+        ckpt["training"].setdefault("overrides", []).append(
+            {"region": region, "networks_from": str(donor), "blocks": region_blocks(other, region),
+             "donor_overrides": [o for o in other["training"].get("overrides", []) if o.get("region") == region]})
+    ckpt["training"]["seconds"] = round(float(ckpt["training"]["seconds"]) + float(other["training"]["seconds"]), 1)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.save(ckpt, out / "checkpoint.pt")
+    log.info("%s: %s grafted from %s", out, ", ".join(regions), donor)
+    return out
+
+
+def retrain_autoencoder(run: Path, region: str, alpha: float, noise: float, freeze_reg_bn: bool = False,
+                        epochs: int | None = None) -> Path:
     """Retrain one region's autoencoder on its trained regressor with another alpha / noise and
     write it into the run's checkpoint (the override is recorded in `training.overrides`)."""
     ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
@@ -443,14 +475,17 @@ def retrain_autoencoder(run: Path, region: str, alpha: float, noise: float, free
     stats = {k: np.asarray(v) for k, v in e["stats"].items()}
     torch.manual_seed(cfg.train.seed)
     stacked, hist = train_autoencoder(region, load_models(ckpt, region)["regressor"], windows(corpus, rig, region, cfg),
-                                      windows(D.split_takes(real, "val"), rig, region, cfg), stats, rig, cfg)
-    return save_override(run, ckpt, region, stacked.state_dict(), alpha, noise, time.time() - t0, freeze_reg_bn)
+                                      windows(D.split_takes(real, "val"), rig, region, cfg), stats, rig, cfg, epochs)
+    return save_override(run, ckpt, region, stacked.state_dict(), alpha, noise, time.time() - t0, freeze_reg_bn,
+                         epochs or cfg.train.ae_epochs)
 
 
 def save_override(run: Path, ckpt: dict, region: str, state: dict, alpha: float, noise: float, seconds: float,
-                  freeze_reg_bn: bool = False) -> Path:
+                  freeze_reg_bn: bool = False, epochs: int | None = None) -> Path:
     ckpt["regions"][region]["stacked"] = state
     ae = {"alpha": alpha, "noise": noise}
+    if epochs is not None and epochs != Config.from_dict(ckpt["config"]).train.ae_epochs:
+        ae["epochs"] = epochs
     if freeze_reg_bn:
         ae["freeze_reg_bn"] = True
     ckpt["training"].setdefault("overrides", []).append(
