@@ -299,7 +299,8 @@ def write_model_card(out: Path, b: dict) -> None:
         n = t.get("parameters", {}).get(r["name"])
         size = (f"; {n['total']:,} parameters (regressor {n['regressor']:,} + autoencoder {n['autoencoder']:,})"
                 if n else "")
-        shape = f"; {r['blocks']} blocks per level, receptive field {r['receptive_field']}" if "blocks" in r else ""
+        shape = (f"; {r['blocks']} block{'s' if r['blocks'] != 1 else ''} per level, receptive field "
+                 f"{r['receptive_field']} frames" if "blocks" in r else "")
         lines.append(f"- `{r['name']}`: inputs {', '.join(r['inputs'])} -> {len(r['outputs'])} channels{size}{shape}.")
     lines += ["", "## Training", "",
               f"- device: {t['device']}; wall time {t['seconds']} s; seed {t['seed']}.",
@@ -307,7 +308,10 @@ def write_model_card(out: Path, b: dict) -> None:
               f"- overrides after the main run: {json.dumps(t.get('overrides', []))}.",
               "- reproduce: `python -m facedit_models train --run-dir runs/default` then, for each override,",
               "  `python -m facedit_models retrain-ae --run runs/default --region R --alpha A --noise N`",
-              "  (plus `--freeze-reg-bn true` where the override says `freeze_reg_bn`),",
+              "  (plus `--freeze-reg-bn true` where the override says `freeze_reg_bn`, `--epochs E` where it",
+              "  gives `epochs`); a `networks_from` override is a donor run trained the same way with its own",
+              "  `--blocks` and its own overrides (`donor_overrides`), taken with",
+              "  `python -m facedit_models graft --run runs/default --donor D --regions R... --out RUN`;",
               "  then `export` and `evaluate`.",
               "- split by take (fixed list in `facedit_models.data.SPLIT`):"]
     for s, ids in by_split.items():
