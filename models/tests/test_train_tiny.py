@@ -99,5 +99,5 @@ def test_graft_takes_a_regions_networks_with_their_blocks(tmp_path):
     other = tiny_checkpoint(1, 5.0)
     other["config"]["data"]["mirror"] = not other["config"]["data"]["mirror"]
     torch.save(other, tmp_path / "donor" / "checkpoint.pt")
-    with pytest.raises(ValueError, match="data config"):
+    with pytest.raises(ValueError, match="another corpus"):
         graft(tmp_path / "main", tmp_path / "donor", ["lower_face"], tmp_path / "mixed2")

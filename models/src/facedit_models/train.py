@@ -441,11 +441,12 @@ def graft(run: Path, donor: Path, regions: list[str], out: Path) -> Path:
     `training.overrides`; `training.seconds` adds the donor's whole run."""
     ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
     other = torch.load(donor / "checkpoint.pt", weights_only=False)
-    for key in ("data", "train"):
-        mine = {k: v for k, v in ckpt["config"][key].items() if k != "run_dir"}
-        theirs = {k: v for k, v in other["config"][key].items() if k != "run_dir"}
-        if mine != theirs:
-            raise ValueError(f"{donor} was trained with another {key} config than {run}")
+    # Same corpus and seed, or the grafted networks' figures are not comparable; training options
+    # (epochs, autoencoder settings) may differ: that is what a donor run varies.
+    if ckpt["config"]["data"] != other["config"]["data"]:
+        raise ValueError(f"{donor} was trained on another corpus (data config) than {run}")
+    if ckpt["config"]["train"]["seed"] != other["config"]["train"]["seed"]:
+        raise ValueError(f"{donor} was trained with another seed than {run}")
     for region in regions:
         ckpt["regions"][region] = dict(other["regions"][region], blocks=region_blocks(other, region))
         ckpt["training"].setdefault("overrides", []).append(
