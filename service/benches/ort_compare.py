@@ -55,14 +55,19 @@ def main() -> None:
     for t in LENGTHS:
         padded = -(-t // multiple) * multiple  # the service pads to the multiple, as here
         total = 0.0
+        feeds = []
         for name, (sess, r) in sessions.items():
             n_in = len(r["inputs"])
             c = np.arange(n_in)[:, None]
             j = np.arange(padded)[None, :]
             x = (0.5 + 0.3 * np.sin((c + j) * 0.05)).astype(np.float32)[None]
             feed = {r["input_name"]: x}
+            feeds.append((sess, feed))
             total += bench(f"ort {name} T={t}", lambda: sess.run(None, feed), 0.7)
         print(f"{f'ort all {len(sessions)} regions T={t}':<52} median sum {total:.3f} ms")
+        # The three regions back to back, timed as one call: what a whole-take request costs,
+        # and less exposed to a noisy neighbour than a sum of medians taken at different times.
+        bench(f"ort all {len(sessions)} regions T={t}, one pass", lambda: [s.run(None, f) for s, f in feeds], 1.5)
 
 
 if __name__ == "__main__":

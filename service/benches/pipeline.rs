@@ -60,14 +60,24 @@ fn inference(models: &Models, bundle: &Bundle) {
     println!("## tract inference per region (concretised plan per padded length)");
     for &t in &[64usize, 128, 202, 512, 1024] {
         let mut total = 0.0;
+        let mut inputs = Vec::new();
         for r in models.regions() {
             r.warm(&[t]).expect("plan");
             let x = Array2::from_shape_fn((r.n_in(), t), |(c, j)| 0.5 + 0.3 * ((c + j) as f32 * 0.05).sin());
             total += bench(&format!("tract {} T={t}", r.name()), Duration::from_millis(700), || {
                 black_box(r.run(x.view()).expect("run"));
             });
+            inputs.push(x);
         }
-        println!("{:<52} median sum {total:.3} ms", format!("tract all {} regions T={t}", bundle.regions.len()));
+        let n = bundle.regions.len();
+        println!("{:<52} median sum {total:.3} ms", format!("tract all {n} regions T={t}"));
+        // The regions back to back, timed as one call: what a whole-take request costs, and less
+        // exposed to a noisy neighbour than a sum of medians taken at different times.
+        bench(&format!("tract all {n} regions T={t}, one pass"), Duration::from_millis(1500), || {
+            for (r, x) in models.regions().iter().zip(&inputs) {
+                black_box(r.run(x.view()).expect("run"));
+            }
+        });
     }
     println!("## tract, symbolic plan (no concretisation), T=202 — the first probe's setting");
     for r in models.regions() {
