@@ -11,6 +11,9 @@ async fn json_round_trip_controls_synthesize_edit() {
     let server = Server::start().await;
     let info = model(&server).await;
     let anim = animation(&info.channels, 300, info.fps);
+    // The bundle-wide receptive field is the largest of the regions' own.
+    let reach = info.regions.iter().map(|r| r.receptive_field).max();
+    assert_eq!(reach, Some(info.receptive_field));
 
     let reply = server.post_json("/v1/controls", &anim, wire::JSON).await;
     assert_eq!(reply.status, 200, "{}", reply.text());

@@ -436,6 +436,8 @@ async fn model_and_version_describe_the_bundle() {
         .iter()
         .all(|c| c.unit == "cm" && c.typical_range[0] <= c.typical_range[1]));
     assert_eq!(info.presets.len(), 5);
+    // The synthetic bundle declares no per-region receptive field: each region reports the bundle's.
+    assert!(info.regions.iter().all(|r| r.receptive_field == info.receptive_field));
     let version: wire::VersionInfo = body(send(app(), get("/v1/version")).await).await;
     assert_eq!(version.api, "v1");
     assert_eq!(version.bundle.map(|b| b.name), Some("synthetic".into()));
