@@ -169,8 +169,8 @@ impl ControlRig {
     }
 
     /// Controls `ks` at one frame `w` into `out` (len ks), without allocating: the projection's
-    /// line search evaluates them a few hundred times per edited frame. Same arithmetic as the
-    /// values of [`ControlRig::jacobian`].
+    /// line search evaluates them up to about a hundred times per edited frame. Same arithmetic
+    /// as the values of [`ControlRig::jacobian`].
     pub fn values_into(&self, w: ArrayView1<f32>, ks: &[usize], out: &mut [f64]) {
         for (slot, &k) in out.iter_mut().zip(ks) {
             let n = self.pairs[k].len() as f64;
