@@ -155,6 +155,28 @@ fn drag(engine: &Engine) {
     // state (one cluster spanning the take), not the first edits.
     (0..300).for_each(|_| step());
     bench("EditSession drag step 16 frames of 600 @60fps", Duration::from_secs(3), step);
+    edit_in_a_fully_edited_take(engine);
+}
+
+/// A 16-frame edit in a 1-minute take that one earlier edit changed end to end: the edit's
+/// cluster spans the take, and a cluster is recomputed whole (see `EditState::update_region`).
+fn edit_in_a_fully_edited_take(engine: &Engine) {
+    let anim = scene(engine, 1800);
+    let len = anim.len();
+    let mut session = EditSession::open(engine.clone(), anim).expect("open");
+    let whole = Edit { control: "lips_inner_vertical".into(), range: FrameRange { start: 0, end: len }, op: EditOp::Scale(1.2), ramp: 0 };
+    session.stage(&EditRequest { edits: vec![whole], ..Default::default() }).expect("stage");
+    session.compute(64).expect("compute");
+    let mut i = 0usize;
+    println!("## session: a 16-frame edit after a whole-take scale (one cluster of {len} frames)");
+    bench(&format!("EditSession 16 frames of {len}, take edited end to end"), Duration::from_secs(3), || {
+        i += 1;
+        let start = 100 + (i * 37) % (len - 200);
+        let value = if i.is_multiple_of(2) { 0.1 } else { 1.2 };
+        let edit = Edit { control: "lips_inner_vertical".into(), range: FrameRange { start, end: start + 16 }, op: EditOp::Set(SetValue::Constant(value)), ramp: 4 };
+        session.stage(&EditRequest { edits: vec![edit], ..Default::default() }).expect("stage");
+        black_box(session.compute(64).expect("compute"));
+    });
 }
 
 fn main() {
