@@ -128,6 +128,18 @@ fn session(engine: &Engine) {
             black_box(session.compute(64).expect("compute"));
         });
     }
+    // The same edit on a brow control: its region's own receptive field sizes the window.
+    let anim = scene(engine, 1800);
+    let mut session = EditSession::open(engine.clone(), anim).expect("open");
+    let mut i = 0u32;
+    println!("## session: one 64-frame edit (brow_inner_left set, ramp 4), 1800-frame take");
+    bench("EditSession brow edit 64 frames of 1800", Duration::from_secs(2), || {
+        i += 1;
+        let value = if i.is_multiple_of(2) { 2.8 } else { 3.6 };
+        let edit = Edit { control: "brow_inner_left".into(), range: FrameRange { start: 600, end: 664 }, op: EditOp::Set(SetValue::Constant(value)), ramp: 4 };
+        session.stage(&EditRequest { edits: vec![edit], ..Default::default() }).expect("stage");
+        black_box(session.compute(64).expect("compute"));
+    });
 }
 
 /// One step of an editor drag exactly as `facedit-load` sends it (`tests/load/src/session.rs`):
