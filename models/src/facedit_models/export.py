@@ -293,8 +293,9 @@ def write_model_card(out: Path, b: dict) -> None:
     ]
     m = t.get("config", {}).get("model", {})
     if m:
-        lines.append(f"- U-Net depth {m['depth']}, {m['blocks']} blocks per level unless a region says otherwise, width {m['width']} (regressor) / "
-                     f"{m['ae_width']} (autoencoder) channels at the top level, doubled per level down.")
+        lines.append(f"- U-Net depth {m['depth']}, {m['blocks']} blocks per level unless a region says otherwise, "
+                     f"width {m['width']} (regressor) / {m['ae_width']} (autoencoder) channels at the top level, "
+                     "doubled per level down.")
     for r in b["regions"]:
         n = t.get("parameters", {}).get(r["name"])
         size = (f"; {n['total']:,} parameters (regressor {n['regressor']:,} + autoencoder {n['autoencoder']:,})"
