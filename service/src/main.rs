@@ -7,14 +7,14 @@ use facedit_service::config::Config;
 use facedit_service::rig::Rig;
 use facedit_service::AppState;
 use tokio::net::TcpListener;
-use tracing::{error, info, warn};
+use tracing::{error, info};
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let config = Config::parse();
     facedit_service::init_tracing(config.log_json);
     // The rig is small (milliseconds) and a bad one is a configuration error: fail before binding.
-    let rig = load_rig(&config)?;
+    let rig = Rig::discover(config.rig_dir.as_deref(), &config.data_dir).context("loading the rig (--rig-dir)")?;
     let listener = TcpListener::bind(config.bind)
         .await
         .with_context(|| format!("binding {}", config.bind))?;
@@ -49,29 +49,6 @@ async fn main() -> anyhow::Result<()> {
     match loader.await {
         Ok(Err(err)) => Err(err).context("loading the bundle"),
         _ => Ok(()),
-    }
-}
-
-/// The rig: `--rig-dir` when given (a bad one stops the service), else the data directory's
-/// `rig/arkit` when it has one, so that the editor shows the 3-D face out of the box (a bad one
-/// there is only a warning).
-fn load_rig(config: &Config) -> anyhow::Result<Option<Rig>> {
-    if let Some(dir) = &config.rig_dir {
-        return Rig::load(dir).map(Some).context("loading the rig (--rig-dir)");
-    }
-    let dir = config.data_dir.join("rig/arkit");
-    if !dir.join("Neutral.obj").is_file() {
-        return Ok(None);
-    }
-    match Rig::load(&dir) {
-        Ok(rig) => {
-            info!(dir = %dir.display(), "using the data directory's rig");
-            Ok(Some(rig))
-        }
-        Err(err) => {
-            warn!(dir = %dir.display(), cause = %err, "ignoring the data directory's rig");
-            Ok(None)
-        }
     }
 }
 

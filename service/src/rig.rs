@@ -11,6 +11,8 @@ pub mod obj;
 
 use std::path::{Path, PathBuf};
 
+use crate::pipeline::names::to_camel;
+
 /// Largest OBJ file read, in bytes: a rig file is tens of kilobytes, a typo'd path may not be.
 const MAX_OBJ_BYTES: u64 = 64 * 1024 * 1024;
 
@@ -101,6 +103,29 @@ impl Rig {
         })
     }
 
+    /// The rig to serve: `explicit` (`--rig-dir`) when given, where a bad one is an error;
+    /// otherwise `data_dir/rig/arkit` when it holds a `Neutral.obj`, so that the editor shows the
+    /// 3-D face out of the box, where a bad one is only a warning and no rig.
+    pub fn discover(explicit: Option<&Path>, data_dir: &Path) -> Result<Option<Rig>, RigError> {
+        if let Some(dir) = explicit {
+            return Rig::load(dir).map(Some);
+        }
+        let dir = data_dir.join("rig/arkit");
+        if !dir.join("Neutral.obj").is_file() {
+            return Ok(None);
+        }
+        match Rig::load(&dir) {
+            Ok(rig) => {
+                tracing::info!(dir = %dir.display(), "using the data directory's rig");
+                Ok(Some(rig))
+            }
+            Err(err) => {
+                tracing::warn!(dir = %dir.display(), cause = %err, "ignoring the data directory's rig");
+                Ok(None)
+            }
+        }
+    }
+
     /// Smallest and largest x, y, z of the neutral mesh.
     pub fn bounds(&self) -> ([f32; 3], [f32; 3]) {
         let mut lo = [f32::INFINITY; 3];
@@ -155,18 +180,9 @@ fn list_objs(dir: &Path) -> Result<(PathBuf, Vec<(String, PathBuf)>), RigError> 
         if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric()) {
             return Err(RigError::BadName { path, name });
         }
-        Ok((camel_case(&name), path))
+        Ok((to_camel(&name), path))
     });
     Ok((neutral, named.collect::<Result<_, _>>()?))
-}
-
-/// `JawOpen` → `jawOpen` (ARKit spelling; Live Link Face capitalises the first letter).
-fn camel_case(name: &str) -> String {
-    let mut chars = name.chars();
-    chars
-        .next()
-        .map(|c| c.to_ascii_lowercase().to_string() + chars.as_str())
-        .unwrap_or_default()
 }
 
 /// Reads and parses one OBJ file.

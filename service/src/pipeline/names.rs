@@ -59,6 +59,15 @@ pub fn to_pascal(name: &str) -> String {
     }
 }
 
+/// `JawOpen` -> `jawOpen`, the ARKit spelling.
+pub fn to_camel(name: &str) -> String {
+    let mut chars = name.chars();
+    match chars.next() {
+        Some(c) => c.to_ascii_lowercase().to_string() + chars.as_str(),
+        None => String::new(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -94,5 +103,11 @@ mod tests {
     #[test]
     fn to_pascal_capitalises() {
         assert_eq!(to_pascal("eyeBlinkLeft"), "EyeBlinkLeft");
+    }
+
+    #[test]
+    fn to_camel_lowers_the_first_letter() {
+        assert_eq!(to_camel("EyeBlinkLeft"), "eyeBlinkLeft");
+        assert_eq!(to_camel(""), "");
     }
 }

@@ -181,3 +181,25 @@ fn a_truncated_copy_of_the_real_rig_is_refused() {
         "{err}"
     );
 }
+
+#[test]
+fn discover_prefers_the_flag_and_falls_back_to_the_data_directory() {
+    let good = rig_dir(&[("Neutral.obj", NEUTRAL), ("jawOpen.obj", JAW)]);
+    let bad = rig_dir(&[("Neutral.obj", NEUTRAL)]);
+    let nowhere = rig_dir(&[]);
+    // An explicit directory must load.
+    assert!(Rig::discover(Some(&good), &nowhere).unwrap().is_some());
+    assert!(matches!(Rig::discover(Some(&bad), &nowhere), Err(RigError::NoShapes { .. })));
+    // Without the flag: the data directory's rig/arkit, if any; a bad one there means no rig.
+    assert_eq!(Rig::discover(None, &nowhere).unwrap(), None);
+    let data = rig_dir(&[]);
+    std::fs::create_dir_all(data.join("rig")).unwrap();
+    std::fs::rename(&good, data.join("rig/arkit")).unwrap();
+    assert_eq!(Rig::discover(None, &data).unwrap().map(|r| r.shapes.len()), Some(1));
+    std::fs::remove_dir_all(data.join("rig/arkit")).unwrap();
+    std::fs::rename(&bad, data.join("rig/arkit")).unwrap();
+    assert_eq!(Rig::discover(None, &data).unwrap(), None);
+    for d in [data, nowhere] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
