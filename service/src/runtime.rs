@@ -429,13 +429,14 @@ mod tests {
             let x = Array2::from_elem((r.n_in(), t), 0.3f32);
             assert_eq!(r.run(x.view()).unwrap().dim(), (r.n_out(), t));
         }
-        // The concrete plan for 202 frames (padded to 208) is built in the background.
+        // The concrete plans (8 and 208 frames) are built in the background, and each builder
+        // forgets its length once done: it caches the plan first, so both must be awaited.
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
-        while net.cached(208).is_none() {
-            assert!(std::time::Instant::now() < deadline, "the 208-frame plan was never built");
+        while net.cached(208).is_none() || !net.building.lock().unwrap().is_empty() {
+            assert!(std::time::Instant::now() < deadline, "the 208-frame plan was never built, or a builder never finished");
             std::thread::sleep(std::time::Duration::from_millis(20));
         }
-        assert!(net.building.lock().unwrap().is_empty());
+        assert!(net.cached(8).is_some());
     }
 
     #[test]
