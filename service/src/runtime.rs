@@ -195,6 +195,32 @@ impl RegionModel {
         }
     }
 
+    /// Runs once on the concretised plan for `input`'s padded length, timing every node: per
+    /// op kind, (name, calls, total time), slowest first (benchmarks: where tract spends a run).
+    #[doc(hidden)]
+    pub fn profile(&self, input: ArrayView2<f32>) -> Result<Vec<(String, usize, std::time::Duration)>, RuntimeError> {
+        let Backend::Tract(net) = &self.backend else { return Ok(Vec::new()) };
+        let padded = pad_edge(input, input.ncols().div_ceil(self.multiple) * self.multiple);
+        let plan = net.plan(padded.ncols(), &self.name)?;
+        let err = |e: TractError| RuntimeError::Run { region: self.name.clone(), message: format!("{e:#}") };
+        let mut state = TypedSimpleState::new(&plan).map_err(err)?;
+        let mut by_op: HashMap<String, (usize, std::time::Duration)> = HashMap::new();
+        let tensor: Tensor = padded.insert_axis(Axis(0)).into();
+        state
+            .run_plan_with_eval(tvec!(tensor.into()), |session, op_state, node, inputs| {
+                let started = std::time::Instant::now();
+                let out = tract_onnx::tract_core::plan::eval(session, op_state, node, inputs);
+                let entry = by_op.entry(node.op().name().to_string()).or_default();
+                entry.0 += 1;
+                entry.1 += started.elapsed();
+                out
+            })
+            .map_err(err)?;
+        let mut rows: Vec<(String, usize, std::time::Duration)> = by_op.into_iter().map(|(k, (n, d))| (k, n, d)).collect();
+        rows.sort_by_key(|row| std::cmp::Reverse(row.2));
+        Ok(rows)
+    }
+
     /// Builds the plans for these lengths now, so that first requests do not pay for it.
     pub fn warm(&self, lengths: &[usize]) -> Result<(), RuntimeError> {
         if let Backend::Tract(net) = &self.backend {
@@ -437,6 +463,31 @@ mod tests {
             std::thread::sleep(std::time::Duration::from_millis(20));
         }
         assert!(net.cached(8).is_some());
+    }
+
+    /// The engine's incremental updates splice sub-window runs into a whole window's output:
+    /// away from a sub-window's edges (by the receptive field, or at the window's own edges)
+    /// they must agree bit for bit, whatever plan serves the sub-window's length.
+    #[test]
+    fn sub_window_runs_match_the_whole_window_bit_for_bit() {
+        let Some(dir) = default_bundle_dir() else { return };
+        let bundle = Bundle::load(&dir).unwrap();
+        let models = Models::load(&dir, &bundle).unwrap();
+        let whole = 904;
+        for (r, spec) in models.regions().iter().zip(&bundle.regions) {
+            let rf = bundle.receptive_field_of(spec);
+            let x = Array2::from_shape_fn((r.n_in(), whole), |(c, j)| 0.4 + 0.3 * ((c * 7 + j) as f32 * 0.07).sin());
+            r.warm(&[whole, 448]).unwrap();
+            let full = r.run(x.view()).unwrap();
+            // 448 frames runs a cached plan, 512 and 504 frames the symbolic one (not warmed).
+            for (a, b) in [(256, 704), (0, 512), (400, whole)] {
+                let sub = r.run(x.slice(ndarray::s![.., a..b])).unwrap();
+                let lo = if a == 0 { 0 } else { a + rf };
+                let hi = if b == whole { whole } else { b - rf };
+                let differ = (lo..hi).flat_map(|j| (0..r.n_out()).map(move |c| (c, j))).filter(|&(c, j)| full[[c, j]].to_bits() != sub[[c, j - a]].to_bits()).count();
+                assert_eq!(differ, 0, "{}: frames {a}..{b} differ from the whole run in {differ} cells", r.name());
+            }
+        }
     }
 
     #[test]

@@ -15,11 +15,21 @@
 //! # Fidelity correction
 //! The networks may undershoot an edit (a closed mouth that stays slightly open). Each cluster
 //! measures the controls of its composed output on the edited frames and moves its input curves
-//! by the remaining error, re-running the network, `CORRECTION_ITERS` times at most. Where the
-//! networks still cannot reach the target (a small or briefly trained model saturates), the
-//! region's output weights on that frame are moved the least that makes the rig measure the
-//! target (Gauss-Newton on the landmark gaps, weights kept in [0, 1], locks respected). Both steps
-//! touch only the edited frames, so the locality above still holds.
+//! by the remaining error, re-running the network once when some frame misses by more than
+//! `CORRECTION_RERUN_CM`. Where the networks still cannot reach the target (a small or briefly
+//! trained model saturates), the region's output weights on that frame are moved the least that
+//! makes the rig measure the target (Gauss-Newton on the landmark gaps, weights kept in [0, 1],
+//! locks respected). Both steps touch only the edited frames, so the locality above still holds.
+//!
+//! # Incremental updates
+//! A session's edit that falls inside an existing cluster (same window) does not recompute the
+//! cluster: each network pass is re-run only on a sub-window around the frames whose input
+//! changed and spliced in, misses and projection are redone only on the frames those passes
+//! changed, and everything else is carried over ([`Passes`]). The result is bit for bit the
+//! full recomputation, so a session still equals a one-shot edit. The cost is that of the edit's
+//! reach (edit ± 2 receptive fields of output when the re-run fires), not of the cluster; only
+//! a change of the re-run's trigger (the worst miss over the cluster crossing the threshold)
+//! recomputes the whole second pass.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -34,8 +44,6 @@ use super::resample::Timeline;
 use crate::bundle::Bundle;
 use crate::runtime::{Models, RuntimeError};
 
-/// Fixed-point iterations of the fidelity correction.
-const CORRECTION_ITERS: usize = 1;
 /// Re-run the network with corrected inputs only when it misses a target by more than this
 /// (cm); smaller misses are left to the projection, which costs no inference.
 const CORRECTION_RERUN_CM: f32 = 0.2;
@@ -343,6 +351,42 @@ struct Cluster {
     influence: (usize, usize),
     /// `(influence length, n_out)`: f(edited) − f(original) at the caller's frames.
     delta: Array2<f32>,
+    /// What a later edit in the same window needs to recompute only its own reach.
+    passes: Passes,
+}
+
+/// A cluster's intermediate results. An edit inside a long cluster changes the network passes
+/// only within their receptive field of it, and the misses and projection only on those frames:
+/// the rest is carried over, bit for bit what recomputing it gives (a network run on a
+/// sub-window aligned to the padding multiple reproduces the whole window's output on every frame
+/// at least the receptive field from the sub-window's edges; `runtime` tests this).
+#[derive(Debug, Clone)]
+struct Passes {
+    window: Window,
+    /// `(n_out, window)`: the network on the edited curves.
+    first: Array2<f32>,
+    /// The (frame, control) cells with an edited target, in frame order.
+    targets: Vec<(usize, usize)>,
+    /// Per target, edited value − value measured on the first pass's composed output.
+    misses: Vec<f32>,
+    /// `(n_out, window)`: the network on the corrected curves, when the miss warranted a re-run.
+    second: Option<Array2<f32>>,
+}
+
+/// A previous cluster on the same window and the caller frames edited since, `a..b`.
+type Reuse = (Cluster, (usize, usize));
+
+/// What an incremental update carries over: caller frames outside `span` keep `prev`.
+#[derive(Debug, Clone, Copy)]
+struct Carry<T> {
+    span: (usize, usize),
+    prev: T,
+}
+
+impl<T> Carry<T> {
+    fn keeps(&self, t: usize) -> bool {
+        !(self.span.0..self.span.1).contains(&t)
+    }
 }
 
 /// The state of an edit on one animation, shared by `Engine::edit` (one shot) and
@@ -469,14 +513,15 @@ impl EditState {
         }
         for range in ranges {
             let untouched = |c: &Cluster| c.changed == range && dirty.is_some_and(|d| !d[range.0..range.1].iter().any(|x| *x));
-            match old.iter().position(untouched) {
-                Some(i) => new.push(old.swap_remove(i)),
-                None => {
-                    let c = self.compute_cluster(r, range)?;
-                    rows.push(c.influence);
-                    new.push(c);
-                }
+            if let Some(i) = old.iter().position(untouched) {
+                new.push(old.swap_remove(i));
+                continue;
             }
+            let win = Window::new(&self.engine, r, &self.prep.timeline, range);
+            let reuse = dirty.and_then(|d| self.reusable(&mut old, &win, d));
+            let c = self.compute_cluster(r, range, win, reuse)?;
+            rows.push(c.influence);
+            new.push(c);
         }
         rows.extend(old.iter().map(|c| c.influence));
         self.clusters[r] = new;
@@ -502,40 +547,100 @@ impl EditState {
         Ok(tl.to_caller(y.t(), 0, self.input.len()))
     }
 
-    /// Runs one cluster: network windows, delta, fidelity correction.
-    fn compute_cluster(&self, r: usize, changed: (usize, usize)) -> Result<Cluster, PipelineError> {
-        let win = Window::new(&self.engine, r, &self.prep.timeline, changed);
-        let weights = self.prep.model_weights.slice(s![win.wa..win.wb, ..]);
+    /// Takes out of `old` the cluster computed on `win`, with the span of caller frames edited
+    /// since (`dirty`) that can reach it; None when there is none or nothing reaches it.
+    fn reusable(&self, old: &mut Vec<Cluster>, win: &Window, dirty: &[bool]) -> Option<Reuse> {
+        let i = old.iter().position(|c| c.passes.window == *win)?;
+        let (a, b) = self.prep.timeline.model_to_caller_span(win.wa, win.wb);
+        let first = (a..b).find(|t| dirty[*t])?;
+        let last = (a..b).rev().find(|t| dirty[*t])?;
+        Some((old.swap_remove(i), (first, last + 1)))
+    }
+
+    /// Runs one cluster on `win`: network passes, delta, fidelity correction, projection. With
+    /// `reuse`, recomputes only what the frames edited since can reach (see [`Passes`]).
+    fn compute_cluster(&self, r: usize, changed: (usize, usize), win: Window, reuse: Option<Reuse>) -> Result<Cluster, PipelineError> {
+        let tl = &self.prep.timeline;
         let fo = self.baseline(r, &win)?;
         let targets = self.targets(r, changed);
-        let mut curves = self.edited.clone();
-        let mut delta;
-        let mut iter = 0;
-        loop {
-            let em = self.prep.timeline.to_model_range(curves.view(), win.wa, win.wb);
-            let fe = self.engine.run_region(r, self.engine.region_inputs(r, em.view(), weights, 0, win.len()).view())?;
-            delta = win.delta_at_caller(&self.prep.timeline, fe - &*fo);
-            if iter == CORRECTION_ITERS || targets.is_empty() || !self.correct(r, &win, &delta, &targets, &mut curves) {
-                break;
+        let prev = reuse.as_ref().map(|(c, _)| c);
+        let edited_span = reuse.as_ref().map(|(_, span)| *span);
+        let first_input = edited_span.map(|(a, b)| tl.caller_to_model_span(a, b));
+        let (first, reach) = self.pass(r, &win, self.edited.view(), prev.map(|p| &p.passes.first), first_input)?;
+        let delta_first = win.delta_at_caller(tl, &first - &*fo);
+        // Caller frames whose miss may have changed: within the first pass's changed reach.
+        let recheck = edited_span.map(|e| union(e, tl.model_to_caller_span(reach.0, reach.1)));
+        let carry = recheck.zip(prev).map(|(span, p)| Carry { span, prev: carried(&p.passes.targets, &p.passes.misses, &targets) });
+        let misses = self.misses(r, &win, &delta_first, &targets, carry.as_ref());
+        let rerun = misses.iter().fold(0.0f32, |m, e| m.max(e.abs())) > CORRECTION_RERUN_CM;
+        let prev_second = prev.and_then(|p| p.passes.second.as_ref());
+        let (second, reach) = match (rerun, prev_second) {
+            (true, _) => {
+                let curves = self.corrected(&targets, &misses);
+                let input = recheck.filter(|_| prev_second.is_some()).map(|(a, b)| tl.caller_to_model_span(a, b));
+                let (second, reach) = self.pass(r, &win, curves.view(), prev_second, input)?;
+                (Some(second), reach)
             }
-            iter += 1;
-        }
+            // The re-run no longer fires: every frame's delta falls back to the first pass.
+            (false, Some(_)) => (None, (win.wa, win.wb)),
+            (false, None) => (None, reach),
+        };
+        let mut delta = match &second {
+            Some(s) => win.delta_at_caller(tl, s - &*fo),
+            None => delta_first,
+        };
         if !targets.is_empty() {
-            self.project(r, &win, &mut delta, &targets);
+            let project_span = edited_span.map(|e| union(e, tl.model_to_caller_span(reach.0, reach.1)));
+            let carry = project_span.zip(prev).map(|(span, p)| Carry { span, prev: &p.delta });
+            self.project(r, &win, &mut delta, &targets, carry);
         }
-        Ok(Cluster { changed, influence: win.influence, delta })
+        let passes = Passes { window: win.clone(), first, targets, misses, second };
+        Ok(Cluster { changed, influence: win.influence, delta, passes })
+    }
+
+    /// The network on `curves` over `win`, `(n_out, window)`, and the model frames whose output
+    /// it computed. Given the previous output on the same window and the model frames `a..b`
+    /// whose input changed since, only the frames within the receptive field of those are
+    /// recomputed, on a sub-window one more receptive field wide, and spliced in.
+    fn pass(&self, r: usize, win: &Window, curves: ArrayView2<f32>, prev: Option<&Array2<f32>>, changed: Option<(usize, usize)>) -> Result<(Array2<f32>, (usize, usize)), PipelineError> {
+        let (rf, pm) = (self.engine.regions()[r].receptive_field, self.engine.bundle().padding_multiple);
+        let whole = (win.wa, win.wb);
+        let Some(((a, b), prev)) = changed.zip(prev) else { return Ok((self.run_on(r, curves, whole)?, whole)) };
+        let (oa, ob) = (a.saturating_sub(rf).max(win.wa), (b + rf).min(win.wb));
+        let (sa, sb) = ((oa.saturating_sub(rf) / pm * pm).max(win.wa), ((ob + rf).div_ceil(pm) * pm).min(win.wb));
+        if (sa, sb) == whole {
+            return Ok((self.run_on(r, curves, whole)?, whole));
+        }
+        let sub = self.run_on(r, curves, (sa, sb))?;
+        let mut out = prev.clone();
+        out.slice_mut(s![.., oa - win.wa..ob - win.wa]).assign(&sub.slice(s![.., oa - sa..ob - sa]));
+        Ok((out, (oa, ob)))
+    }
+
+    /// Region `r`'s network on `curves` (caller rate) over model frames `a..b`, `(n_out, b − a)`.
+    fn run_on(&self, r: usize, curves: ArrayView2<f32>, (a, b): (usize, usize)) -> Result<Array2<f32>, PipelineError> {
+        let em = self.prep.timeline.to_model_range(curves, a, b);
+        let weights = self.prep.model_weights.slice(s![a..b, ..]);
+        self.engine.run_region(r, self.engine.region_inputs(r, em.view(), weights, 0, b - a).view())
     }
 
     /// Where the networks still miss an edit, moves the region's output weights on that frame
     /// the least (minimum norm, Gauss-Newton on the rig's Jacobian) so that the measured
     /// controls reach their targets; weights stay in [0, 1], locked cells are left alone.
-    fn project(&self, r: usize, win: &Window, delta: &mut Array2<f32>, targets: &[(usize, usize)]) {
+    /// Given a span of caller frames and the previous projected delta, target frames outside
+    /// the span take their previous rows instead (their inputs are unchanged).
+    fn project(&self, r: usize, win: &Window, delta: &mut Array2<f32>, targets: &[(usize, usize)], carry: Option<Carry<&Array2<f32>>>) {
         let plan = &self.engine.regions()[r];
         let mut i = 0;
         while i < targets.len() {
             let t = targets[i].0;
             let ks: Vec<usize> = targets[i..].iter().take_while(|(u, _)| *u == t).map(|(_, k)| *k).collect();
             i += ks.len();
+            let row = t - win.influence.0;
+            if let Some(carry) = carry.filter(|c| c.keeps(t)) {
+                delta.row_mut(row).assign(&carry.prev.row(row));
+                continue;
+            }
             let free: Vec<(usize, usize, usize)> = plan
                 .outputs
                 .iter()
@@ -543,7 +648,6 @@ impl EditState {
                 .filter_map(|(j, &c)| self.prep.map.canonical_to_column[c].map(|col| (j, c, col)))
                 .filter(|&(_, _, col)| !is_locked(&self.locks, t, col))
                 .collect();
-            let row = t - win.influence.0;
             let mut w = self.prep.weights.row(t).to_owned();
             for &(j, c, col) in &free {
                 w[c] = self.compose_value(r, t, j, col, delta[[row, j]]);
@@ -590,12 +694,14 @@ impl EditState {
             .collect()
     }
 
-    /// One correction step: measures the composed output on the target frames and moves the
-    /// input curves by the remaining error. Returns whether the miss is worth another network run.
-    fn correct(&self, r: usize, win: &Window, delta: &Array2<f32>, targets: &[(usize, usize)], curves: &mut Array2<f32>) -> bool {
+    /// Per target, edited value − value measured on the output composed with `delta`. Given a
+    /// span of caller frames and the previous misses carried to these targets, frames outside
+    /// the span keep theirs (their output is unchanged).
+    fn misses(&self, r: usize, win: &Window, delta: &Array2<f32>, targets: &[(usize, usize)], carry: Option<&Carry<Vec<Option<f32>>>>) -> Vec<f32> {
         let plan = &self.engine.regions()[r];
-        let rig = self.engine.rig();
-        let mut rows: Vec<usize> = targets.iter().map(|(t, _)| *t).collect();
+        let kept = |i: usize| carry.and_then(|c| c.prev[i].filter(|_| c.keeps(targets[i].0)));
+        let stale = |i: usize| kept(i).is_none();
+        let mut rows: Vec<usize> = (0..targets.len()).filter(|i| stale(*i)).map(|i| targets[i].0).collect();
         rows.dedup();
         let mut w = self.prep.weights.select(Axis(0), &rows);
         for (i, &t) in rows.iter().enumerate() {
@@ -605,18 +711,27 @@ impl EditState {
                 }
             }
         }
-        let measured = rig.measure(w.view());
-        let mut worst = 0.0f32;
-        for &(t, k) in targets {
-            let i = rows.partition_point(|x| *x < t);
-            let err = self.edited[[t, k]] - measured[[i, k]];
-            worst = worst.max(err.abs());
+        let measured = self.engine.rig().measure(w.view());
+        (0..targets.len())
+            .map(|i| {
+                let (t, k) = targets[i];
+                kept(i).unwrap_or_else(|| self.edited[[t, k]] - measured[[rows.partition_point(|x| *x < t), k]])
+            })
+            .collect()
+    }
+
+    /// The edited curves with every target moved by its miss (within its control's typical
+    /// range plus a margin, or up to the target itself): the input of the correction re-run.
+    fn corrected(&self, targets: &[(usize, usize)], misses: &[f32]) -> Array2<f32> {
+        let rig = self.engine.rig();
+        let mut curves = self.edited.clone();
+        for (&(t, k), miss) in targets.iter().zip(misses) {
             let [lo, hi] = rig.typical_range(k);
             let margin = 0.5 * (hi - lo).max(0.1);
             let target = self.edited[[t, k]];
-            curves[[t, k]] = (curves[[t, k]] + err).clamp((lo - margin).min(target), (hi + margin).max(target));
+            curves[[t, k]] = (target + miss).clamp((lo - margin).min(target), (hi + margin).max(target));
         }
-        worst > CORRECTION_RERUN_CM
+        curves
     }
 
     /// The output value of region `r`'s output `j` (caller column `col`) at frame `t`.
@@ -774,8 +889,28 @@ fn solve(mut a: Array2<f64>, mut b: Vec<f64>) -> Option<Vec<f64>> {
     Some(x)
 }
 
+/// The smallest span holding both spans.
+fn union(a: (usize, usize), b: (usize, usize)) -> (usize, usize) {
+    (a.0.min(b.0), a.1.max(b.1))
+}
+
+/// For each of `targets`, the value `prev` held for the same cell of `prev_targets`, if any
+/// (both lists are in frame order, a frame's cells in the region's control order).
+fn carried(prev_targets: &[(usize, usize)], prev: &[f32], targets: &[(usize, usize)]) -> Vec<Option<f32>> {
+    let mut j = 0;
+    targets
+        .iter()
+        .map(|&(t, k)| {
+            while j < prev_targets.len() && prev_targets[j].0 < t {
+                j += 1;
+            }
+            prev_targets[j..].iter().take_while(|(u, _)| *u == t).position(|(_, q)| *q == k).map(|i| prev[j + i])
+        })
+        .collect()
+}
+
 /// The model-rate window a cluster runs on and the frames it affects.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 struct Window {
     /// Model frames fed to the network; `wa` is a multiple of the padding multiple.
     wa: usize,

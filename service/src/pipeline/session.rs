@@ -2,8 +2,9 @@
 //!
 //! `stage` applies edits to the session's curves (cheap, no inference) and remembers which
 //! frames changed; `compute` re-runs only the clusters of edited frames that those changes touch
-//! (each on a window of its frames plus the receptive field, aligned to the padding multiple)
-//! and returns only the frames whose weights changed. It shares `EditState` with `Engine::edit`,
+//! (a new cluster on a window of its frames plus the receptive field, aligned to the padding
+//! multiple; an existing one only within the changes' reach, see `engine`'s "Incremental
+//! updates") and returns only the frames whose weights changed. It shares `EditState` with `Engine::edit`,
 //! so a session's animation is what a one-shot edit with all its edits would give.
 
 use ndarray::{s, Array2};
@@ -133,8 +134,10 @@ mod tests {
             let windows = session.compute(16).unwrap();
             all.extend(step.iter().cloned());
             let full = engine.edit(anim, &EditRequest { edits: all.clone(), locks: vec![], mode }).unwrap();
-            let diff = (&full.frames - &session.animation().frames).mapv(f32::abs).fold(0.0f32, |a, b| a.max(*b));
-            assert!(diff <= 1e-5, "session differs from full recompute by {diff}");
+            // Bit for bit: clusters are recomputed on the same windows, and a cluster updated in
+            // place splices sub-window runs that reproduce the whole window's output exactly.
+            let differ = full.frames.iter().zip(session.animation().frames.iter()).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+            assert_eq!(differ, 0, "session differs from full recompute in {differ} cells");
             // Windows cover exactly the changed frames, none longer than 16.
             let mut covered = vec![false; anim.len()];
             for w in &windows {
@@ -178,6 +181,57 @@ mod tests {
         assert!(windows.iter().any(|w| w.start <= 15 && w.end > 15));
         assert!(windows.iter().any(|w| w.start <= 35 && w.end > 35));
         assert!(session.compute(0).unwrap().is_empty());
+    }
+
+    /// A one-minute take that one edit changed end to end: a single cluster spans it.
+    fn scaled_end_to_end(len: usize) -> Vec<Edit> {
+        vec![Edit { control: "lips_inner_vertical".into(), range: FrameRange { start: 0, end: len }, op: EditOp::Scale(1.3), ramp: 0 }]
+    }
+
+    #[test]
+    fn an_edit_inside_a_long_cluster_recomputes_only_its_reach() {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        let bundle = crate::pipeline::testutil::synthetic_bundle();
+        let frames = std::sync::Arc::new(AtomicUsize::new(0));
+        let models = crate::pipeline::testutil::counting_models(&bundle, frames.clone());
+        let engine = Engine::new(std::sync::Arc::new(bundle), std::sync::Arc::new(models)).unwrap();
+        let anim = wave_animation(1800, 30.0);
+        let mut session = EditSession::open(engine.clone(), anim.clone()).unwrap();
+        // A closure the networks miss by more than the re-run threshold makes every later
+        // update of the cluster run both passes.
+        let mut all = scaled_end_to_end(1800);
+        all.push(set("lips_inner_vertical", 900, 916, 0.1));
+        session.stage(&req(all.clone())).unwrap();
+        session.compute(0).unwrap();
+        assert!(frames.load(Ordering::SeqCst) >= 3 * 1800, "the first update runs the whole take: baseline, edited, corrected");
+        for edit in [set("lips_inner_vertical", 950, 966, 1.8), set("lips_inner_vertical", 3, 19, 1.6), set("lips_inner_vertical", 1780, 1800, 0.4)] {
+            frames.store(0, Ordering::SeqCst);
+            session.stage(&req(vec![edit.clone()])).unwrap();
+            session.compute(0).unwrap();
+            // Two passes (edited, corrected) over edit ± 3 receptive fields, aligned to the
+            // padding multiple: nowhere near the 1800-frame cluster.
+            let ran = frames.swap(0, Ordering::SeqCst);
+            let reach = 2 * (20 + 6 * crate::pipeline::testutil::SYNTH_RF + 2 * 8);
+            assert!(ran > 0 && ran <= reach, "a 16-frame edit ran {ran} frames (reach {reach})");
+            all.push(edit);
+            let full = engine.edit(&anim, &req(all.clone())).unwrap();
+            assert_eq!(full, *session.animation(), "session differs from the one-shot edit");
+        }
+    }
+
+    #[test]
+    fn real_bundle_long_cluster_session_matches_full_recompute() {
+        let Some(engine) = crate::pipeline::engine::tests::default_engine() else { return };
+        let Some(anim) = crate::pipeline::testutil::real_take("alexdjulin/apfel.csv") else { return };
+        let anim = crate::pipeline::engine::tests::head(&anim, 1500);
+        let steps = vec![
+            scaled_end_to_end(anim.len()),
+            vec![set("lips_inner_vertical", 700, 716, 0.05)],
+            vec![set("lips_inner_vertical", 1400, 1416, 1.0), set("lips_inner_vertical", 60, 70, 0.8)],
+            vec![set("lips_inner_vertical", 705, 712, 0.6)],
+        ];
+        check_session_equals_full(&engine, &anim, &steps, Mode::Preserve);
+        check_session_equals_full(&engine, &anim, &steps, Mode::Regenerate);
     }
 
     #[test]

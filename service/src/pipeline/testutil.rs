@@ -3,7 +3,7 @@
 //! message when they are absent. Public (hidden) so that the HTTP tests can use them too.
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::atomic::{AtomicU8, AtomicUsize, Ordering};
 use std::sync::Arc;
 
 use ndarray::{Array2, ArrayView2};
@@ -153,6 +153,23 @@ pub fn faulty_models(bundle: &Bundle, switch: Arc<AtomicU8>) -> Models {
                 v if v == Fault::NonFinite as u8 => healthy(x).mapv(|_| f32::NAN),
                 v if v == Fault::Panic as u8 => panic!("injected fault in {name}"),
                 _ => healthy(x),
+            });
+            f
+        })
+        .collect();
+    Models::from_functions(bundle, fns)
+}
+
+/// [`synthetic_models`] that add the frames every network call runs to `frames` (tests of how
+/// much an edit recomputes).
+pub fn counting_models(bundle: &Bundle, frames: Arc<AtomicUsize>) -> Models {
+    let fns = synthetic_fns(bundle)
+        .into_iter()
+        .map(|net| {
+            let frames = frames.clone();
+            let f: RegionFn = Arc::new(move |x: ArrayView2<f32>| {
+                frames.fetch_add(x.ncols(), Ordering::SeqCst);
+                net(x)
             });
             f
         })
