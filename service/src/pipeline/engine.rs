@@ -359,10 +359,14 @@ struct Cluster {
 /// only within their receptive field of it, and the misses and projection only on those frames:
 /// the rest is carried over, bit for bit what recomputing it gives (a network run on a
 /// sub-window aligned to the padding multiple reproduces the whole window's output on every frame
-/// at least the receptive field from the sub-window's edges; `runtime` tests this).
+/// at least the receptive field from the sub-window's edges; `runtime` tests this). The same
+/// holds when the edit grows or shrinks the cluster's window: only the frames near the edges
+/// that moved are recomputed.
 #[derive(Debug, Clone)]
 struct Passes {
     window: Window,
+    /// `(n_out, window)`: the network on the original curves.
+    baseline: Arc<Array2<f32>>,
     /// `(n_out, window)`: the network on the edited curves.
     first: Array2<f32>,
     /// The (frame, control) cells with an edited target, in frame order.
@@ -373,8 +377,22 @@ struct Passes {
     second: Option<Array2<f32>>,
 }
 
-/// A previous cluster on the same window and the caller frames edited since, `a..b`.
+impl Passes {
+    /// One of these passes' outputs as the prior of a new pass.
+    fn prior<'a>(&'a self, out: &'a Array2<f32>) -> Prior<'a> {
+        Prior { out, window: &self.window }
+    }
+}
+
+/// A previous cluster overlapping the new one's window and the caller frames edited since, `a..b`.
 type Reuse = (Cluster, (usize, usize));
+
+/// A pass's previous output and the window it ran on.
+#[derive(Debug, Clone, Copy)]
+struct Prior<'a> {
+    out: &'a Array2<f32>,
+    window: &'a Window,
+}
 
 /// What an incremental update carries over: caller frames outside `span` keep `prev`.
 #[derive(Debug, Clone, Copy)]
@@ -547,10 +565,11 @@ impl EditState {
         Ok(tl.to_caller(y.t(), 0, self.input.len()))
     }
 
-    /// Takes out of `old` the cluster computed on `win`, with the span of caller frames edited
-    /// since (`dirty`) that can reach it; None when there is none or nothing reaches it.
+    /// Takes out of `old` the cluster whose window overlaps `win` the most, with the span of
+    /// caller frames edited since (`dirty`) that can reach `win`; None when there is none.
     fn reusable(&self, old: &mut Vec<Cluster>, win: &Window, dirty: &[bool]) -> Option<Reuse> {
-        let i = old.iter().position(|c| c.passes.window == *win)?;
+        let overlap = |c: &Cluster| c.passes.window.wb.min(win.wb).saturating_sub(c.passes.window.wa.max(win.wa));
+        let i = (0..old.len()).filter(|i| overlap(&old[*i]) > 0).max_by_key(|i| overlap(&old[*i]))?;
         let (a, b) = self.prep.timeline.model_to_caller_span(win.wa, win.wb);
         let first = (a..b).find(|t| dirty[*t])?;
         let last = (a..b).rev().find(|t| dirty[*t])?;
@@ -561,23 +580,23 @@ impl EditState {
     /// `reuse`, recomputes only what the frames edited since can reach (see [`Passes`]).
     fn compute_cluster(&self, r: usize, changed: (usize, usize), win: Window, reuse: Option<Reuse>) -> Result<Cluster, PipelineError> {
         let tl = &self.prep.timeline;
-        let fo = self.baseline(r, &win)?;
-        let targets = self.targets(r, changed);
         let prev = reuse.as_ref().map(|(c, _)| c);
+        let fo = self.baseline(r, &win, prev.map(|p| p.passes.prior(&p.passes.baseline)))?;
+        let targets = self.targets(r, changed);
         let edited_span = reuse.as_ref().map(|(_, span)| *span);
         let first_input = edited_span.map(|(a, b)| tl.caller_to_model_span(a, b));
-        let (first, reach) = self.pass(r, &win, self.edited.view(), prev.map(|p| &p.passes.first), first_input)?;
+        let (first, reach) = self.pass(r, &win, self.edited.view(), prev.map(|p| p.passes.prior(&p.passes.first)), first_input)?;
         let delta_first = win.delta_at_caller(tl, &first - &*fo);
         // Caller frames whose miss may have changed: within the first pass's changed reach.
         let recheck = edited_span.map(|e| union(e, tl.model_to_caller_span(reach.0, reach.1)));
         let carry = recheck.zip(prev).map(|(span, p)| Carry { span, prev: carried(&p.passes.targets, &p.passes.misses, &targets) });
         let misses = self.misses(r, &win, &delta_first, &targets, carry.as_ref());
         let rerun = misses.iter().fold(0.0f32, |m, e| m.max(e.abs())) > CORRECTION_RERUN_CM;
-        let prev_second = prev.and_then(|p| p.passes.second.as_ref());
+        let prev_second = prev.and_then(|p| p.passes.second.as_ref().map(|s| p.passes.prior(s)));
         let (second, reach) = match (rerun, prev_second) {
             (true, _) => {
                 let curves = self.corrected(&targets, &misses);
-                let input = recheck.filter(|_| prev_second.is_some()).map(|(a, b)| tl.caller_to_model_span(a, b));
+                let input = recheck.map(|(a, b)| tl.caller_to_model_span(a, b));
                 let (second, reach) = self.pass(r, &win, curves.view(), prev_second, input)?;
                 (Some(second), reach)
             }
@@ -591,28 +610,37 @@ impl EditState {
         };
         if !targets.is_empty() {
             let project_span = edited_span.map(|e| union(e, tl.model_to_caller_span(reach.0, reach.1)));
-            let carry = project_span.zip(prev).map(|(span, p)| Carry { span, prev: &p.delta });
+            let carry = project_span.zip(prev).map(|(span, p)| Carry { span, prev: (&p.delta, p.influence) });
             self.project(r, &win, &mut delta, &targets, carry);
         }
-        let passes = Passes { window: win.clone(), first, targets, misses, second };
+        let passes = Passes { window: win.clone(), baseline: fo, first, targets, misses, second };
         Ok(Cluster { changed, influence: win.influence, delta, passes })
     }
 
     /// The network on `curves` over `win`, `(n_out, window)`, and the model frames whose output
-    /// it computed. Given the previous output on the same window and the model frames `a..b`
-    /// whose input changed since, only the frames within the receptive field of those are
-    /// recomputed, on a sub-window one more receptive field wide, and spliced in.
-    fn pass(&self, r: usize, win: &Window, curves: ArrayView2<f32>, prev: Option<&Array2<f32>>, changed: Option<(usize, usize)>) -> Result<(Array2<f32>, (usize, usize)), PipelineError> {
+    /// it computed. Given a prior output and the model frames `a..b` whose input changed since,
+    /// recomputes only the frames within the receptive field of those and of the prior window's
+    /// edges that moved, on a sub-window one more receptive field wide, and carries the rest.
+    fn pass(&self, r: usize, win: &Window, curves: ArrayView2<f32>, prior: Option<Prior>, changed: Option<(usize, usize)>) -> Result<(Array2<f32>, (usize, usize)), PipelineError> {
         let (rf, pm) = (self.engine.regions()[r].receptive_field, self.engine.bundle().padding_multiple);
         let whole = (win.wa, win.wb);
-        let Some(((a, b), prev)) = changed.zip(prev) else { return Ok((self.run_on(r, curves, whole)?, whole)) };
-        let (oa, ob) = (a.saturating_sub(rf).max(win.wa), (b + rf).min(win.wb));
+        let Some(prior) = prior else { return Ok((self.run_on(r, curves, whole)?, whole)) };
+        // The prior frames that hold here: all but those within reach of an edge not shared.
+        let pw = prior.window;
+        let va = if pw.wa == win.wa { win.wa } else { pw.wa.max(win.wa) + rf };
+        let vb = if pw.wb == win.wb { win.wb } else { pw.wb.min(win.wb).saturating_sub(rf) };
+        let mut stale: Vec<(usize, usize)> = changed.map(|(a, b)| (a.saturating_sub(rf), b + rf)).into_iter().collect();
+        stale.extend([(win.wa, va), (vb, win.wb)].into_iter().filter(|(a, b)| a < b));
+        let Some((oa, ob)) = stale.into_iter().reduce(union).map(|(a, b)| (a.max(win.wa), b.min(win.wb))) else {
+            return Ok((prior.out.clone(), (win.wa, win.wa)));
+        };
         let (sa, sb) = ((oa.saturating_sub(rf) / pm * pm).max(win.wa), ((ob + rf).div_ceil(pm) * pm).min(win.wb));
-        if (sa, sb) == whole {
+        if va >= vb || (sa, sb) == whole {
             return Ok((self.run_on(r, curves, whole)?, whole));
         }
+        let mut out = Array2::zeros((prior.out.nrows(), win.len()));
+        out.slice_mut(s![.., va - win.wa..vb - win.wa]).assign(&prior.out.slice(s![.., va - pw.wa..vb - pw.wa]));
         let sub = self.run_on(r, curves, (sa, sb))?;
-        let mut out = prev.clone();
         out.slice_mut(s![.., oa - win.wa..ob - win.wa]).assign(&sub.slice(s![.., oa - sa..ob - sa]));
         Ok((out, (oa, ob)))
     }
@@ -629,7 +657,7 @@ impl EditState {
     /// controls reach their targets; weights stay in [0, 1], locked cells are left alone.
     /// Given a span of caller frames and the previous projected delta, target frames outside
     /// the span take their previous rows instead (their inputs are unchanged).
-    fn project(&self, r: usize, win: &Window, delta: &mut Array2<f32>, targets: &[(usize, usize)], carry: Option<Carry<&Array2<f32>>>) {
+    fn project(&self, r: usize, win: &Window, delta: &mut Array2<f32>, targets: &[(usize, usize)], carry: Option<Carry<(&Array2<f32>, (usize, usize))>>) {
         let plan = &self.engine.regions()[r];
         let mut i = 0;
         while i < targets.len() {
@@ -637,8 +665,9 @@ impl EditState {
             let ks: Vec<usize> = targets[i..].iter().take_while(|(u, _)| *u == t).map(|(_, k)| *k).collect();
             i += ks.len();
             let row = t - win.influence.0;
-            if let Some(carry) = carry.filter(|c| c.keeps(t)) {
-                delta.row_mut(row).assign(&carry.prev.row(row));
+            if let Some(Carry { prev: (prev, (a, b)), .. }) = carry.filter(|c| c.keeps(t) && (c.prev.1 .0..c.prev.1 .1).contains(&t)) {
+                debug_assert_eq!(prev.nrows(), b - a);
+                delta.row_mut(row).assign(&prev.row(t - a));
                 continue;
             }
             let free: Vec<(usize, usize, usize)> = plan
@@ -667,15 +696,14 @@ impl EditState {
         }
     }
 
-    /// f(original) on a window, cached: a session edits the same stretch again and again.
-    fn baseline(&self, r: usize, win: &Window) -> Result<Arc<Array2<f32>>, PipelineError> {
+    /// f(original) on a window, cached: a session edits the same stretch again and again. A
+    /// window that grew from a prior one only runs near the edges that moved.
+    fn baseline(&self, r: usize, win: &Window, prior: Option<Prior>) -> Result<Arc<Array2<f32>>, PipelineError> {
         let key = (r, win.wa, win.wb);
         if let Some(hit) = self.baselines.lock().ok().and_then(|c| c.get(&key).cloned()) {
             return Ok(hit);
         }
-        let om = self.prep.timeline.to_model_range(self.prep.original.view(), win.wa, win.wb);
-        let weights = self.prep.model_weights.slice(s![win.wa..win.wb, ..]);
-        let fo = Arc::new(self.engine.run_region(r, self.engine.region_inputs(r, om.view(), weights, 0, win.len()).view())?);
+        let fo = Arc::new(self.pass(r, win, self.prep.original.view(), prior, None)?.0);
         if let Ok(mut cache) = self.baselines.lock() {
             if cache.len() >= BASELINE_CACHE {
                 cache.clear();

@@ -220,6 +220,33 @@ mod tests {
     }
 
     #[test]
+    fn a_drag_that_grows_its_cluster_recomputes_only_the_growing_end() {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        let bundle = crate::pipeline::testutil::synthetic_bundle();
+        let frames = std::sync::Arc::new(AtomicUsize::new(0));
+        let models = crate::pipeline::testutil::counting_models(&bundle, frames.clone());
+        let engine = Engine::new(std::sync::Arc::new(bundle), std::sync::Arc::new(models)).unwrap();
+        let anim = wave_animation(1800, 30.0);
+        let mut session = EditSession::open(engine.clone(), anim.clone()).unwrap();
+        let mut all = Vec::new();
+        // The load generator's drag: 16 frames, 3 frames further each step, one growing cluster.
+        for i in 0..120 {
+            let edit = set("lips_inner_vertical", 3 * i, 3 * i + 16, 0.2 + 0.01 * (i % 50) as f32);
+            frames.store(0, Ordering::SeqCst);
+            session.stage(&req(vec![edit.clone()])).unwrap();
+            session.compute(0).unwrap();
+            let ran = frames.load(Ordering::SeqCst);
+            all.push(edit);
+            // Baseline, edited and corrected passes near the cluster's growing end only (the
+            // cluster reaches 376 frames).
+            let reach = 3 * (20 + 6 * crate::pipeline::testutil::SYNTH_RF + 2 * 8);
+            assert!(ran <= reach, "step {i} ran {ran} frames (reach {reach})");
+        }
+        let full = engine.edit(&anim, &req(all)).unwrap();
+        assert_eq!(full, *session.animation(), "session differs from the one-shot edit");
+    }
+
+    #[test]
     fn real_bundle_long_cluster_session_matches_full_recompute() {
         let Some(engine) = crate::pipeline::engine::tests::default_engine() else { return };
         let Some(anim) = crate::pipeline::testutil::real_take("alexdjulin/apfel.csv") else { return };
@@ -230,6 +257,12 @@ mod tests {
             vec![set("lips_inner_vertical", 1400, 1416, 1.0), set("lips_inner_vertical", 60, 70, 0.8)],
             vec![set("lips_inner_vertical", 705, 712, 0.6)],
         ];
+        check_session_equals_full(&engine, &anim, &steps, Mode::Preserve);
+        check_session_equals_full(&engine, &anim, &steps, Mode::Regenerate);
+        // A drag growing a cluster at its end, and an edit merging it with another.
+        let mut steps: Vec<Vec<Edit>> = (0..12).map(|i| vec![set("lips_inner_vertical", 200 + 9 * i, 216 + 9 * i, 0.1 + 0.1 * i as f32)]).collect();
+        steps.push(vec![set("lips_inner_vertical", 1300, 1316, 0.2)]);
+        steps.push(vec![set("lips_inner_vertical", 330, 1300, 0.5)]);
         check_session_equals_full(&engine, &anim, &steps, Mode::Preserve);
         check_session_equals_full(&engine, &anim, &steps, Mode::Regenerate);
     }
