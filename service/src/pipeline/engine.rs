@@ -610,7 +610,7 @@ impl EditState {
         };
         if !targets.is_empty() {
             let project_span = edited_span.map(|e| union(e, tl.model_to_caller_span(reach.0, reach.1)));
-            let carry = project_span.zip(prev).map(|(span, p)| Carry { span, prev: (&p.delta, p.influence) });
+            let carry = project_span.zip(prev).map(|(span, p)| Carry { span, prev: p });
             self.project(r, &win, &mut delta, &targets, carry);
         }
         let passes = Passes { window: win.clone(), baseline: fo, first, targets, misses, second };
@@ -655,9 +655,9 @@ impl EditState {
     /// Where the networks still miss an edit, moves the region's output weights on that frame
     /// the least (minimum norm, Gauss-Newton on the rig's Jacobian) so that the measured
     /// controls reach their targets; weights stay in [0, 1], locked cells are left alone.
-    /// Given a span of caller frames and the previous projected delta, target frames outside
-    /// the span take their previous rows instead (their inputs are unchanged).
-    fn project(&self, r: usize, win: &Window, delta: &mut Array2<f32>, targets: &[(usize, usize)], carry: Option<Carry<(&Array2<f32>, (usize, usize))>>) {
+    /// Given a span of caller frames and the previous cluster, target frames outside the span
+    /// take their rows of its projected delta instead (their inputs are unchanged).
+    fn project(&self, r: usize, win: &Window, delta: &mut Array2<f32>, targets: &[(usize, usize)], carry: Option<Carry<&Cluster>>) {
         let plan = &self.engine.regions()[r];
         let mut i = 0;
         while i < targets.len() {
@@ -665,9 +665,8 @@ impl EditState {
             let ks: Vec<usize> = targets[i..].iter().take_while(|(u, _)| *u == t).map(|(_, k)| *k).collect();
             i += ks.len();
             let row = t - win.influence.0;
-            if let Some(Carry { prev: (prev, (a, b)), .. }) = carry.filter(|c| c.keeps(t) && (c.prev.1 .0..c.prev.1 .1).contains(&t)) {
-                debug_assert_eq!(prev.nrows(), b - a);
-                delta.row_mut(row).assign(&prev.row(t - a));
+            if let Some(prev) = carry.filter(|c| c.keeps(t)).map(|c| c.prev).filter(|p| (p.influence.0..p.influence.1).contains(&t)) {
+                delta.row_mut(row).assign(&prev.delta.row(t - prev.influence.0));
                 continue;
             }
             let free: Vec<(usize, usize, usize)> = plan
