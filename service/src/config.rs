@@ -54,8 +54,9 @@ pub struct Config {
     pub max_sessions: usize,
 
     /// Most frames all open sessions may hold together: a session keeps about 1.8 KiB per frame
-    /// of its take (weights, controls, cached network outputs), so this bounds their memory
-    /// (the default, about 1 GiB). An `open` past it gets a `too_many_sessions` error.
+    /// of its take once open (weights, controls), about 2.1 KiB once edited end to end (cached
+    /// network passes), so this bounds their memory (the default, 1.0–1.2 GiB). An `open` past
+    /// it gets a `too_many_sessions` error.
     #[arg(long, env = "FACEDIT_SESSION_FRAMES_BUDGET", default_value_t = 600_000,
         value_parser = clap::value_parser!(u32).range(1..))]
     pub session_frames_budget: u32,

@@ -85,10 +85,38 @@ pub async fn session_memory(opts: &ServerOpts, lengths: &[usize], k: usize) -> a
         let raw = (n * info.channels.len() * 4) as f64 / 1024.0;
         println!("  {n:>6} frames: rss {:.1} -> {:.1} MiB, {:.0} KiB per session ({:.1}x the take's f32 weights, {raw:.0} KiB)",
             mib(before.rss_kib), mib(after.rss_kib), per, per / raw);
+        // Then one edit changing every frame's mouth (one cluster spanning the take): what an
+        // edited session holds besides (its cluster's delta, network passes and baselines).
+        let control = info.controls.first().map(|c| c.id.clone()).unwrap_or_default();
+        for ws in &mut held {
+            edit_end_to_end(ws, &control, n).await?;
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let edited = target.stats();
+        let per_edited = (edited.rss_kib.saturating_sub(before.rss_kib)) as f64 / k as f64;
+        println!("  {n:>6} frames, edited end to end: rss {:.1} MiB, {:.0} KiB per session ({:.2} KiB per frame)",
+            mib(edited.rss_kib), per_edited, per_edited / n as f64);
         drop(held);
         target.stop().await;
     }
     Ok(())
+}
+
+/// Scales `control` by 1.2 over the whole take and waits for the edit's `done`.
+async fn edit_end_to_end(ws: &mut session::Ws, control: &str, frames: usize) -> anyhow::Result<()> {
+    let op = facedit_proto::EditOp::Scale { control: control.to_owned(), start: 0, end: frames, factor: 1.2, ramp: 0 };
+    let msg = facedit_proto::ClientMessage::Edit { seq: 1, ops: vec![op], locks: vec![] };
+    session::send(ws, &msg).await.map_err(|e| anyhow::anyhow!(e))?;
+    let done = async {
+        loop {
+            match session::next_json(ws).await? {
+                facedit_proto::ServerMessage::Done { .. } => return Ok(()),
+                facedit_proto::ServerMessage::Error { error, .. } => return Err(format!("edit refused: {}", error.message)),
+                _ => {}
+            }
+        }
+    };
+    tokio::time::timeout(Duration::from_secs(120), done).await.map_err(|_| anyhow::anyhow!("no done in 120 s"))?.map_err(|e| anyhow::anyhow!(e))
 }
 
 async fn open_one(target: &Target, anim: &facedit_proto::Animation) -> anyhow::Result<Box<session::Ws>> {
