@@ -868,7 +868,7 @@ fn bounded_step(w: &ndarray::Array1<f32>, chans: &[usize], jac: &Array2<f64>, re
     let mut j_act = jac.clone();
     let mut step = vec![0.0; chans.len()];
     for _ in 0..4 {
-        let mut a = j_act.dot(&j_act.t());
+        let mut a = gram(&j_act);
         a.diag_mut().iter_mut().for_each(|d| *d += 1e-6);
         let y = solve(a, resid.to_vec())?;
         step = (0..chans.len()).map(|j| (0..resid.len()).map(|i| j_act[[i, j]] * y[i]).sum()).collect();
@@ -886,6 +886,21 @@ fn bounded_step(w: &ndarray::Array1<f32>, chans: &[usize], jac: &Array2<f64>, re
         }
     }
     Some(step)
+}
+
+/// `J Jᵀ` for the projection's few-row Jacobians: row dot products, where a general matrix
+/// product (`Array2::dot`) allocated and packed buffers that cost more than the arithmetic.
+fn gram(j: &Array2<f64>) -> Array2<f64> {
+    let n = j.nrows();
+    let mut a = Array2::zeros((n, n));
+    for r in 0..n {
+        for c in 0..=r {
+            let v = j.row(r).dot(&j.row(c));
+            a[[r, c]] = v;
+            a[[c, r]] = v;
+        }
+    }
+    a
 }
 
 /// Solves the small dense system `a x = b` by Gaussian elimination with partial pivoting.
