@@ -237,9 +237,19 @@ fn build_plan(model: &TypedModel, k: &Symbol, multiple: usize, t: usize, region:
     let err = |e: TractError| RuntimeError::Load { region: region.to_owned(), message: format!("{e:#}") };
     let started = std::time::Instant::now();
     let subs = HashMap::from([(k.clone(), TDim::Val((t / multiple) as i64))]);
-    let plan = model.set_symbols(&subs).and_then(|m| m.into_optimized()).and_then(|m| m.into_runnable()).map_err(err)?;
+    let plan = model.set_symbols(&subs).and_then(optimise).map_err(err)?;
     tracing::debug!(region, frames = t, ms = started.elapsed().as_secs_f64() * 1e3, "plan built");
     Ok(plan)
+}
+
+/// Optimises a decluttered model into a plan. Every k=3 convolution packs its input straight
+/// into the matrix product (tract's lazy im2col) rather than materialising an im2col copy first,
+/// which tract does by default below a kernel of 6: the copy was a fifth of these networks' run
+/// time, and lazy packing measured 5–10% faster at 64–202 frames, the same at 512–1024
+/// (BENCHMARKS.md, fourth session).
+fn optimise(model: TypedModel) -> TractResult<Plan> {
+    let scope = tract_onnx::tract_core::knobs::KnobScope::new([("TRACT_LAZY_IM2COL_MIN_KERNEL", "3")])?;
+    scope.enter(|| model.into_optimized()?.into_runnable())
 }
 
 /// Caches `plan` unless the cache is full (see [`MAX_PLANS`]).
@@ -268,7 +278,7 @@ impl TractNet {
         let rewritten = rewrite_elu(&mut decluttered).map_err(err)?;
         let decluttered = decluttered.into_decluttered().map_err(err)?;
         tracing::debug!(region, elu = rewritten, "activations rewritten");
-        let symbolic = decluttered.clone().into_optimized().and_then(|m| m.into_runnable()).map_err(err)?;
+        let symbolic = optimise(decluttered.clone()).map_err(err)?;
         Ok(TractNet {
             decluttered: Arc::new(decluttered),
             k,
