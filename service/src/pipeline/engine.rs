@@ -537,6 +537,8 @@ impl EditState {
             }
             let win = Window::new(&self.engine, r, &self.prep.timeline, range);
             let reuse = dirty.and_then(|d| self.reusable(&mut old, &win, d));
+            // A reused cluster may have shrunk: the frames it no longer reaches go back to input.
+            rows.extend(reuse.as_ref().map(|(c, _)| c.influence));
             let c = self.compute_cluster(r, range, win, reuse)?;
             rows.push(c.influence);
             new.push(c);
@@ -570,7 +572,10 @@ impl EditState {
     fn reusable(&self, old: &mut Vec<Cluster>, win: &Window, dirty: &[bool]) -> Option<Reuse> {
         let overlap = |c: &Cluster| c.passes.window.wb.min(win.wb).saturating_sub(c.passes.window.wa.max(win.wa));
         let i = (0..old.len()).filter(|i| overlap(&old[*i]) > 0).max_by_key(|i| overlap(&old[*i]))?;
+        // Caller frames that feed the window's model frames: those it spans plus the one each side
+        // that brackets its edge frames (a caller rate below the model's spaces them wider).
         let (a, b) = self.prep.timeline.model_to_caller_span(win.wa, win.wb);
+        let (a, b) = (a.saturating_sub(1), (b + 1).min(dirty.len()));
         let first = (a..b).find(|t| dirty[*t])?;
         let last = (a..b).rev().find(|t| dirty[*t])?;
         Some((old.swap_remove(i), (first, last + 1)))

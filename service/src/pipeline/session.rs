@@ -113,6 +113,9 @@ impl EditSession {
 
 #[cfg(test)]
 mod tests {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::Arc;
+
     use super::*;
     use crate::pipeline::edit::{Edit, EditOp, FrameRange, Mode, SetValue};
     use crate::pipeline::engine::tests::{synthetic_engine, wave_animation};
@@ -165,6 +168,38 @@ mod tests {
         check_session_equals_full(&engine, &anim, &steps, Mode::Regenerate);
         // At another rate than the model's.
         check_session_equals_full(&engine, &wave_animation(500, 59.94), &steps, Mode::Preserve);
+        // A long cluster edited inside, grown at its end and merged with another, at a caller
+        // rate below the model's (each caller frame feeds model frames further away).
+        let mut long = vec![scaled_end_to_end(300), vec![set("lips_inner_vertical", 100, 116, 1.9)]];
+        long.extend((0..6).map(|i| vec![set("lips_inner_vertical", 330 + 5 * i, 346 + 5 * i, 0.1)]));
+        long.push(vec![set("lips_inner_vertical", 420, 436, 0.3)]);
+        long.push(vec![set("lips_inner_vertical", 360, 420, 1.2)]);
+        for mode in [Mode::Preserve, Mode::Regenerate] {
+            check_session_equals_full(&engine, &wave_animation(480, 24.0), &long, mode);
+        }
+    }
+
+    #[test]
+    fn a_cluster_shrunk_by_reverted_frames_matches_full_recompute() {
+        // Frames set back to their original values leave the cluster, which shrinks: its window's
+        // new edge frames are fed by those reverted frames (at 24 fps, one caller frame feeds
+        // model frames 1.25 apart), so they must count as edited since.
+        let engine = synthetic_engine();
+        for fps in [24.0, 30.0, 59.94] {
+            let anim = wave_animation(400, fps);
+            let session = EditSession::open(engine.clone(), anim.clone()).unwrap();
+            let k = engine.rig().index("lips_inner_vertical").unwrap();
+            let revert = |a: usize, b: usize| Edit {
+                control: "lips_inner_vertical".into(),
+                range: FrameRange { start: a, end: b },
+                op: EditOp::Set(SetValue::PerFrame((a..b).map(|t| session.controls().frames[[t, k]]).collect())),
+                ramp: 0,
+            };
+            let steps: Vec<Vec<Edit>> = (0..8)
+                .map(|i| vec![set("lips_inner_vertical", 100, 180, 1.5)].into_iter().chain((i > 0).then(|| revert(180 - 4 * i, 180))).collect())
+                .collect();
+            check_session_equals_full(&engine, &anim, &steps, Mode::Preserve);
+        }
     }
 
     #[test]
@@ -188,29 +223,37 @@ mod tests {
         vec![Edit { control: "lips_inner_vertical".into(), range: FrameRange { start: 0, end: len }, op: EditOp::Scale(1.3), ramp: 0 }]
     }
 
+    /// A synthetic engine whose networks count the frames they run, and a 1800-frame take.
+    fn counting_engine() -> (Engine, Arc<AtomicUsize>, Animation) {
+        let bundle = crate::pipeline::testutil::synthetic_bundle();
+        let frames = Arc::new(AtomicUsize::new(0));
+        let models = crate::pipeline::testutil::counting_models(&bundle, frames.clone());
+        let engine = Engine::new(Arc::new(bundle), Arc::new(models)).unwrap();
+        (engine, frames, wave_animation(1800, 30.0))
+    }
+
+    /// Stages `edits`, computes, and returns the network frames that took.
+    fn frames_run(session: &mut EditSession, frames: &AtomicUsize, edits: Vec<Edit>) -> usize {
+        frames.store(0, Ordering::SeqCst);
+        session.stage(&req(edits)).unwrap();
+        session.compute(0).unwrap();
+        frames.load(Ordering::SeqCst)
+    }
+
     #[test]
     fn an_edit_inside_a_long_cluster_recomputes_only_its_reach() {
-        use std::sync::atomic::{AtomicUsize, Ordering};
-        let bundle = crate::pipeline::testutil::synthetic_bundle();
-        let frames = std::sync::Arc::new(AtomicUsize::new(0));
-        let models = crate::pipeline::testutil::counting_models(&bundle, frames.clone());
-        let engine = Engine::new(std::sync::Arc::new(bundle), std::sync::Arc::new(models)).unwrap();
-        let anim = wave_animation(1800, 30.0);
+        let (engine, frames, anim) = counting_engine();
         let mut session = EditSession::open(engine.clone(), anim.clone()).unwrap();
         // A closure the networks miss by more than the re-run threshold makes every later
         // update of the cluster run both passes.
         let mut all = scaled_end_to_end(1800);
         all.push(set("lips_inner_vertical", 900, 916, 0.1));
-        session.stage(&req(all.clone())).unwrap();
-        session.compute(0).unwrap();
-        assert!(frames.load(Ordering::SeqCst) >= 3 * 1800, "the first update runs the whole take: baseline, edited, corrected");
+        let ran = frames_run(&mut session, &frames, all.clone());
+        assert!(ran >= 3 * 1800, "the first update runs the whole take: baseline, edited, corrected");
         for edit in [set("lips_inner_vertical", 950, 966, 1.8), set("lips_inner_vertical", 3, 19, 1.6), set("lips_inner_vertical", 1780, 1800, 0.4)] {
-            frames.store(0, Ordering::SeqCst);
-            session.stage(&req(vec![edit.clone()])).unwrap();
-            session.compute(0).unwrap();
+            let ran = frames_run(&mut session, &frames, vec![edit.clone()]);
             // Two passes (edited, corrected) over edit ± 3 receptive fields, aligned to the
             // padding multiple: nowhere near the 1800-frame cluster.
-            let ran = frames.swap(0, Ordering::SeqCst);
             let reach = 2 * (20 + 6 * crate::pipeline::testutil::SYNTH_RF + 2 * 8);
             assert!(ran > 0 && ran <= reach, "a 16-frame edit ran {ran} frames (reach {reach})");
             all.push(edit);
@@ -221,21 +264,13 @@ mod tests {
 
     #[test]
     fn a_drag_that_grows_its_cluster_recomputes_only_the_growing_end() {
-        use std::sync::atomic::{AtomicUsize, Ordering};
-        let bundle = crate::pipeline::testutil::synthetic_bundle();
-        let frames = std::sync::Arc::new(AtomicUsize::new(0));
-        let models = crate::pipeline::testutil::counting_models(&bundle, frames.clone());
-        let engine = Engine::new(std::sync::Arc::new(bundle), std::sync::Arc::new(models)).unwrap();
-        let anim = wave_animation(1800, 30.0);
+        let (engine, frames, anim) = counting_engine();
         let mut session = EditSession::open(engine.clone(), anim.clone()).unwrap();
         let mut all = Vec::new();
         // The load generator's drag: 16 frames, 3 frames further each step, one growing cluster.
         for i in 0..120 {
             let edit = set("lips_inner_vertical", 3 * i, 3 * i + 16, 0.2 + 0.01 * (i % 50) as f32);
-            frames.store(0, Ordering::SeqCst);
-            session.stage(&req(vec![edit.clone()])).unwrap();
-            session.compute(0).unwrap();
-            let ran = frames.load(Ordering::SeqCst);
+            let ran = frames_run(&mut session, &frames, vec![edit.clone()]);
             all.push(edit);
             // Baseline, edited and corrected passes near the cluster's growing end only (the
             // cluster reaches 376 frames).
