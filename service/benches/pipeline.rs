@@ -124,8 +124,7 @@ fn session(engine: &Engine) {
             i += 1;
             let value = if i.is_multiple_of(2) { 0.1 } else { 1.2 };
             let edit = Edit { control: "lips_inner_vertical".into(), range: FrameRange { start: 60, end: 124 }, op: EditOp::Set(SetValue::Constant(value)), ramp: 4 };
-            session.stage(&EditRequest { edits: vec![edit], ..Default::default() }).expect("stage");
-            black_box(session.compute(64).expect("compute"));
+            edit_step(&mut session, edit);
         });
     }
     // The same edit on a brow control: its region's own receptive field sizes the window.
@@ -137,9 +136,14 @@ fn session(engine: &Engine) {
         i += 1;
         let value = if i.is_multiple_of(2) { 2.8 } else { 3.6 };
         let edit = Edit { control: "brow_inner_left".into(), range: FrameRange { start: 600, end: 664 }, op: EditOp::Set(SetValue::Constant(value)), ramp: 4 };
-        session.stage(&EditRequest { edits: vec![edit], ..Default::default() }).expect("stage");
-        black_box(session.compute(64).expect("compute"));
+        edit_step(&mut session, edit);
     });
+}
+
+/// Stages one edit and computes it, every window out (64 frames each, as the service streams).
+fn edit_step(session: &mut EditSession, edit: Edit) {
+    session.stage(&EditRequest { edits: vec![edit], ..Default::default() }).expect("stage");
+    black_box(session.compute(64).expect("compute"));
 }
 
 /// One step of an editor drag exactly as `facedit-load` sends it (`tests/load/src/session.rs`):
@@ -160,8 +164,7 @@ fn drag(engine: &Engine) {
         let start = (i * 3) % (600 - 16);
         let value = lo + ((i as f32 * 0.2).sin() * 0.5 + 0.5) * (hi - lo);
         let edit = Edit { control: control.clone(), range: FrameRange { start, end: start + 16 }, op: EditOp::Set(SetValue::Constant(value)), ramp: 4 };
-        session.stage(&EditRequest { edits: vec![edit], ..Default::default() }).expect("stage");
-        black_box(session.compute(64).expect("compute"));
+        edit_step(&mut session, edit);
     };
     // The load generator's drag has covered the whole take after 200 edits; time that steady
     // state (one cluster spanning the take), not the first edits.
@@ -171,7 +174,8 @@ fn drag(engine: &Engine) {
 }
 
 /// A 16-frame edit in a 1-minute take that one earlier edit changed end to end: the edit's
-/// cluster spans the take, and a cluster is recomputed whole (see `EditState::update_region`).
+/// cluster spans the take, and only the edit's reach in it is recomputed (see `engine`'s
+/// "Incremental updates").
 fn edit_in_a_fully_edited_take(engine: &Engine) {
     let anim = scene(engine, 1800);
     let len = anim.len();
@@ -186,8 +190,7 @@ fn edit_in_a_fully_edited_take(engine: &Engine) {
         let start = 100 + (i * 37) % (len - 200);
         let value = if i.is_multiple_of(2) { 0.1 } else { 1.2 };
         let edit = Edit { control: "lips_inner_vertical".into(), range: FrameRange { start, end: start + 16 }, op: EditOp::Set(SetValue::Constant(value)), ramp: 4 };
-        session.stage(&EditRequest { edits: vec![edit], ..Default::default() }).expect("stage");
-        black_box(session.compute(64).expect("compute"));
+        edit_step(&mut session, edit);
     });
 }
 

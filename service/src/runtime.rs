@@ -196,7 +196,7 @@ impl RegionModel {
     }
 
     /// Runs once on the concretised plan for `input`'s padded length, timing every node: per
-    /// op kind, (name, calls, total time), slowest first (benchmarks: where tract spends a run).
+    /// op kind, (name, nodes, total time) (benchmarks: where tract spends a run).
     #[doc(hidden)]
     pub fn profile(&self, input: ArrayView2<f32>) -> Result<Vec<(String, usize, std::time::Duration)>, RuntimeError> {
         let Backend::Tract(net) = &self.backend else { return Ok(Vec::new()) };
@@ -216,9 +216,7 @@ impl RegionModel {
                 out
             })
             .map_err(err)?;
-        let mut rows: Vec<(String, usize, std::time::Duration)> = by_op.into_iter().map(|(k, (n, d))| (k, n, d)).collect();
-        rows.sort_by_key(|row| std::cmp::Reverse(row.2));
-        Ok(rows)
+        Ok(by_op.into_iter().map(|(k, (n, d))| (k, n, d)).collect())
     }
 
     /// Builds the plans for these lengths now, so that first requests do not pay for it.

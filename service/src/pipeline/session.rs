@@ -281,11 +281,16 @@ mod tests {
         assert_eq!(full, *session.animation(), "session differs from the one-shot edit");
     }
 
+    /// The committed bundle's engine and the first `n` frames of a real take, when both exist.
+    fn real_engine_and_take(n: usize) -> Option<(Engine, Animation)> {
+        let engine = crate::pipeline::engine::tests::default_engine()?;
+        let anim = crate::pipeline::testutil::real_take("alexdjulin/apfel.csv")?;
+        Some((engine, crate::pipeline::engine::tests::head(&anim, n)))
+    }
+
     #[test]
     fn real_bundle_long_cluster_session_matches_full_recompute() {
-        let Some(engine) = crate::pipeline::engine::tests::default_engine() else { return };
-        let Some(anim) = crate::pipeline::testutil::real_take("alexdjulin/apfel.csv") else { return };
-        let anim = crate::pipeline::engine::tests::head(&anim, 1500);
+        let Some((engine, anim)) = real_engine_and_take(1500) else { return };
         let steps = vec![
             scaled_end_to_end(anim.len()),
             vec![set("lips_inner_vertical", 700, 716, 0.05)],
@@ -304,9 +309,7 @@ mod tests {
 
     #[test]
     fn real_bundle_session_matches_full_recompute() {
-        let Some(engine) = crate::pipeline::engine::tests::default_engine() else { return };
-        let Some(anim) = crate::pipeline::testutil::real_take("alexdjulin/apfel.csv") else { return };
-        let anim = crate::pipeline::engine::tests::head(&anim, 400);
+        let Some((engine, anim)) = real_engine_and_take(400) else { return };
         let steps = vec![
             vec![set("lips_inner_vertical", 100, 130, 0.05)],
             vec![set("eyelid_left", 250, 253, 0.03), set("eyelid_right", 250, 253, 0.03)],
