@@ -16,7 +16,7 @@ use facedit_service::pipeline::{data_dir, livelink, Animation, EditSession, Engi
 use facedit_service::runtime::Models;
 use ndarray::{s, Array2};
 
-/// Times `f` for about `budget` after a warm-up; prints median, p10, p90 and mean.
+/// Times `f` for about `budget` after a warm-up; prints median, p10, p90, p99 and mean.
 fn bench(label: &str, budget: Duration, mut f: impl FnMut()) -> f64 {
     for _ in 0..10 {
         f();
@@ -31,7 +31,7 @@ fn bench(label: &str, budget: Duration, mut f: impl FnMut()) -> f64 {
     samples.sort_by(f64::total_cmp);
     let q = |p: f64| samples[((samples.len() - 1) as f64 * p) as usize];
     let mean = samples.iter().sum::<f64>() / samples.len() as f64;
-    println!("{label:<52} median {:>8.3} ms  p10 {:>8.3}  p90 {:>8.3}  mean {:>8.3}  (n={})", q(0.5), q(0.1), q(0.9), mean, samples.len());
+    println!("{label:<52} median {:>8.3} ms  p10 {:>8.3}  p90 {:>8.3}  p99 {:>8.3}  mean {:>8.3}  (n={})", q(0.5), q(0.1), q(0.9), q(0.99), mean, samples.len());
     q(0.5)
 }
 

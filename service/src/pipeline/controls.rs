@@ -137,40 +137,9 @@ impl ControlRig {
         at
     }
 
-    /// The landmark gap vectors of controls `ks` as a linear system in `channels` at one frame:
-    /// `(J, r)` with one row per gap component such that `J Δw = r` scales every gap of control
-    /// `k` to `goal[k]` (its current direction kept). Gap vectors are linear in the weights, so
-    /// this converges where the distance itself, not smooth where lips meet, does not.
-    pub fn gap_system(&self, w: ArrayView1<f32>, ks: &[usize], channels: &[usize], goal: &[f64]) -> (Array2<f64>, Vec<f64>) {
-        let mut pos = vec![[0.0f64; 3]; self.points.len()];
-        self.positions_of(w, ks, &mut pos);
-        let mut column = vec![None; w.len()];
-        channels.iter().enumerate().for_each(|(j, c)| column[*c] = Some(j));
-        let rows: usize = ks.iter().map(|&k| 3 * self.pairs[k].len()).sum();
-        let mut jac = Array2::zeros((rows, channels.len()));
-        let mut resid = Vec::with_capacity(rows);
-        for (i, &k) in ks.iter().enumerate() {
-            let n = self.pairs[k].len() as f64;
-            let mean: f64 = self.pairs[k].iter().map(|&(a, b)| dist(&pos[a], &pos[b])).sum::<f64>() / n;
-            let scale = goal[i] / mean.max(1e-9);
-            for &(a, b) in &self.pairs[k] {
-                let row0 = resid.len();
-                (0..3).for_each(|x| resid.push((scale - 1.0) * (pos[a][x] - pos[b][x])));
-                for (p, sign) in [(a, 1.0), (b, -1.0)] {
-                    for (c, delta) in &self.deltas[p] {
-                        if let Some(j) = column[*c] {
-                            (0..3).for_each(|x| jac[[row0 + x, j]] += sign * delta[x]);
-                        }
-                    }
-                }
-            }
-        }
-        (jac, resid)
-    }
-
     /// Controls `ks` at one frame `w` into `out` (len ks), without allocating: the projection's
     /// line search evaluates them up to about a hundred times per edited frame. Same arithmetic
-    /// as the values of [`ControlRig::jacobian`].
+    /// as the distances [`ControlRig::linearise`] differentiates.
     pub fn values_into(&self, w: ArrayView1<f32>, ks: &[usize], out: &mut [f64]) {
         for (slot, &k) in out.iter_mut().zip(ks) {
             let n = self.pairs[k].len() as f64;
@@ -178,34 +147,78 @@ impl ControlRig {
         }
     }
 
-    /// Controls `ks` and their derivatives with respect to canonical channels `channels` at
-    /// one frame `w`: `(values (len ks), jacobian (len ks, len channels))`.
-    pub fn jacobian(&self, w: ArrayView1<f32>, ks: &[usize], channels: &[usize]) -> (Vec<f64>, Array2<f64>) {
-        let mut pos = vec![[0.0f64; 3]; self.points.len()];
-        self.positions_of(w, ks, &mut pos);
-        let mut column = vec![None; w.len()];
-        channels.iter().enumerate().for_each(|(j, c)| column[*c] = Some(j));
-        let mut jac = Array2::zeros((ks.len(), channels.len()));
-        let mut values = Vec::with_capacity(ks.len());
+    /// Linearises controls `ks` in canonical channels `channels` at one frame `w`, into `out`
+    /// (its buffers are reused, so that projecting a frame allocates nothing per iteration):
+    /// - `gap_j`, `gap_r`: the landmark gap vectors as a linear system, one row per gap
+    ///   component, such that `gap_j Δw = gap_r` scales every gap of control `ks[i]` to `goal[i]`
+    ///   (its current direction kept). Gap vectors are linear in the weights, so this converges
+    ///   where the distance itself, not smooth where lips meet, does not;
+    /// - `dist_j`: the derivatives of the controls themselves, `(len ks, len channels)`.
+    pub fn linearise(&self, w: ArrayView1<f32>, ks: &[usize], channels: &[usize], goal: &[f64], out: &mut Linearisation) {
+        self.positions_of(w, ks, out.pos_for(self.points.len()));
+        out.map_columns(w.len(), channels);
+        let rows: usize = ks.iter().map(|&k| 3 * self.pairs[k].len()).sum();
+        let Linearisation { gap_j, gap_r, dist_j, pos, column } = out;
+        zeroed(gap_j, (rows, channels.len()));
+        zeroed(dist_j, (ks.len(), channels.len()));
+        gap_r.clear();
         for (i, &k) in ks.iter().enumerate() {
             let n = self.pairs[k].len() as f64;
-            let mut value = 0.0;
+            let mean: f64 = self.pairs[k].iter().map(|&(a, b)| dist(&pos[a], &pos[b])).sum::<f64>() / n;
+            let scale = goal[i] / mean.max(1e-9);
             for &(a, b) in &self.pairs[k] {
+                let row0 = gap_r.len();
                 let diff = [pos[a][0] - pos[b][0], pos[a][1] - pos[b][1], pos[a][2] - pos[b][2]];
+                (0..3).for_each(|x| gap_r.push((scale - 1.0) * diff[x]));
                 let d = dist(&pos[a], &pos[b]).max(1e-9);
-                value += d / n;
                 for (p, sign) in [(a, 1.0), (b, -1.0)] {
                     for (c, delta) in &self.deltas[p] {
                         if let Some(j) = column[*c] {
+                            (0..3).for_each(|x| gap_j[[row0 + x, j]] += sign * delta[x]);
                             let dot = diff[0] * delta[0] + diff[1] * delta[1] + diff[2] * delta[2];
-                            jac[[i, j]] += sign * dot / d / n;
+                            dist_j[[i, j]] += sign * dot / d / n;
                         }
                     }
                 }
             }
-            values.push(value);
         }
-        (values, jac)
+    }
+}
+
+/// The buffers of [`ControlRig::linearise`], reused from one call to the next.
+#[derive(Debug, Clone, Default)]
+pub struct Linearisation {
+    /// `(3 · pairs of ks, len channels)`: the gap system.
+    pub gap_j: Array2<f64>,
+    /// The gap system's right-hand side.
+    pub gap_r: Vec<f64>,
+    /// `(len ks, len channels)`: derivatives of the controls.
+    pub dist_j: Array2<f64>,
+    /// Landmark positions (only those of `ks` are current).
+    pos: Vec<[f64; 3]>,
+    /// Canonical channel -> column of the Jacobians.
+    column: Vec<Option<usize>>,
+}
+
+impl Linearisation {
+    fn pos_for(&mut self, points: usize) -> &mut [[f64; 3]] {
+        self.pos.resize(points, [0.0; 3]);
+        &mut self.pos
+    }
+
+    fn map_columns(&mut self, n_channels: usize, channels: &[usize]) {
+        self.column.clear();
+        self.column.resize(n_channels, None);
+        channels.iter().enumerate().for_each(|(j, c)| self.column[*c] = Some(j));
+    }
+}
+
+/// Makes `a` a zero matrix of `shape`, reusing its buffer when the shape is unchanged.
+pub(crate) fn zeroed(a: &mut Array2<f64>, shape: (usize, usize)) {
+    if a.dim() == shape {
+        a.fill(0.0);
+    } else {
+        *a = Array2::zeros(shape);
     }
 }
 
@@ -239,14 +252,16 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn jacobian_matches_finite_differences() {
+    fn control_derivatives_match_finite_differences() {
         let Some((bundle, _)) = default_bundle() else { return };
         let rig = ControlRig::from_bundle(&bundle);
         let mut w = ndarray::Array1::from_elem(bundle.channels.len(), 0.2f32);
         w[17] = 0.6;
         let ks = [0, 6];
         let chans = [17, 18, 0];
-        let (_, jac) = rig.jacobian(w.view(), &ks, &chans);
+        let mut lin = Linearisation::default();
+        rig.linearise(w.view(), &ks, &chans, &[1.0, 1.0], &mut lin);
+        let jac = &lin.dist_j;
         for (j, &c) in chans.iter().enumerate() {
             let mut up = w.clone();
             up[c] += 1e-3;

@@ -39,6 +39,7 @@ use ndarray::{s, Array2, ArrayView2, Axis};
 use super::anim::{validate_fps, Animation, ControlCurves};
 use super::controls::ControlRig;
 use super::edit::{self, EditRequest, Lock, Mode};
+use super::project::Projector;
 use super::names::{canonical_index, ChannelMap};
 use super::resample::Timeline;
 use crate::bundle::Bundle;
@@ -49,10 +50,6 @@ use crate::runtime::{Models, RuntimeError};
 const CORRECTION_RERUN_CM: f32 = 0.2;
 /// Most cached f(original) windows per edit state.
 const BASELINE_CACHE: usize = 64;
-/// Gauss-Newton steps of the output-space projection.
-const PROJECTION_ITERS: usize = 12;
-/// Stop correcting once every edited frame is within this distance of its target (cm).
-const CORRECTION_TOL_CM: f32 = 0.01;
 
 /// Why a pipeline call failed.
 #[derive(Debug, thiserror::Error)]
@@ -664,6 +661,7 @@ impl EditState {
     /// take their rows of its projected delta instead (their inputs are unchanged).
     fn project(&self, r: usize, win: &Window, delta: &mut Array2<f32>, targets: &[(usize, usize)], carry: Option<Carry<&Cluster>>) {
         let plan = &self.engine.regions()[r];
+        let mut projector = Projector::default();
         let mut i = 0;
         while i < targets.len() {
             let t = targets[i].0;
@@ -687,7 +685,7 @@ impl EditState {
             }
             let goal: Vec<f64> = ks.iter().map(|&k| f64::from(self.edited[[t, k]])).collect();
             let chans: Vec<usize> = free.iter().map(|f| f.1).collect();
-            if !gauss_newton(self.engine.rig(), &mut w, &ks, &chans, &goal) {
+            if !projector.project(self.engine.rig(), &mut w, &ks, &chans, &goal) {
                 continue;
             }
             for &(j, c, col) in &free {
@@ -801,139 +799,6 @@ impl EditState {
             }
         }
     }
-}
-
-/// Moves `w[chans]` (clamped to [0, 1]) toward controls `ks` reaching `goal`: damped
-/// Gauss-Newton with step halving (the distances are not smooth where lips meet). Returns false
-/// when nothing changed.
-fn gauss_newton(rig: &ControlRig, w: &mut ndarray::Array1<f32>, ks: &[usize], chans: &[usize], goal: &[f64]) -> bool {
-    let err = |v: &[f64]| goal.iter().zip(v).map(|(g, v)| (g - v).abs()).fold(0.0, f64::max);
-    let mut values = vec![0.0; ks.len()];
-    // Scratch for the two line searches' candidates, reused across iterations.
-    let mut candidates = [w.clone(), w.clone()];
-    let mut moved = false;
-    for _ in 0..PROJECTION_ITERS {
-        rig.values_into(w.view(), ks, &mut values);
-        let now = err(&values);
-        if now <= f64::from(CORRECTION_TOL_CM) / 2.0 {
-            break;
-        }
-        // Two directions: scale the gap vectors (linear, fast far from the goal) or follow the
-        // distances themselves (needs only what is measured; finishes where a gap direction
-        // cannot be held). The better after a step-halving line search wins (the first on a tie).
-        let (gap_j, gap_r) = rig.gap_system(w.view(), ks, chans, goal);
-        let (_, dist_j) = rig.jacobian(w.view(), ks, chans);
-        let dist_r: Vec<f64> = goal.iter().zip(&values).map(|(g, v)| g - v).collect();
-        let steps = [bounded_step(w, chans, &gap_j, &gap_r), bounded_step(w, chans, &dist_j, &dist_r)];
-        let mut best: Option<(f64, usize)> = None;
-        for (i, step) in steps.iter().enumerate() {
-            let Some(step) = step else { continue };
-            let found = line_search(rig, w, &mut candidates[i], ks, chans, step, &err, now, &mut values);
-            if let Some(e) = found.filter(|e| best.is_none_or(|(b, _)| *e < b)) {
-                best = Some((e, i));
-            }
-        }
-        let Some((_, i)) = best else { break };
-        std::mem::swap(w, &mut candidates[i]);
-        moved = true;
-    }
-    moved
-}
-
-/// Writes into `cand` the first of Δw, Δw/2, Δw/4, Δw/8 (clamped to [0, 1]) that lowers `err`
-/// below `now`, and returns its error; `values` is scratch.
-#[allow(clippy::too_many_arguments)] // scratch buffers passed in so that the search allocates nothing
-fn line_search(
-    rig: &ControlRig,
-    w: &ndarray::Array1<f32>,
-    cand: &mut ndarray::Array1<f32>,
-    ks: &[usize],
-    chans: &[usize],
-    step: &[f64],
-    err: &dyn Fn(&[f64]) -> f64,
-    now: f64,
-    values: &mut [f64],
-) -> Option<f64> {
-    [1.0, 0.5, 0.25, 0.125].iter().find_map(|alpha| {
-        cand.assign(w);
-        for (j, &c) in chans.iter().enumerate() {
-            cand[c] = (f64::from(w[c]) + alpha * step[j]).clamp(0.0, 1.0) as f32;
-        }
-        rig.values_into(cand.view(), ks, values);
-        let e = err(values);
-        (e < now).then_some(e)
-    })
-}
-
-/// Minimum-norm step `Δw = Jᵀ (J Jᵀ + λI)⁻¹ r` over the channels not pinned at a bound they
-/// would be pushed past (an active set, refined a few times; it only ever shrinks, so the
-/// pinned columns are zeroed in place).
-fn bounded_step(w: &ndarray::Array1<f32>, chans: &[usize], jac: &Array2<f64>, resid: &[f64]) -> Option<Vec<f64>> {
-    let mut active = vec![true; chans.len()];
-    let mut j_act = jac.clone();
-    let mut step = vec![0.0; chans.len()];
-    for _ in 0..4 {
-        let mut a = gram(&j_act);
-        a.diag_mut().iter_mut().for_each(|d| *d += 1e-6);
-        let y = solve(a, resid.to_vec())?;
-        step = (0..chans.len()).map(|j| (0..resid.len()).map(|i| j_act[[i, j]] * y[i]).sum()).collect();
-        let mut changed = false;
-        for (j, &c) in chans.iter().enumerate() {
-            let pinned = (w[c] <= 0.0 && step[j] < 0.0) || (w[c] >= 1.0 && step[j] > 0.0);
-            if active[j] && pinned {
-                active[j] = false;
-                j_act.column_mut(j).fill(0.0);
-                changed = true;
-            }
-        }
-        if !changed {
-            break;
-        }
-    }
-    Some(step)
-}
-
-/// `J Jᵀ` for the projection's few-row Jacobians: row dot products, where a general matrix
-/// product (`Array2::dot`) allocated and packed buffers that cost more than the arithmetic.
-fn gram(j: &Array2<f64>) -> Array2<f64> {
-    let n = j.nrows();
-    let mut a = Array2::zeros((n, n));
-    for r in 0..n {
-        for c in 0..=r {
-            let v = j.row(r).dot(&j.row(c));
-            a[[r, c]] = v;
-            a[[c, r]] = v;
-        }
-    }
-    a
-}
-
-/// Solves the small dense system `a x = b` by Gaussian elimination with partial pivoting.
-fn solve(mut a: Array2<f64>, mut b: Vec<f64>) -> Option<Vec<f64>> {
-    let n = b.len();
-    for i in 0..n {
-        let p = (i..n).max_by(|x, y| a[[*x, i]].abs().total_cmp(&a[[*y, i]].abs()))?;
-        if a[[p, i]].abs() < 1e-12 {
-            return None;
-        }
-        for j in 0..n {
-            a.swap([i, j], [p, j]);
-        }
-        b.swap(i, p);
-        for r in i + 1..n {
-            let f = a[[r, i]] / a[[i, i]];
-            for j in i..n {
-                a[[r, j]] -= f * a[[i, j]];
-            }
-            b[r] -= f * b[i];
-        }
-    }
-    let mut x = vec![0.0; n];
-    for i in (0..n).rev() {
-        let s: f64 = (i + 1..n).map(|j| a[[i, j]] * x[j]).sum();
-        x[i] = (b[i] - s) / a[[i, i]];
-    }
-    Some(x)
 }
 
 /// The smallest span holding both spans.

@@ -8,6 +8,7 @@
 //! - [`controls`]: `ControlRig`, weights -> control curves (cm) on the reference geometry.
 //! - [`edit`]: edit operations, presets and locks on control curves.
 //! - [`engine`]: `Engine` (controls, edit, clean, synthesize) and `PipelineError`.
+//! - `project`: the fidelity correction's output-space projection of one frame.
 //! - [`session`]: `EditSession`, incremental recomputation for one WebSocket session.
 //!
 //! Data flow of an edit: names mapped -> controls measured at the caller's rate -> edits applied
@@ -20,6 +21,7 @@ pub mod edit;
 pub mod engine;
 pub mod livelink;
 pub mod names;
+mod project;
 pub mod resample;
 pub mod session;
 #[doc(hidden)]

@@ -1,0 +1,214 @@
+//! The output-space projection of the fidelity correction: where the networks still miss an
+//! edit, one frame's weights are moved the least (minimum norm) that makes the rig measure the
+//! target controls, by damped Gauss-Newton with weights kept in [0, 1].
+//!
+//! A session's drag re-projects every edited frame of the cluster on each step (a few hundred
+//! frames, two or three iterations each), so a [`Projector`] keeps every buffer from one frame
+//! and iteration to the next: the arithmetic is that of a plain implementation, without its
+//! small allocations, which cost more than the arithmetic.
+
+use ndarray::{Array1, Array2, ArrayView1};
+
+use super::controls::{zeroed, ControlRig, Linearisation};
+
+/// Gauss-Newton steps per frame.
+const ITERATIONS: usize = 12;
+/// Stop once every control is within half this distance of its goal (cm).
+const TOLERANCE_CM: f32 = 0.01;
+/// Step lengths the line search tries, in order.
+const ALPHAS: [f64; 4] = [1.0, 0.5, 0.25, 0.125];
+
+/// Reusable buffers for projecting frames one after the other.
+#[derive(Debug, Default)]
+pub(crate) struct Projector {
+    lin: Linearisation,
+    values: Vec<f64>,
+    dist_r: Vec<f64>,
+    /// The two candidate directions' steps and weights after their line search.
+    steps: [Step; 2],
+    candidates: [Array1<f32>; 2],
+}
+
+/// One direction's minimum-norm step and its scratch.
+#[derive(Debug, Default)]
+struct Step {
+    delta: Vec<f64>,
+    active: Vec<bool>,
+    j_act: Array2<f64>,
+    gram: Array2<f64>,
+    rhs: Vec<f64>,
+    y: Vec<f64>,
+}
+
+impl Projector {
+    /// Moves `w[chans]` toward controls `ks` reaching `goal`: damped Gauss-Newton with step
+    /// halving (the distances are not smooth where lips meet). Each iteration tries two
+    /// directions: scale the gap vectors (linear, fast far from the goal) or follow the
+    /// distances themselves (finishes where a gap direction cannot be held); the better after
+    /// its line search wins, the first on a tie. Returns false when nothing changed.
+    pub fn project(&mut self, rig: &ControlRig, w: &mut Array1<f32>, ks: &[usize], chans: &[usize], goal: &[f64]) -> bool {
+        self.values.clear();
+        self.values.resize(ks.len(), 0.0);
+        for c in &mut self.candidates {
+            c.clone_from(w);
+        }
+        let mut moved = false;
+        for _ in 0..ITERATIONS {
+            rig.values_into(w.view(), ks, &mut self.values);
+            let now = max_error(goal, &self.values);
+            if now <= f64::from(TOLERANCE_CM) / 2.0 {
+                break;
+            }
+            rig.linearise(w.view(), ks, chans, goal, &mut self.lin);
+            self.dist_r.clear();
+            self.dist_r.extend(goal.iter().zip(&self.values).map(|(g, v)| g - v));
+            let found = [
+                self.steps[0].bounded(w.view(), chans, &self.lin.gap_j, &self.lin.gap_r),
+                self.steps[1].bounded(w.view(), chans, &self.lin.dist_j, &self.dist_r),
+            ];
+            let mut best: Option<(f64, usize)> = None;
+            for i in (0..2).filter(|i| found[*i]) {
+                let step = &self.steps[i].delta;
+                let tried = line_search(rig, w, &mut self.candidates[i], ks, chans, step, goal, now, &mut self.values);
+                if let Some(e) = tried.filter(|e| best.is_none_or(|(b, _)| *e < b)) {
+                    best = Some((e, i));
+                }
+            }
+            let Some((_, i)) = best else { break };
+            std::mem::swap(w, &mut self.candidates[i]);
+            moved = true;
+        }
+        moved
+    }
+}
+
+/// The largest distance of `values` from `goal`.
+fn max_error(goal: &[f64], values: &[f64]) -> f64 {
+    goal.iter().zip(values).map(|(g, v)| (g - v).abs()).fold(0.0, f64::max)
+}
+
+/// Writes into `cand` the first of Δw, Δw/2, Δw/4, Δw/8 (clamped to [0, 1]) that lowers the
+/// error below `now`, and returns its error; `values` is scratch.
+#[allow(clippy::too_many_arguments)] // scratch buffers passed in so that the search allocates nothing
+fn line_search(rig: &ControlRig, w: &Array1<f32>, cand: &mut Array1<f32>, ks: &[usize], chans: &[usize], step: &[f64], goal: &[f64], now: f64, values: &mut [f64]) -> Option<f64> {
+    ALPHAS.iter().find_map(|alpha| {
+        cand.assign(w);
+        for (j, &c) in chans.iter().enumerate() {
+            cand[c] = (f64::from(w[c]) + alpha * step[j]).clamp(0.0, 1.0) as f32;
+        }
+        rig.values_into(cand.view(), ks, values);
+        let e = max_error(goal, values);
+        (e < now).then_some(e)
+    })
+}
+
+impl Step {
+    /// The minimum-norm step `Δw = Jᵀ (J Jᵀ + λI)⁻¹ r` into `self.delta`, over the channels not
+    /// pinned at a bound they would be pushed past (an active set, refined a few times; it only
+    /// ever shrinks, so the pinned columns are zeroed in place). False when the system is
+    /// singular.
+    fn bounded(&mut self, w: ArrayView1<f32>, chans: &[usize], jac: &Array2<f64>, resid: &[f64]) -> bool {
+        let n = chans.len();
+        self.active.clear();
+        self.active.resize(n, true);
+        self.j_act.clone_from(jac);
+        self.delta.clear();
+        self.delta.resize(n, 0.0);
+        for _ in 0..4 {
+            self.gram_of_active();
+            self.rhs.clear();
+            self.rhs.extend_from_slice(resid);
+            if !solve(&mut self.gram, &mut self.rhs, &mut self.y) {
+                return false;
+            }
+            let (j_act, y) = (&self.j_act, &self.y);
+            for (j, d) in self.delta.iter_mut().enumerate() {
+                *d = (0..resid.len()).map(|i| j_act[[i, j]] * y[i]).sum();
+            }
+            let mut changed = false;
+            for (j, &c) in chans.iter().enumerate() {
+                let pinned = (w[c] <= 0.0 && self.delta[j] < 0.0) || (w[c] >= 1.0 && self.delta[j] > 0.0);
+                if self.active[j] && pinned {
+                    self.active[j] = false;
+                    self.j_act.column_mut(j).fill(0.0);
+                    changed = true;
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        true
+    }
+
+    /// `J Jᵀ + 1e-6 I` of the active columns into `self.gram`, by row dot products: a general
+    /// matrix product allocates and packs buffers that cost more than these few rows' arithmetic.
+    fn gram_of_active(&mut self) {
+        let m = self.j_act.nrows();
+        zeroed(&mut self.gram, (m, m));
+        for r in 0..m {
+            for c in 0..=r {
+                let v = self.j_act.row(r).dot(&self.j_act.row(c));
+                self.gram[[r, c]] = v;
+                self.gram[[c, r]] = v;
+            }
+        }
+        self.gram.diag_mut().iter_mut().for_each(|d| *d += 1e-6);
+    }
+}
+
+/// Solves the small dense system `a x = b` into `x` by Gaussian elimination with partial
+/// pivoting (`a` and `b` are overwritten); false when `a` is singular.
+fn solve(a: &mut Array2<f64>, b: &mut [f64], x: &mut Vec<f64>) -> bool {
+    let n = b.len();
+    for i in 0..n {
+        let Some(p) = (i..n).max_by(|x, y| a[[*x, i]].abs().total_cmp(&a[[*y, i]].abs())) else { return false };
+        if a[[p, i]].abs() < 1e-12 {
+            return false;
+        }
+        for j in 0..n {
+            a.swap([i, j], [p, j]);
+        }
+        b.swap(i, p);
+        for r in i + 1..n {
+            let f = a[[r, i]] / a[[i, i]];
+            for j in i..n {
+                a[[r, j]] -= f * a[[i, j]];
+            }
+            b[r] -= f * b[i];
+        }
+    }
+    x.clear();
+    x.resize(n, 0.0);
+    for i in (0..n).rev() {
+        let s: f64 = (i + 1..n).map(|j| a[[i, j]] * x[j]).sum();
+        x[i] = (b[i] - s) / a[[i, i]];
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn solve_matches_a_known_system_and_refuses_a_singular_one() {
+        let mut a = Array2::from_shape_vec((2, 2), vec![2.0, 1.0, 1.0, 3.0]).unwrap();
+        let (mut b, mut x) = (vec![3.0, 5.0], Vec::new());
+        assert!(solve(&mut a, &mut b, &mut x));
+        assert!((x[0] - 0.8).abs() < 1e-12 && (x[1] - 1.4).abs() < 1e-12, "{x:?}");
+        let mut singular = Array2::from_shape_vec((2, 2), vec![1.0, 2.0, 2.0, 4.0]).unwrap();
+        assert!(!solve(&mut singular, &mut [1.0, 2.0], &mut x));
+    }
+
+    #[test]
+    fn a_pinned_channel_takes_no_step_past_its_bound() {
+        // Two channels raise one residual equally; the first sits at 1 and may not rise.
+        let jac = Array2::from_shape_vec((1, 2), vec![1.0, 1.0]).unwrap();
+        let w = Array1::from_vec(vec![1.0f32, 0.5]);
+        let mut step = Step::default();
+        assert!(step.bounded(w.view(), &[0, 1], &jac, &[0.2]));
+        assert_eq!(step.delta[0], 0.0);
+        assert!((step.delta[1] - 0.2).abs() < 1e-5, "{:?}", step.delta);
+    }
+}
