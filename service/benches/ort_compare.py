@@ -3,13 +3,14 @@
 Single-threaded (intra/inter op threads = 1) so that it compares with tract on one core:
     taskset -c 0 /root/.cache/facedit/venv/bin/python service/benches/ort_compare.py [bundle_dir]
 Prints the same statistics as `benches/pipeline.rs` (median, p10, p90, mean in ms). With `--ops`,
-prints instead onnxruntime's time per op kind at T=304 from its profiler, as the Rust bench's
-`-- ops` section does for tract.
+prints instead onnxruntime's time per op kind at T=304 (or `$FACEDIT_OPS_FRAMES`) from its
+profiler, as the Rust bench's `-- ops` section does for tract.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -94,7 +95,7 @@ def main() -> None:
     multiple = int(bundle.get("padding_multiple", MULTIPLE_DEFAULT))
     print(f"onnxruntime {ort.__version__}, bundle {bundle['name']} ({bundle.get('created', '')}), 1 thread")
     if "--ops" in sys.argv[1:]:
-        ops(bundle_dir, bundle)
+        ops(bundle_dir, bundle, int(os.environ.get("FACEDIT_OPS_FRAMES", "304")))
         return
     sessions = {r["name"]: (session(bundle_dir / r["file"]), r) for r in bundle["regions"]}
     for t in LENGTHS:

@@ -1,7 +1,8 @@
 //! Benchmarks of the pipeline and of tract inference (a `harness = false` bench printing stats).
 //!
 //! Run pinned to one core: `taskset -c 0 cargo bench -p facedit-service --bench pipeline`.
-//! Section names after `--` (`inference`, `pipeline`, `session`, `drag`, `ops`) run only those.
+//! Section names after `--` (`inference`, `pipeline`, `session`, `drag`, `ops`) run only those;
+//! `ops` profiles at 304 frames, or `$FACEDIT_OPS_FRAMES`.
 //! Needs the committed bundle (`models/default`, or `$FACEDIT_BUNDLE`); the real take comes
 //! from `$FACEDIT_DATA` (default `../shared/data`), a synthetic animation otherwise.
 
@@ -194,14 +195,15 @@ fn edit_in_a_fully_edited_take(engine: &Engine) {
     });
 }
 
-/// Where tract spends a run: time per op kind, summed over 200 runs of each region at the drag's
-/// window (304 frames), after a warm-up.
+/// Where tract spends a run: time per op kind, summed over 200 runs of each region at `frames`
+/// (by default the drag's window, 304 frames; `$FACEDIT_OPS_FRAMES` for another), after a warm-up.
 fn ops(models: &Models) {
     const RUNS: usize = 200;
-    println!("## tract time per op kind, {RUNS} runs at T=304 (concretised plan)");
+    let frames: usize = std::env::var("FACEDIT_OPS_FRAMES").ok().and_then(|v| v.parse().ok()).unwrap_or(304);
+    println!("## tract time per op kind, {RUNS} runs at T={frames} (concretised plan)");
     for r in models.regions() {
-        let x = Array2::from_shape_fn((r.n_in(), 304), |(c, j)| 0.4 + 0.3 * ((c + j) as f32 * 0.07).sin());
-        r.warm(&[304]).expect("plan");
+        let x = Array2::from_shape_fn((r.n_in(), frames), |(c, j)| 0.4 + 0.3 * ((c + j) as f32 * 0.07).sin());
+        r.warm(&[frames]).expect("plan");
         let mut total: std::collections::HashMap<String, (usize, Duration)> = Default::default();
         for _ in 0..RUNS {
             for (op, n, d) in r.profile(x.view()).expect("profile") {
@@ -213,7 +215,7 @@ fn ops(models: &Models) {
         let all: Duration = total.values().map(|v| v.1).sum();
         let mut rows: Vec<_> = total.into_iter().collect();
         rows.sort_by_key(|row| std::cmp::Reverse(row.1 .1));
-        println!("{} T=304: {:.3} ms per run in nodes", r.name(), all.as_secs_f64() * 1e3 / RUNS as f64);
+        println!("{} T={frames}: {:.3} ms per run in nodes", r.name(), all.as_secs_f64() * 1e3 / RUNS as f64);
         for (op, (n, d)) in rows {
             println!("  {op:<28} {n:>3} nodes {:>8.3} ms per run {:>5.1}%", d.as_secs_f64() * 1e3 / RUNS as f64, 100.0 * d.as_secs_f64() / all.as_secs_f64());
         }

@@ -98,27 +98,27 @@ impl ControlRig {
 
     /// `(T, 52)` canonical weights -> `(T, K)` controls.
     pub fn measure(&self, weights: ArrayView2<f32>) -> Array2<f32> {
+        let all: Vec<usize> = (0..self.ids.len()).collect();
+        self.measure_controls(weights, &all)
+    }
+
+    /// `(T, 52)` canonical weights -> `(T, K)` with only controls `ks` measured (the other
+    /// columns are 0): a region's fidelity check needs its own controls only.
+    pub fn measure_controls(&self, weights: ArrayView2<f32>, ks: &[usize]) -> Array2<f32> {
         let mut out = Array2::zeros((weights.nrows(), self.ids.len()));
         let mut pos = vec![[0.0f64; 3]; self.points.len()];
         for (t, w) in weights.rows().into_iter().enumerate() {
-            self.positions(w, &mut pos);
-            for (k, pairs) in self.pairs.iter().enumerate() {
-                let sum: f64 = pairs.iter().map(|(a, b)| dist(&pos[*a], &pos[*b])).sum();
-                out[[t, k]] = (sum / pairs.len() as f64) as f32;
+            self.positions_of(w, ks, &mut pos);
+            for &k in ks {
+                let sum: f64 = self.pairs[k].iter().map(|(a, b)| dist(&pos[*a], &pos[*b])).sum();
+                out[[t, k]] = (sum / self.pairs[k].len() as f64) as f32;
             }
         }
         out
     }
 
-    /// Landmark positions for one frame of canonical weights.
-    fn positions(&self, w: ArrayView1<f32>, pos: &mut [[f64; 3]]) {
-        for (p, slot) in pos.iter_mut().enumerate() {
-            *slot = self.position(w, p);
-        }
-    }
-
     /// The positions of only the landmarks that controls `ks` measure (the rest of `pos` is left
-    /// as it was): the projection evaluates one or two controls a hundred times per frame.
+    /// as it was): the projection and a region's fidelity check need only a few controls.
     fn positions_of(&self, w: ArrayView1<f32>, ks: &[usize], pos: &mut [[f64; 3]]) {
         for &k in ks {
             for &(a, b) in &self.pairs[k] {

@@ -662,29 +662,36 @@ impl EditState {
     fn project(&self, r: usize, win: &Window, delta: &mut Array2<f32>, targets: &[(usize, usize)], carry: Option<Carry<&Cluster>>) {
         let plan = &self.engine.regions()[r];
         let mut projector = Projector::default();
+        // Per-frame lists, reused: a drag re-projects every edited frame of its cluster.
+        let (mut ks, mut free, mut goal, mut chans) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut w = ndarray::Array1::zeros(self.prep.weights.ncols());
         let mut i = 0;
         while i < targets.len() {
             let t = targets[i].0;
-            let ks: Vec<usize> = targets[i..].iter().take_while(|(u, _)| *u == t).map(|(_, k)| *k).collect();
+            ks.clear();
+            ks.extend(targets[i..].iter().take_while(|(u, _)| *u == t).map(|(_, k)| *k));
             i += ks.len();
             let row = t - win.influence.0;
             if let Some(prev) = carry.filter(|c| c.keeps(t)).map(|c| c.prev).filter(|p| (p.influence.0..p.influence.1).contains(&t)) {
                 delta.row_mut(row).assign(&prev.delta.row(t - prev.influence.0));
                 continue;
             }
-            let free: Vec<(usize, usize, usize)> = plan
-                .outputs
-                .iter()
-                .enumerate()
-                .filter_map(|(j, &c)| self.prep.map.canonical_to_column[c].map(|col| (j, c, col)))
-                .filter(|&(_, _, col)| !is_locked(&self.locks, t, col))
-                .collect();
-            let mut w = self.prep.weights.row(t).to_owned();
+            free.clear();
+            free.extend(
+                plan.outputs
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(j, &c)| self.prep.map.canonical_to_column[c].map(|col| (j, c, col)))
+                    .filter(|&(_, _, col)| !is_locked(&self.locks, t, col)),
+            );
+            w.assign(&self.prep.weights.row(t));
             for &(j, c, col) in &free {
                 w[c] = self.compose_value(r, t, j, col, delta[[row, j]]);
             }
-            let goal: Vec<f64> = ks.iter().map(|&k| f64::from(self.edited[[t, k]])).collect();
-            let chans: Vec<usize> = free.iter().map(|f| f.1).collect();
+            goal.clear();
+            goal.extend(ks.iter().map(|&k| f64::from(self.edited[[t, k]])));
+            chans.clear();
+            chans.extend(free.iter().map(|f| f.1));
             if !projector.project(self.engine.rig(), &mut w, &ks, &chans, &goal) {
                 continue;
             }
@@ -741,7 +748,7 @@ impl EditState {
                 }
             }
         }
-        let measured = self.engine.rig().measure(w.view());
+        let measured = self.engine.rig().measure_controls(w.view(), &plan.controls);
         (0..targets.len())
             .map(|i| {
                 let (t, k) = targets[i];
