@@ -259,6 +259,22 @@ fn keep_plan(plans: &RwLock<HashMap<usize, Plan>>, t: usize, plan: &Plan) {
     }
 }
 
+/// Gives the calling thread the lowest scheduling priority (nice 19; on Linux a thread's own):
+/// a background plan build (60–90 ms of CPU) then yields the core to the requests running
+/// meanwhile on the symbolic plan instead of stretching them, and still finishes under full
+/// load (nice 19 keeps a small share, where an idle-only policy would starve it). Best effort.
+fn lower_thread_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: setpriority only reads its integer arguments; on Linux, `who = 0` with
+        // PRIO_PROCESS names the calling thread.
+        let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 19) };
+        if rc != 0 {
+            tracing::debug!(cause = %std::io::Error::last_os_error(), "cannot lower the plan builder's priority");
+        }
+    }
+}
+
 /// The text of a caught panic, when it has one.
 fn panic_message(panic: &(dyn std::any::Any + Send)) -> &str {
     panic.downcast_ref::<&str>().copied().or_else(|| panic.downcast_ref::<String>().map(String::as_str)).unwrap_or("no message")
@@ -324,6 +340,7 @@ impl TractNet {
         let (model, k, multiple) = (self.decluttered.clone(), self.k.clone(), self.multiple);
         let (plans, building, region) = (self.plans.clone(), self.building.clone(), region.to_owned());
         let spawned = std::thread::Builder::new().name("facedit-plan".into()).spawn(move || {
+            lower_thread_priority();
             match build_plan(&model, &k, multiple, t, &region) {
                 Ok(plan) => keep_plan(&plans, t, &plan),
                 Err(err) => tracing::warn!(region, frames = t, cause = %err, "cannot build a plan; the symbolic one serves"),
@@ -417,6 +434,18 @@ mod tests {
     fn models_are_send_and_sync() {
         assert_send_sync::<Models>();
         assert_send_sync::<RegionModel>();
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_plan_builder_runs_at_the_lowest_priority_and_leaves_its_caller_alone() {
+        let caller = unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) };
+        let builder = std::thread::spawn(|| {
+            lower_thread_priority();
+            unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) }
+        });
+        assert_eq!(builder.join().unwrap(), 19);
+        assert_eq!(unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) }, caller);
     }
 
     #[test]
