@@ -168,8 +168,8 @@ fn drag(engine: &Engine) {
         edit_step(&mut session, edit);
     };
     // The load generator's drag has covered the whole take after 200 edits; time that steady
-    // state (one cluster spanning the take), not the first edits.
-    (0..300).for_each(|_| step());
+    // state (one cluster spanning the take), not the first edits nor the plan builds they start.
+    settle(engine, 300, &mut step);
     bench("EditSession drag step 16 frames of 600 @60fps", Duration::from_secs(3), step);
     edit_in_a_fully_edited_take(engine);
 }
@@ -186,13 +186,33 @@ fn edit_in_a_fully_edited_take(engine: &Engine) {
     session.compute(64).expect("compute");
     let mut i = 0usize;
     println!("## session: a 16-frame edit after a whole-take scale (one cluster of {len} frames)");
-    bench(&format!("EditSession 16 frames of {len}, take edited end to end"), Duration::from_secs(3), || {
+    let mut step = || {
         i += 1;
         let start = 100 + (i * 37) % (len - 200);
         let value = if i.is_multiple_of(2) { 0.1 } else { 1.2 };
         let edit = Edit { control: "lips_inner_vertical".into(), range: FrameRange { start, end: start + 16 }, op: EditOp::Set(SetValue::Constant(value)), ramp: 4 };
         edit_step(&mut session, edit);
-    });
+    };
+    // Its sub-windows take some forty lengths: time the steady state, once their plans are built.
+    settle(engine, 100, &mut step);
+    bench(&format!("EditSession 16 frames of {len}, take edited end to end"), Duration::from_secs(3), step);
+}
+
+/// Runs rounds of `steps` of `step`, each followed by waiting for the plan builds it started,
+/// until a round builds no new plan (at most 10 rounds): a round's symbolic-plan runs and builds
+/// are the transient, not what an edit costs once a session has met its window lengths.
+fn settle(engine: &Engine, steps: usize, step: &mut impl FnMut()) {
+    let plans = || engine.models().regions().iter().map(|r| r.plans_cached_and_building()).fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    for _ in 0..10 {
+        let before = plans().0;
+        (0..steps).for_each(|_| step());
+        while plans().1 > 0 {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        if plans().0 == before {
+            return;
+        }
+    }
 }
 
 /// Where tract spends a run: time per op kind, summed over 200 runs of each region at `frames`

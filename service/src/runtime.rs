@@ -4,9 +4,10 @@
 //! Each network is loaded with its frame axis declared as `padding_multiple · k` (a symbol `k`),
 //! which lets tract unify the U-Net's skip concatenations, then decluttered once. Running a
 //! symbolic plan re-derives shapes and picks kernels on every call, so for each padded length a
-//! *concretised* plan (`k` bound, then optimised) is built on first use and cached. Plans are
-//! immutable and shared across threads (`Arc`); every call spawns its own cheap state, so
-//! `RegionModel` is `Send + Sync` and can run inside `spawn_blocking` from any thread.
+//! *concretised* plan (`k` bound, then optimised) is built on first use and cached (the most
+//! recently used [`MAX_PLANS`] per region). Plans are immutable and shared across threads
+//! (`Arc`); every call spawns its own cheap state, so `RegionModel` is `Send + Sync` and can run
+//! inside `spawn_blocking` from any thread.
 //!
 //! # Padding
 //! `run` takes any length `T ≥ 1`, pads to the next multiple by repeating the last frame (the
@@ -14,6 +15,7 @@
 
 use std::collections::{HashMap, HashSet};
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, RwLock};
 
 use ndarray::{Array2, Array3, ArrayView2, Axis};
@@ -22,9 +24,18 @@ use tract_onnx::prelude::*;
 use crate::bundle::Bundle;
 
 /// Most concretised plans kept per region (each holds its own packed weights, about 3 MB for the
-/// width-16 networks); further lengths run on the symbolic plan, so requests of ever-new lengths
-/// cost time, not memory.
+/// width-16 networks); past it the least recently used one makes room, so requests of ever-new
+/// lengths cost plan builds, not memory.
 const MAX_PLANS: usize = 48;
+/// The nice value of a background plan build (60–90 ms of CPU): it yields the core to the
+/// requests running meanwhile on the symbolic plan instead of stretching them (a fresh server's
+/// first drag), yet keeps about a tenth of a saturated core, so that under full load the plans
+/// still arrive within a second or so (at 19 they starved in a saturated one-core bench, and the
+/// symbolic plan, several times slower, went on serving).
+const BUILDER_NICE: i32 = 10;
+/// Most plans a region builds in the background at once: a burst of new lengths must not start
+/// a thread each.
+const MAX_BUILDS: usize = 2;
 
 /// Why a network could not be loaded or run.
 #[derive(Debug, thiserror::Error)]
@@ -71,7 +82,7 @@ struct TractNet {
     k: Symbol,
     multiple: usize,
     symbolic: Plan,
-    plans: Arc<RwLock<HashMap<usize, Plan>>>,
+    plans: Arc<PlanCache>,
     /// Lengths whose plan a background thread is building.
     building: Arc<Mutex<HashSet<usize>>>,
 }
@@ -219,6 +230,16 @@ impl RegionModel {
         Ok(by_op.into_iter().map(|(k, (n, d))| (k, n, d)).collect())
     }
 
+    /// Concrete plans cached and being built in the background now (benchmarks: time the
+    /// steady state, not the builds).
+    #[doc(hidden)]
+    pub fn plans_cached_and_building(&self) -> (usize, usize) {
+        match &self.backend {
+            Backend::Tract(net) => (net.plans.len(), net.building.lock().map_or(0, |b| b.len())),
+            Backend::Function(_) => (0, 0),
+        }
+    }
+
     /// Builds the plans for these lengths now, so that first requests do not pay for it.
     pub fn warm(&self, lengths: &[usize]) -> Result<(), RuntimeError> {
         if let Backend::Tract(net) = &self.backend {
@@ -250,25 +271,60 @@ fn optimise(model: TypedModel) -> TractResult<Plan> {
     scope.enter(|| model.into_optimized()?.into_runnable())
 }
 
-/// Caches `plan` unless the cache is full (see [`MAX_PLANS`]).
-fn keep_plan(plans: &RwLock<HashMap<usize, Plan>>, t: usize, plan: &Plan) {
-    if let Ok(mut map) = plans.write() {
-        if map.len() < MAX_PLANS {
-            map.insert(t, plan.clone());
+/// Concretised plans by padded length, least recently used out first.
+#[derive(Default)]
+struct PlanCache {
+    plans: RwLock<HashMap<usize, CachedPlan>>,
+    /// Ticks on every hit, so that each plan knows when it last served.
+    clock: AtomicU64,
+    /// Most plans kept.
+    capacity: usize,
+}
+
+struct CachedPlan {
+    plan: Plan,
+    last_used: AtomicU64,
+}
+
+impl PlanCache {
+    fn with_capacity(capacity: usize) -> PlanCache {
+        PlanCache { capacity, ..PlanCache::default() }
+    }
+
+    fn len(&self) -> usize {
+        self.plans.read().map_or(0, |m| m.len())
+    }
+
+    /// The plan for `t` frames, marked as just used.
+    fn get(&self, t: usize) -> Option<Plan> {
+        let map = self.plans.read().ok()?;
+        let hit = map.get(&t)?;
+        hit.last_used.store(self.clock.fetch_add(1, Ordering::Relaxed) + 1, Ordering::Relaxed);
+        Some(hit.plan.clone())
+    }
+
+    /// Keeps `plan` for `t` frames, dropping the least recently used plan when full. A plan
+    /// dropped while a run holds it lives on until that run ends (`Arc`).
+    fn keep(&self, t: usize, plan: &Plan) {
+        let Ok(mut map) = self.plans.write() else { return };
+        if map.len() >= self.capacity && !map.contains_key(&t) {
+            if let Some(oldest) = map.iter().min_by_key(|(_, c)| c.last_used.load(Ordering::Relaxed)).map(|(t, _)| *t) {
+                map.remove(&oldest);
+            }
         }
+        let now = self.clock.fetch_add(1, Ordering::Relaxed) + 1;
+        map.insert(t, CachedPlan { plan: plan.clone(), last_used: AtomicU64::new(now) });
     }
 }
 
-/// Gives the calling thread the lowest scheduling priority (nice 19; on Linux a thread's own):
-/// a background plan build (60–90 ms of CPU) then yields the core to the requests running
-/// meanwhile on the symbolic plan instead of stretching them, and still finishes under full
-/// load (nice 19 keeps a small share, where an idle-only policy would starve it). Best effort.
+/// Lowers the calling thread's scheduling priority to [`BUILDER_NICE`] (on Linux a thread's own
+/// nice value). Best effort.
 fn lower_thread_priority() {
     #[cfg(target_os = "linux")]
     {
         // SAFETY: setpriority only reads its integer arguments; on Linux, `who = 0` with
         // PRIO_PROCESS names the calling thread.
-        let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 19) };
+        let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, BUILDER_NICE) };
         if rc != 0 {
             tracing::debug!(cause = %std::io::Error::last_os_error(), "cannot lower the plan builder's priority");
         }
@@ -298,7 +354,7 @@ impl TractNet {
             k,
             multiple,
             symbolic,
-            plans: Arc::default(),
+            plans: Arc::new(PlanCache::with_capacity(MAX_PLANS)),
             building: Arc::default(),
         })
     }
@@ -310,12 +366,12 @@ impl TractNet {
             return Ok(p);
         }
         let plan = build_plan(&self.decluttered, &self.k, self.multiple, t, region)?;
-        keep_plan(&self.plans, t, &plan);
+        self.plans.keep(t, &plan);
         Ok(plan)
     }
 
     fn cached(&self, t: usize) -> Option<Plan> {
-        self.plans.read().ok().and_then(|m| m.get(&t).cloned())
+        self.plans.get(t)
     }
 
     /// Runs on the plan for this length when it is cached. Otherwise on the symbolic plan, while
@@ -330,10 +386,9 @@ impl TractNet {
         self.run_plan(&plan, padded, region)
     }
 
-    /// Starts building the plan for `t` frames unless one is being built or the cache is full.
+    /// Starts building the plan for `t` frames unless it is being built or [`MAX_BUILDS`] are.
     fn build_in_background(&self, t: usize, region: &str) {
-        let full = self.plans.read().map_or(true, |m| m.len() >= MAX_PLANS);
-        let started = !full && self.building.lock().is_ok_and(|mut b| b.insert(t));
+        let started = self.building.lock().is_ok_and(|mut b| b.len() < MAX_BUILDS && b.insert(t));
         if !started {
             return;
         }
@@ -342,7 +397,7 @@ impl TractNet {
         let spawned = std::thread::Builder::new().name("facedit-plan".into()).spawn(move || {
             lower_thread_priority();
             match build_plan(&model, &k, multiple, t, &region) {
-                Ok(plan) => keep_plan(&plans, t, &plan),
+                Ok(plan) => plans.keep(t, &plan),
                 Err(err) => tracing::warn!(region, frames = t, cause = %err, "cannot build a plan; the symbolic one serves"),
             }
             if let Ok(mut b) = building.lock() {
@@ -438,13 +493,13 @@ mod tests {
 
     #[cfg(target_os = "linux")]
     #[test]
-    fn a_plan_builder_runs_at_the_lowest_priority_and_leaves_its_caller_alone() {
+    fn a_plan_builder_runs_at_a_lower_priority_and_leaves_its_caller_alone() {
         let caller = unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) };
         let builder = std::thread::spawn(|| {
             lower_thread_priority();
             unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) }
         });
-        assert_eq!(builder.join().unwrap(), 19);
+        assert_eq!(builder.join().unwrap(), BUILDER_NICE);
         assert_eq!(unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) }, caller);
     }
 
@@ -500,6 +555,32 @@ mod tests {
             std::thread::sleep(std::time::Duration::from_millis(20));
         }
         assert!(net.cached(8).is_some());
+    }
+
+    /// A full cache makes room for a new length by dropping the plan that served least
+    /// recently, and a run of yet another length still gets its plan built: a server that has
+    /// met many lengths must not fall back to the symbolic plan (several times slower) for good.
+    #[test]
+    fn a_full_plan_cache_drops_the_least_recently_used_plan() {
+        let Some(dir) = default_bundle_dir() else { return };
+        let bundle = Bundle::load(&dir).unwrap();
+        let spec = &bundle.regions[0];
+        let mut net = TractNet::load(&dir.join(&spec.file), &spec.name, spec.inputs.len(), bundle.padding_multiple).unwrap();
+        net.plans = Arc::new(PlanCache::with_capacity(2));
+        net.plan(8, &spec.name).unwrap();
+        net.plan(16, &spec.name).unwrap();
+        assert!(net.cached(8).is_some(), "8 is now the most recently used");
+        net.plan(24, &spec.name).unwrap();
+        assert!(net.cached(16).is_none(), "16 served least recently");
+        assert!(net.cached(8).is_some() && net.cached(24).is_some());
+        let x = Array2::from_elem((spec.inputs.len(), 32), 0.3f32);
+        net.run(pad_edge(x.view(), 32), &spec.name).unwrap();
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+        while net.cached(32).is_none() || !net.building.lock().unwrap().is_empty() {
+            assert!(std::time::Instant::now() < deadline, "no plan was built for a new length once the cache was full");
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        assert!(net.cached(24).is_some() && net.cached(8).is_none(), "8 was used before 24");
     }
 
     /// The engine's incremental updates splice sub-window runs into a whole window's output:

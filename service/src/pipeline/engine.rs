@@ -149,6 +149,11 @@ impl Engine {
         &self.inner.bundle
     }
 
+    /// The region networks the engine runs.
+    pub fn models(&self) -> &Models {
+        &self.inner.models
+    }
+
     /// The control rig built from the bundle geometry.
     pub fn rig(&self) -> &ControlRig {
         &self.inner.rig
