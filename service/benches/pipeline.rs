@@ -18,16 +18,23 @@ use facedit_service::runtime::Models;
 use ndarray::{s, Array2};
 
 /// Times `f` for about `budget` after a warm-up; prints median, p10, p90, p99 and mean.
-fn bench(label: &str, budget: Duration, mut f: impl FnMut()) -> f64 {
+fn bench(label: &str, budget: Duration, f: impl FnMut()) -> f64 {
+    bench_paced(label, budget, Duration::ZERO, f)
+}
+
+/// [`bench`] with the thread idle for `pause` after each timed call (not counted in `budget`).
+fn bench_paced(label: &str, budget: Duration, pause: Duration, mut f: impl FnMut()) -> f64 {
     for _ in 0..10 {
         f();
     }
     let mut samples = Vec::new();
-    let start = Instant::now();
-    while start.elapsed() < budget || samples.len() < 20 {
+    let mut busy = Duration::ZERO;
+    while busy < budget || samples.len() < 20 {
         let t = Instant::now();
         f();
+        busy += t.elapsed();
         samples.push(t.elapsed().as_secs_f64() * 1e3);
+        std::thread::sleep(pause);
     }
     samples.sort_by(f64::total_cmp);
     let q = |p: f64| samples[((samples.len() - 1) as f64 * p) as usize];
@@ -170,7 +177,10 @@ fn drag(engine: &Engine) {
     // The load generator's drag has covered the whole take after 200 edits; time that steady
     // state (one cluster spanning the take), not the first edits nor the plan builds they start.
     settle(engine, 300, &mut step);
-    bench("EditSession drag step 16 frames of 600 @60fps", Duration::from_secs(3), step);
+    bench("EditSession drag step 16 frames of 600 @60fps", Duration::from_secs(3), &mut step);
+    // The load generator sends 30 edits/s, so the server idles about 28 ms between two: the
+    // same steps with that pause show what an edit costs once the caches have gone cold.
+    bench_paced("  same, 28 ms idle after each (30 edits/s)", Duration::from_secs(2), Duration::from_millis(28), step);
     edit_in_a_fully_edited_take(engine);
 }
 
