@@ -107,8 +107,14 @@ impl ControlRig {
     pub fn measure_controls(&self, weights: ArrayView2<f32>, ks: &[usize]) -> Array2<f32> {
         let mut out = Array2::zeros((weights.nrows(), self.ids.len()));
         let mut pos = vec![[0.0f64; 3]; self.points.len()];
+        // Each landmark once, though controls share some.
+        let mut points: Vec<usize> = ks.iter().flat_map(|&k| self.pairs[k].iter().flat_map(|&(a, b)| [a, b])).collect();
+        points.sort_unstable();
+        points.dedup();
         for (t, w) in weights.rows().into_iter().enumerate() {
-            self.positions_of(w, ks, &mut pos);
+            for &p in &points {
+                pos[p] = self.position(w, p);
+            }
             for &k in ks {
                 let sum: f64 = self.pairs[k].iter().map(|(a, b)| dist(&pos[*a], &pos[*b])).sum();
                 out[[t, k]] = (sum / self.pairs[k].len() as f64) as f32;
@@ -118,7 +124,7 @@ impl ControlRig {
     }
 
     /// The positions of only the landmarks that controls `ks` measure (the rest of `pos` is left
-    /// as it was): the projection and a region's fidelity check need only a few controls.
+    /// as it was): the projection needs only one or two controls.
     fn positions_of(&self, w: ArrayView1<f32>, ks: &[usize], pos: &mut [[f64; 3]]) {
         for &k in ks {
             for &(a, b) in &self.pairs[k] {
