@@ -27,11 +27,12 @@ use crate::bundle::Bundle;
 /// width-16 networks); past it the least recently used one makes room, so requests of ever-new
 /// lengths cost plan builds, not memory.
 const MAX_PLANS: usize = 48;
-/// The nice value of a background plan build (60–90 ms of CPU): it yields the core to the
-/// requests running meanwhile on the symbolic plan instead of stretching them (a fresh server's
-/// first drag), yet keeps about a tenth of a saturated core, so that under full load the plans
-/// still arrive within a second or so (at 19 they starved in a saturated one-core bench, and the
-/// symbolic plan, several times slower, went on serving).
+/// The nice value of a background plan build (20–40 ms of CPU alone, 60–90 ms of wall time beside
+/// a session's edits): it yields the core to the requests running meanwhile on the symbolic plan
+/// instead of stretching them (a fresh server's first drag), yet keeps about a tenth of a
+/// saturated core, so that under full load the plans still arrive within a second or so (at 19
+/// they starved in a saturated one-core bench, and the symbolic plan, twice to several times
+/// slower, went on serving).
 const BUILDER_NICE: i32 = 10;
 /// Most plans a region builds in the background at once: a burst of new lengths must not start
 /// a thread each.
@@ -272,7 +273,6 @@ fn optimise(model: TypedModel) -> TractResult<Plan> {
 }
 
 /// Concretised plans by padded length, least recently used out first.
-#[derive(Default)]
 struct PlanCache {
     plans: RwLock<HashMap<usize, CachedPlan>>,
     /// Ticks on every hit, so that each plan knows when it last served.
@@ -288,7 +288,7 @@ struct CachedPlan {
 
 impl PlanCache {
     fn with_capacity(capacity: usize) -> PlanCache {
-        PlanCache { capacity, ..PlanCache::default() }
+        PlanCache { plans: RwLock::default(), clock: AtomicU64::new(0), capacity }
     }
 
     fn len(&self) -> usize {
