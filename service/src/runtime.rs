@@ -381,6 +381,7 @@ impl TractNet {
         let t = padded.ncols();
         let plan = self.cached(t).unwrap_or_else(|| {
             self.build_in_background(t, region);
+            tracing::debug!(region, frames = t, "no plan for this length yet: the symbolic plan serves");
             self.symbolic.clone()
         });
         self.run_plan(&plan, padded, region)
