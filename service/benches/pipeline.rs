@@ -233,7 +233,6 @@ fn ops(models: &Models) {
     println!("## tract time per op kind, {RUNS} runs at T={frames} (concretised plan)");
     for r in models.regions() {
         let x = Array2::from_shape_fn((r.n_in(), frames), |(c, j)| 0.4 + 0.3 * ((c + j) as f32 * 0.07).sin());
-        r.warm(&[frames]).expect("plan");
         let mut total: std::collections::HashMap<String, (usize, Duration)> = Default::default();
         for _ in 0..RUNS {
             for (op, n, d) in r.profile(x.view()).expect("profile") {

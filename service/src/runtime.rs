@@ -492,6 +492,16 @@ mod tests {
         assert_send_sync::<RegionModel>();
     }
 
+    /// Waits (20 s at most, else fails with `why`) until the plan for `t` frames is cached and no
+    /// builder is running: a builder caches its plan before it forgets its length.
+    fn await_built(net: &TractNet, t: usize, why: &str) {
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+        while net.cached(t).is_none() || !net.building.lock().unwrap().is_empty() {
+            assert!(std::time::Instant::now() < deadline, "{why}");
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    }
+
     #[cfg(target_os = "linux")]
     #[test]
     fn a_plan_builder_runs_at_a_lower_priority_and_leaves_its_caller_alone() {
@@ -548,13 +558,8 @@ mod tests {
             let x = Array2::from_elem((r.n_in(), t), 0.3f32);
             assert_eq!(r.run(x.view()).unwrap().dim(), (r.n_out(), t));
         }
-        // The concrete plans (8 and 208 frames) are built in the background, and each builder
-        // forgets its length once done: it caches the plan first, so both must be awaited.
-        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
-        while net.cached(208).is_none() || !net.building.lock().unwrap().is_empty() {
-            assert!(std::time::Instant::now() < deadline, "the 208-frame plan was never built, or a builder never finished");
-            std::thread::sleep(std::time::Duration::from_millis(20));
-        }
+        // The concrete plans (8 and 208 frames) are built in the background.
+        await_built(net, 208, "the 208-frame plan was never built, or a builder never finished");
         assert!(net.cached(8).is_some());
     }
 
@@ -576,11 +581,7 @@ mod tests {
         assert!(net.cached(8).is_some() && net.cached(24).is_some());
         let x = Array2::from_elem((spec.inputs.len(), 32), 0.3f32);
         net.run(pad_edge(x.view(), 32), &spec.name).unwrap();
-        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
-        while net.cached(32).is_none() || !net.building.lock().unwrap().is_empty() {
-            assert!(std::time::Instant::now() < deadline, "no plan was built for a new length once the cache was full");
-            std::thread::sleep(std::time::Duration::from_millis(20));
-        }
+        await_built(&net, 32, "no plan was built for a new length once the cache was full");
         assert!(net.cached(24).is_some() && net.cached(8).is_none(), "8 was used before 24");
     }
 

@@ -4,8 +4,8 @@
 //! frames changed; `compute` re-runs only the clusters of edited frames that those changes touch
 //! (a new cluster on a window of its frames plus the receptive field, aligned to the padding
 //! multiple; an existing one only within the changes' reach, see `engine`'s "Incremental
-//! updates") and returns only the frames whose weights changed. It shares `EditState` with `Engine::edit`,
-//! so a session's animation is what a one-shot edit with all its edits would give.
+//! updates") and returns only the frames whose weights changed. It shares `EditState` with
+//! `Engine::edit`, so a session's animation is what a one-shot edit with all its edits would give.
 
 use ndarray::{s, Array2};
 
@@ -218,7 +218,7 @@ mod tests {
         assert!(session.compute(0).unwrap().is_empty());
     }
 
-    /// A one-minute take that one edit changed end to end: a single cluster spans it.
+    /// One edit changing a take of `len` frames end to end: a single cluster spans it.
     fn scaled_end_to_end(len: usize) -> Vec<Edit> {
         vec![Edit { control: "lips_inner_vertical".into(), range: FrameRange { start: 0, end: len }, op: EditOp::Scale(1.3), ramp: 0 }]
     }
