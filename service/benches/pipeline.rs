@@ -2,7 +2,9 @@
 //!
 //! Run pinned to one core: `taskset -c 0 cargo bench -p facedit-service --bench pipeline`.
 //! Section names after `--` (`inference`, `pipeline`, `session`, `drag`, `ops`) run only those;
-//! `ops` profiles at 304 frames, or `$FACEDIT_OPS_FRAMES`.
+//! `ops` profiles at 304 frames, or `$FACEDIT_OPS_FRAMES`. `digest` (only when named) prints a
+//! hash of every region's output bits at several lengths, to show that a change to tract or to
+//! the runtime's rewrites leaves results bit for bit unchanged: run it on both builds, compare.
 //! Needs the committed bundle (`models/default`, or `$FACEDIT_BUNDLE`); the real take comes
 //! from `$FACEDIT_DATA` (default `../shared/data`), a synthetic animation otherwise.
 
@@ -93,6 +95,22 @@ fn inference(models: &Models, bundle: &Bundle) {
         bench(&format!("tract symbolic {} T=208", r.name()), Duration::from_millis(700), || {
             black_box(r.run_symbolic(x.view()).expect("run"));
         });
+    }
+}
+
+fn digest(models: &Models) {
+    use std::hash::{Hash, Hasher};
+    println!("## digest of every region's output bits (compare two builds)");
+    for t in [7usize, 64, 202, 304, 512, 1024, 1800] {
+        for r in models.regions() {
+            r.warm(&[t]).expect("plan");
+            let x = Array2::from_shape_fn((r.n_in(), t), |(c, j)| 0.5 + 0.4 * ((c * 7 + j) as f32 * 0.031).sin());
+            let y = r.run(x.view()).expect("run");
+            // SipHash with fixed keys: the same on every build of one toolchain.
+            let mut hasher = std::collections::hash_map::DefaultHasher::new();
+            y.iter().for_each(|v| v.to_bits().hash(&mut hasher));
+            println!("digest {} T={t} {:016x}", r.name(), hasher.finish());
+        }
     }
 }
 
@@ -266,6 +284,9 @@ fn main() {
     if wanted("ops") {
         ops(&models);
     }
+    if named("digest") {
+        digest(&models);
+    }
     let engine = Engine::new(bundle, models).expect("engine");
     if wanted("pipeline") {
         pipeline(&engine);
@@ -281,6 +302,14 @@ fn main() {
 /// Whether section `name` runs: all do when no section is named on the command line (cargo
 /// passes its own `--bench` flag, which is not a section).
 fn wanted(name: &str) -> bool {
-    let named: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
-    named.is_empty() || named.iter().any(|a| a == name)
+    sections().is_empty() || named(name)
+}
+
+/// Whether section `name` is named on the command line.
+fn named(name: &str) -> bool {
+    sections().iter().any(|a| a == name)
+}
+
+fn sections() -> Vec<String> {
+    std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect()
 }

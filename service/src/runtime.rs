@@ -9,6 +9,13 @@
 //! (`Arc`); every call spawns its own cheap state, so `RegionModel` is `Send + Sync` and can run
 //! inside `spawn_blocking` from any thread.
 //!
+//! # Rewrites and the patched tract
+//! At load, `runtime::rewrite` replaces two patterns tract-core runs slowly on these networks:
+//! the ELU activation becomes `max(x, exp(min(x, 0)) − 1)`, its negative branch one pass of
+//! ours, and the depthwise upsampling one op of ours; both compute tract's own values bit for
+//! bit. tract-core itself is patched (`service/vendor/README.md`): its lazy im2col copies
+//! stride-1 panels as blocks and its 1-D max pool walks rows, again with unchanged results.
+//!
 //! # Padding
 //! `run` takes any length `T ≥ 1`, pads to the next multiple by repeating the last frame (the
 //! bundle contract) and crops the output back to `T`.
@@ -22,6 +29,8 @@ use ndarray::{Array2, Array3, ArrayView2, Axis};
 use tract_onnx::prelude::*;
 
 use crate::bundle::Bundle;
+
+mod rewrite;
 
 /// Most concretised plans kept per region (each holds its own packed weights, about 3 MB for the
 /// width-16 networks); past it the least recently used one makes room, so requests of ever-new
@@ -252,6 +261,15 @@ impl RegionModel {
     }
 }
 
+/// The network at `path`, decluttered, its frame axis `padding_multiple · k` (the symbol returned).
+fn import(path: &Path, n_in: usize, multiple: usize) -> TractResult<(TypedModel, Symbol)> {
+    let mut model = tract_onnx::onnx().model_for_path(path)?;
+    let k = model.symbols.sym("k");
+    let frames = TDim::from(k.clone()) * multiple as i64;
+    model.set_input_fact(0, f32::fact([1.to_dim(), n_in.to_dim(), frames]).into())?;
+    Ok((model.into_typed()?.into_decluttered()?, k))
+}
+
 /// Binds the frame axis to `t` frames and optimises: a plan tract runs faster than the symbolic one.
 fn build_plan(model: &TypedModel, k: &Symbol, multiple: usize, t: usize, region: &str) -> Result<Plan, RuntimeError> {
     let err = |e: TractError| RuntimeError::Load { region: region.to_owned(), message: format!("{e:#}") };
@@ -339,15 +357,11 @@ fn panic_message(panic: &(dyn std::any::Any + Send)) -> &str {
 impl TractNet {
     fn load(path: &Path, region: &str, n_in: usize, multiple: usize) -> Result<TractNet, RuntimeError> {
         let err = |e: TractError| RuntimeError::Load { region: region.to_owned(), message: format!("{e:#}") };
-        let mut model = tract_onnx::onnx().model_for_path(path).map_err(err)?;
-        let k = model.symbols.sym("k");
-        let frames = TDim::from(k.clone()) * multiple as i64;
-        let fact = f32::fact([1.to_dim(), n_in.to_dim(), frames]);
-        model.set_input_fact(0, fact.into()).map_err(err)?;
-        let mut decluttered = model.into_typed().and_then(|m| m.into_decluttered()).map_err(err)?;
-        let rewritten = rewrite_elu(&mut decluttered).map_err(err)?;
+        let (mut decluttered, k) = import(path, n_in, multiple).map_err(err)?;
+        let elu = rewrite::elu(&mut decluttered).map_err(err)?;
+        let upsamplings = rewrite::upsampling(&mut decluttered).map_err(err)?;
         let decluttered = decluttered.into_decluttered().map_err(err)?;
-        tracing::debug!(region, elu = rewritten, "activations rewritten");
+        tracing::debug!(region, elu, upsamplings, "activations and upsamplings rewritten");
         let symbolic = optimise(decluttered.clone()).map_err(err)?;
         Ok(TractNet {
             decluttered: Arc::new(decluttered),
@@ -421,51 +435,6 @@ impl TractNet {
         let out3: Array3<f32> = view.to_owned().into_dimensionality().map_err(|e| err(e.into()))?;
         Ok(out3.index_axis_move(Axis(0), 0))
     }
-}
-
-/// tract-onnx expands ONNX `Elu` (alpha 1) into `Iff(0 < x, x, exp(x) − 1)`: a bool tensor and
-/// a select per activation, about a fifth of the run time of these networks. The same function
-/// is `max(x, exp(min(x, 0)) − 1)` (for x < 0, eˣ − 1 > x), which tract runs as plain float
-/// passes. Returns how many activations were rewritten; anything else is left alone.
-fn rewrite_elu(model: &mut TypedModel) -> TractResult<usize> {
-    use tract_onnx::tract_core::ops::{logic::Iff, math};
-    let candidates: Vec<(usize, OutletId)> = model
-        .nodes()
-        .iter()
-        .filter(|n| n.op_is::<Iff>() && n.inputs.len() == 3)
-        .filter_map(|n| is_elu(model, n.inputs[0], n.inputs[1], n.inputs[2]).then_some((n.id, n.inputs[1])))
-        .collect();
-    for (id, x) in &candidates {
-        let name = model.node(*id).name.clone();
-        let rank = model.outlet_fact(*x)?.rank();
-        let mut patch = TypedModelPatch::default();
-        let xt = patch.tap_model(model, *x)?;
-        let zero = patch.add_const(format!("{name}.zero"), tensor0(0f32).broadcast_into_rank(rank)?)?;
-        let one = patch.add_const(format!("{name}.one"), tensor0(1f32).broadcast_into_rank(rank)?)?;
-        let neg = patch.wire_node(format!("{name}.min0"), math::min(), &[xt, zero])?[0];
-        let neg = patch.wire_node(format!("{name}.exp"), math::exp(), &[neg])?[0];
-        let neg = patch.wire_node(format!("{name}.minus1"), math::sub(), &[neg, one])?[0];
-        let out = patch.wire_node(format!("{name}.max"), math::max(), &[xt, neg])?[0];
-        patch.shunt_outside(model, OutletId::new(*id, 0), out)?;
-        patch.apply(model)?;
-    }
-    Ok(candidates.len())
-}
-
-/// `cond = 0 < x`, `neg = exp(x) − 1`: the ELU pattern with alpha 1.
-fn is_elu(model: &TypedModel, cond: OutletId, x: OutletId, neg: OutletId) -> bool {
-    let node = |o: OutletId| model.node(o.node);
-    let is_scalar = |o: OutletId, v: f32| {
-        model.outlet_fact(o).ok().and_then(|f| f.konst.clone()).is_some_and(|k| {
-            k.len() == 1 && k.cast_to_scalar::<f32>().is_ok_and(|s| s == v)
-        })
-    };
-    let c = node(cond);
-    let n = node(neg);
-    let lt = c.op().name() == "LT" && c.inputs.len() == 2 && c.inputs[1] == x && is_scalar(c.inputs[0], 0.0);
-    let sub = n.op().name() == "Sub" && n.inputs.len() == 2 && is_scalar(n.inputs[1], 1.0);
-    let exp = sub && node(n.inputs[0]).op().name() == "Exp" && node(n.inputs[0]).inputs.first() == Some(&x);
-    lt && exp
 }
 
 /// `(C, T)` -> `(C, len)`, repeating the last frame.
@@ -606,6 +575,27 @@ mod tests {
                 let hi = if b == whole { whole } else { b - rf };
                 let differ = (lo..hi).flat_map(|j| (0..r.n_out()).map(move |c| (c, j))).filter(|&(c, j)| full[[c, j]].to_bits() != sub[[c, j - a]].to_bits()).count();
                 assert_eq!(differ, 0, "{}: frames {a}..{b} differ from the whole run in {differ} cells", r.name());
+            }
+        }
+    }
+
+    #[test]
+    fn the_upsampling_rewrite_changes_no_bit_of_any_region() {
+        let Some(dir) = default_bundle_dir() else { return };
+        let bundle = Bundle::load(&dir).unwrap();
+        for r in &bundle.regions {
+            let (mut plain, k) = import(&dir.join(&r.file), r.inputs.len(), bundle.padding_multiple).unwrap();
+            rewrite::elu(&mut plain).unwrap();
+            let mut rewritten = plain.clone();
+            assert!(rewrite::upsampling(&mut rewritten).unwrap() > 0, "{}: no upsampling found", r.name);
+            for t in [64, 304] {
+                let x = Array2::from_shape_fn((r.inputs.len(), t), |(c, j)| 0.5 + 0.4 * ((c * 7 + j) as f32 * 0.031).sin());
+                let run = |model: &TypedModel| {
+                    let plan = build_plan(&model.clone().into_decluttered().unwrap(), &k, bundle.padding_multiple, t, &r.name).unwrap();
+                    let out = plan.run(tvec!(Tensor::from(x.clone().insert_axis(Axis(0))).into())).unwrap();
+                    out[0].to_plain_array_view::<f32>().unwrap().iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+                };
+                assert_eq!(run(&rewritten), run(&plain), "{} at {t} frames", r.name);
             }
         }
     }
