@@ -4,7 +4,8 @@ Single-threaded (intra/inter op threads = 1) so that it compares with tract on o
     taskset -c 0 /root/.cache/facedit/venv/bin/python service/benches/ort_compare.py [bundle_dir]
 Prints the same statistics as `benches/pipeline.rs` (median, p10, p90, mean in ms). With `--ops`,
 prints instead onnxruntime's time per op kind at T=304 (or `$FACEDIT_OPS_FRAMES`) from its
-profiler, as the Rust bench's `-- ops` section does for tract.
+profiler, as the Rust bench's `-- ops` section does for tract. `$FACEDIT_LENGTHS` (say `1024`)
+times only those window lengths, so that short runs of both benches can be alternated.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
-LENGTHS = (64, 128, 202, 512, 1024)
+# Window lengths timed; `$FACEDIT_LENGTHS` (comma-separated) for others, as in the Rust bench.
+LENGTHS = tuple(int(v) for v in os.environ.get("FACEDIT_LENGTHS", "64,128,202,512,1024").split(","))
 MULTIPLE_DEFAULT = 8
 
 

@@ -1,10 +1,12 @@
 //! Benchmarks of the pipeline and of tract inference (a `harness = false` bench printing stats).
 //!
 //! Run pinned to one core: `taskset -c 0 cargo bench -p facedit-service --bench pipeline`.
-//! Section names after `--` (`inference`, `pipeline`, `session`, `drag`, `ops`) run only those;
-//! `ops` profiles at 304 frames, or `$FACEDIT_OPS_FRAMES`. `digest` (only when named) prints a
-//! hash of every region's output bits at several lengths, to show that a change to tract or to
-//! the runtime's rewrites leaves results bit for bit unchanged: run it on both builds, compare.
+//! Section names after `--` (`inference`, `pipeline`, `session`, `drag`, `ops`) run only those.
+//! `inference` times 64 to 1024 frames, or `$FACEDIT_LENGTHS` (comma-separated; `ort_compare.py`
+//! reads it too, so short runs of both can be alternated); `ops` profiles at 304 frames, or
+//! `$FACEDIT_OPS_FRAMES`. `digest` (only when named) prints a hash of every region's output bits
+//! at several lengths, to show that a change to tract or to the runtime's rewrites leaves results
+//! bit for bit unchanged: run it on both builds, compare.
 //! Needs the committed bundle (`models/default`, or `$FACEDIT_BUNDLE`); the real take comes
 //! from `$FACEDIT_DATA` (default `../shared/data`), a synthetic animation otherwise.
 
@@ -68,7 +70,7 @@ fn scene(engine: &Engine, n: usize) -> Animation {
 
 fn inference(models: &Models, bundle: &Bundle) {
     println!("## tract inference per region (concretised plan per padded length)");
-    for &t in &[64usize, 128, 202, 512, 1024] {
+    for t in lengths() {
         let mut total = 0.0;
         let mut inputs = Vec::new();
         for r in models.regions() {
@@ -296,6 +298,15 @@ fn main() {
     }
     if wanted("drag") {
         drag(&engine);
+    }
+}
+
+/// The window lengths `inference` times: `$FACEDIT_LENGTHS` (comma-separated), as
+/// `ort_compare.py` reads it, or 64, 128, 202, 512 and 1024 frames.
+fn lengths() -> Vec<usize> {
+    match std::env::var("FACEDIT_LENGTHS") {
+        Ok(v) => v.split(',').map(|t| t.trim().parse().expect("FACEDIT_LENGTHS: frame counts")).collect(),
+        Err(_) => vec![64, 128, 202, 512, 1024],
     }
 }
 

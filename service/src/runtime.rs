@@ -20,7 +20,7 @@
 //! `run` takes any length `T ≥ 1`, pads to the next multiple by repeating the last frame (the
 //! bundle contract) and crops the output back to `T`.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::HashMap;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, RwLock};
@@ -43,8 +43,9 @@ const MAX_PLANS: usize = 48;
 /// they starved in a saturated one-core bench, and the symbolic plan, twice to several times
 /// slower, went on serving).
 const BUILDER_NICE: i32 = 10;
-/// Most plans a region builds in the background at once: a burst of new lengths must not start
-/// a thread each.
+/// Most plans a region builds in the background at once because a run needed them: a burst of
+/// new lengths must not start a thread each. A build ahead of need ([`Build::Ahead`]) starts only
+/// when none is running, and does not count here.
 const MAX_BUILDS: usize = 2;
 
 /// Why a network could not be loaded or run.
@@ -93,8 +94,19 @@ struct TractNet {
     multiple: usize,
     symbolic: Plan,
     plans: Arc<PlanCache>,
-    /// Lengths whose plan a background thread is building.
-    building: Arc<Mutex<HashSet<usize>>>,
+    /// Lengths whose plan a background thread is building, and why.
+    building: Arc<Mutex<HashMap<usize, Build>>>,
+}
+
+/// Why a plan is being built in the background.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Build {
+    /// A run met this length and went to the symbolic plan.
+    Needed,
+    /// A run met the length one padding multiple away: a drag's window grows or shrinks by a
+    /// multiple every few edits, and without this each step to a new length ran on the
+    /// symbolic plan (30 of a fresh server's first 300 drag edits, BENCHMARKS.md, sixth session).
+    Ahead,
 }
 
 impl std::fmt::Debug for RegionModel {
@@ -313,6 +325,15 @@ impl PlanCache {
         self.plans.read().map_or(0, |m| m.len())
     }
 
+    fn is_full(&self) -> bool {
+        self.len() >= self.capacity
+    }
+
+    /// Whether a plan for `t` frames is kept (without marking it used).
+    fn contains(&self, t: usize) -> bool {
+        self.plans.read().is_ok_and(|m| m.contains_key(&t))
+    }
+
     /// The plan for `t` frames, marked as just used.
     fn get(&self, t: usize) -> Option<Plan> {
         let map = self.plans.read().ok()?;
@@ -394,16 +415,36 @@ impl TractNet {
     fn run(&self, padded: Array2<f32>, region: &str) -> Result<Array2<f32>, RuntimeError> {
         let t = padded.ncols();
         let plan = self.cached(t).unwrap_or_else(|| {
-            self.build_in_background(t, region);
+            self.build_in_background(t, Build::Needed, region);
             tracing::debug!(region, frames = t, "no plan for this length yet: the symbolic plan serves");
             self.symbolic.clone()
         });
+        self.build_neighbours_ahead(t, region);
         self.run_plan(&plan, padded, region)
     }
 
-    /// Starts building the plan for `t` frames unless it is being built or [`MAX_BUILDS`] are.
-    fn build_in_background(&self, t: usize, region: &str) {
-        let started = self.building.lock().is_ok_and(|mut b| b.len() < MAX_BUILDS && b.insert(t));
+    /// Starts building the plan one padding multiple longer or shorter than `t` when it is
+    /// missing and the cache has room: a guess never evicts a plan that served.
+    fn build_neighbours_ahead(&self, t: usize, region: &str) {
+        if self.plans.is_full() {
+            return;
+        }
+        let neighbours = [t + self.multiple, t.saturating_sub(self.multiple)];
+        if let Some(&n) = neighbours.iter().find(|&&n| n > 0 && !self.plans.contains(n)) {
+            self.build_in_background(n, Build::Ahead, region);
+        }
+    }
+
+    /// Starts building the plan for `t` frames unless it is being built already, or, for a
+    /// needed one, [`MAX_BUILDS`] needed ones are; one ahead of need waits until none is.
+    fn build_in_background(&self, t: usize, why: Build, region: &str) {
+        let started = self.building.lock().is_ok_and(|mut b| {
+            let room = match why {
+                Build::Needed => b.values().filter(|&&w| w == Build::Needed).count() < MAX_BUILDS,
+                Build::Ahead => b.is_empty(),
+            };
+            room && !b.contains_key(&t) && b.insert(t, why).is_none()
+        });
         if !started {
             return;
         }
@@ -412,6 +453,8 @@ impl TractNet {
         let spawned = std::thread::Builder::new().name("facedit-plan".into()).spawn(move || {
             lower_thread_priority();
             match build_plan(&model, &k, multiple, t, &region) {
+                // The cache may have filled since the guess was made.
+                Ok(_) if why == Build::Ahead && plans.is_full() => (),
                 Ok(plan) => plans.keep(t, &plan),
                 Err(err) => tracing::warn!(region, frames = t, cause = %err, "cannot build a plan; the symbolic one serves"),
             }
@@ -552,6 +595,33 @@ mod tests {
         net.run(pad_edge(x.view(), 32), &spec.name).unwrap();
         await_built(&net, 32, "no plan was built for a new length once the cache was full");
         assert!(net.cached(24).is_some() && net.cached(8).is_none(), "8 was used before 24");
+    }
+
+    /// A drag's window changes length by a padding multiple every few edits: a run also builds
+    /// the plan one multiple away, ahead of need, but never into a full cache (a guess must not
+    /// evict a plan that served) and never beside another build.
+    #[test]
+    fn a_run_builds_the_next_lengths_plan_ahead_while_the_cache_has_room() {
+        let Some(dir) = default_bundle_dir() else { return };
+        let bundle = Bundle::load(&dir).unwrap();
+        let spec = &bundle.regions[1];
+        let m = bundle.padding_multiple;
+        let mut net = TractNet::load(&dir.join(&spec.file), &spec.name, spec.inputs.len(), m).unwrap();
+        net.plans = Arc::new(PlanCache::with_capacity(3));
+        let run = |net: &TractNet, t: usize| {
+            let x = Array2::from_elem((spec.inputs.len(), t), 0.3f32);
+            net.run(x, &spec.name).unwrap();
+        };
+        run(&net, 4 * m);
+        await_built(&net, 4 * m, "the needed plan was never built");
+        run(&net, 4 * m);
+        await_built(&net, 5 * m, "the longer neighbour was not built ahead");
+        run(&net, 4 * m);
+        await_built(&net, 3 * m, "the shorter neighbour was not built ahead");
+        assert!(net.plans.is_full());
+        run(&net, 5 * m);
+        assert!(net.building.lock().unwrap().is_empty(), "a guess started with the cache full");
+        assert!(!net.plans.contains(6 * m) && net.plans.contains(3 * m));
     }
 
     /// The engine's incremental updates splice sub-window runs into a whole window's output:
