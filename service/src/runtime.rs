@@ -104,8 +104,8 @@ enum Build {
     /// A run met this length and went to the symbolic plan.
     Needed,
     /// A run met the length one padding multiple away: a drag's window grows or shrinks by a
-    /// multiple every few edits, and without this each step to a new length ran on the
-    /// symbolic plan (30 of a fresh server's first 300 drag edits, BENCHMARKS.md, sixth session).
+    /// multiple every few edits, and without this each step to a new length ran on the symbolic
+    /// plan (30 of a fresh server's first 300 drag edits; BENCHMARKS.md, seventh session).
     Ahead,
 }
 
