@@ -147,8 +147,8 @@ struct Upsample {
 }
 
 impl Upsample {
-    /// The op standing for `node` when it is a 1-D depthwise transposed convolution over
-    /// (batch, channels, frames), kernel equal to its stride, no padding, constant f32 weights.
+    /// The op standing for `node` when it is a 1-D depthwise transposed convolution of f32
+    /// (batch, channels, frames), kernel equal to its stride, no padding, constant weights.
     fn matching(model: &TypedModel, node: &TypedNode) -> Option<Upsample> {
         let op = node.op_as::<Deconv>()?;
         let spec = &op.pool_spec;
@@ -168,7 +168,8 @@ impl Upsample {
             && op.kernel_format == KernelFormat::OIHW
             && op.group == channels
             && spec.output_channels == channels
-            && node.inputs.len() == 3;
+            && node.inputs.len() == 3
+            && model.outlet_fact(node.inputs[0]).is_ok_and(|f| f.datum_type == f32::datum_type());
         if !geometry {
             return None;
         }
