@@ -443,7 +443,11 @@ impl TractNet {
                 Build::Needed => b.values().filter(|&&w| w == Build::Needed).count() < MAX_BUILDS,
                 Build::Ahead => b.is_empty(),
             };
-            room && !b.contains_key(&t) && b.insert(t, why).is_none()
+            if !room || b.contains_key(&t) {
+                return false;
+            }
+            b.insert(t, why);
+            true
         });
         if !started {
             return;

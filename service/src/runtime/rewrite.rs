@@ -96,14 +96,8 @@ impl EvalOp for EluNegative {
 
     fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
         let input = args_1!(inputs);
-        // SAFETY: `compute` writes every element before anything reads the tensor.
-        let mut output = unsafe { Tensor::uninitialized::<f32>(input.shape())? };
-        {
-            let x = input.try_as_plain_ram()?;
-            let mut out = output.try_as_plain_ram_mut()?;
-            Self::compute(x.as_slice::<f32>()?, out.as_slice_mut::<f32>()?)?;
-        }
-        Ok(tvec!(output.into_tvalue()))
+        // `compute` writes every element.
+        written_from(&input, input.shape(), Self::compute)
     }
 }
 
@@ -256,14 +250,11 @@ impl EvalOp for Upsample {
         let shape = input.shape();
         ensure!(shape.len() == 3 && shape[1] == self.bias.len(), "Upsample: input shape {shape:?}");
         let frames = shape[2];
-        // SAFETY: `upsample` writes every element before anything reads the tensor.
-        let mut output = unsafe { Tensor::uninitialized::<f32>(&[shape[0], shape[1], frames * self.stride])? };
-        {
-            let input = input.try_as_plain_ram()?;
-            let mut out = output.try_as_plain_ram_mut()?;
-            self.upsample(input.as_slice::<f32>()?, frames, out.as_slice_mut::<f32>()?);
-        }
-        Ok(tvec!(output.into_tvalue()))
+        // `upsample` writes every element.
+        written_from(&input, &[shape[0], shape[1], frames * self.stride], |x, out| {
+            self.upsample(x, frames, out);
+            Ok(())
+        })
     }
 }
 
@@ -275,6 +266,20 @@ impl TypedOp for Upsample {
     }
 
     as_op!();
+}
+
+/// The one output of an op of ours: an f32 tensor of `shape` that `write` fills from the f32
+/// elements of `input`. `write` must write every element: the tensor starts uninitialised.
+fn written_from(input: &TValue, shape: &[usize], write: impl FnOnce(&[f32], &mut [f32]) -> TractResult<()>) -> TractResult<TVec<TValue>> {
+    // SAFETY: f32 has no invalid bit patterns, and every caller writes each element (above)
+    // before the tensor leaves this function, so nothing reads an uninitialised value.
+    let mut output = unsafe { Tensor::uninitialized::<f32>(shape)? };
+    {
+        let x = input.try_as_plain_ram()?;
+        let mut out = output.try_as_plain_ram_mut()?;
+        write(x.as_slice::<f32>()?, out.as_slice_mut::<f32>()?)?;
+    }
+    Ok(tvec!(output.into_tvalue()))
 }
 
 #[cfg(test)]
