@@ -7,7 +7,7 @@ use std::collections::HashMap;
 
 use ndarray::{Array2, ArrayView1, ArrayView2};
 
-use crate::bundle::{Bundle, Closure};
+use crate::bundle::{Bundle, Closure, Landmark};
 
 /// The reference rig reduced to what the controls need.
 #[derive(Debug, Clone)]
@@ -18,12 +18,8 @@ pub struct ControlRig {
     neutral: Vec<f32>,
     /// Typical range of each control (1st, 99th percentile of the real takes).
     typical: Vec<[f32; 2]>,
-    /// For each control, its pairs as indices into `points`.
-    pairs: Vec<Vec<(usize, usize)>>,
-    /// Neutral position of each used landmark.
-    points: Vec<[f64; 3]>,
-    /// `deltas[p]`: (canonical channel index, delta) for landmark `p`, zero deltas dropped.
-    deltas: Vec<Vec<(usize, [f64; 3])>>,
+    /// For each control, the gaps of its landmark pairs.
+    pairs: Vec<Vec<Gap>>,
     /// Closure thresholds and targets, for the presets.
     closure: Closure,
     /// Typical blink length in model frames.
@@ -39,28 +35,17 @@ impl ControlRig {
             bundle.channels.iter().enumerate().map(|(i, c)| (c.as_str(), i)).collect();
         let geo_to_canonical: Vec<Option<usize>> =
             g.channels.iter().map(|c| channel_index.get(c.as_str()).copied()).collect();
-        let mut slot: HashMap<u32, usize> = HashMap::new();
-        let (mut points, mut deltas) = (Vec::new(), Vec::new());
-        let mut point = |lm: u32| -> usize {
-            *slot.entry(lm).or_insert_with(|| {
-                let l = g.landmarks.iter().find(|l| l.landmark == lm).expect("validated bundle");
-                points.push(l.neutral);
-                deltas.push(sparse_deltas(&l.deltas, &geo_to_canonical));
-                points.len() - 1
-            })
-        };
+        let landmark = |lm: u32| g.landmarks.iter().find(|l| l.landmark == lm).expect("validated bundle");
         let pairs = bundle
             .controls
             .iter()
-            .map(|c| c.pairs.iter().map(|[a, b]| (point(*a), point(*b))).collect())
+            .map(|c| c.pairs.iter().map(|[a, b]| Gap::between(landmark(*a), landmark(*b), &geo_to_canonical, bundle.channels.len())).collect())
             .collect();
         ControlRig {
             ids: bundle.controls.iter().map(|c| c.id.clone()).collect(),
             neutral: bundle.controls.iter().map(|c| c.neutral).collect(),
             typical: bundle.controls.iter().map(|c| c.typical_range).collect(),
             pairs,
-            points,
-            deltas,
             closure: bundle.closure.clone(),
             blink_frames: bundle.blink.duration_frames,
         }
@@ -106,41 +91,13 @@ impl ControlRig {
     /// columns are 0): a region's fidelity check needs its own controls only.
     pub fn measure_controls(&self, weights: ArrayView2<f32>, ks: &[usize]) -> Array2<f32> {
         let mut out = Array2::zeros((weights.nrows(), self.ids.len()));
-        let mut pos = vec![[0.0f64; 3]; self.points.len()];
-        // Each landmark once, though controls share some.
-        let mut points: Vec<usize> = ks.iter().flat_map(|&k| self.pairs[k].iter().flat_map(|&(a, b)| [a, b])).collect();
-        points.sort_unstable();
-        points.dedup();
         for (t, w) in weights.rows().into_iter().enumerate() {
-            for &p in &points {
-                pos[p] = self.position(w, p);
-            }
             for &k in ks {
-                let sum: f64 = self.pairs[k].iter().map(|(a, b)| dist(&pos[*a], &pos[*b])).sum();
+                let sum: f64 = self.pairs[k].iter().map(|gap| norm(&gap.at(w))).sum();
                 out[[t, k]] = (sum / self.pairs[k].len() as f64) as f32;
             }
         }
         out
-    }
-
-    /// The positions of only the landmarks that controls `ks` measure (the rest of `pos` is left
-    /// as it was): the projection needs only one or two controls.
-    fn positions_of(&self, w: ArrayView1<f32>, ks: &[usize], pos: &mut [[f64; 3]]) {
-        for &k in ks {
-            for &(a, b) in &self.pairs[k] {
-                pos[a] = self.position(w, a);
-                pos[b] = self.position(w, b);
-            }
-        }
-    }
-
-    fn position(&self, w: ArrayView1<f32>, p: usize) -> [f64; 3] {
-        let mut at = self.points[p];
-        for (c, d) in &self.deltas[p] {
-            let wc = f64::from(w[*c]);
-            (0..3).for_each(|x| at[x] += wc * d[x]);
-        }
-        at
     }
 
     /// Controls `ks` at one frame `w` into `out` (len ks), without allocating: the projection's
@@ -149,7 +106,7 @@ impl ControlRig {
     pub fn values_into(&self, w: ArrayView1<f32>, ks: &[usize], out: &mut [f64]) {
         for (slot, &k) in out.iter_mut().zip(ks) {
             let n = self.pairs[k].len() as f64;
-            *slot = self.pairs[k].iter().map(|&(a, b)| dist(&self.position(w, a), &self.position(w, b)).max(1e-9) / n).sum();
+            *slot = self.pairs[k].iter().map(|gap| norm(&gap.at(w)).max(1e-9) / n).sum();
         }
     }
 
@@ -161,30 +118,25 @@ impl ControlRig {
     ///   where the distance itself, not smooth where lips meet, does not;
     /// - `dist_j`: the derivatives of the controls themselves, `(len ks, len channels)`.
     pub fn linearise(&self, w: ArrayView1<f32>, ks: &[usize], channels: &[usize], goal: &[f64], out: &mut Linearisation) {
-        self.positions_of(w, ks, out.pos_for(self.points.len()));
-        out.map_columns(w.len(), channels);
         let rows: usize = ks.iter().map(|&k| 3 * self.pairs[k].len()).sum();
-        let Linearisation { gap_j, gap_r, dist_j, pos, column } = out;
+        let Linearisation { gap_j, gap_r, dist_j, gaps } = out;
         zeroed(gap_j, (rows, channels.len()));
         zeroed(dist_j, (ks.len(), channels.len()));
         gap_r.clear();
         for (i, &k) in ks.iter().enumerate() {
             let n = self.pairs[k].len() as f64;
-            let mean: f64 = self.pairs[k].iter().map(|&(a, b)| dist(&pos[a], &pos[b])).sum::<f64>() / n;
+            gaps.clear();
+            gaps.extend(self.pairs[k].iter().map(|gap| gap.at(w)));
+            let mean: f64 = gaps.iter().map(norm).sum::<f64>() / n;
             let scale = goal[i] / mean.max(1e-9);
-            for &(a, b) in &self.pairs[k] {
+            for (gap, diff) in self.pairs[k].iter().zip(gaps.iter()) {
                 let row0 = gap_r.len();
-                let diff = [pos[a][0] - pos[b][0], pos[a][1] - pos[b][1], pos[a][2] - pos[b][2]];
                 (0..3).for_each(|x| gap_r.push((scale - 1.0) * diff[x]));
-                let d = dist(&pos[a], &pos[b]).max(1e-9);
-                for (p, sign) in [(a, 1.0), (b, -1.0)] {
-                    for (c, delta) in &self.deltas[p] {
-                        if let Some(j) = column[*c] {
-                            (0..3).for_each(|x| gap_j[[row0 + x, j]] += sign * delta[x]);
-                            let dot = diff[0] * delta[0] + diff[1] * delta[1] + diff[2] * delta[2];
-                            dist_j[[i, j]] += sign * dot / d / n;
-                        }
-                    }
+                let d = norm(diff).max(1e-9);
+                for (j, &c) in channels.iter().enumerate() {
+                    let delta = gap.by_channel[c];
+                    (0..3).for_each(|x| gap_j[[row0 + x, j]] = delta[x]);
+                    dist_j[[i, j]] += (diff[0] * delta[0] + diff[1] * delta[1] + diff[2] * delta[2]) / d / n;
                 }
             }
         }
@@ -200,27 +152,12 @@ pub struct Linearisation {
     pub gap_r: Vec<f64>,
     /// `(len ks, len channels)`: derivatives of the controls.
     pub dist_j: Array2<f64>,
-    /// Landmark positions (only those of `ks` are current).
-    pos: Vec<[f64; 3]>,
-    /// Canonical channel -> column of the Jacobians.
-    column: Vec<Option<usize>>,
-}
-
-impl Linearisation {
-    fn pos_for(&mut self, points: usize) -> &mut [[f64; 3]] {
-        self.pos.resize(points, [0.0; 3]);
-        &mut self.pos
-    }
-
-    fn map_columns(&mut self, n_channels: usize, channels: &[usize]) {
-        self.column.clear();
-        self.column.resize(n_channels, None);
-        channels.iter().enumerate().for_each(|(j, c)| self.column[*c] = Some(j));
-    }
+    /// The current gap vectors of one control's pairs.
+    gaps: Vec<[f64; 3]>,
 }
 
 /// Makes `a` a zero matrix of `shape`, reusing its buffer when the shape is unchanged.
-pub(crate) fn zeroed(a: &mut Array2<f64>, shape: (usize, usize)) {
+fn zeroed(a: &mut Array2<f64>, shape: (usize, usize)) {
     if a.dim() == shape {
         a.fill(0.0);
     } else {
@@ -228,16 +165,57 @@ pub(crate) fn zeroed(a: &mut Array2<f64>, shape: (usize, usize)) {
     }
 }
 
-fn sparse_deltas(deltas: &[[f64; 3]], geo_to_canonical: &[Option<usize>]) -> Vec<(usize, [f64; 3])> {
-    deltas
-        .iter()
-        .zip(geo_to_canonical)
-        .filter_map(|(d, c)| c.filter(|_| d.iter().any(|v| *v != 0.0)).map(|c| (c, *d)))
-        .collect()
+/// One landmark pair's gap, first landmark minus second: `rest + Σ_c w_c · deltas_c`, linear
+/// in the weights. The projection evaluates gaps thousands of times per drag step, so a pair
+/// is stored as its gap rather than as two landmarks: half the channels to sum, one vector.
+#[derive(Debug, Clone)]
+struct Gap {
+    /// The gap on the neutral face.
+    rest: [f64; 3],
+    /// (canonical channel, delta of the gap), channels that move neither landmark dropped.
+    deltas: Vec<(usize, [f64; 3])>,
+    /// The delta of every canonical channel (zero for those dropped above), for the Jacobian.
+    by_channel: Vec<[f64; 3]>,
 }
 
-fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+impl Gap {
+    /// The gap from landmark `b` to landmark `a`; `geo_to_canonical` maps the geometry's
+    /// channels.
+    fn between(a: &Landmark, b: &Landmark, geo_to_canonical: &[Option<usize>], channels: usize) -> Gap {
+        let rest = std::array::from_fn(|x| a.neutral[x] - b.neutral[x]);
+        let moved = a.deltas.iter().zip(&b.deltas).zip(geo_to_canonical);
+        let deltas: Vec<(usize, [f64; 3])> = moved
+            .filter_map(|((da, db), c)| c.filter(|_| da.iter().chain(db).any(|v| *v != 0.0)).map(|c| (c, std::array::from_fn(|x| da[x] - db[x]))))
+            .collect();
+        let mut by_channel = vec![[0.0; 3]; channels];
+        deltas.iter().for_each(|(c, d)| by_channel[*c] = *d);
+        Gap { rest, deltas, by_channel }
+    }
+
+    /// The gap at weights `w`, summed in two interleaved halves: one chain of dependent adds
+    /// would wait on every add in turn.
+    fn at(&self, w: ArrayView1<f32>) -> [f64; 3] {
+        let (mut even, mut odd) = ([0.0f64; 3], [0.0f64; 3]);
+        let mut terms = self.deltas.chunks_exact(2);
+        for two in &mut terms {
+            let ((c0, d0), (c1, d1)) = (&two[0], &two[1]);
+            let (w0, w1) = (f64::from(w[*c0]), f64::from(w[*c1]));
+            (0..3).for_each(|x| {
+                even[x] += w0 * d0[x];
+                odd[x] += w1 * d1[x];
+            });
+        }
+        for (c, d) in terms.remainder() {
+            let wc = f64::from(w[*c]);
+            (0..3).for_each(|x| even[x] += wc * d[x]);
+        }
+        std::array::from_fn(|x| self.rest[x] + (even[x] + odd[x]))
+    }
+}
+
+/// The Euclidean length of `v`.
+fn norm(v: &[f64; 3]) -> f64 {
+    (v[0].powi(2) + v[1].powi(2) + v[2].powi(2)).sqrt()
 }
 
 #[cfg(test)]

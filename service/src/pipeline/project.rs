@@ -9,7 +9,7 @@
 
 use ndarray::{Array1, Array2, ArrayView1};
 
-use super::controls::{zeroed, ControlRig, Linearisation};
+use super::controls::{ControlRig, Linearisation};
 
 /// Gauss-Newton steps per frame.
 const ITERATIONS: usize = 12;
@@ -24,9 +24,10 @@ pub(crate) struct Projector {
     lin: Linearisation,
     values: Vec<f64>,
     dist_r: Vec<f64>,
-    /// The two candidate directions' steps and weights after their line search.
+    /// The two candidate directions' steps, weights and controls after their line search.
     steps: [Step; 2],
     candidates: [Array1<f32>; 2],
+    candidate_values: [Vec<f64>; 2],
 }
 
 /// One direction's minimum-norm step and its scratch.
@@ -34,8 +35,10 @@ pub(crate) struct Projector {
 struct Step {
     delta: Vec<f64>,
     active: Vec<bool>,
-    j_act: Array2<f64>,
-    gram: Array2<f64>,
+    /// `(m, n)` row-major: the Jacobian with the pinned channels' columns zeroed.
+    j_act: Vec<f64>,
+    /// `(m, m)` row-major.
+    gram: Vec<f64>,
     rhs: Vec<f64>,
     y: Vec<f64>,
 }
@@ -49,12 +52,13 @@ impl Projector {
     pub fn project(&mut self, rig: &ControlRig, w: &mut Array1<f32>, ks: &[usize], chans: &[usize], goal: &[f64]) -> bool {
         self.values.clear();
         self.values.resize(ks.len(), 0.0);
-        for c in &mut self.candidates {
+        for (c, v) in self.candidates.iter_mut().zip(&mut self.candidate_values) {
             c.clone_from(w);
+            v.clone_from(&self.values);
         }
+        rig.values_into(w.view(), ks, &mut self.values);
         let mut moved = false;
         for _ in 0..ITERATIONS {
-            rig.values_into(w.view(), ks, &mut self.values);
             let now = max_error(goal, &self.values);
             if now <= f64::from(TOLERANCE_CM) / 2.0 {
                 break;
@@ -69,13 +73,14 @@ impl Projector {
             let mut best: Option<(f64, usize)> = None;
             for i in (0..2).filter(|i| found[*i]) {
                 let step = &self.steps[i].delta;
-                let tried = line_search(rig, w, &mut self.candidates[i], ks, chans, step, goal, now, &mut self.values);
+                let tried = line_search(rig, w, (&mut self.candidates[i], &mut self.candidate_values[i]), ks, chans, step, goal, now);
                 if let Some(e) = tried.filter(|e| best.is_none_or(|(b, _)| *e < b)) {
                     best = Some((e, i));
                 }
             }
             let Some((_, i)) = best else { break };
             std::mem::swap(w, &mut self.candidates[i]);
+            std::mem::swap(&mut self.values, &mut self.candidate_values[i]);
             moved = true;
         }
         moved
@@ -88,9 +93,9 @@ fn max_error(goal: &[f64], values: &[f64]) -> f64 {
 }
 
 /// Writes into `cand` the first of Δw, Δw/2, Δw/4, Δw/8 (clamped to [0, 1]) that lowers the
-/// error below `now`, and returns its error; `values` is scratch.
-#[allow(clippy::too_many_arguments)] // scratch buffers passed in so that the search allocates nothing
-fn line_search(rig: &ControlRig, w: &Array1<f32>, cand: &mut Array1<f32>, ks: &[usize], chans: &[usize], step: &[f64], goal: &[f64], now: f64, values: &mut [f64]) -> Option<f64> {
+/// error below `now`, and returns its error; `values` holds the candidate's controls.
+#[allow(clippy::too_many_arguments)] // buffers passed in so that the search allocates nothing
+fn line_search(rig: &ControlRig, w: &Array1<f32>, (cand, values): (&mut Array1<f32>, &mut [f64]), ks: &[usize], chans: &[usize], step: &[f64], goal: &[f64], now: f64) -> Option<f64> {
     ALPHAS.iter().find_map(|alpha| {
         cand.assign(w);
         for (j, &c) in chans.iter().enumerate() {
@@ -106,31 +111,39 @@ impl Step {
     /// The minimum-norm step `Δw = Jᵀ (J Jᵀ + λI)⁻¹ r` into `self.delta`, over the channels not
     /// pinned at a bound they would be pushed past (an active set, refined a few times; it only
     /// ever shrinks, so the pinned columns are zeroed in place). False when the system is
-    /// singular.
+    /// singular or no channel is free.
     fn bounded(&mut self, w: ArrayView1<f32>, chans: &[usize], jac: &Array2<f64>, resid: &[f64]) -> bool {
-        let n = chans.len();
+        let (m, n) = (resid.len(), chans.len());
+        if n == 0 {
+            return false; // every channel locked: no step to take
+        }
+        self.j_act.clear();
+        match jac.as_slice() {
+            Some(all) => self.j_act.extend_from_slice(all),
+            None => self.j_act.extend(jac.iter()),
+        }
         self.active.clear();
         self.active.resize(n, true);
-        self.j_act.clone_from(jac);
         self.delta.clear();
         self.delta.resize(n, 0.0);
         for _ in 0..4 {
-            self.gram_of_active();
+            self.gram_of_active(m, n);
             self.rhs.clear();
             self.rhs.extend_from_slice(resid);
             if !solve(&mut self.gram, &mut self.rhs, &mut self.y) {
                 return false;
             }
-            let (j_act, y) = (&self.j_act, &self.y);
-            for (j, d) in self.delta.iter_mut().enumerate() {
-                *d = (0..resid.len()).map(|i| j_act[[i, j]] * y[i]).sum();
+            // Δw = Σ_i y_i J_i, one contiguous row of J at a time.
+            self.delta.fill(0.0);
+            for (row, y) in self.j_act.chunks_exact(n).zip(&self.y) {
+                self.delta.iter_mut().zip(row).for_each(|(d, j)| *d += j * y);
             }
             let mut changed = false;
             for (j, &c) in chans.iter().enumerate() {
                 let pinned = (w[c] <= 0.0 && self.delta[j] < 0.0) || (w[c] >= 1.0 && self.delta[j] > 0.0);
                 if self.active[j] && pinned {
                     self.active[j] = false;
-                    self.j_act.column_mut(j).fill(0.0);
+                    self.j_act.iter_mut().skip(j).step_by(n).for_each(|v| *v = 0.0);
                     changed = true;
                 }
             }
@@ -143,37 +156,49 @@ impl Step {
 
     /// `J Jᵀ + 1e-6 I` of the active columns into `self.gram`, by row dot products: a general
     /// matrix product allocates and packs buffers that cost more than these few rows' arithmetic.
-    fn gram_of_active(&mut self) {
-        let m = self.j_act.nrows();
-        zeroed(&mut self.gram, (m, m));
+    fn gram_of_active(&mut self, m: usize, n: usize) {
+        self.gram.clear();
+        self.gram.resize(m * m, 0.0);
         for r in 0..m {
             for c in 0..=r {
-                let v = self.j_act.row(r).dot(&self.j_act.row(c));
-                self.gram[[r, c]] = v;
-                self.gram[[c, r]] = v;
+                let v = dot(&self.j_act[r * n..(r + 1) * n], &self.j_act[c * n..(c + 1) * n]);
+                self.gram[r * m + c] = v;
+                self.gram[c * m + r] = v;
             }
         }
-        self.gram.diag_mut().iter_mut().for_each(|d| *d += 1e-6);
+        (0..m).for_each(|d| self.gram[d * m + d] += 1e-6);
     }
 }
 
-/// Solves the small dense system `a x = b` into `x` by Gaussian elimination with partial
-/// pivoting (`a` and `b` are overwritten); false when `a` is singular.
-fn solve(a: &mut Array2<f64>, b: &mut [f64], x: &mut Vec<f64>) -> bool {
+/// `Σ a·b` in four interleaved sums (one chain of dependent adds would wait on each add).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ca.zip(cb) {
+        (0..4).for_each(|l| acc[l] += x[l] * y[l]);
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// Solves the small dense system `a x = b` (`a` row-major, `(len b, len b)`) into `x` by
+/// Gaussian elimination with partial pivoting (`a` and `b` are overwritten); false when `a` is
+/// singular.
+fn solve(a: &mut [f64], b: &mut [f64], x: &mut Vec<f64>) -> bool {
     let n = b.len();
     for i in 0..n {
-        let Some(p) = (i..n).max_by(|x, y| a[[*x, i]].abs().total_cmp(&a[[*y, i]].abs())) else { return false };
-        if a[[p, i]].abs() < 1e-12 {
+        let Some(p) = (i..n).max_by(|x, y| a[x * n + i].abs().total_cmp(&a[y * n + i].abs())) else { return false };
+        if a[p * n + i].abs() < 1e-12 {
             return false;
         }
-        for j in 0..n {
-            a.swap([i, j], [p, j]);
+        if p != i {
+            (0..n).for_each(|j| a.swap(i * n + j, p * n + j));
+            b.swap(i, p);
         }
-        b.swap(i, p);
         for r in i + 1..n {
-            let f = a[[r, i]] / a[[i, i]];
+            let f = a[r * n + i] / a[i * n + i];
             for j in i..n {
-                a[[r, j]] -= f * a[[i, j]];
+                a[r * n + j] -= f * a[i * n + j];
             }
             b[r] -= f * b[i];
         }
@@ -181,8 +206,8 @@ fn solve(a: &mut Array2<f64>, b: &mut [f64], x: &mut Vec<f64>) -> bool {
     x.clear();
     x.resize(n, 0.0);
     for i in (0..n).rev() {
-        let s: f64 = (i + 1..n).map(|j| a[[i, j]] * x[j]).sum();
-        x[i] = (b[i] - s) / a[[i, i]];
+        let s: f64 = (i + 1..n).map(|j| a[i * n + j] * x[j]).sum();
+        x[i] = (b[i] - s) / a[i * n + i];
     }
     true
 }
@@ -193,11 +218,11 @@ mod tests {
 
     #[test]
     fn solve_matches_a_known_system_and_refuses_a_singular_one() {
-        let mut a = Array2::from_shape_vec((2, 2), vec![2.0, 1.0, 1.0, 3.0]).unwrap();
+        let mut a = vec![2.0, 1.0, 1.0, 3.0];
         let (mut b, mut x) = (vec![3.0, 5.0], Vec::new());
         assert!(solve(&mut a, &mut b, &mut x));
         assert!((x[0] - 0.8).abs() < 1e-12 && (x[1] - 1.4).abs() < 1e-12, "{x:?}");
-        let mut singular = Array2::from_shape_vec((2, 2), vec![1.0, 2.0, 2.0, 4.0]).unwrap();
+        let mut singular = vec![1.0, 2.0, 2.0, 4.0];
         assert!(!solve(&mut singular, &mut [1.0, 2.0], &mut x));
     }
 
