@@ -554,7 +554,7 @@ impl EditState {
         if dirty.is_none() || switched {
             rows = vec![(0, self.input.len())];
         }
-        for (a, b) in rows {
+        for (a, b) in disjoint(rows) {
             self.compose_rows(r, a, b, changed_out);
         }
         Ok(())
@@ -753,7 +753,9 @@ impl EditState {
                 }
             }
         }
-        let measured = self.engine.rig().measure_controls(w.view(), &plan.controls);
+        // Only the controls edited somewhere: a drag of one control measures one, not six.
+        let ks: Vec<usize> = plan.controls.iter().copied().filter(|k| targets.iter().any(|(_, q)| q == k)).collect();
+        let measured = self.engine.rig().measure_controls(w.view(), &ks);
         (0..targets.len())
             .map(|i| {
                 let (t, k) = targets[i];
@@ -816,6 +818,20 @@ impl EditState {
 /// The smallest span holding both spans.
 fn union(a: (usize, usize), b: (usize, usize)) -> (usize, usize) {
     (a.0.min(b.0), a.1.max(b.1))
+}
+
+/// `spans` sorted, overlapping ones merged: a cluster updated in place reaches the frames it
+/// reached before, and composing them twice would cost twice for the same result.
+fn disjoint(mut spans: Vec<(usize, usize)>) -> Vec<(usize, usize)> {
+    spans.sort_unstable();
+    let mut out: Vec<(usize, usize)> = Vec::with_capacity(spans.len());
+    for s in spans {
+        match out.last_mut() {
+            Some(last) if s.0 <= last.1 => last.1 = last.1.max(s.1),
+            _ => out.push(s),
+        }
+    }
+    out
 }
 
 /// For each of `targets`, the value `prev` held for the same cell of `prev_targets`, if any
