@@ -6,7 +6,9 @@
 //! reads it too, so short runs of both can be alternated); `ops` profiles at 304 frames, or
 //! `$FACEDIT_OPS_FRAMES`. `digest` (only when named) prints a hash of every region's output bits
 //! at several lengths, to show that a change to tract or to the runtime's rewrites leaves results
-//! bit for bit unchanged: run it on both builds, compare.
+//! bit for bit unchanged: run it on both builds, compare. `drag-digest` (only when named) does
+//! the same for whole editing sessions: the animation after a drag of each of four controls, on
+//! the load generator's synthetic take and on the real take.
 //! Needs the committed bundle (`models/default`, or `$FACEDIT_BUNDLE`); the real take comes
 //! from `$FACEDIT_DATA` (default `../shared/data`), a synthetic animation otherwise.
 
@@ -179,20 +181,13 @@ fn edit_step(session: &mut EditSession, edit: Edit) {
 /// swept over the control's typical range, on its synthetic 600-frame 60 fps take
 /// (`tests/load/src/load.rs`), all windows out.
 fn drag(engine: &Engine) {
-    let names = engine.bundle().channels.clone();
-    let frames = Array2::from_shape_fn((600, names.len()), |(t, c)| 0.3 + 0.2 * ((t as f32 * 0.07) + c as f32 * 0.9).sin());
-    let mut session = EditSession::open(engine.clone(), Animation { fps: 60.0, names, frames, timecodes: None }).expect("open");
-    let rig = engine.rig();
-    let control = rig.ids()[0].clone();
-    let [lo, hi] = rig.typical_range(0);
+    let mut session = EditSession::open(engine.clone(), load_take(engine)).expect("open");
+    let control = engine.rig().ids()[0].clone();
     let mut i = 0usize;
     println!("## session: one drag step ({control} over 16 frames, ramp 4), 600-frame 60 fps take (the load generator's edit)");
     let mut step = || {
         i += 1;
-        let start = (i * 3) % (600 - 16);
-        let value = lo + ((i as f32 * 0.2).sin() * 0.5 + 0.5) * (hi - lo);
-        let edit = Edit { control: control.clone(), range: FrameRange { start, end: start + 16 }, op: EditOp::Set(SetValue::Constant(value)), ramp: 4 };
-        edit_step(&mut session, edit);
+        edit_step(&mut session, drag_edit(engine, 0, i, 600));
     };
     // The load generator's drag has covered the whole take after 200 edits; time that steady
     // state (one cluster spanning the take), not the first edits nor the plan builds they start.
@@ -202,6 +197,41 @@ fn drag(engine: &Engine) {
     // same steps with that pause show what an edit costs once the caches have gone cold.
     bench_paced("  same, 28 ms idle after each (30 edits/s)", Duration::from_secs(2), Duration::from_millis(28), step);
     edit_in_a_fully_edited_take(engine);
+}
+
+/// The load generator's synthetic take: 600 frames at 60 fps.
+fn load_take(engine: &Engine) -> Animation {
+    let names = engine.bundle().channels.clone();
+    let frames = Array2::from_shape_fn((600, names.len()), |(t, c)| 0.3 + 0.2 * ((t as f32 * 0.07) + c as f32 * 0.9).sin());
+    Animation { fps: 60.0, names, frames, timecodes: None }
+}
+
+/// Step `i` of the load generator's drag of control `k` on a take of `len` frames: `set` over 16
+/// frames, 3 frames further each step, to a value swept over the control's typical range.
+fn drag_edit(engine: &Engine, k: usize, i: usize, len: usize) -> Edit {
+    let [lo, hi] = engine.rig().typical_range(k);
+    let start = (i * 3) % (len - 16);
+    let value = lo + ((i as f32 * 0.2).sin() * 0.5 + 0.5) * (hi - lo);
+    Edit { control: engine.rig().ids()[k].clone(), range: FrameRange { start, end: start + 16 }, op: EditOp::Set(SetValue::Constant(value)), ramp: 4 }
+}
+
+/// Hashes of the animation after 120 drag steps of each of four controls (one per region, and a
+/// second lower-face one), on the synthetic and on the real take: the fidelity correction and the
+/// projection included, so that a change to them can be shown to leave sessions bit for bit
+/// unchanged (run on both builds, compare).
+fn drag_digest(engine: &Engine) {
+    use std::hash::{Hash, Hasher};
+    println!("## digest of the animation after 120 drag steps (compare two builds)");
+    for (take, anim) in [("synthetic", load_take(engine)), ("real", scene(engine, 600))] {
+        for control in ["lips_inner_vertical", "lip_corner_left", "eyelid_left", "brow_inner_left"] {
+            let k = engine.rig().index(control).expect("control of the default bundle");
+            let mut session = EditSession::open(engine.clone(), anim.clone()).expect("open");
+            (1..=120).for_each(|i| edit_step(&mut session, drag_edit(engine, k, i, anim.len())));
+            let mut hasher = std::collections::hash_map::DefaultHasher::new();
+            session.animation().frames.iter().for_each(|v| v.to_bits().hash(&mut hasher));
+            println!("drag-digest {take} {control} {:016x}", hasher.finish());
+        }
+    }
 }
 
 /// A 16-frame edit in a 1-minute take that one earlier edit changed end to end: the edit's
@@ -298,6 +328,9 @@ fn main() {
     }
     if wanted("drag") {
         drag(&engine);
+    }
+    if named("drag-digest") {
+        drag_digest(&engine);
     }
 }
 
