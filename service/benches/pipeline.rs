@@ -103,19 +103,24 @@ fn inference(models: &Models, bundle: &Bundle) {
 }
 
 fn digest(models: &Models) {
-    use std::hash::{Hash, Hasher};
     println!("## digest of every region's output bits (compare two builds)");
     for t in [7usize, 64, 202, 304, 512, 1024, 1800] {
         for r in models.regions() {
             r.warm(&[t]).expect("plan");
             let x = Array2::from_shape_fn((r.n_in(), t), |(c, j)| 0.5 + 0.4 * ((c * 7 + j) as f32 * 0.031).sin());
             let y = r.run(x.view()).expect("run");
-            // SipHash with fixed keys: the same on every build of one toolchain.
-            let mut hasher = std::collections::hash_map::DefaultHasher::new();
-            y.iter().for_each(|v| v.to_bits().hash(&mut hasher));
-            println!("digest {} T={t} {:016x}", r.name(), hasher.finish());
+            println!("digest {} T={t} {:016x}", r.name(), bits_digest(y.iter()));
         }
     }
+}
+
+/// A hash of the bit patterns of `values`: SipHash with fixed keys, the same on every build of
+/// one toolchain, so two builds' outputs compare by their digests.
+fn bits_digest<'a>(values: impl Iterator<Item = &'a f32>) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut hasher = std::collections::hash_map::DefaultHasher::new();
+    values.for_each(|v| v.to_bits().hash(&mut hasher));
+    hasher.finish()
 }
 
 fn pipeline(engine: &Engine) {
@@ -176,10 +181,9 @@ fn edit_step(session: &mut EditSession, edit: Edit) {
     black_box(session.compute(64).expect("compute"));
 }
 
-/// One step of an editor drag exactly as `facedit-load` sends it (`tests/load/src/session.rs`):
-/// `set` on the first control over 16 frames, ramp 4, 3 frames further each step, to a value
-/// swept over the control's typical range, on its synthetic 600-frame 60 fps take
-/// (`tests/load/src/load.rs`), all windows out.
+/// One step of an editor drag exactly as `facedit-load` sends it (`tests/load/src/session.rs`,
+/// see [`drag_edit`]) on the first control, on its synthetic take ([`load_take`]), all windows
+/// out.
 fn drag(engine: &Engine) {
     let mut session = EditSession::open(engine.clone(), load_take(engine)).expect("open");
     let control = engine.rig().ids()[0].clone();
@@ -199,7 +203,7 @@ fn drag(engine: &Engine) {
     edit_in_a_fully_edited_take(engine);
 }
 
-/// The load generator's synthetic take: 600 frames at 60 fps.
+/// The load generator's synthetic take (`tests/load/src/load.rs`): 600 frames at 60 fps.
 fn load_take(engine: &Engine) -> Animation {
     let names = engine.bundle().channels.clone();
     let frames = Array2::from_shape_fn((600, names.len()), |(t, c)| 0.3 + 0.2 * ((t as f32 * 0.07) + c as f32 * 0.9).sin());
@@ -220,16 +224,13 @@ fn drag_edit(engine: &Engine, k: usize, i: usize, len: usize) -> Edit {
 /// projection included, so that a change to them can be shown to leave sessions bit for bit
 /// unchanged (run on both builds, compare).
 fn drag_digest(engine: &Engine) {
-    use std::hash::{Hash, Hasher};
     println!("## digest of the animation after 120 drag steps (compare two builds)");
     for (take, anim) in [("synthetic", load_take(engine)), ("real", scene(engine, 600))] {
         for control in ["lips_inner_vertical", "lip_corner_left", "eyelid_left", "brow_inner_left"] {
             let k = engine.rig().index(control).expect("control of the default bundle");
             let mut session = EditSession::open(engine.clone(), anim.clone()).expect("open");
             (1..=120).for_each(|i| edit_step(&mut session, drag_edit(engine, k, i, anim.len())));
-            let mut hasher = std::collections::hash_map::DefaultHasher::new();
-            session.animation().frames.iter().for_each(|v| v.to_bits().hash(&mut hasher));
-            println!("drag-digest {take} {control} {:016x}", hasher.finish());
+            println!("drag-digest {take} {control} {:016x}", bits_digest(session.animation().frames.iter()));
         }
     }
 }

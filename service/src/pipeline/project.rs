@@ -93,11 +93,12 @@ fn max_error(goal: &[f64], values: &[f64]) -> f64 {
 }
 
 /// Writes into `cand` the first of Δw, Δw/2, Δw/4, Δw/8 (clamped to [0, 1]) that lowers the
-/// error below `now`, and returns its error; `values` holds the candidate's controls.
+/// error below `now`, and returns its error; `values` holds the candidate's controls. Only
+/// `cand[chans]` is written: the other channels equal `w`'s already, since a projection starts
+/// every candidate as a copy of `w` and changes `chans` alone.
 #[allow(clippy::too_many_arguments)] // buffers passed in so that the search allocates nothing
 fn line_search(rig: &ControlRig, w: &Array1<f32>, (cand, values): (&mut Array1<f32>, &mut [f64]), ks: &[usize], chans: &[usize], step: &[f64], goal: &[f64], now: f64) -> Option<f64> {
     ALPHAS.iter().find_map(|alpha| {
-        cand.assign(w);
         for (j, &c) in chans.iter().enumerate() {
             cand[c] = (f64::from(w[c]) + alpha * step[j]).clamp(0.0, 1.0) as f32;
         }
