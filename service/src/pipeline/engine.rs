@@ -41,13 +41,15 @@ use super::controls::ControlRig;
 use super::edit::{self, EditRequest, Lock, Mode};
 use super::project::Projector;
 use super::names::{canonical_index, ChannelMap};
-use super::resample::Timeline;
+use super::resample::{Timeline, MAX_EXTRA_MODEL_FRAMES, MAX_UPSAMPLING};
 use crate::bundle::Bundle;
 use crate::runtime::{Models, RuntimeError};
 
 /// Re-run the network with corrected inputs only when it misses a target by more than this
 /// (cm); smaller misses are left to the projection, which costs no inference.
 const CORRECTION_RERUN_CM: f32 = 0.2;
+/// Largest accepted magnitude of a blendshape weight (nominally in [0, 1]).
+pub const MAX_WEIGHT: f32 = 100.0;
 /// Most cached f(original) windows per edit state.
 const BASELINE_CACHE: usize = 64;
 
@@ -167,7 +169,7 @@ impl Engine {
     pub fn controls(&self, anim: &Animation) -> Result<ControlCurves, PipelineError> {
         anim.validate()?;
         let map = ChannelMap::new(&self.bundle().channels, &anim.names)?;
-        let weights = canonical_weights(&map, anim.frames.view());
+        let weights = canonical_weights(&map, anim.frames.view())?;
         let frames = self.rig().measure(weights.view());
         Ok(ControlCurves { fps: anim.fps, names: self.rig().ids().to_vec(), frames })
     }
@@ -215,7 +217,7 @@ impl Engine {
     pub fn synthesize(&self, controls: &ControlCurves) -> Result<Animation, PipelineError> {
         let full = self.full_controls(controls)?;
         let t = full.nrows();
-        let timeline = Timeline::uniform(t, controls.fps, self.bundle().fps);
+        let timeline = bounded(Timeline::uniform(t, controls.fps, self.bundle().fps), "fps")?;
         let model_controls = timeline.to_model(full.view());
         let model_weights = Array2::zeros((timeline.model_len(), self.bundle().channels.len()));
         let mut frames = Array2::zeros((t, self.bundle().channels.len()));
@@ -252,8 +254,9 @@ impl Engine {
         anim.validate()?;
         validate_fps(anim.fps)?;
         let map = ChannelMap::new(&self.bundle().channels, &anim.names)?;
-        let weights = canonical_weights(&map, anim.frames.view());
-        let timeline = Timeline::new(anim.times(), anim.fps, self.bundle().fps);
+        let weights = canonical_weights(&map, anim.frames.view())?;
+        let field = if anim.timecodes.is_some() { "timecodes" } else { "fps" };
+        let timeline = bounded(Timeline::new(anim.times(), anim.fps, self.bundle().fps), field)?;
         let model_weights = timeline.to_model(weights.view());
         let original = self.rig().measure(weights.view());
         Ok(Prepared { map, weights, timeline, model_weights, original })
@@ -281,15 +284,37 @@ impl Engine {
     }
 }
 
+/// `timeline`, unless its model grid is more work than its frames warrant (a client error on
+/// `field`, which set the frame times).
+fn bounded(timeline: Timeline, field: &str) -> Result<Timeline, PipelineError> {
+    if timeline.within_work_bound() {
+        return Ok(timeline);
+    }
+    Err(PipelineError::invalid(
+        field,
+        format!(
+            "{} frames span {:.1} s, {} model frames; at most {MAX_UPSAMPLING} per frame + {MAX_EXTRA_MODEL_FRAMES}",
+            timeline.caller_len(),
+            timeline.span_secs(),
+            timeline.model_len()
+        ),
+    ))
+}
+
 /// `(T, 52)` canonical weights from the caller's columns; absent channels are 0.
-pub(crate) fn canonical_weights(map: &ChannelMap, frames: ArrayView2<f32>) -> Array2<f32> {
+/// A weight beyond ±[`MAX_WEIGHT`] (`frames[t][c]`) is refused: blendshape weights live in
+/// [0, 1], and the rig would turn a huge finite one into an infinite distance.
+pub(crate) fn canonical_weights(map: &ChannelMap, frames: ArrayView2<f32>) -> Result<Array2<f32>, PipelineError> {
     let mut w = Array2::zeros((frames.nrows(), map.canonical_to_column.len()));
     for (c, col) in map.canonical_to_column.iter().enumerate() {
-        if let Some(col) = col {
-            w.column_mut(c).assign(&frames.column(*col));
+        let Some(col) = *col else { continue };
+        if let Some(t) = frames.column(col).iter().position(|v| v.abs() > MAX_WEIGHT) {
+            let message = format!("{} is not a blendshape weight (at most ±{MAX_WEIGHT})", frames[[t, col]]);
+            return Err(PipelineError::invalid(format!("frames[{t}][{col}]"), message));
         }
+        w.column_mut(c).assign(&frames.column(col));
     }
-    w
+    Ok(w)
 }
 
 /// A lock resolved to caller columns and frames.

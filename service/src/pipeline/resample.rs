@@ -6,6 +6,12 @@
 
 use ndarray::{Array2, ArrayView2};
 
+/// Most model frames per caller frame: frame rates down to an eighth of the model's (3.75 fps
+/// for a 30 fps bundle) are accepted at any length.
+pub const MAX_UPSAMPLING: usize = 8;
+/// Model frames allowed on top of that, for the gaps of dropped frames (5 minutes at 30 fps).
+pub const MAX_EXTRA_MODEL_FRAMES: usize = 9000;
+
 /// The mapping between one animation's frame times and the model grid.
 #[derive(Debug, Clone)]
 pub struct Timeline {
@@ -27,9 +33,23 @@ impl Timeline {
         let uniform = times.iter().enumerate().all(|(i, t)| *t == i as f64 / caller_fps);
         let identity = uniform && caller_fps == model_fps;
         let last = times.last().copied().unwrap_or(0.0);
-        // A small tolerance so that 201 / 30 * 30 still yields 202 frames.
-        let model_len = if identity { n } else { (last * model_fps + 1e-6).floor() as usize + 1 };
+        // A small tolerance so that 201 / 30 * 30 still yields 202 frames. Saturates rather
+        // than wraps: a span of absurd length must reach `within_work_bound` as such.
+        let model_len = if identity { n } else { ((last * model_fps + 1e-6).floor() as usize).saturating_add(1) };
         Timeline { times, model_fps, model_len, identity }
+    }
+
+    /// Whether the model grid stays within the work a request of this many frames may cause:
+    /// at most [`MAX_UPSAMPLING`] model frames per caller frame plus [`MAX_EXTRA_MODEL_FRAMES`]
+    /// (for dropped-frame gaps). A tiny request with a tiny frame rate or a timecode jump of
+    /// hours would otherwise make millions of model frames.
+    pub fn within_work_bound(&self) -> bool {
+        self.model_len <= self.caller_len().saturating_mul(MAX_UPSAMPLING).saturating_add(MAX_EXTRA_MODEL_FRAMES)
+    }
+
+    /// Seconds from the first caller frame to the last.
+    pub fn span_secs(&self) -> f64 {
+        self.times.last().copied().unwrap_or(0.0)
     }
 
     /// A uniform timeline of `len` frames at `fps`.

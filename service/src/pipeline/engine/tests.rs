@@ -134,6 +134,16 @@ fn bad_requests_name_their_field() {
     let mut nan = a.clone();
     nan.frames[[17, 3]] = f32::INFINITY;
     assert_invalid(e.edit(&nan, &EditRequest::default()), "frames[17][3]");
+    // Finite but far beyond a weight: the rig would measure an infinite distance.
+    let mut huge = a.clone();
+    huge.frames[[9, 2]] = -3e38;
+    assert_invalid(e.edit(&huge, &EditRequest::default()), "frames[9][2]");
+    assert!(matches!(e.controls(&huge), Err(PipelineError::Invalid { field, .. }) if field == "frames[9][2]"));
+    // A pass-through column (HeadYaw) carries any finite value, untouched.
+    let mut yaw = a.clone();
+    let last = yaw.names.len() - 1;
+    yaw.frames[[9, last]] = 3e38;
+    assert_eq!(e.edit(&yaw, &EditRequest::default()).unwrap().frames[[9, last]], 3e38);
     let mut bad_fps = a.clone();
     bad_fps.fps = f64::NAN;
     assert_invalid(e.edit(&bad_fps, &EditRequest::default()), "fps");
@@ -250,4 +260,24 @@ fn tiny_and_odd_animations_do_not_panic() {
         let windows = s.compute(1).unwrap();
         assert!(windows.iter().all(|w| w.end - w.start == 1));
     }
+}
+
+#[test]
+fn frame_times_that_would_make_millions_of_model_frames_are_refused() {
+    let e = synthetic_engine();
+    for fps in [1e-9, 1e-300] {
+        let a = Animation { fps, ..wave_animation(2, 30.0) };
+        assert_invalid(e.edit(&a, &req(vec![], Mode::Preserve)), "fps");
+        assert_invalid(e.clean(&a, 1.0), "fps");
+        assert!(matches!(crate::pipeline::EditSession::open(e.clone(), a.clone()), Err(PipelineError::Invalid { field, .. }) if field == "fps"));
+        let curves = e.controls(&a).unwrap();
+        assert_invalid(e.synthesize(&curves), "fps");
+    }
+    // An eighth of the model's rate is accepted at any length.
+    let slow = wave_animation(400, e.bundle().fps / 8.0);
+    assert_eq!(e.clean(&slow, 1.0).unwrap().frames.dim(), slow.frames.dim());
+    // A timecode jump of an hour in four frames.
+    let mut a = wave_animation(4, 60.0);
+    a.timecodes = Some(["00:00:00:00.000", "00:00:00:01.000", "00:00:00:02.000", "01:00:00:00.000"].map(String::from).to_vec());
+    assert_invalid(e.clean(&a, 1.0), "timecodes");
 }
