@@ -33,8 +33,8 @@ pub enum AppError {
         frames: usize,
         limit: usize,
     },
-    #[error("unsupported content type {found:?}: send application/json or text/csv")]
-    UnsupportedMediaType { found: String },
+    #[error("unsupported content type {found:?}: this route takes {accepted}")]
+    UnsupportedMediaType { found: String, accepted: &'static str },
     #[error("no such route")]
     NotFound,
     #[error("this service has no rig: start it with --rig-dir (FACEDIT_RIG_DIR)")]

@@ -45,29 +45,29 @@ impl Format {
             "text/csv" => Ok(Format::Csv),
             _ => Err(AppError::UnsupportedMediaType {
                 found: found.to_owned(),
+                accepted: "application/json or text/csv",
             }),
         }
     }
 
-    /// The answer format the client asked for with `Accept`, else `default`.
+    /// The answer format the client asked for with `Accept`, else `default`: the higher
+    /// q-value wins, then the one listed first; `q=0` refuses a format.
     pub fn accepted(headers: &HeaderMap, default: Format) -> Format {
-        let accept = headers
-            .get(header::ACCEPT)
-            .and_then(|v| v.to_str().ok())
-            .unwrap_or("");
-        let (csv, json) = (accept.find("text/csv"), accept.find("application/json"));
-        match (csv, json) {
-            (Some(c), Some(j)) => {
-                if c < j {
-                    Format::Csv
-                } else {
-                    Format::Json
-                }
+        let accept = headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).unwrap_or("");
+        let mut best: Option<(Format, f32)> = None;
+        for range in accept.split(',') {
+            let mut parts = range.split(';').map(str::trim);
+            let format = match parts.next().unwrap_or("").to_ascii_lowercase().as_str() {
+                "text/csv" => Format::Csv,
+                "application/json" => Format::Json,
+                _ => continue,
+            };
+            let q = parts.find_map(|p| p.strip_prefix("q=").and_then(|v| v.parse::<f32>().ok())).unwrap_or(1.0);
+            if q > 0.0 && best.is_none_or(|(_, b)| q > b) {
+                best = Some((format, q));
             }
-            (Some(_), None) => Format::Csv,
-            (None, Some(_)) => Format::Json,
-            (None, None) => default,
         }
+        best.map_or(default, |(format, _)| format)
     }
 }
 
@@ -90,14 +90,17 @@ async fn body_bytes(req: Request, state: &AppState) -> Result<Bytes, AppError> {
 /// Parses JSON, naming the field where it failed.
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, AppError> {
     let de = &mut serde_json::Deserializer::from_slice(bytes);
-    serde_path_to_error::deserialize(de).map_err(|err| {
+    let value = serde_path_to_error::deserialize(&mut *de).map_err(|err| {
         let path = err.path().to_string();
         let field = (path != ".").then_some(path);
         AppError::BadRequest {
             field,
             message: err.into_inner().to_string(),
         }
-    })
+    })?;
+    // One document per body: `{..} xx` or `{..}{..}` is not what the client meant to send.
+    de.end().map_err(|err| AppError::BadRequest { field: None, message: format!("after the JSON document: {err}") })?;
+    Ok(value)
 }
 
 /// A JSON body of type `T` (requires `Content-Type: application/json`).
@@ -108,8 +111,7 @@ impl<T: DeserializeOwned> FromRequest<AppState> for Json<T> {
 
     async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
         if Format::of_body(req.headers())? != Format::Json {
-            let found = "text/csv".to_owned();
-            return Err(AppError::UnsupportedMediaType { found });
+            return Err(AppError::UnsupportedMediaType { found: "text/csv".to_owned(), accepted: "application/json only" });
         }
         Ok(Json(parse_json(&body_bytes(req, state).await?)?))
     }

@@ -523,3 +523,43 @@ async fn a_model_that_throws_answers_500_and_the_service_recovers() {
         assert_eq!(res.status(), StatusCode::OK, "after {fault:?}");
     }
 }
+
+#[tokio::test]
+async fn a_body_holds_one_json_document() {
+    let doc = serde_json::to_string(&animation(2)).expect("json");
+    for tail in [" xx", "{\"fps\": 1}"] {
+        let req = Request::post("/v1/controls")
+            .header(header::CONTENT_TYPE, wire::JSON)
+            .body(Body::from(format!("{doc}{tail}")))
+            .expect("req");
+        let res = send(app(), req).await;
+        assert_eq!(res.status(), StatusCode::BAD_REQUEST, "tail {tail:?}");
+    }
+}
+
+#[tokio::test]
+async fn a_json_only_route_says_so_to_csv() {
+    let req = Request::post("/v1/synthesize").header(header::CONTENT_TYPE, wire::CSV).body(Body::from("x")).expect("req");
+    let res = send(app(), req).await;
+    assert_eq!(res.status(), StatusCode::UNSUPPORTED_MEDIA_TYPE);
+    let err: wire::ErrorBody = body(res).await;
+    assert!(err.error.message.contains("application/json only"), "{}", err.error.message);
+}
+
+#[tokio::test]
+async fn accept_weighs_q_values() {
+    for (accept, csv) in [
+        ("text/csv;q=0, application/json", false),
+        ("application/json;q=0.5, text/csv", true),
+        ("text/csv;q=0.4, application/json;q=0.9", false),
+        ("text/csv, application/json", true),
+        ("*/*", false),
+    ] {
+        let mut req = post("/v1/edit", &edit_request(animation(3), vec![]));
+        req.headers_mut().insert(header::ACCEPT, accept.parse().expect("header"));
+        let res = send(app(), req).await;
+        assert_eq!(res.status(), StatusCode::OK);
+        let ty = res.headers()[header::CONTENT_TYPE].to_str().expect("ascii").to_owned();
+        assert_eq!(ty.starts_with("text/csv"), csv, "{accept}: {ty}");
+    }
+}
