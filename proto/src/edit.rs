@@ -33,7 +33,8 @@ pub enum EditOp {
         #[serde(default)]
         ramp: usize,
     },
-    /// Multiply the control by `factor`.
+    /// Scale the control's excursion from its neutral value by `factor` (1 leaves it, 0 sets
+    /// the neutral value, 2 doubles the excursion).
     Scale {
         control: String,
         start: usize,
@@ -51,7 +52,7 @@ pub enum EditOp {
         #[serde(default)]
         ramp: usize,
     },
-    /// Preset: close the mouth over the range.
+    /// Preset: close the mouth over the range (frames already closer stay as they are).
     CloseMouth {
         start: usize,
         end: usize,
@@ -66,7 +67,9 @@ pub enum EditOp {
         #[serde(default)]
         ramp: usize,
     },
-    /// Preset: insert a blink whose apex is at the middle of the range.
+    /// Preset: a blink: both eyelids closed over the range (lids already closer stay as they
+    /// are), closing and opening over `ramp` frames on each side; `ramp` 0 means half the
+    /// bundle's typical blink, as many frames as that lasts at the animation's rate.
     InsertBlink {
         start: usize,
         end: usize,

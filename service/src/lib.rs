@@ -4,6 +4,7 @@
 //! # Layout
 //! - [`bundle`], [`runtime`], [`pipeline`]: the model bundle, tract, and the pure editing pipeline.
 //! - [`rig`]: the reference rig's mesh and blendshapes (`--rig-dir`), for the editor's 3-D face.
+//! - [`script`]: wire edit scripts → pipeline edit requests (the HTTP edge and the CLI).
 //! - [`config`]: the typed configuration (flags and environment).
 //! - [`http`]: routes, handlers, errors, metrics and the WebSocket session.
 //! - here: [`AppState`], [`router`], [`run`] and [`init_tracing`], what `main` and tests call.
@@ -14,6 +15,7 @@ pub mod http;
 pub mod pipeline;
 pub mod rig;
 pub mod runtime;
+pub mod script;
 pub mod serve;
 
 use std::future::Future;

@@ -8,6 +8,7 @@ use facedit_proto as wire;
 use super::convert;
 use super::error::AppError;
 use super::extract::{animation_source, AnimationBody, AnimationReply, Format, Json, Query};
+use crate::script;
 use crate::AppState;
 
 /// `POST /v1/controls`: animation (JSON or CSV) → control curves at the animation's rate.
@@ -34,9 +35,8 @@ pub async fn edit_animation(
     let engine = state.engine()?;
     let (anim, format) =
         animation_source(req.animation, req.animation_csv, state.config.max_frames)?;
-    let target = convert::EditTarget::of(engine.rig(), &anim, state.config.max_edits);
-    let mode = convert::mode(req.mode);
-    let edit = convert::edit_request(&req.edits, &req.locks, mode, &target, "edits")?;
+    let target = script::EditTarget::of(engine.rig(), &anim, state.config.max_edits);
+    let edit = script::edit_request(&req.edits, &req.locks, script::mode(req.mode), &target, "edits")?;
     let frames = anim.len();
     let out = state
         .inference

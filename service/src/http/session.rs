@@ -27,6 +27,7 @@ use crate::pipeline::engine::Engine;
 use crate::pipeline::livelink;
 use crate::pipeline::session::{EditSession, FrameWindow};
 use super::rate::TokenBucket;
+use crate::script;
 use crate::AppState;
 
 /// How long a client is asked to wait after `busy`.
@@ -324,7 +325,7 @@ impl Session {
             .window_frames
             .unwrap_or(max_window)
             .clamp(1, max_window);
-        let (binary, mode) = (options.binary, convert::mode(options.mode));
+        let (binary, mode) = (options.binary, script::mode(options.mode));
         Ok(Opened {
             edit,
             names,
@@ -387,13 +388,13 @@ impl Session {
             .opened
             .as_mut()
             .ok_or_else(|| AppError::invalid("type", "send open first"))?;
-        let target = convert::EditTarget {
+        let target = script::EditTarget {
             rig: self.engine.rig(),
             frames: opened.frames,
-            names: &opened.names,
+            fps: opened.edit.animation().fps,
             max_edits: self.state.config.max_edits,
         };
-        let req = convert::edit_request(&e.ops, &e.locks, opened.mode, &target, "ops")?;
+        let req = script::edit_request(&e.ops, &e.locks, opened.mode, &target, "ops")?;
         Ok(opened.edit.stage(&req)?)
     }
 

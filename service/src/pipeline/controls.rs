@@ -24,6 +24,8 @@ pub struct ControlRig {
     closure: Closure,
     /// Typical blink length in model frames.
     blink_frames: usize,
+    /// The model's frame rate, which `blink_frames` counts in.
+    model_fps: f64,
 }
 
 impl ControlRig {
@@ -48,6 +50,7 @@ impl ControlRig {
             pairs,
             closure: bundle.closure.clone(),
             blink_frames: bundle.blink.duration_frames,
+            model_fps: bundle.fps,
         }
     }
 
@@ -79,6 +82,13 @@ impl ControlRig {
     /// Typical blink length in model frames.
     pub fn blink_frames(&self) -> usize {
         self.blink_frames
+    }
+
+    /// Half the typical blink (the bundle's whole model frames), as frames of an animation at
+    /// `fps`, at least 1: the insert-blink preset's default ramp.
+    pub fn half_blink_frames(&self, fps: f64) -> usize {
+        let secs = (self.blink_frames / 2) as f64 / self.model_fps;
+        ((secs * fps).round() as usize).max(1)
     }
 
     /// `(T, 52)` canonical weights -> `(T, K)` controls.

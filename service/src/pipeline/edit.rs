@@ -45,6 +45,8 @@ pub enum EditOp {
     Scale(f32),
     /// Box-filter over `2 * radius + 1` frames.
     Smooth { radius: usize },
+    /// Lower the values above this one to it (what the closing presets do); lower values stay.
+    AtMost(f32),
 }
 
 /// One edit on one control.
@@ -61,13 +63,15 @@ pub struct Edit {
 /// Common edits, expanded into plain `Edit`s.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Preset {
-    /// Lips together: `lips_inner_vertical` set to `closure.mouth_closed_cm` (at most 0.8 ×
-    /// `closure.mouth_threshold_cm`).
+    /// Lips together: `lips_inner_vertical` down to `closure.mouth_closed_cm` (at most 0.8 ×
+    /// `closure.mouth_threshold_cm`); frames already closer stay as they are.
     CloseMouth,
     /// `lips_inner_vertical` set to `value` cm.
     OpenMouth { value: f32 },
-    /// Both eyelids set to `closure.eyelid_closed_cm` (at most 0.8 × `eyelid_threshold_cm`); with `ramp` 0 the ramp is half the
-    /// bundle's typical blink length, which gives a natural close-and-open around the range.
+    /// Both eyelids down to `closure.eyelid_closed_cm` (at most 0.8 × `eyelid_threshold_cm`)
+    /// over the range; with `ramp` 0 the ramp is half the bundle's typical blink (in seconds, so
+    /// as many frames as that is at the animation's rate), which gives a natural close and open
+    /// around the range.
     InsertBlink,
     /// Mouth corners pulled away from the upper-lip centre by `amount` cm.
     Smile { amount: f32 },
@@ -103,8 +107,8 @@ pub struct EditRequest {
 }
 
 impl Preset {
-    /// The plain edits this preset stands for.
-    pub fn expand(&self, range: FrameRange, ramp: usize, rig: &ControlRig) -> Vec<Edit> {
+    /// The plain edits this preset stands for, on an animation at `fps`.
+    pub fn expand(&self, range: FrameRange, ramp: usize, rig: &ControlRig, fps: f64) -> Vec<Edit> {
         let closure = rig.closure();
         // A preset must end below the bundle's closure threshold, or the mouth / lid it closes
         // does not count as closed; a bundle whose target sits above its threshold gets a target
@@ -114,11 +118,12 @@ impl Preset {
         let edit = |control: &str, op: EditOp, ramp: usize| Edit { control: control.to_owned(), range, op, ramp };
         let set = |v: f32| EditOp::Set(SetValue::Constant(v));
         match self {
-            Preset::CloseMouth => vec![edit("lips_inner_vertical", set(mouth), ramp)],
+            // "At most": a mouth or lid already closer than the target stays as it is.
+            Preset::CloseMouth => vec![edit("lips_inner_vertical", EditOp::AtMost(mouth), ramp)],
             Preset::OpenMouth { value } => vec![edit("lips_inner_vertical", set(*value), ramp)],
             Preset::InsertBlink => {
-                let ramp = if ramp == 0 { (rig.blink_frames() / 2).max(1) } else { ramp };
-                ["eyelid_left", "eyelid_right"].map(|c| edit(c, set(lid), ramp)).to_vec()
+                let ramp = if ramp == 0 { rig.half_blink_frames(fps) } else { ramp };
+                ["eyelid_left", "eyelid_right"].map(|c| edit(c, EditOp::AtMost(lid), ramp)).to_vec()
             }
             Preset::Smile { amount } => {
                 ["lip_corner_left", "lip_corner_right"].map(|c| edit(c, EditOp::Offset(*amount), ramp)).to_vec()
@@ -169,7 +174,7 @@ pub(crate) fn validate_edit(i: usize, e: &Edit, len: usize, rig: &ControlRig) ->
                 check_cm(f(&format!("op.values[{j}]")), *v)?;
             }
         }
-        EditOp::Offset(v) => check_cm(f("op.value"), *v)?,
+        EditOp::Offset(v) | EditOp::AtMost(v) => check_cm(f("op.value"), *v)?,
         EditOp::Scale(s) => check_cm(f("op.value"), *s)?,
         EditOp::Smooth { radius } if *radius == 0 || *radius > MAX_RAMP => {
             return Err(PipelineError::invalid(f("op.radius"), format!("radius must be in 1..={MAX_RAMP}")));
@@ -218,8 +223,13 @@ pub(crate) fn apply(curves: &mut Array2<f32>, k: usize, e: &Edit, neutral: f32) 
             EditOp::Offset(d) => c + d,
             EditOp::Scale(s) => neutral + s * (c - neutral),
             EditOp::Smooth { radius } => box_mean(&prefix, t, *radius),
+            EditOp::AtMost(v) => c.min(*v),
         };
-        col[t] = (c + w * (target - c)).max(0.0);
+        // Distances are not negative: the target is clamped, not the eased value, so that a
+        // ramp towards an out-of-range target still eases over all of its frames. Inside the
+        // range the target is written as it is (`c + (v − c)` may be off by a rounding).
+        let target = target.max(0.0);
+        col[t] = if w == 1.0 { target } else { (c + w * (target - c)).max(0.0) };
     }
 }
 
@@ -315,13 +325,50 @@ mod tests {
     fn presets_expand_to_bundle_targets() {
         let r = rig();
         let range = FrameRange { start: 3, end: 5 };
-        let close = Preset::CloseMouth.expand(range, 2, &r);
-        assert_eq!(close[0].op, EditOp::Set(SetValue::Constant(r.closure().mouth_closed_cm)));
-        let EditOp::Set(SetValue::Constant(lid)) = Preset::InsertBlink.expand(range, 0, &r)[0].op else { panic!() };
+        let close = Preset::CloseMouth.expand(range, 2, &r, 30.0);
+        assert_eq!(close[0].op, EditOp::AtMost(r.closure().mouth_closed_cm));
+        let blink = Preset::InsertBlink.expand(range, 0, &r, 30.0);
+        let EditOp::AtMost(lid) = blink[0].op else { panic!("{:?}", blink[0].op) };
         assert!(lid < r.closure().eyelid_threshold_cm);
-        let blink = Preset::InsertBlink.expand(range, 0, &r);
         assert_eq!(blink.len(), 2);
         assert_eq!(blink[0].ramp, (r.blink_frames() / 2).max(1));
-        assert_eq!(Preset::RaiseBrows { amount: 0.2 }.expand(range, 0, &r).len(), 4);
+        assert_eq!(Preset::RaiseBrows { amount: 0.2 }.expand(range, 0, &r, 30.0).len(), 4);
+    }
+
+    #[test]
+    fn a_default_blink_lasts_as_long_at_any_frame_rate() {
+        let r = rig();
+        let half = (r.blink_frames() / 2) as f64 / synthetic_bundle().fps;
+        for fps in [24.0, 30.0, 59.94, 120.0] {
+            let ramp = Preset::InsertBlink.expand(FrameRange { start: 3, end: 5 }, 0, &r, fps)[0].ramp;
+            assert_eq!(ramp, ((half * fps).round() as usize).max(1), "{fps} fps");
+        }
+        let at = |fps| Preset::InsertBlink.expand(FrameRange { start: 3, end: 5 }, 0, &r, fps)[0].ramp;
+        assert!(at(120.0) >= 4 * at(30.0) - 2, "120 fps: {} frames, 30 fps: {}", at(120.0), at(30.0));
+    }
+
+    #[test]
+    fn at_most_lowers_only_what_is_above() {
+        let mut c = Array2::from_shape_vec((8, 1), vec![0.5, 0.5, 0.02, 0.5, 0.01, 0.5, 0.5, 0.5]).unwrap();
+        let orig = c.clone();
+        apply(&mut c, 0, &edit(EditOp::AtMost(0.05), 2, 5, 1), 0.3);
+        assert_eq!(c[[2, 0]].to_bits(), orig[[2, 0]].to_bits(), "already closer: untouched");
+        assert_eq!(c[[4, 0]].to_bits(), orig[[4, 0]].to_bits());
+        assert_eq!(c[[3, 0]], 0.05);
+        assert!(c[[1, 0]] < 0.5 && c[[1, 0]] > 0.05, "ramp frame eased: {}", c[[1, 0]]);
+    }
+
+    #[test]
+    fn a_ramp_towards_a_negative_target_eases_over_all_its_frames() {
+        // An offset that would take the distance below 0 targets 0: each ramp frame still
+        // moves part of the way, none jumps there early.
+        let mut c = Array2::from_elem((30, 1), 0.7f32);
+        apply(&mut c, 0, &edit(EditOp::Offset(-2.0), 10, 20, 6), 0.3);
+        let ramp_in: Vec<f32> = (4..10).map(|t| c[[t, 0]]).collect();
+        assert!(ramp_in.windows(2).all(|w| w[1] < w[0]), "{ramp_in:?}");
+        assert!(ramp_in.iter().all(|v| *v > 0.0), "{ramp_in:?}");
+        assert_eq!(c[[10, 0]], 0.0);
+        let ramp_out: Vec<f32> = (20..26).map(|t| c[[t, 0]]).collect();
+        assert!(ramp_out.windows(2).all(|w| w[1] > w[0]) && ramp_out[0] > 0.0, "{ramp_out:?}");
     }
 }

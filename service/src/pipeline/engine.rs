@@ -69,6 +69,21 @@ impl PipelineError {
     pub fn invalid(field: impl Into<String>, message: impl Into<String>) -> PipelineError {
         PipelineError::Invalid { field: field.into(), message: message.into() }
     }
+
+    /// This error with its field under `prefix` (`end` within `edits[2]` is `edits[2].end`).
+    pub fn within(self, prefix: &str) -> PipelineError {
+        match self {
+            PipelineError::Invalid { field, message } => {
+                let field = match field.chars().next() {
+                    None => prefix.to_owned(),
+                    Some('[') => format!("{prefix}{field}"),
+                    Some(_) => format!("{prefix}.{field}"),
+                };
+                PipelineError::Invalid { field, message }
+            }
+            other => other,
+        }
+    }
 }
 
 /// Where a network input comes from.

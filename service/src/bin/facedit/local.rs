@@ -6,7 +6,11 @@ use std::sync::Arc;
 
 use facedit_service::bundle::Bundle;
 use facedit_service::pipeline::{livelink, Animation, ControlCurves, Engine, PipelineError};
+use facedit_service::pipeline::controls::ControlRig;
+use facedit_service::pipeline::edit::EditRequest;
 use facedit_service::runtime::Models;
+use facedit_service::script;
+use facedit_proto as proto;
 
 use crate::backend::{Backend, JobError, Operation, Produced};
 use crate::convert;
@@ -44,7 +48,7 @@ impl Local {
             Operation::Clean { strength } => Output::Anim(self.engine.clean(&anim, *strength).map_err(pipeline)?),
             Operation::Controls => Output::Curves(self.engine.controls(&anim).map_err(pipeline)?),
             Operation::Edit(script) => {
-                let req = convert::edit_request(script, self.engine.bundle())?;
+                let req = edit_request(script, self.engine.rig(), &anim).map_err(pipeline)?;
                 Output::Anim(self.engine.edit(&anim, &req).map_err(pipeline)?)
             }
             Operation::Synthesize => unreachable!("handled above"),
@@ -71,6 +75,13 @@ enum Output {
 }
 
 /// Client errors name the field; runtime errors are the pipeline's.
+/// An edit script as a pipeline request for `anim`, checked as the service's HTTP edge checks
+/// it (the same conversion), so that a script edits the same way in-process and with --server.
+fn edit_request(script: &proto::EditRequest, rig: &ControlRig, anim: &Animation) -> Result<EditRequest, PipelineError> {
+    let target = script::EditTarget::of(rig, anim, usize::MAX);
+    script::edit_request(&script.edits, &script.locks, script::mode(script.mode), &target, "edits")
+}
+
 fn pipeline(err: PipelineError) -> JobError {
     match err {
         PipelineError::Invalid { field, message } => JobError::Input(format!("{field}: {message}")),

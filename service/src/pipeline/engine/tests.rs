@@ -224,7 +224,7 @@ fn edit_fidelity_on_a_real_take() {
         let peak = (40..a.len() - 60).max_by(|x, y| c.frames[[*x, k]].total_cmp(&c.frames[[*y, k]])).unwrap();
         let range = FrameRange { start: peak - 10, end: peak + 10 };
         for mode in [Mode::Preserve, Mode::Regenerate] {
-            let edits = Preset::CloseMouth.expand(range, 3, e.rig());
+            let edits = Preset::CloseMouth.expand(range, 3, e.rig(), a.fps);
             let out = e.edit(&a, &req(edits, mode)).unwrap();
             let frac = closed_fraction(&e, &out, "lips_inner_vertical", (range.start, range.end), closure.mouth_threshold_cm);
             assert!(frac >= 0.95, "{take} {mode:?}: mouth closed on {:.0}% of frames", frac * 100.0);
@@ -233,7 +233,7 @@ fn edit_fidelity_on_a_real_take() {
         // pass-through, and with a raised gaze even eyeBlink = 1 leaves the rig's lid above the
         // threshold, so the apex is the frame nearest the middle where a full blink would count.
         let apex = closable_apex(&e, &a, closure.eyelid_threshold_cm);
-        let out = e.edit(&a, &req(Preset::InsertBlink.expand(apex, 0, e.rig()), Mode::Preserve)).unwrap();
+        let out = e.edit(&a, &req(Preset::InsertBlink.expand(apex, 0, e.rig(), a.fps), Mode::Preserve)).unwrap();
         for lid in ["eyelid_left", "eyelid_right"] {
             let frac = closed_fraction(&e, &out, lid, (apex.start, apex.end), closure.eyelid_threshold_cm);
             assert!(frac >= 1.0, "{take}: {lid} not closed at the apex");

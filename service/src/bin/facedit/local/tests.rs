@@ -63,14 +63,20 @@ fn bad_inputs_are_input_errors_naming_the_place() {
 #[test]
 fn scripts_are_checked() {
     let bundle = synthetic_bundle();
-    assert!(crate::convert::parse_script(&format!(r#"{{"animation": {JSON_TAKE}}}"#)).is_err(), "no animation in a script");
+    let rig = facedit_service::pipeline::ControlRig::from_bundle(&bundle);
+    let anim: Animation = convert::read_animation(JSON_TAKE.as_bytes()).unwrap();
+    let check = |script: &str| super::edit_request(&convert::parse_script(script).unwrap(), &rig, &anim);
+    assert!(convert::parse_script(&format!(r#"{{"animation": {JSON_TAKE}}}"#)).is_err(), "no animation in a script");
     let both = r#"{"edits": [{"op": "set", "control": "jaw", "start": 0, "end": 2, "value": 1.0, "values": [1.0, 2.0]}]}"#;
-    let err = crate::convert::edit_request(&crate::convert::parse_script(both).unwrap(), &bundle).unwrap_err();
+    let err = check(both).unwrap_err();
     assert!(err.to_string().contains("edits[0]"), "{err}");
     let half_lock = r#"{"locks": [{"channels": [], "start": 3}]}"#;
-    let err = crate::convert::edit_request(&crate::convert::parse_script(half_lock).unwrap(), &bundle).unwrap_err();
+    let err = check(half_lock).unwrap_err();
     assert!(err.to_string().contains("locks[0]"), "{err}");
-    let blink = r#"{"edits": [{"op": "insert_blink", "start": 10, "end": 14}], "mode": "regenerate"}"#;
-    let req = crate::convert::edit_request(&crate::convert::parse_script(blink).unwrap(), &bundle).unwrap();
+    // The same checks as the service's edge: a preset's values, with the wire's field names.
+    let shut = r#"{"edits": [{"op": "open_mouth", "start": 0, "end": 2, "value": -1}]}"#;
+    assert!(check(shut).unwrap_err().to_string().contains("edits[0].value"));
+    let blink = r#"{"edits": [{"op": "insert_blink", "start": 1, "end": 2}], "mode": "regenerate"}"#;
+    let req = check(blink).unwrap();
     assert_eq!((req.edits.len(), req.mode), (2, facedit_service::pipeline::Mode::Regenerate), "both eyelids");
 }
