@@ -30,6 +30,20 @@ impl Operation {
         }
     }
 
+    /// How this operation makes an output, recorded beside it: the command and its options,
+    /// for `edit` the script's SHA-256 (as parsed, so reformatting it changes nothing).
+    pub fn recipe(&self) -> String {
+        match self {
+            Self::Clean { strength } => format!("clean strength={strength}"),
+            Self::Edit(script) => {
+                use sha2::{Digest, Sha256};
+                let canonical = serde_json::to_vec(script).unwrap_or_default();
+                format!("edit script-sha256={:x}", Sha256::digest(&canonical))
+            }
+            Self::Controls | Self::Synthesize => self.name().to_owned(),
+        }
+    }
+
     /// Whether this operation reads takes of `format` (control curves only come as JSON).
     pub fn accepts(&self, format: TakeFormat) -> bool {
         !matches!((self, format), (Self::Synthesize, TakeFormat::Csv))

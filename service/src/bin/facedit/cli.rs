@@ -11,8 +11,9 @@ use crate::shard::Shard;
 /// Batch facial-animation editing over take files or whole take libraries.
 ///
 /// Reads Live Link Face CSV or JSON takes (a file, or a directory searched recursively), writes a
-/// mirrored tree of outputs, skips outputs that are complete and newer than their input, and exits
-/// non-zero naming every take that failed. Runs the pipeline in-process on a bundle by default, or
+/// mirrored tree of outputs, skips outputs that are complete, newer than their input and made
+/// the same way (recorded in .facedit/ beside them), never overwrites a file it did not write, and
+/// exits non-zero naming every take that failed. Runs the pipeline in-process on a bundle by default, or
 /// against a running service with --server.
 #[derive(Debug, Parser)]
 #[command(name = "facedit", version, propagate_version = true)]
@@ -74,7 +75,8 @@ pub struct BatchArgs {
     /// Takes processed in parallel [default: the number of CPUs].
     #[arg(short = 'j', long, env = "FACEDIT_JOBS")]
     pub jobs: Option<usize>,
-    /// Redo takes whose output is already complete and up to date.
+    /// Redo takes whose output is already complete and up to date, and overwrite files at
+    /// output paths that facedit did not write.
     #[arg(long)]
     pub force: bool,
     /// Process only shard INDEX of COUNT (e.g. 2/8): sorted takes dealt round-robin. In an

@@ -26,7 +26,7 @@ mod testutil;
 mod tree;
 
 use std::io::IsTerminal;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -100,7 +100,7 @@ fn init_tracing() {
 
 /// Plans and runs one batch subcommand; `None` for `--dry-run`.
 fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
-    let (op, args, script) = operation(command)?;
+    let (op, args) = operation(command)?;
     if !args.input.exists() {
         bail!("input {} does not exist", args.input.display());
     }
@@ -115,15 +115,15 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
     };
     let (jobs, mut failures) = tree::plan(&args.input, &args.output, takes, |f| out_format.unwrap_or(op.default_output(f)));
     failures.extend(found.errors);
-    let newer_than = script_mtime(script.as_deref());
+    let recipe = op.recipe();
     tracing::info!(op = op.name(), takes = jobs.len(), shard = ?args.shard.map(|s| s.to_string()), "planned");
     if args.dry_run {
-        print_plan(&jobs, args.force, newer_than);
+        print_plan(&jobs, args.force, &recipe);
         return Ok(None);
     }
     let backend = backend(&args.engine)?;
     let workers = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let batch = runner::Batch { op: &op, backend: backend.as_ref(), workers, force: args.force, newer_than, progress: !args.no_progress };
+    let batch = runner::Batch { op: &op, backend: backend.as_ref(), workers, force: args.force, recipe: &recipe, progress: !args.no_progress };
     Ok(Some(runner::run(&batch, jobs, failures)))
 }
 
@@ -132,19 +132,19 @@ fn same_path(a: &Path, b: &Path) -> bool {
     matches!((std::fs::canonicalize(a), std::fs::canonicalize(b)), (Ok(a), Ok(b)) if a == b)
 }
 
-/// The operation of a subcommand with its own options read, its batch options, and the edit
-/// script's path (for `edit`).
-fn operation(command: Command) -> anyhow::Result<(Operation, BatchArgs, Option<PathBuf>)> {
+/// The operation of a subcommand with its own options read (the edit script for `edit`), and
+/// its batch options.
+fn operation(command: Command) -> anyhow::Result<(Operation, BatchArgs)> {
     Ok(match command {
         Command::Clean { batch, strength } => {
             if !(0.0..=1.0).contains(&strength) {
                 bail!("--strength must be within 0..=1, got {strength}");
             }
-            (Operation::Clean { strength }, batch, None)
+            (Operation::Clean { strength }, batch)
         }
-        Command::Edit { batch, script } => (Operation::Edit(Box::new(read_script(&script)?)), batch, Some(script)),
-        Command::Controls { batch } => (Operation::Controls, batch, None),
-        Command::Synthesize { batch } => (Operation::Synthesize, batch, None),
+        Command::Edit { batch, script } => (Operation::Edit(Box::new(read_script(&script)?)), batch),
+        Command::Controls { batch } => (Operation::Controls, batch),
+        Command::Synthesize { batch } => (Operation::Synthesize, batch),
         Command::Health { .. } => bail!("health is not a batch command"),
     })
 }
@@ -168,15 +168,14 @@ fn output_format(op: &Operation, args: &BatchArgs) -> anyhow::Result<Option<Take
     }
 }
 
-/// For `edit`, outputs older than the script are stale too.
-fn script_mtime(script: Option<&Path>) -> Option<std::time::SystemTime> {
-    std::fs::metadata(script?).and_then(|m| m.modified()).ok()
-}
-
 /// `--dry-run`: one line per take on stdout (the command's requested output, not a log).
-fn print_plan(jobs: &[Job], force: bool, newer_than: Option<std::time::SystemTime>) {
+fn print_plan(jobs: &[Job], force: bool, recipe: &str) {
     for job in jobs {
-        let state = if !force && tree::up_to_date(job, newer_than) { "up-to-date" } else { "write" };
+        let state = match (force, tree::up_to_date(job, recipe), tree::foreign_output(job)) {
+            (false, true, _) => "up-to-date",
+            (false, false, true) => "not-facedit's",
+            _ => "write",
+        };
         println!("{state}\t{}\t{}", job.input.display(), job.output.display());
     }
 }

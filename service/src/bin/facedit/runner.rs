@@ -7,12 +7,12 @@ use std::panic::{self, AssertUnwindSafe};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::thread;
-use std::time::{Instant, SystemTime};
+use std::time::Instant;
 
 use crate::atomic::write_atomic;
 use crate::backend::{Backend, JobError, Operation};
 use crate::progress::{Progress, Summary};
-use crate::tree::{up_to_date, Failure, Job};
+use crate::tree::{foreign_output, record_path, up_to_date, Failure, Job, PENDING};
 
 /// How to run a batch.
 pub struct Batch<'a> {
@@ -22,10 +22,11 @@ pub struct Batch<'a> {
     pub backend: &'a dyn Backend,
     /// Worker threads (`-j`), at least 1.
     pub workers: usize,
-    /// Redo takes whose output is up to date.
+    /// Redo takes whose output is up to date, and overwrite files facedit did not write.
     pub force: bool,
-    /// An extra input every output must be newer than (the edit script).
-    pub newer_than: Option<SystemTime>,
+    /// How outputs are made (command, options, script): recorded beside each output, and an
+    /// output made another way is not up to date.
+    pub recipe: &'a str,
     /// Draw the progress bar (when stderr is a terminal).
     pub progress: bool,
 }
@@ -38,7 +39,7 @@ type Outcome = Result<Option<usize>, JobError>;
 pub fn run(batch: &Batch<'_>, jobs: Vec<Job>, failures: Vec<Failure>) -> Summary {
     let takes = jobs.len() + failures.len();
     let (pending, done): (Vec<Job>, Vec<Job>) =
-        jobs.into_iter().partition(|job| batch.force || !up_to_date(job, batch.newer_than));
+        jobs.into_iter().partition(|job| batch.force || !up_to_date(job, batch.recipe));
     let progress = Progress::new(&pending, batch.progress);
     let started = Instant::now();
     let outcomes = execute(batch, &pending, &progress);
@@ -128,11 +129,21 @@ fn guarded(batch: &Batch<'_>, job: &Job) -> Outcome {
         .unwrap_or_else(|_| Err(JobError::Pipeline("internal error (panic) on this take".into())))
 }
 
-/// Read, process, write atomically.
+/// Read, process, write atomically, recording the recipe. A file at the output path that
+/// facedit did not write (a take kept in the output folder) is left alone unless `--force`.
 fn process(batch: &Batch<'_>, job: &Job) -> Outcome {
+    if !batch.force && foreign_output(job) {
+        let message = format!("{} exists and was not written by facedit: not overwritten (--force overwrites it)", job.output.display());
+        return Err(JobError::Input(message));
+    }
     let input = fs::read(&job.input)?;
     let produced = batch.backend.process(batch.op, job, &input)?;
+    // The record first, marked pending: a batch killed before the output is in place leaves a
+    // file its re-run knows as facedit's (and redoes), never one it takes for the user's.
+    let record = record_path(&job.output);
+    write_atomic(&record, format!("{PENDING}{}", batch.recipe).as_bytes())?;
     write_atomic(&job.output, &produced.bytes)?;
+    write_atomic(&record, batch.recipe.as_bytes())?;
     Ok(produced.frames)
 }
 
@@ -163,12 +174,36 @@ mod tests {
     }
 
     fn batch<'a>(op: &'a Operation, backend: &'a Upper, force: bool) -> Batch<'a> {
-        Batch { op, backend, workers: 3, force, newer_than: None, progress: false }
+        Batch { op, backend, workers: 3, force, recipe: "test 1", progress: false }
     }
 
     fn jobs(root: &Path) -> (Vec<Job>, Vec<Failure>) {
         let found = discover(&root.join("in"), None, |_| true);
         plan(&root.join("in"), &root.join("out"), found.takes, |f| f)
+    }
+
+    #[test]
+    fn another_recipe_redoes_and_a_file_facedit_did_not_write_is_kept() {
+        let dir = TempDir::new("recipe");
+        for (name, text) in [("in/a.csv", "ok a"), ("in/b.csv", "ok b"), ("out/b.csv", "a take kept here")] {
+            let path = dir.path().join(name);
+            fs::create_dir_all(path.parent().unwrap()).unwrap();
+            fs::write(path, text).unwrap();
+        }
+        let (op, backend) = (Operation::Controls, Upper { calls: AtomicUsize::new(0) });
+        let (planned, early) = jobs(dir.path());
+        let first = run(&batch(&op, &backend, false), planned, early);
+        assert_eq!((first.written, first.failures.len()), (1, 1));
+        assert!(first.failures[0].reason.contains("not written by facedit"), "{}", first.failures[0].reason);
+        assert_eq!(fs::read_to_string(dir.path().join("out/b.csv")).unwrap(), "a take kept here");
+        let (planned, early) = jobs(dir.path());
+        let other = Batch { recipe: "test 2", ..batch(&op, &backend, false) };
+        let redo = run(&other, planned, early);
+        assert_eq!((redo.written, redo.up_to_date), (1, 0), "a.csv made by another recipe is redone");
+        let (planned, early) = jobs(dir.path());
+        let forced = run(&batch(&op, &backend, true), planned, early);
+        assert_eq!((forced.written, forced.failures.len()), (2, 0));
+        assert_eq!(fs::read_to_string(dir.path().join("out/b.csv")).unwrap(), "OK B", "--force overwrites");
     }
 
     #[test]

@@ -60,11 +60,12 @@ fn write(path: &Path, text: &str) {
     fs::write(path, text).unwrap();
 }
 
+/// The files under `root`, relative and sorted; the output records (`.facedit/`) left out.
 fn files_under(root: &Path) -> Vec<String> {
     let mut found: Vec<String> = walkdir::WalkDir::new(root)
         .into_iter()
         .filter_map(Result::ok)
-        .filter(|e| e.file_type().is_file())
+        .filter(|e| e.file_type().is_file() && !e.path().components().any(|c| c.as_os_str() == crate::tree::RECORD_DIR))
         .map(|e| e.path().strip_prefix(root).unwrap().to_string_lossy().into_owned())
         .collect();
     found.sort();
@@ -87,9 +88,12 @@ fn clean_tree_reports_failure_resumes_and_forces() {
     assert_eq!(cleaned.lines().count(), 91, "same length");
     assert!(cleaned.lines().nth(1).unwrap().starts_with("10:00:00:00.000,61,"), "timecodes kept");
 
-    let (code, stderr) = facedit(&["clean", input, "-o", output]);
+    let (code, stderr) = facedit(&["clean", input, "-o", output, "--strength", "0.8"]);
     assert_eq!(code, 1);
     assert!(stderr.contains("4 up to date, 1 failed"), "re-run skips finished work: {stderr}");
+    let (code, stderr) = facedit(&["clean", input, "-o", output]);
+    assert_eq!(code, 1);
+    assert!(stderr.contains("4 written, 0 up to date, 1 failed"), "another strength redoes: {stderr}");
     fs::remove_file(Path::new(input).join("s2/broken.csv")).unwrap();
     let (code, stderr) = facedit(&["clean", input, "-o", output, "--force", "--no-progress"]);
     assert_eq!(code, 0, "{stderr}");
@@ -235,10 +239,14 @@ fn killed_batch_leaves_only_complete_outputs_and_resumes() {
         let text = fs::read_to_string(output.join(name)).unwrap();
         assert_eq!(text.lines().count(), frames + 1, "{name} is complete");
     }
-    eprintln!("killed with {} of {takes} outputs complete, {} temporary", complete.len(), done.len() - complete.len());
+    // An output whose record was still pending when the batch died is redone (and not taken
+    // for a file of the user's).
+    let recorded = |name: &str| fs::read_to_string(crate::tree::record_path(&output.join(name))).is_ok_and(|r| !r.starts_with(crate::tree::PENDING));
+    let finished = complete.iter().filter(|name| recorded(name.as_str())).count();
+    eprintln!("killed with {} of {takes} outputs complete ({finished} recorded), {} temporary", complete.len(), done.len() - complete.len());
     let (code, stderr) = facedit(&args);
     assert_eq!(code, 0, "{stderr}");
-    let expect = format!("{takes} takes: {} written, {} up to date, 0 failed", takes - complete.len(), complete.len());
+    let expect = format!("{takes} takes: {} written, {finished} up to date, 0 failed", takes - finished);
     assert!(stderr.contains(&expect), "expected {expect:?} in {stderr}");
 }
 

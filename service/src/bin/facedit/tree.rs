@@ -8,7 +8,6 @@
 use std::collections::HashMap;
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::time::SystemTime;
 
 use walkdir::WalkDir;
 
@@ -197,22 +196,41 @@ fn split_collisions(jobs: Vec<Job>) -> (Vec<Job>, Vec<Failure>) {
     (ok, failures)
 }
 
-/// True when `job`'s output exists and is at least as new as its input and as `also_newer_than`
-/// (the edit script, for `edit`). Outputs are only ever renamed into place once complete, so an
+/// Where the record of how `output` was made lives: `.facedit/<name>.recipe` beside it (a
+/// dot-directory, which the tree walk skips).
+pub fn record_path(output: &Path) -> PathBuf {
+    let name = output.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    output.parent().unwrap_or(Path::new("")).join(RECORD_DIR).join(format!("{name}.recipe"))
+}
+
+/// The dot-directory of output records.
+pub const RECORD_DIR: &str = ".facedit";
+/// Starts the record of an output being written (not up to date until the record is final).
+pub const PENDING: &str = "pending: ";
+
+/// True when `job`'s output exists, is at least as new as its input, and was made by this
+/// `recipe` (the command, its options, the edit script's content): a re-run with another
+/// script or strength redoes it. Outputs are only ever renamed into place once complete, so an
 /// existing output is a complete one.
-pub fn up_to_date(job: &Job, also_newer_than: Option<SystemTime>) -> bool {
+pub fn up_to_date(job: &Job, recipe: &str) -> bool {
     let modified = |p: &Path| fs::metadata(p).and_then(|m| m.modified()).ok();
     let (Some(out), Some(inp)) = (modified(&job.output), modified(&job.input)) else {
         return false;
     };
-    out >= inp && also_newer_than.is_none_or(|dep| out >= dep)
+    out >= inp && fs::read_to_string(record_path(&job.output)).is_ok_and(|r| r == recipe)
+}
+
+/// True when `job`'s output path holds a file that facedit did not write (no record): a take
+/// or anything else the user keeps there, which a batch must not overwrite unasked.
+pub fn foreign_output(job: &Job) -> bool {
+    job.output.exists() && !record_path(&job.output).exists()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::testutil::TempDir;
-    use std::time::Duration;
+    use std::time::{Duration, SystemTime};
 
     fn touch(path: &Path, text: &str) {
         fs::create_dir_all(path.parent().unwrap()).unwrap();
@@ -284,7 +302,7 @@ mod tests {
     }
 
     #[test]
-    fn skip_needs_existing_newer_output_and_newer_than_script() {
+    fn skip_needs_a_newer_output_made_by_the_same_recipe() {
         let dir = TempDir::new("skip");
         let (input, output) = (dir.path().join("in.csv"), dir.path().join("out.csv"));
         touch(&input, "x");
@@ -296,15 +314,20 @@ mod tests {
             out_format: TakeFormat::Csv,
             bytes: 1,
         };
-        assert!(!up_to_date(&job, None), "missing output is not done");
+        assert!(!up_to_date(&job, "clean 1"), "missing output is not done");
         touch(&output, "y");
+        assert!(foreign_output(&job), "a file facedit did not write");
+        assert!(!up_to_date(&job, "clean 1"), "nor is it done");
+        touch(&record_path(&output), "clean 1");
+        assert!(!foreign_output(&job));
         let now = SystemTime::now();
         set_mtime(&input, now - Duration::from_secs(60));
         set_mtime(&output, now - Duration::from_secs(30));
-        assert!(up_to_date(&job, None));
-        assert!(!up_to_date(&job, Some(now)), "script edited after the output");
+        assert!(up_to_date(&job, "clean 1"));
+        assert!(!up_to_date(&job, "clean 0.5"), "made by another recipe");
         set_mtime(&input, now);
-        assert!(!up_to_date(&job, None), "input changed after the output");
+        assert!(!up_to_date(&job, "clean 1"), "input changed after the output");
+        assert_eq!(record_path(&output), dir.path().join(".facedit/out.csv.recipe"));
     }
 
     fn set_mtime(path: &Path, when: SystemTime) {
