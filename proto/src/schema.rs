@@ -176,7 +176,8 @@ fn add_info_paths(p: &mut Map<String, Value>, gen: &mut SchemaGenerator) {
         get(
             "Prometheus metrics",
             json!({"200": {
-        "description": "Prometheus text format", "content": {"text/plain": {}}}}),
+        "description": "OpenMetrics text format (which Prometheus scrapes)",
+        "content": {"application/openmetrics-text; version=1.0.0; charset=utf-8": {}}}}),
             gen,
         ),
     );

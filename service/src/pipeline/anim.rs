@@ -51,6 +51,11 @@ impl Animation {
                     format!("{} timecodes for {} frames", tc.len(), self.len()),
                 ));
             }
+            // They are written back into CSV as they are: a newline or a comma in one would
+            // break the file, and anything else is no timecode either.
+            if let Some(i) = tc.iter().position(|t| t.contains(|c: char| c == ',' || c.is_control()) || livelink::parse_timecode(t).is_none()) {
+                return Err(PipelineError::invalid(format!("timecodes[{i}]"), format!("{:?} is not HH:MM:SS:FF.mmm", tc[i])));
+            }
         }
         Ok(())
     }
@@ -149,6 +154,17 @@ mod tests {
     fn ragged_rows_are_refused() {
         let err = frames_from_rows(&[vec![0.0, 1.0], vec![0.0]], 2).unwrap_err();
         assert!(matches!(err, PipelineError::Invalid { ref field, .. } if field == "frames[1]"));
+    }
+
+    #[test]
+    fn timecodes_must_be_timecodes() {
+        let mut a = anim(Array2::zeros((2, 1)));
+        for (bad, at) in [(["00:00:00:00.000", "x"], 1), (["00:00:00:00.000\n1", "00:00:00:01.000"], 0), (["00:00:00:00.000,", "00:00:00:01.000"], 0)] {
+            a.timecodes = Some(bad.map(String::from).to_vec());
+            assert!(matches!(a.validate(), Err(PipelineError::Invalid { field, .. }) if field == format!("timecodes[{at}]")), "{bad:?}");
+        }
+        a.timecodes = Some(["10:00:00:00.000", "10:00:00:01.000"].map(String::from).to_vec());
+        assert!(a.validate().is_ok());
     }
 
     #[test]

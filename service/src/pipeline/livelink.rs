@@ -29,7 +29,7 @@ const SINGLE_FRAME_FPS: f64 = 60.0;
 const TIMECODE_RATES: [f64; 10] = [24.0, 25.0, 30.0, 48.0, 50.0, 60.0, 72.0, 90.0, 100.0, 120.0];
 
 /// One parsed timecode: whole seconds of the day and frames (with fraction) within the second.
-fn parse_timecode(tc: &str) -> Option<(f64, f64)> {
+pub(crate) fn parse_timecode(tc: &str) -> Option<(f64, f64)> {
     let mut parts = tc.trim().split([':', ';']);
     let mut num = || parts.next().and_then(|p| p.parse::<f64>().ok());
     let (h, m, s, ff) = (num()?, num()?, num()?, num()?);
