@@ -85,6 +85,7 @@ pub(crate) fn csv_take(channels: &[String], frames: usize) -> String {
         names,
         frames,
         timecodes: None,
+        lost: vec![],
     })
     .expect("csv")
 }

@@ -30,6 +30,7 @@ pub fn animation_in(wire: wire::Animation, max_frames: usize) -> Result<Animatio
         names: wire.names,
         frames,
         timecodes: wire.timecodes,
+        lost: vec![],
     };
     anim.validate()?;
     Ok(anim)

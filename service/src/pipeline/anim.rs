@@ -17,6 +17,17 @@ pub struct Animation {
     pub frames: Array2<f32>,
     /// Live Link Face timecodes, one per frame, written back unchanged.
     pub timecodes: Option<Vec<String>>,
+    /// Live Link Face's tracking-lost rows (a timecode, no values): not frames, but written back
+    /// where they were, so that a CSV comes back with every row it had.
+    pub lost: Vec<LostRow>,
+}
+
+/// A row of a Live Link Face CSV without values (tracking was lost there).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LostRow {
+    /// The frame it came before (`len()` when after the last).
+    pub before: usize,
+    pub timecode: String,
 }
 
 /// Control curves (centimetres on the reference rig), frame by frame.
@@ -53,9 +64,12 @@ impl Animation {
             }
             // They are written back into CSV as they are: a newline or a comma in one would
             // break the file, and anything else is no timecode either.
-            if let Some(i) = tc.iter().position(|t| t.contains(|c: char| c == ',' || c.is_control()) || livelink::parse_timecode(t).is_none()) {
+            if let Some(i) = tc.iter().position(|t| !is_timecode(t)) {
                 return Err(PipelineError::invalid(format!("timecodes[{i}]"), format!("{:?} is not HH:MM:SS:FF.mmm", tc[i])));
             }
+        }
+        if let Some(i) = self.lost.iter().position(|l| l.before > self.len() || !is_timecode(&l.timecode)) {
+            return Err(PipelineError::invalid(format!("lost[{i}]"), "a lost row needs a timecode and a frame it comes before"));
         }
         Ok(())
     }
@@ -79,6 +93,11 @@ impl ControlCurves {
         validate_fps(self.fps)?;
         validate_frames(&self.frames, self.names.len())
     }
+}
+
+/// A timecode as a CSV field can carry it: `HH:MM:SS:FF.mmm`, no comma, no line break.
+fn is_timecode(t: &str) -> bool {
+    !t.contains(|c: char| c == ',' || c.is_control()) && livelink::parse_timecode(t).is_some()
 }
 
 /// A frame rate must be finite, positive and not absurd.
@@ -133,7 +152,7 @@ mod tests {
 
     fn anim(frames: Array2<f32>) -> Animation {
         let names = (0..frames.ncols()).map(|i| format!("c{i}")).collect();
-        Animation { fps: 30.0, names, frames, timecodes: None }
+        Animation { fps: 30.0, names, frames, timecodes: None, lost: vec![] }
     }
 
     #[test]

@@ -244,7 +244,7 @@ impl Engine {
                 frames.column_mut(*c).assign(&y.column(j).mapv(|v| v.clamp(0.0, 1.0)));
             }
         }
-        Ok(Animation { fps: controls.fps, names: self.bundle().channels.clone(), frames, timecodes: None })
+        Ok(Animation { fps: controls.fps, names: self.bundle().channels.clone(), frames, timecodes: None, lost: vec![] })
     }
 
     /// `(T, K)` curves in bundle order from the caller's subset, neutral where absent.

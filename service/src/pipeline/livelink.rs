@@ -8,7 +8,7 @@
 
 use ndarray::Array2;
 
-use super::anim::Animation;
+use super::anim::{Animation, LostRow};
 use super::engine::PipelineError;
 
 /// Frame times recovered from timecodes.
@@ -115,13 +115,18 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
     let names: Vec<String> = cols.iter().map(|&i| headers[i].to_owned()).collect();
     let mut values = Vec::new();
     let mut timecodes = Vec::new();
+    let mut lost = Vec::new();
     for (t, record) in reader.records().enumerate() {
         let record = record.map_err(|e| PipelineError::invalid(format!("csv row {}", t + 2), e.to_string()))?;
+        let t = timecodes.len().max(values.len() / names.len().max(1));
         if is_lost_frame(&record, &cols) {
-            // Live Link Face writes `timecode,0` when tracking is lost: a dropped frame.
+            // Live Link Face writes `timecode,0` when tracking is lost: a dropped frame, kept
+            // aside to be written back in its place.
+            if let Some(tc) = tc_col.and_then(|c| record.get(c)).filter(|tc| !tc.is_empty()) {
+                lost.push(LostRow { before: t, timecode: tc.to_owned() });
+            }
             continue;
         }
-        let t = timecodes.len().max(values.len() / names.len().max(1));
         if record.len() != headers.len() {
             return Err(PipelineError::invalid(format!("frames[{t}]"), format!("{} fields, header has {}", record.len(), headers.len())));
         }
@@ -145,7 +150,7 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
         Some(_) => (timecode_times(&timecodes)?.fps, Some(timecodes)),
         None => (fallback_fps.ok_or_else(|| PipelineError::invalid("Timecode", "no Timecode column and no fps given"))?, None),
     };
-    let anim = Animation { fps, names, frames, timecodes };
+    let anim = Animation { fps, names, frames, timecodes, lost };
     anim.validate()?;
     Ok(anim)
 }
@@ -163,13 +168,22 @@ pub fn write(anim: &Animation) -> Result<String, PipelineError> {
     if let Some(i) = anim.names.iter().position(|n| reserved(n)) {
         return Err(PipelineError::invalid(format!("names[{i}]"), "a Live Link Face CSV reserves this column name"));
     }
-    let mut w = csv::Writer::from_writer(Vec::new());
+    // Flexible: a tracking-lost row is a timecode and a 0, as Live Link Face writes it.
+    let mut w = csv::WriterBuilder::new().flexible(true).from_writer(Vec::new());
     let io = |e: csv::Error| PipelineError::invalid("csv", e.to_string());
     let mut header = vec!["Timecode".to_owned(), "BlendShapeCount".to_owned()];
     header.extend(anim.names.iter().cloned());
     w.write_record(&header).map_err(io)?;
     let count = anim.names.len().to_string();
+    let mut lost = anim.lost.iter().peekable();
+    let mut write_lost_before = |t: usize, w: &mut csv::Writer<Vec<u8>>| -> Result<(), PipelineError> {
+        while let Some(row) = lost.next_if(|l| l.before <= t) {
+            w.write_record([row.timecode.as_str(), "0"]).map_err(io)?;
+        }
+        Ok(())
+    };
     for (t, row) in anim.frames.rows().into_iter().enumerate() {
+        write_lost_before(t, &mut w)?;
         let tc = match &anim.timecodes {
             Some(tc) => tc[t].clone(),
             None => make_timecode(t as f64 / anim.fps),
@@ -179,6 +193,7 @@ pub fn write(anim: &Animation) -> Result<String, PipelineError> {
         rec.extend(row.iter().map(|v| format!("{v}")));
         w.write_record(&rec).map_err(io)?;
     }
+    write_lost_before(anim.len(), &mut w)?;
     let bytes = w.into_inner().map_err(|e| PipelineError::invalid("csv", e.to_string()))?;
     String::from_utf8(bytes).map_err(|e| PipelineError::invalid("csv", e.to_string()))
 }
@@ -205,8 +220,9 @@ mod tests {
     #[test]
     fn parses_by_name_and_derives_fps_with_gaps() {
         let a = parse(SAMPLE, None).unwrap();
-        // The last row (tracking lost, no values) is dropped.
+        // The last row (tracking lost, no values) is not a frame; it is kept aside.
         assert_eq!(a.len(), 4);
+        assert_eq!(a.lost, vec![LostRow { before: 4, timecode: "12:22:00:08.595".into() }]);
         assert_eq!(a.names, vec!["JawOpen", "EyeBlinkLeft", "HeadYaw"]);
         assert_eq!(a.fps, 30.0);
         assert_eq!(a.frames[[2, 1]], 1.0625);
@@ -222,6 +238,32 @@ mod tests {
         assert!(text.contains("12:22:00:02.595"));
         let b = parse(&text, None).unwrap();
         assert_eq!(a, b);
+    }
+
+    #[test]
+    fn tracking_lost_rows_are_written_back_where_they_were() {
+        let text = "Timecode,BlendShapeCount,JawOpen\n\
+            00:00:00:00.000,0\n\
+            00:00:00:01.000,1,0.1\n\
+            00:00:00:02.000,0\n\
+            00:00:00:03.000,0\n\
+            00:00:00:04.000,1,0.4\n";
+        let a = parse(text, None).unwrap();
+        assert_eq!(a.len(), 2);
+        assert_eq!(a.lost.iter().map(|l| l.before).collect::<Vec<_>>(), [0, 1, 1]);
+        assert_eq!(write(&a).unwrap(), text, "byte for byte");
+    }
+
+    /// Every row of every real take comes back, each in its place.
+    #[test]
+    fn real_takes_keep_every_row() {
+        let dir = crate::pipeline::data_dir().join("takes");
+        let Ok(text) = std::fs::read_to_string(dir.join("alexdjulin/S88-001.csv")) else { return };
+        let a = parse(&text, None).unwrap();
+        assert!(!a.lost.is_empty(), "this take has tracking-lost rows");
+        let out = write(&a).unwrap();
+        let timecodes = |t: &str| t.lines().skip(1).map(|l| l.split(',').next().unwrap_or("").trim().to_owned()).collect::<Vec<_>>();
+        assert_eq!(timecodes(&out), timecodes(&text));
     }
 
     #[test]

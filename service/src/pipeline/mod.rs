@@ -27,7 +27,7 @@ pub mod session;
 #[doc(hidden)]
 pub mod testutil;
 
-pub use anim::{Animation, ControlCurves};
+pub use anim::{Animation, ControlCurves, LostRow};
 pub use controls::ControlRig;
 pub use edit::{Edit, EditOp, EditRequest, FrameRange, Lock, Mode, Preset, SetValue};
 pub use engine::{Engine, PipelineError};
