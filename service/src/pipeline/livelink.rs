@@ -109,6 +109,9 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
 pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, PipelineError> {
     let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).flexible(true).from_reader(text.as_bytes());
     let headers = reader.headers().map_err(|e| PipelineError::invalid("csv", e.to_string()))?.clone();
+    if headers.iter().all(str::is_empty) {
+        return Err(PipelineError::invalid("csv", "empty: no header row"));
+    }
     let tc_col = headers.iter().position(|h| h.eq_ignore_ascii_case("timecode"));
     let skip = |i: usize, h: &str| Some(i) == tc_col || h.eq_ignore_ascii_case("blendshapecount");
     let cols: Vec<usize> = headers.iter().enumerate().filter(|(i, h)| !skip(*i, h)).map(|(i, _)| i).collect();
@@ -142,6 +145,9 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
         }
     }
     let n = timecodes.len().max(if names.is_empty() { 0 } else { values.len() / names.len() });
+    if n == 0 {
+        return Err(PipelineError::invalid("frames", "the CSV has no frame rows"));
+    }
     let frames = Array2::from_shape_vec((n, names.len()), values)
         .map_err(|e| PipelineError::invalid("csv", e.to_string()))?;
     let (fps, timecodes) = match tc_col {
@@ -252,6 +258,16 @@ mod tests {
         assert_eq!(a.len(), 2);
         assert_eq!(a.lost.iter().map(|l| l.before).collect::<Vec<_>>(), [0, 1, 1]);
         assert_eq!(write(&a).unwrap(), text, "byte for byte");
+    }
+
+    #[test]
+    fn empty_and_header_only_csvs_say_so() {
+        let field = |text: &str| match parse(text, None) {
+            Err(PipelineError::Invalid { field, message }) => format!("{field}: {message}"),
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(field(""), "csv: empty: no header row");
+        assert_eq!(field("Timecode,BlendShapeCount,JawOpen\n"), "frames: the CSV has no frame rows");
     }
 
     /// Every row of every real take comes back, each in its place.
