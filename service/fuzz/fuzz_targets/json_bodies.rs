@@ -1,16 +1,17 @@
 //! Fuzzes the JSON body decoders: every REST body type through the service's own decoder
 //! (`http::extract::parse_json`, serde_json + serde_path_to_error), then the checks at the HTTP
-//! edge (`http::convert`) against a rig, as the handlers run them. Refusals are fine; panics not.
+//! edge (`http::convert`, `script`) against a rig, as the handlers run them. Refusals are fine; panics not.
 #![no_main]
 
 use std::sync::OnceLock;
 
 use facedit_proto as wire;
 use facedit_service::bundle::Bundle;
-use facedit_service::http::convert::{self, EditTarget};
+use facedit_service::http::convert;
 use facedit_service::http::extract::parse_json;
 use facedit_service::pipeline::controls::ControlRig;
 use facedit_service::pipeline::testutil;
+use facedit_service::script::{self, EditTarget};
 use libfuzzer_sys::fuzz_target;
 
 /// The synthetic bundle and its rig, built once.
@@ -34,6 +35,6 @@ fuzz_target!(|data: &[u8]| {
     let _ = parse_json::<wire::CleanQuery>(data);
     let Ok(req) = parse_json::<wire::EditRequest>(data) else { return };
     let Some(anim) = req.animation.and_then(|a| convert::animation_in(a, 36_000).ok()) else { return };
-    let target = EditTarget { rig, frames: anim.len(), names: &anim.names, max_edits: 1000 };
-    let _ = convert::edit_request(&req.edits, &req.locks, convert::mode(req.mode), &target, "edits");
+    let target = EditTarget::of(rig, &anim, 1000);
+    let _ = script::edit_request(&req.edits, &req.locks, script::mode(req.mode), &target, "edits");
 });

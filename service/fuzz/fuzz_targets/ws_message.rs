@@ -6,22 +6,17 @@
 use std::sync::OnceLock;
 
 use facedit_proto::{BinaryFrames, ClientMessage};
-use facedit_service::http::convert::{self, EditTarget};
+use facedit_service::http::convert;
 use facedit_service::http::extract::parse_json;
 use facedit_service::pipeline::controls::ControlRig;
 use facedit_service::pipeline::edit::Mode;
 use facedit_service::pipeline::testutil;
+use facedit_service::script::{self, EditTarget};
 use libfuzzer_sys::fuzz_target;
 
 fn rig() -> &'static ControlRig {
     static RIG: OnceLock<ControlRig> = OnceLock::new();
     RIG.get_or_init(|| ControlRig::from_bundle(&testutil::synthetic_bundle()))
-}
-
-/// Channel names of the session the ops are checked against (any names do).
-fn names() -> &'static [String] {
-    static NAMES: OnceLock<Vec<String>> = OnceLock::new();
-    NAMES.get_or_init(|| ["jawOpen", "eyeBlinkLeft", "mouthSmileLeft", "headYaw"].map(String::from).to_vec())
 }
 
 fuzz_target!(|data: &[u8]| {
@@ -30,8 +25,8 @@ fuzz_target!(|data: &[u8]| {
     }
     match parse_json::<ClientMessage>(data) {
         Ok(ClientMessage::Edit { ops, locks, .. }) => {
-            let target = EditTarget { rig: rig(), frames: 600, names: names(), max_edits: 1000 };
-            let _ = convert::edit_request(&ops, &locks, Mode::Preserve, &target, "ops");
+            let target = EditTarget { rig: rig(), frames: 600, fps: 60.0, max_edits: 1000 };
+            let _ = script::edit_request(&ops, &locks, Mode::Preserve, &target, "ops");
         }
         Ok(ClientMessage::Open { animation: Some(anim), .. }) => {
             let _ = convert::animation_in(anim, 36_000);
