@@ -25,11 +25,34 @@ use ndarray::{s, Array2};
 
 /// Times `f` for about `budget` after a warm-up; prints median, p10, p90, p99 and mean.
 fn bench(label: &str, budget: Duration, f: impl FnMut()) -> f64 {
-    bench_paced(label, budget, Duration::ZERO, f)
+    bench_paced(label, budget, Pause::Sleep(Duration::ZERO), f)
 }
 
-/// [`bench`] with the thread idle for `pause` after each timed call (not counted in `budget`).
-fn bench_paced(label: &str, budget: Duration, pause: Duration, mut f: impl FnMut()) -> f64 {
+/// What the thread does between two timed calls of [`bench_paced`].
+#[derive(Clone, Copy)]
+enum Pause {
+    /// Sleeps: the CPU goes idle, as a server's does between two edits.
+    Sleep(Duration),
+    /// Busy-waits as long: the CPU stays busy but the step's data is not touched.
+    Spin(Duration),
+}
+
+impl Pause {
+    fn wait(self) {
+        match self {
+            Pause::Sleep(d) => std::thread::sleep(d),
+            Pause::Spin(d) => {
+                let start = Instant::now();
+                while start.elapsed() < d {
+                    std::hint::spin_loop();
+                }
+            }
+        }
+    }
+}
+
+/// [`bench`] with a [`Pause`] after each timed call (not counted in `budget`).
+fn bench_paced(label: &str, budget: Duration, pause: Pause, mut f: impl FnMut()) -> f64 {
     for _ in 0..10 {
         f();
     }
@@ -40,7 +63,7 @@ fn bench_paced(label: &str, budget: Duration, pause: Duration, mut f: impl FnMut
         f();
         busy += t.elapsed();
         samples.push(t.elapsed().as_secs_f64() * 1e3);
-        std::thread::sleep(pause);
+        pause.wait();
     }
     samples.sort_by(f64::total_cmp);
     let q = |p: f64| samples[((samples.len() - 1) as f64 * p) as usize];
@@ -62,12 +85,12 @@ fn scene(engine: &Engine, n: usize) -> Animation {
         if let Ok(a) = livelink::parse(&text, None) {
             let frames = a.frames.slice(s![..n.min(a.len()), ..]).to_owned();
             let timecodes = a.timecodes.map(|t| t[..frames.nrows()].to_vec());
-            return Animation { fps: a.fps, names: a.names, frames, timecodes };
+            return Animation { fps: a.fps, names: a.names, frames, timecodes, lost: vec![] };
         }
     }
     let names = engine.bundle().channels.clone();
     let frames = Array2::from_shape_fn((n, names.len()), |(t, c)| 0.3 + 0.2 * ((t + c) as f32 * 0.1).sin());
-    Animation { fps: 30.0, names, frames, timecodes: None }
+    Animation { fps: 30.0, names, frames, timecodes: None, lost: vec![] }
 }
 
 fn inference(models: &Models, bundle: &Bundle) {
@@ -127,9 +150,9 @@ fn pipeline(engine: &Engine) {
     let anim = scene(engine, 202);
     let rig = engine.rig();
     let range = FrameRange { start: 80, end: 100 };
-    let mut edits = Preset::CloseMouth.expand(range, 3, rig);
-    edits.extend(Preset::InsertBlink.expand(FrameRange { start: 150, end: 152 }, 0, rig));
-    edits.extend(Preset::RaiseBrows { amount: 0.3 }.expand(FrameRange { start: 20, end: 60 }, 5, rig));
+    let mut edits = Preset::CloseMouth.expand(range, 3, rig, anim.fps);
+    edits.extend(Preset::InsertBlink.expand(FrameRange { start: 150, end: 152 }, 0, rig, anim.fps));
+    edits.extend(Preset::RaiseBrows { amount: 0.3 }.expand(FrameRange { start: 20, end: 60 }, 5, rig, anim.fps));
     println!("## full pipeline, 202 frames ({} fps real take), three regions edited", anim.fps);
     for mode in [Mode::Preserve, Mode::Regenerate] {
         let req = EditRequest { edits: edits.clone(), locks: vec![], mode };
@@ -199,7 +222,11 @@ fn drag(engine: &Engine) {
     bench("EditSession drag step 16 frames of 600 @60fps", Duration::from_secs(3), &mut step);
     // The load generator sends 30 edits/s, so the server idles about 28 ms between two: the
     // same steps with that pause show what an edit costs once the caches have gone cold.
-    bench_paced("  same, 28 ms idle after each (30 edits/s)", Duration::from_secs(2), Duration::from_millis(28), step);
+    let pause = Duration::from_millis(28);
+    bench_paced("  same, 28 ms idle after each (30 edits/s)", Duration::from_secs(2), Pause::Sleep(pause), &mut step);
+    // The same pause spent spinning: what is left of the difference is the time away from the
+    // step's data (caches refilled), what goes is the CPU's idling (wake-up, the VM's scheduling).
+    bench_paced("  same, 28 ms busy-wait after each", Duration::from_secs(2), Pause::Spin(pause), step);
     edit_in_a_fully_edited_take(engine);
 }
 
@@ -207,7 +234,7 @@ fn drag(engine: &Engine) {
 fn load_take(engine: &Engine) -> Animation {
     let names = engine.bundle().channels.clone();
     let frames = Array2::from_shape_fn((600, names.len()), |(t, c)| 0.3 + 0.2 * ((t as f32 * 0.07) + c as f32 * 0.9).sin());
-    Animation { fps: 60.0, names, frames, timecodes: None }
+    Animation { fps: 60.0, names, frames, timecodes: None, lost: vec![] }
 }
 
 /// Step `i` of the load generator's drag of control `k` on a take of `len` frames: `set` over 16
