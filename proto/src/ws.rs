@@ -107,7 +107,8 @@ pub enum ServerMessage {
         csv: Option<String>,
     },
     /// Message `seq` (null when it could not be read) was refused; the session stays open and
-    /// its state is unchanged by that message.
+    /// its state is unchanged by that message. Code `internal` on an edit is the exception:
+    /// the edit was accepted but inference failed, and the next edit's compute applies it.
     Error {
         seq: Option<u64>,
         error: ErrorDetail,

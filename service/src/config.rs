@@ -91,6 +91,12 @@ pub struct Config {
     #[arg(long, env = "FACEDIT_SESSION_OPEN_TIMEOUT_SECS", default_value_t = 10)]
     pub session_open_timeout_secs: u64,
 
+    /// How often an open session is pinged, in seconds; a client that has sent nothing (no
+    /// message, no Pong) for two of these is closed (1001) and its slot given back: a vanished
+    /// or hung peer must not hold a session slot until restart. 0 turns pings off.
+    #[arg(long, env = "FACEDIT_SESSION_PING_SECS", default_value_t = 20)]
+    pub session_ping_secs: u64,
+
     /// How long a client may take to send a request's headers, and how long an idle keep-alive
     /// connection stays open, in seconds: stalled or trickling clients must not hold sockets.
     #[arg(long, env = "FACEDIT_HEADER_READ_TIMEOUT_SECS", default_value_t = 10,
@@ -161,6 +167,11 @@ impl Config {
     /// How long a new session may wait before sending `open`.
     pub fn session_open_timeout(&self) -> Duration {
         Duration::from_secs(self.session_open_timeout_secs)
+    }
+
+    /// The session ping interval, None when pings are off.
+    pub fn session_ping(&self) -> Option<Duration> {
+        (self.session_ping_secs > 0).then(|| Duration::from_secs(self.session_ping_secs))
     }
 
     /// How long a connection may take to send request headers (or sit idle between requests).

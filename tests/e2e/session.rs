@@ -664,3 +664,54 @@ async fn open_sessions_share_a_budget_of_frames() -> Result<(), Error> {
     server.stop(Duration::from_secs(10)).await?;
     Ok(())
 }
+
+#[tokio::test]
+async fn a_message_over_the_size_limit_is_told_and_closes_with_1009() -> Result<(), Error> {
+    let config = Config { max_body_bytes: 64 * 1024, ..Config::from_defaults() };
+    let server = Server::start_with(config).await;
+    let info = model(&server).await;
+    let mut client = server.session().await?;
+    open(&mut client, &animation(&info.channels, 16, info.fps), SessionOptions::default()).await?;
+    client.send_raw(&"x".repeat(100 * 1024)).await?;
+    match client.recv().await? {
+        Received::Json(ServerMessage::Error { seq: None, error }) => assert_eq!(error.code, ErrorCode::PayloadTooLarge),
+        other => return Err(format!("expected payload_too_large, got {other:?}").into()),
+    }
+    match client.recv().await? {
+        Received::Close(code) => assert_eq!(code, Some(1009)),
+        other => return Err(format!("expected Close 1009, got {other:?}").into()),
+    }
+    server.stop(Duration::from_secs(10)).await?;
+    Ok(())
+}
+
+#[tokio::test]
+async fn a_client_that_answers_no_ping_is_closed_and_frees_its_slot() -> Result<(), Error> {
+    let config = Config { max_sessions: 1, session_ping_secs: 1, ..Config::from_defaults() };
+    let server = Server::start_with(config).await;
+    let info = model(&server).await;
+    let mut client = server.session().await?;
+    open(&mut client, &animation(&info.channels, 16, info.fps), SessionOptions::default()).await?;
+    // Reading answers the pings: three intervals later the session still works.
+    let quiet = tokio::time::timeout(Duration::from_millis(3200), client.recv()).await;
+    assert!(quiet.is_err(), "the server sent something other than pings: {quiet:?}");
+    export(&mut client, 1).await?;
+    // Not reading (a hung peer) answers none: the server closes it and gives the slot back.
+    tokio::time::sleep(Duration::from_millis(3500)).await;
+    match client.recv().await? {
+        Received::Close(code) => assert_eq!(code, Some(1001)),
+        other => return Err(format!("expected Close 1001, got {other:?}").into()),
+    }
+    drop(client);
+    let mut next = None;
+    for _ in 0..50 {
+        if let Ok(c) = server.session().await {
+            next = Some(c);
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    next.ok_or("the silent client's slot was never given back")?;
+    server.stop(Duration::from_secs(10)).await?;
+    Ok(())
+}

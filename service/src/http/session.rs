@@ -83,6 +83,10 @@ enum End {
     Failed,
     /// No `open` arrived in time; Close 1008 was sent.
     NeverOpened,
+    /// The client sent a frame that could not be read; Close 1009 or 1007 or 1002 was sent.
+    Unreadable,
+    /// The client answered no ping for two intervals; Close 1001 was sent.
+    Unresponsive,
 }
 
 /// One message read from the client.
@@ -90,6 +94,9 @@ enum Incoming {
     Msg(ClientMessage),
     Bad { seq: Option<u64>, err: AppError },
     Closed,
+    /// The socket could not read a frame (too large, not UTF-8, a protocol error): nothing after
+    /// it can be read, so the session ends, telling the client why.
+    Unreadable(axum::Error),
 }
 
 /// One `edit` message.
@@ -124,6 +131,7 @@ async fn session(socket: WebSocket, state: AppState, engine: Engine, id: String)
         bucket: TokenBucket::new(rate),
         opened: None,
         inbox: VecDeque::new(),
+        heard: tokio::time::Instant::now(),
     };
     info!("session started");
     let end = s.serve().await;
@@ -139,6 +147,8 @@ struct Session {
     opened: Option<Opened>,
     /// A message read ahead while gathering edits, handled next.
     inbox: VecDeque<Incoming>,
+    /// When the client last sent anything (a message, a Pong): what the pings check.
+    heard: tokio::time::Instant,
 }
 
 impl Session {
@@ -147,6 +157,10 @@ impl Session {
         let cancel = self.state.shutdown.clone();
         // From the upgrade, not per message: bad messages must not keep an unopened slot alive.
         let open_by = tokio::time::Instant::now() + self.state.config.session_open_timeout();
+        let ping_every = self.state.config.session_ping();
+        let mut ping = tokio::time::interval(ping_every.unwrap_or(Duration::from_secs(3600)));
+        ping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        ping.reset();
         loop {
             let unopened = self.opened.is_none();
             let next = match self.inbox.pop_front() {
@@ -158,6 +172,12 @@ impl Session {
                         let reason = "no open message in time";
                         return self.close(close_code::POLICY, reason, End::NeverOpened).await;
                     }
+                    _ = ping.tick(), if ping_every.is_some() => {
+                        if let Err(end) = self.keep_alive(ping_every.unwrap_or_default()).await {
+                            return end;
+                        }
+                        continue;
+                    }
                     next = self.recv() => Some(next),
                 },
             };
@@ -168,6 +188,7 @@ impl Session {
                         .await
                 }
                 Some(Incoming::Closed) => return End::Client,
+                Some(Incoming::Unreadable(err)) => return self.unreadable(err).await,
                 Some(Incoming::Bad { seq, err }) => self.send_error(seq, err).await,
                 Some(Incoming::Msg(msg)) => self.handle(msg).await,
             };
@@ -195,13 +216,45 @@ impl Session {
     /// Reads the next client message, skipping pings and pongs.
     async fn recv(&mut self) -> Incoming {
         loop {
-            let Some(Ok(msg)) = self.socket.recv().await else {
-                return Incoming::Closed;
+            let msg = match self.socket.recv().await {
+                Some(Ok(msg)) => msg,
+                Some(Err(err)) => return Incoming::Unreadable(err),
+                None => return Incoming::Closed,
             };
             if let Some(incoming) = self.incoming(msg) {
                 return incoming;
             }
         }
+    }
+
+    /// A ping tick: closes a client silent for two intervals, else pings it.
+    async fn keep_alive(&mut self, every: Duration) -> Result<(), End> {
+        if self.heard.elapsed() > 2 * every {
+            warn!(silent_secs = self.heard.elapsed().as_secs(), "client answers no ping");
+            return Err(self.close(close_code::AWAY, "no answer to pings", End::Unresponsive).await);
+        }
+        match self.socket.send(Message::Ping(Default::default())).await {
+            Ok(()) => Ok(()),
+            Err(_) => Err(End::Client),
+        }
+    }
+
+    /// Ends the session on a frame the socket could not read, telling the client why: a message
+    /// over the size limit (1009, with a `payload_too_large` error first), text that is not
+    /// UTF-8 (1007), any other protocol error (1002).
+    async fn unreadable(&mut self, err: axum::Error) -> End {
+        let text = err.to_string();
+        warn!(error = %text, "unreadable client frame");
+        if text.contains("too long") || text.contains("Space limit") {
+            let limit = self.state.config.max_body_bytes;
+            // Best effort: the client may already be gone.
+            let _ = self.send_error(None, AppError::PayloadTooLarge { limit }).await;
+            return self.close(close_code::SIZE, "message too large", End::Unreadable).await;
+        }
+        if text.contains("UTF-8") || text.contains("utf-8") {
+            return self.close(close_code::INVALID, "text message is not UTF-8", End::Unreadable).await;
+        }
+        self.close(close_code::PROTOCOL, "unreadable frame", End::Unreadable).await
     }
 
     /// The next client message if one is already there, without waiting.
@@ -212,12 +265,14 @@ impl Session {
                     Some(incoming) => return Some(incoming),
                     None => continue,
                 },
-                None | Some(Err(_)) => return Some(Incoming::Closed),
+                Some(Err(err)) => return Some(Incoming::Unreadable(err)),
+                None => return Some(Incoming::Closed),
             }
         }
     }
 
     fn incoming(&mut self, msg: Message) -> Option<Incoming> {
+        self.heard = tokio::time::Instant::now();
         match msg {
             Message::Text(text) => Some(self.parse(text.as_str())),
             Message::Binary(_) => {
@@ -357,9 +412,15 @@ impl Session {
         };
         let windows = match self.compute(slot).await? {
             Ok(windows) => windows,
-            // Inference failed: the edits stay staged and the session open; the next edit
-            // recomputes the whole animation (see `EditSession::compute`).
-            Err(err) => return self.send_error(Some(last), err).await,
+            // Inference failed: the edits stay staged (accepted) and the session open; the next
+            // edit recomputes the whole animation (see `EditSession::compute`). Every seq of
+            // the batch hears of it, the folded ones too.
+            Err(err) => {
+                for &seq in folded {
+                    self.send_error(Some(seq), AppError::internal(format!("folded into {last}, which failed"))).await?;
+                }
+                return self.send_error(Some(last), err).await;
+            }
         };
         let changed = self.send_windows(last, windows).await?;
         self.state.metrics.folded(folded.len());
