@@ -80,6 +80,9 @@ pub enum ServerMessage {
         names: Vec<String>,
         /// Most frames per `frames` message.
         window_frames: usize,
+        /// Most ops (and most locks) one `edit` may carry: a client replaying many edits on a
+        /// new session splits them into messages of at most this many.
+        max_ops: usize,
         controls: ControlCurves,
     },
     /// Weights of frames `start..end` (end exclusive), which all changed with edit `seq`.

@@ -111,6 +111,27 @@ export const unitTests = [
     },
   },
   {
+    name: 'unit: a replay after a reconnect goes in messages of at most max_ops, re-sent when busy',
+    fn: () => {
+      // 1500 edited stretches (every other frame), more than one message may carry.
+      const doc = docOf(new Array(3000).fill(1));
+      for (let t = 0; t < 3000; t += 2) doc.target[t * doc.K] = 2;
+      doc.maxOps = 1000;
+      doc.replay();
+      const first = doc.takePending();
+      check(first.ops.length === 1000 && first.ops[0].start === 0 && first.ops[999].start === 1998, `first ${first.ops.length}`);
+      // Busy: the same stretches go again.
+      doc.requeue();
+      const again = doc.takePending();
+      check(again.ops.length === 1000 && again.ops[999].start === 1998, 'requeued replay');
+      // An edit made while the replay is under way: the later message carries its new value.
+      doc.target[2998 * doc.K] = 3;
+      const second = doc.takePending();
+      check(second.ops.length === 500 && second.ops[499].start === 2998 && second.ops[499].values[0] === 3, `second ${second.ops.length}`);
+      check(doc.takePending() === null, 'nothing left');
+    },
+  },
+  {
     name: 'unit: brush and presets',
     fn: () => {
       const doc = docOf(new Array(100).fill(1));
@@ -123,6 +144,10 @@ export const unitTests = [
       const closed = doc.model.closure.mouth_closed_cm;
       doc.commit(preset(doc, 'close_mouth', { start: 10, end: 20 }, { ramp: 2 }), 'close');
       check(col(doc).slice(10, 20).every((v) => Math.abs(v - closed) < 1e-7), 'close mouth');
+      // At most the target, as the service: a mouth already closer is left alone.
+      const shut = docOf([0.5, 0.01, 0.5, 0.02, 0.5]);
+      shut.commit(preset(shut, 'close_mouth', { start: 0, end: 5 }, { ramp: 0 }), 'close');
+      check(col(shut)[1] === Math.fround(0.01) && col(shut)[3] === Math.fround(0.02), `closed frames opened: ${col(shut)}`);
       doc.commit(preset(doc, 'smile', { start: 70, end: 80 }, { ramp: 0, amount: 0.4 }), 'smile');
       check(Math.abs(col(doc, 1)[75] - 3.4) < 1e-6 && col(doc, 1)[69] === 3, 'smile');
     },

@@ -345,6 +345,7 @@ impl Session {
                     frames: opened.frames,
                     names: opened.names.clone(),
                     window_frames: opened.window,
+                    max_ops: self.state.config.max_edits,
                     controls: convert::curves_out(opened.edit.controls()),
                 };
                 self.opened = Some(opened);

@@ -124,6 +124,7 @@ function onState({ state, retryIn, code }) {
 
 function onOpened(msg, model) {
   if (msg.replay && app.doc) {
+    if (msg.max_ops) app.doc.maxOps = msg.max_ops;
     app.doc.resetWeights();
     timeline.invalidate();
     channelsDirty = true;
@@ -154,6 +155,7 @@ function onOpened(msg, model) {
   for (let t = 0; t < T; t++) for (let k = 0; k < K; k++) frames[t * K + k] = c.frames[t][k];
   app.doc = new Doc(anim, model, { names: c.names, frames });
   app.doc.windowFrames = msg.window_frames;
+  if (msg.max_ops) app.doc.maxOps = msg.max_ops;
   // Edited weights measured from the geometry; without it the page shows the requested curves.
   if (!model.geometry) app.doc.measured = app.doc.target;
   $('drop-hint').hidden = true;

@@ -14,8 +14,9 @@ export class Session extends EventTarget {
   /**
    * @param {string|function(): string} url ws:// or wss:// URL of /v1/session (a function is
    *   called at every connection, so that a new API key applies to the next one)
-   * @param {object} hooks `restore()` → ops replaying the current edits (after a reconnect),
-   *   `pending()` → {ops, locks} to send now, or null when nothing is waiting.
+   * @param {object} hooks `restore()` queues what replays the current edits (after a reconnect),
+   *   `pending()` → {ops, locks} to send now, or null when nothing is waiting, `requeue()` takes
+   *   back the last sent edit after a `busy`.
    */
   constructor(url, hooks) {
     super();
@@ -112,10 +113,9 @@ export class Session extends EventTarget {
         this.retries = 0;
         this.setState('open', { session: msg.session });
         this.emit('opened', { ...msg, replay });
-        if (replay) {
-          const state = this.hooks.restore();
-          if (state.ops.length || state.locks.length) this.sendEdit(state);
-        }
+        // A replay is queued by `restore()` and goes out through `pending()`, split to the
+        // session's `max_ops` and re-sent when busy, like any edit.
+        if (replay) this.hooks.restore();
         this.flush();
         break;
       }

@@ -31,6 +31,8 @@ export class Doc {
     this.undoStack = [];
     this.redoStack = [];
     this.dirty = new Map(); // control index → [start, end) not yet sent
+    this.replayQueue = []; // [k, start, end) stretches a fresh session still has to be sent
+    this.maxOps = DEFAULT_MAX_OPS; // most ops per edit message (the session's `max_ops`)
     this.lastSent = null;
     // Largest |edited − original| per block of frames and channel, so the blendshape list costs
     // O(blocks × C) instead of O(T × C) on a long take.
@@ -147,43 +149,60 @@ export class Doc {
     return { op: 'set', control: this.ids[k], start, end, values };
   }
 
-  /** Ops + locks waiting to be sent (and clears them), or null. */
+  /**
+   * Ops + locks waiting to be sent (and clears them), or null. A replay goes first, at most
+   * `maxOps` stretches per message; its values are read now, so an edit made meanwhile is never
+   * overwritten by an older copy.
+   */
   takePending() {
-    if (this.dirty.size === 0 && !this.locksDirty) return null;
-    const ops = [...this.dirty].map(([k, [s, e]]) => this.setOp(k, s, e));
-    this.lastSent = { dirty: new Map(this.dirty), locksDirty: this.locksDirty };
-    this.dirty.clear();
+    if (this.dirty.size === 0 && !this.locksDirty && this.replayQueue.length === 0) return null;
+    let ops;
+    if (this.replayQueue.length > 0) {
+      const stretches = this.replayQueue.splice(0, this.maxOps);
+      ops = stretches.map(([k, s, e]) => this.setOp(k, s, e));
+      this.lastSent = { stretches, dirty: new Map(), locksDirty: this.locksDirty };
+    } else {
+      ops = [...this.dirty].map(([k, [s, e]]) => this.setOp(k, s, e));
+      this.lastSent = { stretches: [], dirty: new Map(this.dirty), locksDirty: this.locksDirty };
+      this.dirty.clear();
+    }
     const locks = this.wireLocks();
     this.hadLocks = locks.length > 0 && (this.lockedChannels.size > 0 || this.lockedRanges.length > 0);
     this.locksDirty = false;
     return { ops, locks };
   }
 
-  /** The last sent edit was refused (busy): mark its stretch dirty again. */
+  /** The last sent edit was refused (busy): mark its stretches to be sent again. */
   requeue() {
     if (!this.lastSent) return;
+    this.replayQueue.unshift(...this.lastSent.stretches);
     for (const [k, [s, e]] of this.lastSent.dirty) this.markDirty(k, s, e);
     if (this.lastSent.locksDirty) this.locksDirty = true;
     this.lastSent = null;
   }
 
-  /** Ops that rebuild the current state on a freshly opened session (after a reconnect). */
+  /**
+   * Queues what rebuilds the current state on a freshly opened session (after a reconnect or a
+   * mode change): every stretch that differs from the original, and the locks. `takePending`
+   * then sends it in messages of at most `maxOps` ops, re-queued like any edit when busy.
+   */
   replay() {
-    const ops = [];
+    this.replayQueue = [];
     for (let k = 0; k < this.K; k++) {
       let s = -1;
       for (let t = 0; t <= this.T; t++) {
         const diff = t < this.T && this.target[t * this.K + k] !== this.original[t * this.K + k];
         if (diff && s < 0) s = t;
         if (!diff && s >= 0) {
-          ops.push(this.setOp(k, s, t));
+          this.replayQueue.push([k, s, t]);
           s = -1;
         }
       }
     }
     this.dirty.clear();
+    this.lastSent = null;
     this.hadLocks = false;
-    return { ops, locks: this.wireLocks() };
+    this.locksDirty = this.wireLocks().length > 0;
   }
 
   /**
@@ -228,3 +247,5 @@ export class Doc {
 }
 
 const BLOCK = 256;
+// Most ops per edit message until the session says (`opened.max_ops`; the service's default).
+const DEFAULT_MAX_OPS = 1000;

@@ -56,8 +56,10 @@ export function applyRange(doc, k, start, end, ramp, fn) {
     let w = 1;
     if (t < start) w = ease((t - (start - ramp) + 1) / (ramp + 1));
     else if (t >= end) w = ease((end + ramp - t) / (ramp + 1));
-    const edited = fn(old, Math.min(Math.max(t, start), end - 1), t);
-    out[t - a] = Math.max(0, old + w * (edited - old)); // distances stay non-negative
+    // Distances stay non-negative: the target is clamped (not the eased value, so a ramp towards
+    // a target below 0 still eases over all its frames), and written as it is inside the range.
+    const edited = Math.max(0, fn(old, Math.min(Math.max(t, start), end - 1), t));
+    out[t - a] = w === 1 ? edited : Math.max(0, old + w * (edited - old));
   }
   doc.write(k, a, out);
   return { k, start: a, before };
@@ -110,7 +112,8 @@ export function preset(doc, name, sel, p) {
   const { start, end } = sel;
   switch (name) {
     case 'close_mouth':
-      return ks(['lips_inner_vertical']).map((k) => applyRange(doc, k, start, end, ramp, () => m.closure.mouth_closed_cm));
+      // At most the target, as the service's preset: a mouth already closer stays as it is.
+      return ks(['lips_inner_vertical']).map((k) => applyRange(doc, k, start, end, ramp, (v) => Math.min(v, m.closure.mouth_closed_cm)));
     case 'open_mouth':
       return ks(['lips_inner_vertical']).map((k) => applyRange(doc, k, start, end, ramp, () => p.value));
     case 'smile':
@@ -125,7 +128,7 @@ export function preset(doc, name, sel, p) {
       const a = Math.max(0, Math.floor(mid - len / 2)), b = Math.min(doc.T, a + len);
       const closed = m.closure.eyelid_closed_cm;
       return ks(['eyelid_left', 'eyelid_right']).map((k) =>
-        applyRange(doc, k, a, b, 0, (v, _tc, t) => v + blinkShape((t - a + 0.5) / (b - a)) * (closed - v)));
+        applyRange(doc, k, a, b, 0, (v, _tc, t) => v + blinkShape((t - a + 0.5) / (b - a)) * (Math.min(closed, v) - v)));
     }
     default:
       throw new Error(`unknown preset ${name}`);
