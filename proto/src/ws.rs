@@ -110,8 +110,9 @@ pub enum ServerMessage {
         csv: Option<String>,
     },
     /// Message `seq` (null when it could not be read) was refused; the session stays open and
-    /// its state is unchanged by that message. Code `internal` on an edit is the exception:
-    /// the edit was accepted but inference failed, and the next edit's compute applies it.
+    /// its state is unchanged by that message. Two exceptions: code `internal` on an edit means
+    /// the edit was accepted but inference failed (the next edit's compute applies it), and
+    /// `payload_too_large` (seq null) is followed by Close 1009 (a frame cannot be skipped).
     Error {
         seq: Option<u64>,
         error: ErrorDetail,

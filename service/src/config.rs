@@ -11,6 +11,10 @@ use clap::Parser;
 
 /// Every option of the service. Each flag can also be set through the `FACEDIT_*` variable
 /// named in `--help`; the log filter is the usual `RUST_LOG` (default `info`).
+/// The default of `--max-edits`, which the batch CLI applies to its scripts too (so that a
+/// script the service would refuse is refused in-process as well).
+pub const DEFAULT_MAX_EDITS: usize = 1000;
+
 #[derive(Debug, Clone, Parser)]
 #[command(
     name = "facedit-service",
@@ -44,7 +48,7 @@ pub struct Config {
     pub max_frames: usize,
 
     /// Most edit operations (and most locks) in one request or session message.
-    #[arg(long, env = "FACEDIT_MAX_EDITS", default_value_t = 1000,
+    #[arg(long, env = "FACEDIT_MAX_EDITS", default_value_t = DEFAULT_MAX_EDITS,
         value_parser = clap::value_parser!(u64).range(1..).map(|v| v as usize))]
     pub max_edits: usize,
 

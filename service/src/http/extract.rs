@@ -62,7 +62,9 @@ impl Format {
                 "application/json" => Format::Json,
                 _ => continue,
             };
-            let q = parts.find_map(|p| p.strip_prefix("q=").and_then(|v| v.parse::<f32>().ok())).unwrap_or(1.0);
+            let q = parts
+                .find_map(|p| p.to_ascii_lowercase().strip_prefix("q=").and_then(|v| v.trim().parse::<f32>().ok()))
+                .unwrap_or(1.0);
             if q > 0.0 && best.is_none_or(|(_, b)| q > b) {
                 best = Some((format, q));
             }
@@ -110,8 +112,9 @@ impl<T: DeserializeOwned> FromRequest<AppState> for Json<T> {
     type Rejection = AppError;
 
     async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
-        if Format::of_body(req.headers())? != Format::Json {
-            return Err(AppError::UnsupportedMediaType { found: "text/csv".to_owned(), accepted: "application/json only" });
+        if !matches!(Format::of_body(req.headers()), Ok(Format::Json)) {
+            let found = req.headers().get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("").to_owned();
+            return Err(AppError::UnsupportedMediaType { found, accepted: "application/json only" });
         }
         Ok(Json(parse_json(&body_bytes(req, state).await?)?))
     }

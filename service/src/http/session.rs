@@ -195,6 +195,9 @@ impl Session {
             if let Err(end) = outcome {
                 return end;
             }
+            // Silence counts only while the server waits: during a long send or compute the
+            // client had no ping to answer.
+            self.heard = tokio::time::Instant::now();
         }
     }
 

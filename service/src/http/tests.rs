@@ -539,17 +539,20 @@ async fn a_body_holds_one_json_document() {
 
 #[tokio::test]
 async fn a_json_only_route_says_so_to_csv() {
-    let req = Request::post("/v1/synthesize").header(header::CONTENT_TYPE, wire::CSV).body(Body::from("x")).expect("req");
-    let res = send(app(), req).await;
-    assert_eq!(res.status(), StatusCode::UNSUPPORTED_MEDIA_TYPE);
-    let err: wire::ErrorBody = body(res).await;
-    assert!(err.error.message.contains("application/json only"), "{}", err.error.message);
+    for ty in [wire::CSV, "text/plain"] {
+        let req = Request::post("/v1/synthesize").header(header::CONTENT_TYPE, ty).body(Body::from("x")).expect("req");
+        let res = send(app(), req).await;
+        assert_eq!(res.status(), StatusCode::UNSUPPORTED_MEDIA_TYPE);
+        let err: wire::ErrorBody = body(res).await;
+        assert!(err.error.message.contains("application/json only"), "{ty}: {}", err.error.message);
+    }
 }
 
 #[tokio::test]
 async fn accept_weighs_q_values() {
     for (accept, csv) in [
         ("text/csv;q=0, application/json", false),
+        ("TEXT/CSV;Q=0, application/json", false),
         ("application/json;q=0.5, text/csv", true),
         ("text/csv;q=0.4, application/json;q=0.9", false),
         ("text/csv, application/json", true),

@@ -232,7 +232,7 @@ impl Engine {
     pub fn synthesize(&self, controls: &ControlCurves) -> Result<Animation, PipelineError> {
         let full = self.full_controls(controls)?;
         let t = full.nrows();
-        let timeline = bounded(Timeline::uniform(t, controls.fps, self.bundle().fps), "fps")?;
+        let timeline = bounded(Timeline::uniform(t, controls.fps, self.bundle().fps), t, "fps")?;
         let model_controls = timeline.to_model(full.view());
         let model_weights = Array2::zeros((timeline.model_len(), self.bundle().channels.len()));
         let mut frames = Array2::zeros((t, self.bundle().channels.len()));
@@ -271,7 +271,8 @@ impl Engine {
         let map = ChannelMap::new(&self.bundle().channels, &anim.names)?;
         let weights = canonical_weights(&map, anim.frames.view())?;
         let field = if anim.timecodes.is_some() { "timecodes" } else { "fps" };
-        let timeline = bounded(Timeline::new(anim.times(), anim.fps, self.bundle().fps), field)?;
+        let rows = anim.len() + anim.lost.len();
+        let timeline = bounded(Timeline::new(anim.times(), anim.fps, self.bundle().fps), rows, field)?;
         let model_weights = timeline.to_model(weights.view());
         let original = self.rig().measure(weights.view());
         Ok(Prepared { map, weights, timeline, model_weights, original })
@@ -299,17 +300,17 @@ impl Engine {
     }
 }
 
-/// `timeline`, unless its model grid is more work than its frames warrant (a client error on
-/// `field`, which set the frame times).
-fn bounded(timeline: Timeline, field: &str) -> Result<Timeline, PipelineError> {
-    if timeline.within_work_bound() {
+/// `timeline`, unless its model grid is more work than a request of `rows` rows warrants (a
+/// client error on `field`, which set the frame times).
+fn bounded(timeline: Timeline, rows: usize, field: &str) -> Result<Timeline, PipelineError> {
+    if timeline.within_work_bound(rows) {
         return Ok(timeline);
     }
     Err(PipelineError::invalid(
         field,
         format!(
-            "{} frames span {:.1} s, {} model frames; at most {MAX_UPSAMPLING} per frame + {MAX_EXTRA_MODEL_FRAMES}",
-            timeline.caller_len(),
+            "{} rows span {:.1} s, {} model frames; at most {MAX_UPSAMPLING} per row + {MAX_EXTRA_MODEL_FRAMES}",
+            rows,
             timeline.span_secs(),
             timeline.model_len()
         ),

@@ -125,7 +125,8 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
         if is_lost_frame(&record, &cols) {
             // Live Link Face writes `timecode,0` when tracking is lost: a dropped frame, kept
             // aside to be written back in its place.
-            if let Some(tc) = tc_col.and_then(|c| record.get(c)).filter(|tc| !tc.is_empty()) {
+            // One whose timecode is no timecode is dropped, as every lost row used to be.
+            if let Some(tc) = tc_col.and_then(|c| record.get(c)).filter(|tc| parse_timecode(tc).is_some()) {
                 lost.push(LostRow { before: t, timecode: tc.to_owned() });
             }
             continue;
@@ -258,6 +259,12 @@ mod tests {
         assert_eq!(a.len(), 2);
         assert_eq!(a.lost.iter().map(|l| l.before).collect::<Vec<_>>(), [0, 1, 1]);
         assert_eq!(write(&a).unwrap(), text, "byte for byte");
+    }
+
+    #[test]
+    fn a_lost_row_without_a_timecode_is_dropped() {
+        let a = parse("Timecode,BlendShapeCount,JawOpen\nbogus,0\n00:00:00:01.000,1,0.1\n00:00:00:02.000,1,0.2\n", None).unwrap();
+        assert_eq!((a.len(), a.lost.len()), (2, 0));
     }
 
     #[test]

@@ -9,7 +9,8 @@ use ndarray::{Array2, ArrayView2};
 /// Most model frames per caller frame: frame rates down to an eighth of the model's (3.75 fps
 /// for a 30 fps bundle) are accepted at any length.
 pub const MAX_UPSAMPLING: usize = 8;
-/// Model frames allowed on top of that, for the gaps of dropped frames (5 minutes at 30 fps).
+/// Model frames allowed on top of that, for the gaps of dropped frames (5 minutes at 30 fps;
+/// the tracking-lost rows of a Live Link Face take count as rows, so their gaps are free).
 pub const MAX_EXTRA_MODEL_FRAMES: usize = 9000;
 
 /// The mapping between one animation's frame times and the model grid.
@@ -39,12 +40,12 @@ impl Timeline {
         Timeline { times, model_fps, model_len, identity }
     }
 
-    /// Whether the model grid stays within the work a request of this many frames may cause:
-    /// at most [`MAX_UPSAMPLING`] model frames per caller frame plus [`MAX_EXTRA_MODEL_FRAMES`]
-    /// (for dropped-frame gaps). A tiny request with a tiny frame rate or a timecode jump of
-    /// hours would otherwise make millions of model frames.
-    pub fn within_work_bound(&self) -> bool {
-        self.model_len <= self.caller_len().saturating_mul(MAX_UPSAMPLING).saturating_add(MAX_EXTRA_MODEL_FRAMES)
+    /// Whether the model grid stays within the work a request of `rows` rows (its frames and
+    /// any tracking-lost rows) may cause: at most [`MAX_UPSAMPLING`] model frames per row plus
+    /// [`MAX_EXTRA_MODEL_FRAMES`] (for dropped-frame gaps). A tiny request with a tiny frame
+    /// rate or a timecode jump of hours would otherwise make millions of model frames.
+    pub fn within_work_bound(&self, rows: usize) -> bool {
+        self.model_len <= rows.saturating_mul(MAX_UPSAMPLING).saturating_add(MAX_EXTRA_MODEL_FRAMES)
     }
 
     /// Seconds from the first caller frame to the last.

@@ -38,7 +38,7 @@ pub enum Command {
     Edit {
         #[command(flatten)]
         batch: BatchArgs,
-        /// The edit script (JSON). Outputs older than the script are redone.
+        /// The edit script (JSON). Outputs made with another script (by content) are redone.
         #[arg(long, short = 'e', env = "FACEDIT_EDIT_SCRIPT")]
         script: PathBuf,
     },

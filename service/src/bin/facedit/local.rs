@@ -9,6 +9,7 @@ use facedit_service::pipeline::{livelink, Animation, ControlCurves, Engine, Pipe
 use facedit_service::pipeline::controls::ControlRig;
 use facedit_service::pipeline::edit::EditRequest;
 use facedit_service::runtime::Models;
+use facedit_service::config::DEFAULT_MAX_EDITS;
 use facedit_service::script;
 use facedit_proto as proto;
 
@@ -78,7 +79,7 @@ enum Output {
 /// An edit script as a pipeline request for `anim`, checked as the service's HTTP edge checks
 /// it (the same conversion), so that a script edits the same way in-process and with --server.
 fn edit_request(script: &proto::EditRequest, rig: &ControlRig, anim: &Animation) -> Result<EditRequest, PipelineError> {
-    let target = script::EditTarget::of(rig, anim, usize::MAX);
+    let target = script::EditTarget::of(rig, anim, DEFAULT_MAX_EDITS);
     script::edit_request(&script.edits, &script.locks, script::mode(script.mode), &target, "edits")
 }
 

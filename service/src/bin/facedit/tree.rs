@@ -199,8 +199,11 @@ fn split_collisions(jobs: Vec<Job>) -> (Vec<Job>, Vec<Failure>) {
 /// Where the record of how `output` was made lives: `.facedit/<name>.recipe` beside it (a
 /// dot-directory, which the tree walk skips).
 pub fn record_path(output: &Path) -> PathBuf {
-    let name = output.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    output.parent().unwrap_or(Path::new("")).join(RECORD_DIR).join(format!("{name}.recipe"))
+    // OsString, not a lossy string: two names that differ only in bytes that are not UTF-8
+    // must not share a record.
+    let mut name = output.file_name().unwrap_or_default().to_owned();
+    name.push(".recipe");
+    output.parent().unwrap_or(Path::new("")).join(RECORD_DIR).join(name)
 }
 
 /// The dot-directory of output records.
@@ -328,6 +331,10 @@ mod tests {
         set_mtime(&input, now);
         assert!(!up_to_date(&job, "clean 1"), "input changed after the output");
         assert_eq!(record_path(&output), dir.path().join(".facedit/out.csv.recipe"));
+        // Names that differ only in bytes that are not UTF-8 keep records of their own.
+        use std::os::unix::ffi::OsStrExt;
+        let (a, b) = (std::ffi::OsStr::from_bytes(b"a\xff.csv"), std::ffi::OsStr::from_bytes(b"a\xfe.csv"));
+        assert_ne!(record_path(&dir.path().join(a)), record_path(&dir.path().join(b)));
     }
 
     fn set_mtime(path: &Path, when: SystemTime) {

@@ -277,6 +277,13 @@ fn frame_times_that_would_make_millions_of_model_frames_are_refused() {
     // An eighth of the model's rate is accepted at any length.
     let slow = wave_animation(400, e.bundle().fps / 8.0);
     assert_eq!(e.clean(&slow, 1.0).unwrap().frames.dim(), slow.frames.dim());
+    // A take that is mostly tracking lost: its lost rows count, so the gap is accepted.
+    let mut gappy = wave_animation(4, 60.0);
+    gappy.timecodes = Some(["00:00:00:00.000", "00:00:00:01.000", "00:15:00:00.000", "00:15:00:01.000"].map(String::from).to_vec());
+    gappy.lost = (0..54_000).map(|i| crate::pipeline::LostRow { before: 2, timecode: format!("00:{:02}:{:02}:00.000", i / 3600, i / 60 % 60) }).collect();
+    assert_eq!(e.clean(&gappy, 1.0).unwrap().frames.dim(), gappy.frames.dim());
+    gappy.lost.clear();
+    assert_invalid(e.clean(&gappy, 1.0), "timecodes");
     // A timecode jump of an hour in four frames.
     let mut a = wave_animation(4, 60.0);
     a.timecodes = Some(["00:00:00:00.000", "00:00:00:01.000", "00:00:00:02.000", "01:00:00:00.000"].map(String::from).to_vec());
