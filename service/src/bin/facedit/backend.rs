@@ -91,6 +91,9 @@ pub enum JobError {
     /// The service could not be reached (after the retries).
     #[error("cannot reach the server: {0}")]
     Transport(String),
+    /// The output path holds a file with no facedit record, which is left alone.
+    #[error("{0} exists with no facedit record: not overwritten (--adopt takes an older facedit's outputs as done, --force overwrites)")]
+    Unrecorded(String),
 }
 
 /// Processes one take; shared by the worker threads.

@@ -79,6 +79,11 @@ pub struct BatchArgs {
     /// output paths that facedit did not write.
     #[arg(long)]
     pub force: bool,
+    /// Take outputs that have no record (.facedit/NAME.recipe) but are newer than their take as
+    /// made by this command, and record them so: once, after upgrading from a facedit that
+    /// wrote no records. Without it such files are never overwritten.
+    #[arg(long)]
+    pub adopt: bool,
     /// Process only shard INDEX of COUNT (e.g. 2/8): sorted takes dealt round-robin. In an
     /// Indexed Job: --shard $(JOB_COMPLETION_INDEX)/N.
     #[arg(long, env = "FACEDIT_SHARD", value_name = "INDEX/COUNT")]

@@ -118,12 +118,12 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
     let recipe = op.recipe();
     tracing::info!(op = op.name(), takes = jobs.len(), shard = ?args.shard.map(|s| s.to_string()), "planned");
     if args.dry_run {
-        print_plan(&jobs, args.force, &recipe);
+        print_plan(&jobs, args.force, args.adopt, &recipe);
         return Ok(None);
     }
     let backend = backend(&args.engine)?;
     let workers = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let batch = runner::Batch { op: &op, backend: backend.as_ref(), workers, force: args.force, recipe: &recipe, progress: !args.no_progress };
+    let batch = runner::Batch { op: &op, backend: backend.as_ref(), workers, force: args.force, adopt: args.adopt, recipe: &recipe, progress: !args.no_progress };
     Ok(Some(runner::run(&batch, jobs, failures)))
 }
 
@@ -169,10 +169,11 @@ fn output_format(op: &Operation, args: &BatchArgs) -> anyhow::Result<Option<Take
 }
 
 /// `--dry-run`: one line per take on stdout (the command's requested output, not a log).
-fn print_plan(jobs: &[Job], force: bool, recipe: &str) {
+fn print_plan(jobs: &[Job], force: bool, adopt: bool, recipe: &str) {
     for job in jobs {
         let state = match (force, tree::up_to_date(job, recipe), tree::foreign_output(job)) {
             (false, true, _) => "up-to-date",
+            (false, false, true) if adopt && tree::newer_than_input(job) => "adopt",
             (false, false, true) => "not-facedit's",
             _ => "write",
         };

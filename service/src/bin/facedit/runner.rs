@@ -12,7 +12,7 @@ use std::time::Instant;
 use crate::atomic::write_atomic;
 use crate::backend::{Backend, JobError, Operation};
 use crate::progress::{Progress, Summary};
-use crate::tree::{foreign_output, record_path, up_to_date, Failure, Job, PENDING};
+use crate::tree::{foreign_output, newer_than_input, record_path, up_to_date, Failure, Job, PENDING};
 
 /// How to run a batch.
 pub struct Batch<'a> {
@@ -24,6 +24,8 @@ pub struct Batch<'a> {
     pub workers: usize,
     /// Redo takes whose output is up to date, and overwrite files facedit did not write.
     pub force: bool,
+    /// Record unrecorded outputs newer than their take as made by `recipe` (`--adopt`).
+    pub adopt: bool,
     /// How outputs are made (command, options, script): recorded beside each output, and an
     /// output made another way is not up to date.
     pub recipe: &'a str,
@@ -39,7 +41,7 @@ type Outcome = Result<Option<usize>, JobError>;
 pub fn run(batch: &Batch<'_>, jobs: Vec<Job>, failures: Vec<Failure>) -> Summary {
     let takes = jobs.len() + failures.len();
     let (pending, done): (Vec<Job>, Vec<Job>) =
-        jobs.into_iter().partition(|job| batch.force || !up_to_date(job, batch.recipe));
+        jobs.into_iter().partition(|job| batch.force || !(up_to_date(job, batch.recipe) || adopted(batch, job)));
     let progress = Progress::new(&pending, batch.progress);
     let started = Instant::now();
     let outcomes = execute(batch, &pending, &progress);
@@ -129,12 +131,18 @@ fn guarded(batch: &Batch<'_>, job: &Job) -> Outcome {
         .unwrap_or_else(|_| Err(JobError::Pipeline("internal error (panic) on this take".into())))
 }
 
+/// With `--adopt`, an unrecorded output newer than its take is recorded as made by this recipe
+/// (and so is up to date); false otherwise, or when the record cannot be written.
+fn adopted(batch: &Batch<'_>, job: &Job) -> bool {
+    let adopt = batch.adopt && !batch.force && foreign_output(job) && newer_than_input(job);
+    adopt && write_atomic(&record_path(&job.output), batch.recipe.as_bytes()).is_ok()
+}
+
 /// Read, process, write atomically, recording the recipe. A file at the output path that
 /// facedit did not write (a take kept in the output folder) is left alone unless `--force`.
 fn process(batch: &Batch<'_>, job: &Job) -> Outcome {
     if !batch.force && foreign_output(job) {
-        let message = format!("{} exists and was not written by facedit: not overwritten (--force overwrites it)", job.output.display());
-        return Err(JobError::Input(message));
+        return Err(JobError::Unrecorded(job.output.display().to_string()));
     }
     let input = fs::read(&job.input)?;
     let produced = batch.backend.process(batch.op, job, &input)?;
@@ -174,7 +182,7 @@ mod tests {
     }
 
     fn batch<'a>(op: &'a Operation, backend: &'a Upper, force: bool) -> Batch<'a> {
-        Batch { op, backend, workers: 3, force, recipe: "test 1", progress: false }
+        Batch { op, backend, workers: 3, force, adopt: false, recipe: "test 1", progress: false }
     }
 
     fn jobs(root: &Path) -> (Vec<Job>, Vec<Failure>) {
@@ -194,7 +202,7 @@ mod tests {
         let (planned, early) = jobs(dir.path());
         let first = run(&batch(&op, &backend, false), planned, early);
         assert_eq!((first.written, first.failures.len()), (1, 1));
-        assert!(first.failures[0].reason.contains("not written by facedit"), "{}", first.failures[0].reason);
+        assert!(first.failures[0].reason.contains("no facedit record"), "{}", first.failures[0].reason);
         assert_eq!(fs::read_to_string(dir.path().join("out/b.csv")).unwrap(), "a take kept here");
         let (planned, early) = jobs(dir.path());
         let other = Batch { recipe: "test 2", ..batch(&op, &backend, false) };
@@ -204,6 +212,28 @@ mod tests {
         let forced = run(&batch(&op, &backend, true), planned, early);
         assert_eq!((forced.written, forced.failures.len()), (2, 0));
         assert_eq!(fs::read_to_string(dir.path().join("out/b.csv")).unwrap(), "OK B", "--force overwrites");
+    }
+
+    #[test]
+    fn adopt_records_an_older_facedits_outputs_without_redoing_them() {
+        let dir = TempDir::new("adopt");
+        for (name, text) in [("in/a.csv", "ok a"), ("in/b.csv", "ok b"), ("out/a.csv", "OK A")] {
+            let path = dir.path().join(name);
+            fs::create_dir_all(path.parent().unwrap()).unwrap();
+            fs::write(path, text).unwrap();
+        }
+        // out/b.csv older than its take: not adopted, and (being unrecorded) not overwritten.
+        fs::write(dir.path().join("out/b.csv"), "stale").unwrap();
+        let old = std::time::SystemTime::now() - std::time::Duration::from_secs(60);
+        fs::File::options().write(true).open(dir.path().join("out/b.csv")).unwrap().set_modified(old).unwrap();
+        let (op, backend) = (Operation::Controls, Upper { calls: AtomicUsize::new(0) });
+        let (planned, early) = jobs(dir.path());
+        let adopting = Batch { adopt: true, ..batch(&op, &backend, false) };
+        let summary = run(&adopting, planned, early);
+        assert_eq!((summary.up_to_date, summary.written, summary.failures.len()), (1, 0, 1));
+        assert_eq!(backend.calls.load(Ordering::Relaxed), 0, "nothing recomputed");
+        assert_eq!(fs::read_to_string(record_path(&dir.path().join("out/a.csv"))).unwrap(), "test 1");
+        assert_eq!(fs::read_to_string(dir.path().join("out/b.csv")).unwrap(), "stale");
     }
 
     #[test]

@@ -216,11 +216,13 @@ pub const PENDING: &str = "pending: ";
 /// script or strength redoes it. Outputs are only ever renamed into place once complete, so an
 /// existing output is a complete one.
 pub fn up_to_date(job: &Job, recipe: &str) -> bool {
+    newer_than_input(job) && fs::read_to_string(record_path(&job.output)).is_ok_and(|r| r == recipe)
+}
+
+/// True when `job`'s output exists and is at least as new as its input.
+pub fn newer_than_input(job: &Job) -> bool {
     let modified = |p: &Path| fs::metadata(p).and_then(|m| m.modified()).ok();
-    let (Some(out), Some(inp)) = (modified(&job.output), modified(&job.input)) else {
-        return false;
-    };
-    out >= inp && fs::read_to_string(record_path(&job.output)).is_ok_and(|r| r == recipe)
+    matches!((modified(&job.output), modified(&job.input)), (Some(out), Some(inp)) if out >= inp)
 }
 
 /// True when `job`'s output path holds a file that facedit did not write (no record): a take
