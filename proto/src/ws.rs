@@ -112,7 +112,8 @@ pub enum ServerMessage {
     /// Message `seq` (null when it could not be read) was refused; the session stays open and
     /// its state is unchanged by that message. Two exceptions: code `internal` on an edit means
     /// the edit was accepted but inference failed (the next edit's compute applies it), and
-    /// `payload_too_large` (seq null) is followed by Close 1009 (a frame cannot be skipped).
+    /// `payload_too_large` (seq null) on a message more than a quarter over the limit is
+    /// followed by Close 1009 (the socket cannot skip such a frame).
     Error {
         seq: Option<u64>,
         error: ErrorDetail,

@@ -56,10 +56,12 @@ pub async fn open_session(
     // Taken now, not in the upgrade callback, so that shutdown cannot miss a session in between.
     let token = state.tracker.token();
     // A whole take may travel in one frame: the frame limit must follow the message limit
-    // (tungstenite's default frame limit is 16 MiB whatever the message limit says).
-    let ws = ws
-        .max_message_size(state.config.max_body_bytes)
-        .max_frame_size(state.config.max_body_bytes);
+    // (tungstenite's default frame limit is 16 MiB whatever the message limit says). The socket
+    // reads a quarter more than the limit, so that a message a little over it is read whole and
+    // refused with an error, the session staying open; past that the socket cannot skip the
+    // frame, and the session ends (see `unreadable`).
+    let readable = state.config.max_body_bytes.saturating_add(state.config.max_body_bytes / 4);
+    let ws = ws.max_message_size(readable).max_frame_size(readable);
     // axum runs the session on a task of its own: carry the request's span (and request id) there.
     let request = tracing::Span::current();
     Ok(ws.on_upgrade(move |socket| {
@@ -296,6 +298,10 @@ impl Session {
 
     /// Rate-limits and parses a text message; a refused one keeps its `seq` when it has one.
     fn parse(&mut self, text: &str) -> Incoming {
+        let limit = self.state.config.max_body_bytes;
+        if text.len() > limit {
+            return Incoming::Bad { seq: None, err: AppError::PayloadTooLarge { limit } };
+        }
         if !self.bucket.take(self.state.config.session_messages_per_sec) {
             let err = AppError::RateLimited {
                 limit: self.state.config.session_messages_per_sec,
