@@ -732,3 +732,26 @@ async fn a_client_that_answers_no_ping_is_closed_and_frees_its_slot() -> Result<
     server.stop(Duration::from_secs(10)).await?;
     Ok(())
 }
+
+#[tokio::test]
+async fn a_client_slow_to_read_a_long_export_is_not_taken_for_silent() -> Result<(), Error> {
+    let config = Config { session_ping_secs: 1, ..Config::from_defaults() };
+    let server = Server::start_with(config).await;
+    let info = model(&server).await;
+    let mut client = server.session().await?;
+    // A JSON export of ~16 MB: more than the socket buffers hold, so the server's send waits on
+    // the client, which does not read for 3.5 s (two ping intervals and more).
+    open(&mut client, &animation(&info.channels, 28_000, info.fps), SessionOptions::default()).await?;
+    client.send(&ClientMessage::Export { seq: 1, format: wire::ExportFormat::Json }).await?;
+    tokio::time::sleep(Duration::from_millis(3500)).await;
+    match client.recv().await? {
+        Received::Json(ServerMessage::Exported { seq: 1, .. }) => {}
+        other => return Err(format!("expected the export, got {other:?}").into()),
+    }
+    // Reading again answers the pings: the session is not closed as silent.
+    let quiet = tokio::time::timeout(Duration::from_millis(2500), client.recv()).await;
+    assert!(quiet.is_err(), "the server sent something other than pings: {quiet:?}");
+    export(&mut client, 2).await?;
+    server.stop(Duration::from_secs(10)).await?;
+    Ok(())
+}
