@@ -174,7 +174,10 @@ pub fn plan(
 }
 
 fn output_path(single: bool, output: &Path, rel: &Path, format: TakeFormat) -> PathBuf {
-    if single && !output.is_dir() {
+    // A single take's output is a file unless it names a directory: an existing one, or one
+    // spelled with a trailing separator (`-o cleaned/`), which is created.
+    let names_dir = output.is_dir() || output.as_os_str().to_string_lossy().ends_with(std::path::MAIN_SEPARATOR);
+    if single && !names_dir {
         return output.to_path_buf();
     }
     output.join(rel).with_extension(format.extension())
@@ -301,8 +304,12 @@ mod tests {
         let found = discover(&take, None, |_| true);
         let (jobs, _) = plan(&take, &dir.path().join("res.csv"), found.takes.clone(), |f| f);
         assert_eq!(jobs[0].output, dir.path().join("res.csv"));
-        let (jobs, _) = plan(&take, dir.path(), found.takes, |_| TakeFormat::Json);
+        let (jobs, _) = plan(&take, dir.path(), found.takes.clone(), |_| TakeFormat::Json);
         assert_eq!(jobs[0].output, dir.path().join("take.json"));
+        // A directory that does not exist yet, spelled as one.
+        let new_dir = PathBuf::from(format!("{}/new/", dir.path().display()));
+        let (jobs, _) = plan(&take, &new_dir, found.takes, |f| f);
+        assert_eq!(jobs[0].output, dir.path().join("new/take.csv"));
         assert!(!discover(&dir.path().join("in/../in/take.txt"), None, |_| true).errors.is_empty());
     }
 
