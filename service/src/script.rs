@@ -130,7 +130,7 @@ fn asked(op: &wire::EditOp, frames: usize, len: usize) -> Result<Asked<'_>, Pipe
     Ok(match op {
         W::Set { control, value, values, .. } => Asked::Curve(control, EditOp::Set(set_value(*value, values.as_deref(), len)?)),
         W::Offset { control, amount, .. } => Asked::Curve(control, EditOp::Offset(centimetres(*amount, "amount")?)),
-        W::Scale { control, factor, .. } => Asked::Curve(control, EditOp::Scale(within_limit(*factor, MAX_FACTOR, "factor")?)),
+        W::Scale { control, factor, .. } => Asked::Curve(control, EditOp::Scale(within_limit(*factor, MAX_FACTOR, "", "factor")?)),
         W::Smooth { control, radius, .. } if (1..=frames.min(MAX_RAMP)).contains(radius) => {
             Asked::Curve(control, EditOp::Smooth { radius: *radius })
         }
@@ -167,14 +167,15 @@ fn set_value(value: Option<f32>, values: Option<&[f32]>, len: usize) -> Result<S
 
 /// A control value or change in centimetres: finite and within ±[`MAX_CM`].
 fn centimetres(v: f32, field: &str) -> Result<f32, PipelineError> {
-    within_limit(v, MAX_CM, field).map_err(|_| PipelineError::invalid(field, format!("{v} is not a finite distance within ±{MAX_CM} cm")))
+    within_limit(v, MAX_CM, " cm", field)
 }
 
-fn within_limit(v: f32, limit: f32, field: &str) -> Result<f32, PipelineError> {
+/// `v` when finite and within ±`limit` (`unit` ends the message), else an error on `field`.
+fn within_limit(v: f32, limit: f32, unit: &str, field: &str) -> Result<f32, PipelineError> {
     if v.is_finite() && v.abs() <= limit {
         Ok(v)
     } else {
-        Err(PipelineError::invalid(field, format!("{v} is not a finite number within ±{limit}")))
+        Err(PipelineError::invalid(field, format!("{v} is not a finite number within ±{limit}{unit}")))
     }
 }
 

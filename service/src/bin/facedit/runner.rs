@@ -185,6 +185,15 @@ mod tests {
         Batch { op, backend, workers: 3, force, adopt: false, recipe: "test 1", progress: false }
     }
 
+    /// Writes `(path under root, text)` files, creating their directories.
+    fn write_files(root: &Path, files: &[(&str, &str)]) {
+        for (name, text) in files {
+            let path = root.join(name);
+            fs::create_dir_all(path.parent().unwrap()).unwrap();
+            fs::write(path, text).unwrap();
+        }
+    }
+
     fn jobs(root: &Path) -> (Vec<Job>, Vec<Failure>) {
         let found = discover(&root.join("in"), None, |_| true);
         plan(&root.join("in"), &root.join("out"), found.takes, |f| f)
@@ -193,11 +202,7 @@ mod tests {
     #[test]
     fn another_recipe_redoes_and_a_file_facedit_did_not_write_is_kept() {
         let dir = TempDir::new("recipe");
-        for (name, text) in [("in/a.csv", "ok a"), ("in/b.csv", "ok b"), ("out/b.csv", "a take kept here")] {
-            let path = dir.path().join(name);
-            fs::create_dir_all(path.parent().unwrap()).unwrap();
-            fs::write(path, text).unwrap();
-        }
+        write_files(dir.path(), &[("in/a.csv", "ok a"), ("in/b.csv", "ok b"), ("out/b.csv", "a take kept here")]);
         let (op, backend) = (Operation::Controls, Upper { calls: AtomicUsize::new(0) });
         let (planned, early) = jobs(dir.path());
         let first = run(&batch(&op, &backend, false), planned, early);
@@ -217,11 +222,7 @@ mod tests {
     #[test]
     fn adopt_records_an_older_facedits_outputs_without_redoing_them() {
         let dir = TempDir::new("adopt");
-        for (name, text) in [("in/a.csv", "ok a"), ("in/b.csv", "ok b"), ("out/a.csv", "OK A")] {
-            let path = dir.path().join(name);
-            fs::create_dir_all(path.parent().unwrap()).unwrap();
-            fs::write(path, text).unwrap();
-        }
+        write_files(dir.path(), &[("in/a.csv", "ok a"), ("in/b.csv", "ok b"), ("out/a.csv", "OK A")]);
         // out/b.csv older than its take: not adopted, and (being unrecorded) not overwritten.
         fs::write(dir.path().join("out/b.csv"), "stale").unwrap();
         let old = std::time::SystemTime::now() - std::time::Duration::from_secs(60);
@@ -239,11 +240,7 @@ mod tests {
     #[test]
     fn runs_all_reports_failures_then_skips_on_rerun() {
         let dir = TempDir::new("runner");
-        for (name, text) in [("a.csv", "ok a"), ("s/b.csv", "ok b"), ("c.csv", "bad c"), ("d.json", "boom")] {
-            let path = dir.path().join("in").join(name);
-            fs::create_dir_all(path.parent().unwrap()).unwrap();
-            fs::write(path, text).unwrap();
-        }
+        write_files(dir.path(), &[("in/a.csv", "ok a"), ("in/s/b.csv", "ok b"), ("in/c.csv", "bad c"), ("in/d.json", "boom")]);
         let (op, backend) = (Operation::Controls, Upper { calls: AtomicUsize::new(0) });
         let (planned, early) = jobs(dir.path());
         let summary = run(&batch(&op, &backend, false), planned, early);
