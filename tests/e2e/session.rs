@@ -570,17 +570,7 @@ async fn a_socket_that_never_opens_is_closed_and_frees_its_slot() -> Result<(), 
     }
     // The slot is given back once the socket is gone: a real editor then gets in and works.
     drop(idle);
-    let mut client = None;
-    for _ in 0..50 {
-        match server.session().await {
-            Ok(c) => {
-                client = Some(c);
-                break;
-            }
-            Err(_) => tokio::time::sleep(Duration::from_millis(100)).await,
-        }
-    }
-    let mut client = client.ok_or("the unopened socket's slot was never given back")?;
+    let mut client = session_once_free(&server).await.ok_or("the unopened socket's slot was never given back")?;
     open(
         &mut client,
         &animation(&info.channels, 32, info.fps),
@@ -589,6 +579,17 @@ async fn a_socket_that_never_opens_is_closed_and_frees_its_slot() -> Result<(), 
     .await?;
     server.stop(Duration::from_secs(10)).await?;
     Ok(())
+}
+
+/// A new session once a slot is free again (tried for 5 s), or None.
+async fn session_once_free(server: &Server) -> Option<Client> {
+    for _ in 0..50 {
+        if let Ok(c) = server.session().await {
+            return Some(c);
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    None
 }
 
 #[tokio::test]
@@ -727,15 +728,7 @@ async fn a_client_that_answers_no_ping_is_closed_and_frees_its_slot() -> Result<
         other => return Err(format!("expected Close 1001, got {other:?}").into()),
     }
     drop(client);
-    let mut next = None;
-    for _ in 0..50 {
-        if let Ok(c) = server.session().await {
-            next = Some(c);
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    next.ok_or("the silent client's slot was never given back")?;
+    session_once_free(&server).await.ok_or("the silent client's slot was never given back")?;
     server.stop(Duration::from_secs(10)).await?;
     Ok(())
 }
