@@ -38,6 +38,16 @@ fn bundle_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/default"))
 }
 
+/// The committed bundle's `bundle.json` SHA-256 as its `SHA256SUMS` records it; None on the
+/// synthetic fallback.
+pub fn bundle_manifest_sha256() -> Option<String> {
+    let sums = std::fs::read_to_string(bundle_dir().join("SHA256SUMS")).ok()?;
+    sums.lines().find_map(|l| {
+        let (hex, file) = l.split_once(char::is_whitespace)?;
+        (file.trim_start().trim_start_matches('*') == "bundle.json").then(|| hex.to_owned())
+    })
+}
+
 fn load_engine() -> Engine {
     let dir = bundle_dir();
     if dir.join("bundle.json").exists() {

@@ -94,6 +94,18 @@ pub enum EditOp {
     },
 }
 
+impl EditOp {
+    /// The control this op edits; `None` for a preset (it names the controls it acts on).
+    pub fn control(&self) -> Option<&str> {
+        match self {
+            Self::Set { control, .. } | Self::Offset { control, .. } | Self::Scale { control, .. } | Self::Smooth { control, .. } => {
+                Some(control)
+            }
+            Self::CloseMouth { .. } | Self::OpenMouth { .. } | Self::InsertBlink { .. } | Self::Smile { .. } | Self::RaiseBrows { .. } => None,
+        }
+    }
+}
+
 /// Freezes channels, frames, or channels on frames: locked weights are returned unchanged.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]

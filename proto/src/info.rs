@@ -118,6 +118,9 @@ pub struct BundleVersion {
     pub name: String,
     pub format_version: u32,
     pub created: String,
+    /// Hex SHA-256 of the bundle's `bundle.json`, which pins every network by its own SHA-256:
+    /// two servers answer alike when this is equal (batch re-runs compare it).
+    pub sha256: String,
 }
 
 /// Body of `GET /healthz`: the process is up.

@@ -58,6 +58,10 @@ pub struct Bundle {
     pub regions: Vec<RegionSpec>,
     #[serde(default)]
     pub normalisation: serde_json::Value,
+    /// Hex SHA-256 of the `bundle.json` text: the bundle's identity, since the manifest pins
+    /// every network file by its own SHA-256 (set by [`Bundle::from_json`]).
+    #[serde(skip)]
+    pub digest: String,
     #[serde(default)]
     pub training: serde_json::Value,
     #[serde(default)]
@@ -153,8 +157,9 @@ impl Bundle {
     /// Parses and checks `bundle.json` text without touching the filesystem. Python's `json`
     /// writes `NaN` / `Infinity` (not JSON) for undefined metrics; they are read as `null`.
     pub fn from_json(text: &str) -> Result<Bundle, BundleError> {
-        let bundle: Bundle = serde_json::from_str(&non_finite_to_null(text))?;
+        let mut bundle: Bundle = serde_json::from_str(&non_finite_to_null(text))?;
         bundle.validate()?;
+        bundle.digest = hex(&Sha256::digest(text.as_bytes()));
         Ok(bundle)
     }
 
@@ -272,8 +277,11 @@ fn read_text(path: &Path) -> Result<String, BundleError> {
 /// Hex SHA-256 of a file's bytes.
 fn sha256_hex(path: &Path) -> Result<String, BundleError> {
     let bytes = std::fs::read(path).map_err(|source| BundleError::Io { path: path.to_owned(), source })?;
-    let digest = Sha256::digest(&bytes);
-    Ok(digest.iter().map(|b| format!("{b:02x}")).collect())
+    Ok(hex(&Sha256::digest(&bytes)))
+}
+
+fn hex(digest: &[u8]) -> String {
+    digest.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 fn verify_file(dir: &Path, file: &str, expected: &str) -> Result<(), BundleError> {
@@ -342,6 +350,16 @@ pub(crate) mod tests {
         json["regions"][1]["receptive_field"] = (SYNTH_RF + 1).into();
         let err = Bundle::from_json(&json.to_string()).unwrap_err();
         assert!(err.to_string().contains("region eyelids receptive_field"), "{err}");
+    }
+
+    #[test]
+    fn the_digest_is_the_manifests_sha256() {
+        let text = synthetic_bundle_json().to_string();
+        let b = Bundle::from_json(&text).unwrap();
+        assert_eq!(b.digest, hex(&Sha256::digest(text.as_bytes())));
+        let mut other = synthetic_bundle_json();
+        other["created"] = "2027-01-01T00:00:00Z".into();
+        assert_ne!(Bundle::from_json(&other.to_string()).unwrap().digest, b.digest, "any manifest change is another model");
     }
 
     #[test]

@@ -182,7 +182,10 @@ async fn operational_routes() {
     );
     let version: wire::VersionInfo = server.get("/v1/version").await.json();
     assert_eq!(version.api, wire::API_VERSION);
-    assert!(version.bundle.is_some());
+    let bundle = version.bundle.expect("a loaded bundle");
+    if let Some(recorded) = facedit_tests::bundle_manifest_sha256() {
+        assert_eq!(bundle.sha256, recorded, "the bundle's identity is its manifest's SHA-256");
+    }
     let missing = server.get("/v1/missing").await;
     assert_eq!(missing.status, 404);
     assert_eq!(

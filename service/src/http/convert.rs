@@ -210,5 +210,6 @@ pub fn bundle_version(bundle: &Bundle) -> wire::BundleVersion {
         name: bundle.name.clone(),
         format_version: bundle.format_version,
         created: bundle.created.clone(),
+        sha256: bundle.digest.clone(),
     }
 }

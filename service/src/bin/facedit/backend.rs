@@ -30,9 +30,14 @@ impl Operation {
         }
     }
 
-    /// How this operation makes an output, recorded beside it: the command and its options,
-    /// for `edit` the script's SHA-256 (as parsed, so reformatting it changes nothing).
-    pub fn recipe(&self) -> String {
+    /// How this operation makes an output with the model `bundle_sha256`, recorded beside it:
+    /// the command and its options, for `edit` the script's SHA-256 (as parsed, so reformatting
+    /// it changes nothing), and the model's identity (a model update redoes every take).
+    pub fn recipe(&self, bundle_sha256: &str) -> String {
+        format!("{} bundle-sha256={bundle_sha256}", self.command_recipe())
+    }
+
+    fn command_recipe(&self) -> String {
         match self {
             Self::Clean { strength } => format!("clean strength={strength}"),
             Self::Edit(script) => {
@@ -96,8 +101,19 @@ pub enum JobError {
     Unrecorded(String),
 }
 
+/// What a batch checks before its first take: which model runs it and what it can edit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelFacts {
+    /// Hex SHA-256 of the bundle's `bundle.json` (`GET /v1/version`'s `bundle.sha256`).
+    pub bundle_sha256: String,
+    /// The editable control ids.
+    pub controls: Vec<String>,
+}
+
 /// Processes one take; shared by the worker threads.
 pub trait Backend: Sync {
+    /// The model this backend runs (a service is asked once, at setup).
+    fn model(&self) -> Result<ModelFacts, JobError>;
     /// Runs `op` on `input` (the bytes of `job.input`), producing `job.out_format`.
     fn process(&self, op: &Operation, job: &Job, input: &[u8]) -> Result<Produced, JobError>;
 }

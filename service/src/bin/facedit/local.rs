@@ -13,7 +13,7 @@ use facedit_service::config::DEFAULT_MAX_EDITS;
 use facedit_service::script;
 use facedit_proto as proto;
 
-use crate::backend::{Backend, JobError, Operation, Produced};
+use crate::backend::{Backend, JobError, ModelFacts, Operation, Produced};
 use crate::convert;
 use crate::tree::{Job, TakeFormat};
 
@@ -59,6 +59,12 @@ impl Local {
 }
 
 impl Backend for Local {
+    fn model(&self) -> Result<ModelFacts, JobError> {
+        let bundle = self.engine.bundle();
+        let controls = bundle.controls.iter().map(|c| c.id.clone()).collect();
+        Ok(ModelFacts { bundle_sha256: bundle.digest.clone(), controls })
+    }
+
     fn process(&self, op: &Operation, job: &Job, input: &[u8]) -> Result<Produced, JobError> {
         let (output, frames) = self.run(op, job, input)?;
         let bytes = match output {

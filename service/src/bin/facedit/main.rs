@@ -115,16 +115,32 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
     };
     let (jobs, mut failures) = tree::plan(&args.input, &args.output, takes, |f| out_format.unwrap_or(op.default_output(f)));
     failures.extend(found.errors);
-    let recipe = op.recipe();
-    tracing::info!(op = op.name(), takes = jobs.len(), shard = ?args.shard.map(|s| s.to_string()), "planned");
+    // The backend first, even for --dry-run: whether an output is up to date depends on the
+    // model that would remake it.
+    let backend = backend(&args.engine)?;
+    let model = backend.model().context("asking the backend which model it runs")?;
+    check_controls(&op, &model.controls)?;
+    let recipe = op.recipe(&model.bundle_sha256);
+    tracing::info!(op = op.name(), takes = jobs.len(), shard = ?args.shard.map(|s| s.to_string()), bundle_sha256 = %model.bundle_sha256, "planned");
     if args.dry_run {
         print_plan(&jobs, args.force, args.adopt, &recipe);
         return Ok(None);
     }
-    let backend = backend(&args.engine)?;
     let workers = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let batch = runner::Batch { op: &op, backend: backend.as_ref(), workers, force: args.force, adopt: args.adopt, recipe: &recipe, progress: !args.no_progress };
     Ok(Some(runner::run(&batch, jobs, failures)))
+}
+
+/// An edit script's control ids against the model's: an unknown one fails the batch before any
+/// take (it would fail every take alike).
+fn check_controls(op: &Operation, controls: &[String]) -> anyhow::Result<()> {
+    let Operation::Edit(script) = op else { return Ok(()) };
+    for (i, control) in script.edits.iter().enumerate().filter_map(|(i, e)| Some((i, e.control()?))) {
+        if !controls.iter().any(|c| c == control) {
+            bail!("edit script: edits[{i}].control: unknown control id {control:?}; the model's are {}", controls.join(", "));
+        }
+    }
+    Ok(())
 }
 
 /// True when both paths exist and are the same file or directory.

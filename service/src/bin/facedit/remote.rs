@@ -7,10 +7,10 @@
 
 use std::time::Duration;
 
-use facedit_proto::{Animation, EditRequest, ErrorBody};
+use facedit_proto::{Animation, EditRequest, ErrorBody, ModelInfo, VersionInfo};
 use ureq::Agent;
 
-use crate::backend::{Backend, JobError, Operation, Produced};
+use crate::backend::{Backend, JobError, ModelFacts, Operation, Produced};
 use crate::retry::{is_transient_status, parse_retry_after, Attempt, RetryPolicy};
 use crate::tree::{Job, TakeFormat};
 
@@ -57,26 +57,53 @@ impl Remote {
         if let Some(key) = &self.api_key {
             builder = builder.header("authorization", format!("Bearer {key}"));
         }
-        let mut response = builder.send(&req.body[..]).map_err(classify_transport)?;
-        // Statuses are classified here (the agent has http_status_as_error off), so the body
-        // of an error answer, the service's JSON error, is still read.
-        let status = response.status().as_u16();
-        let retry_after = header(&response, "retry-after").and_then(|v| parse_retry_after(&v));
-        let body = response
-            .body_mut()
-            .with_config()
-            .limit(MAX_RESPONSE_BYTES)
-            .read_to_vec()
-            .map_err(classify_transport)?;
-        match status {
-            200..=299 => Ok(body),
-            s if is_transient_status(s) => Err(Attempt::Transient(remote_error(s, &body), retry_after)),
-            s => Err(Attempt::Permanent(remote_error(s, &body))),
-        }
+        answer(builder.send(&req.body[..]).map_err(classify_transport)?)
+    }
+
+    /// `GET path` as JSON of type `T`, with the same retries as the takes.
+    fn get_json<T: serde::de::DeserializeOwned>(&self, path: &str) -> Result<T, JobError> {
+        let body = self.policy.run(
+            |_| {
+                let mut builder = self.agent.get(format!("{}{path}", self.base)).header("accept", "application/json");
+                if let Some(key) = &self.api_key {
+                    builder = builder.header("authorization", format!("Bearer {key}"));
+                }
+                answer(builder.call().map_err(classify_transport)?)
+            },
+            std::thread::sleep,
+        )?;
+        serde_json::from_slice(&body).map_err(|e| JobError::Input(format!("GET {path}: unexpected answer ({e}); is the server older than this facedit?")))
+    }
+}
+
+/// A response's body, or its status classified. Statuses are classified here (the agent has
+/// http_status_as_error off), so the body of an error answer, the service's JSON error, is
+/// still read.
+fn answer(mut response: ureq::http::Response<ureq::Body>) -> Result<Vec<u8>, Attempt<JobError>> {
+    let status = response.status().as_u16();
+    let retry_after = header(&response, "retry-after").and_then(|v| parse_retry_after(&v));
+    let body = response
+        .body_mut()
+        .with_config()
+        .limit(MAX_RESPONSE_BYTES)
+        .read_to_vec()
+        .map_err(classify_transport)?;
+    match status {
+        200..=299 => Ok(body),
+        s if is_transient_status(s) => Err(Attempt::Transient(remote_error(s, &body), retry_after)),
+        s => Err(Attempt::Permanent(remote_error(s, &body))),
     }
 }
 
 impl Backend for Remote {
+    fn model(&self) -> Result<ModelFacts, JobError> {
+        // /v1/model first: it answers 503 (retried) until the bundle is loaded.
+        let model: ModelInfo = self.get_json("/v1/model")?;
+        let version: VersionInfo = self.get_json("/v1/version")?;
+        let bundle = version.bundle.ok_or_else(|| JobError::Remote { status: 200, message: "the server has no bundle loaded".into() })?;
+        Ok(ModelFacts { bundle_sha256: bundle.sha256, controls: model.controls.into_iter().map(|c| c.id).collect() })
+    }
+
     fn process(&self, op: &Operation, job: &Job, input: &[u8]) -> Result<Produced, JobError> {
         let bytes = self.send(&request(op, job, input)?)?;
         let frames = match job.out_format {

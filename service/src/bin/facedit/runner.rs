@@ -170,6 +170,10 @@ mod tests {
     }
 
     impl Backend for Upper {
+        fn model(&self) -> Result<crate::backend::ModelFacts, JobError> {
+            Ok(crate::backend::ModelFacts { bundle_sha256: "upper".into(), controls: Vec::new() })
+        }
+
         fn process(&self, _: &Operation, _: &Job, input: &[u8]) -> Result<Produced, JobError> {
             self.calls.fetch_add(1, Ordering::Relaxed);
             let text = String::from_utf8_lossy(input);

@@ -143,12 +143,51 @@ fn edit_then_synthesize_and_script_changes_redo() {
     write(&bad, r#"{"edits": [{"op": "teleport"}]}"#);
     let (code, stderr) = run(args(&bad));
     assert_eq!(code, 2, "a bad script is a setup error: {stderr}");
+    write(&bad, r#"{"edits": [{"op": "set", "control": "nose_length", "start": 0, "end": 9, "value": 1}]}"#);
+    let (code, stderr) = run(args(&bad));
+    assert_eq!(code, 2, "an unknown control fails the batch, not each take: {stderr}");
+    assert!(stderr.contains("edits[0].control") && stderr.contains("nose_length"), "{stderr}");
 
     let (curves, synth) = (dir.path().join("curves"), dir.path().join("synth"));
     assert_eq!(facedit(&["controls", output.to_str().unwrap(), "-o", curves.to_str().unwrap()]).0, 0);
     let (code, stderr) = facedit(&["synthesize", curves.to_str().unwrap(), "-o", synth.to_str().unwrap(), "--format", "csv"]);
     assert_eq!(code, 0, "{stderr}");
     assert_eq!(files_under(&synth), ["t.csv"]);
+}
+
+/// The committed bundle copied to `to`, with `bundle.json` changed by `edit` and its line of
+/// `SHA256SUMS` brought up to date: what a model update on a farm's volume looks like.
+fn copy_bundle(to: &Path, edit: impl Fn(String) -> String) {
+    use sha2::{Digest, Sha256};
+    let from = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/default");
+    for entry in walkdir::WalkDir::new(&from).into_iter().filter_map(Result::ok).filter(|e| e.file_type().is_file()) {
+        let dest = to.join(entry.path().strip_prefix(&from).unwrap());
+        fs::create_dir_all(dest.parent().unwrap()).unwrap();
+        fs::copy(entry.path(), dest).unwrap();
+    }
+    let manifest = edit(fs::read_to_string(to.join("bundle.json")).unwrap());
+    let sha: String = Sha256::digest(manifest.as_bytes()).iter().map(|b| format!("{b:02x}")).collect();
+    let sums = fs::read_to_string(to.join("SHA256SUMS")).unwrap();
+    let sums: String = sums.lines().map(|l| if l.ends_with(" bundle.json") { format!("{sha}  bundle.json\n") } else { format!("{l}\n") }).collect();
+    write(&to.join("bundle.json"), &manifest);
+    write(&to.join("SHA256SUMS"), &sums);
+}
+
+/// On the real bundle: a re-run with the same model skips the take, one after a model update
+/// (another `bundle.json`) remakes it.
+#[test]
+fn a_model_update_redoes_the_outputs() {
+    let dir = TempDir::new("e2e-model");
+    let path = |p: &str| dir.path().join(p).to_string_lossy().into_owned();
+    write(&dir.path().join("in/t.csv"), &livelink_csv(60, 4));
+    copy_bundle(&dir.path().join("bundle"), |m| m);
+    let run = || facedit_remote(&["clean", &path("in"), "-o", &path("out"), "--bundle", &path("bundle")]);
+    let (code, stderr) = run();
+    assert!(code == 0 && stderr.contains("1 written"), "{stderr}");
+    assert!(run().1.contains("1 up to date"), "same model: skipped");
+    copy_bundle(&dir.path().join("bundle"), |m| m.replacen("\"created\": \"", "\"created\": \"retrained ", 1));
+    let (code, stderr) = run();
+    assert!(code == 0 && stderr.contains("1 written"), "a model update remakes the take: {stderr}");
 }
 
 #[test]
@@ -345,6 +384,7 @@ fn server_mode_matches_in_process_and_reports_an_unreachable_server() {
     drop(service);
     let args = ["controls", &path("in"), "-o", &path("gone"), "--server", &base, "--retries", "1"];
     let (code, stderr) = facedit_remote(&args);
-    assert_eq!(code, 1, "{stderr}");
-    assert!(stderr.contains("4 failed") && stderr.contains("cannot reach the server"), "{stderr}");
+    assert_eq!(code, 2, "no server to ask which model it runs is a setup error: {stderr}");
+    assert!(stderr.contains("cannot reach the server"), "{stderr}");
+    assert!(!dir.path().join("gone").exists(), "nothing written");
 }
