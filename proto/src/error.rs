@@ -36,6 +36,8 @@ pub enum ErrorCode {
     TooManyFrames,
     /// 415: neither `application/json` nor `text/csv`.
     UnsupportedMediaType,
+    /// 406: the `Accept` header takes none of the formats the route answers.
+    NotAcceptable,
     /// 404: no such route.
     NotFound,
     /// 405: the route exists with another method.

@@ -214,7 +214,7 @@ fn post(
     params: Vec<Value>,
 ) -> Value {
     let mut responses = ok;
-    add_errors(&mut responses, gen, &["400", "413", "415", "422", "503"]);
+    add_errors(&mut responses, gen, &["400", "406", "413", "415", "422", "503"]);
     json!({"post": {"summary": summary, "parameters": params, "requestBody": body, "responses": responses}})
 }
 

@@ -35,6 +35,8 @@ pub enum AppError {
     },
     #[error("unsupported content type {found:?}: this route takes {accepted}")]
     UnsupportedMediaType { found: String, accepted: &'static str },
+    #[error("Accept {accept:?} takes none of the formats this route answers ({offered})")]
+    NotAcceptable { accept: String, offered: &'static str },
     #[error("no such route")]
     NotFound,
     #[error("this service has no rig: start it with --rig-dir (FACEDIT_RIG_DIR)")]
@@ -80,6 +82,7 @@ impl AppError {
                 StatusCode::PAYLOAD_TOO_LARGE
             }
             Self::UnsupportedMediaType { .. } => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            Self::NotAcceptable { .. } => StatusCode::NOT_ACCEPTABLE,
             Self::NotFound | Self::NoRig => StatusCode::NOT_FOUND,
             Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             Self::RateLimited { .. } => StatusCode::TOO_MANY_REQUESTS,
@@ -100,6 +103,7 @@ impl AppError {
             Self::PayloadTooLarge { .. } => (ErrorCode::PayloadTooLarge, None),
             Self::TooManyFrames { field, .. } => (ErrorCode::TooManyFrames, Some(field.clone())),
             Self::UnsupportedMediaType { .. } => (ErrorCode::UnsupportedMediaType, None),
+            Self::NotAcceptable { .. } => (ErrorCode::NotAcceptable, None),
             Self::NotFound | Self::NoRig => (ErrorCode::NotFound, None),
             Self::MethodNotAllowed => (ErrorCode::MethodNotAllowed, None),
             Self::RateLimited { .. } => (ErrorCode::RateLimited, None),

@@ -50,27 +50,76 @@ impl Format {
         }
     }
 
-    /// The answer format the client asked for with `Accept`, else `default`: the higher
-    /// q-value wins, then the one listed first; `q=0` refuses a format.
-    pub fn accepted(headers: &HeaderMap, default: Format) -> Format {
-        let accept = headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).unwrap_or("");
-        let mut best: Option<(Format, f32)> = None;
-        for range in accept.split(',') {
-            let mut parts = range.split(';').map(str::trim);
-            let format = match parts.next().unwrap_or("").to_ascii_lowercase().as_str() {
-                "text/csv" => Format::Csv,
-                "application/json" => Format::Json,
-                _ => continue,
-            };
-            let q = parts
-                .find_map(|p| p.to_ascii_lowercase().strip_prefix("q=").and_then(|v| v.trim().parse::<f32>().ok()))
-                .unwrap_or(1.0);
-            if q > 0.0 && best.is_none_or(|(_, b)| q > b) {
-                best = Some((format, q));
-            }
+    /// The answer format the client asked for with `Accept`, else `default`: the format with
+    /// the higher q-value wins, then the one listed first, then `default` (both through the
+    /// same `*/*`). 406 when the header accepts neither (`q=0`, or only other types).
+    pub fn accepted(headers: &HeaderMap, default: Format) -> Result<Format, AppError> {
+        let Some(accept) = accept_header(headers) else { return Ok(default) };
+        let (csv, json) = (preference(&accept, Format::Csv), preference(&accept, Format::Json));
+        match (csv.filter(|p| p.q > 0.0), json.filter(|p| p.q > 0.0)) {
+            (None, None) => Err(AppError::NotAcceptable { accept, offered: "application/json or text/csv" }),
+            (Some(_), None) => Ok(Format::Csv),
+            (None, Some(_)) => Ok(Format::Json),
+            (Some(c), Some(j)) if c.q != j.q => Ok(if c.q > j.q { Format::Csv } else { Format::Json }),
+            (Some(c), Some(j)) if c.position != j.position => Ok(if c.position < j.position { Format::Csv } else { Format::Json }),
+            _ => Ok(default),
         }
-        best.map_or(default, |(format, _)| format)
     }
+
+    /// For a route that answers JSON only: 406 unless `Accept` (when given) takes JSON.
+    pub fn require_json(headers: &HeaderMap) -> Result<(), AppError> {
+        match accept_header(headers) {
+            Some(accept) if !preference(&accept, Format::Json).is_some_and(|p| p.q > 0.0) => {
+                Err(AppError::NotAcceptable { accept, offered: "application/json only" })
+            }
+            _ => Ok(()),
+        }
+    }
+
+    fn media_type(self) -> (&'static str, &'static str) {
+        match self {
+            Format::Json => ("application", "json"),
+            Format::Csv => ("text", "csv"),
+        }
+    }
+}
+
+/// The `Accept` header's ranges (every `Accept` line joined), `None` when absent or blank.
+fn accept_header(headers: &HeaderMap) -> Option<String> {
+    let lines: Vec<&str> = headers.get_all(header::ACCEPT).iter().filter_map(|v| v.to_str().ok()).collect();
+    let accept = lines.join(", ");
+    (!accept.trim().is_empty()).then_some(accept)
+}
+
+/// How an `Accept` header weighs one format: the q-value of the most specific range that
+/// matches it (`text/csv` over `text/*` over `*/*`, RFC 9110 12.5.1) and where that range is.
+#[derive(Debug, Clone, Copy)]
+struct Preference {
+    q: f32,
+    position: usize,
+}
+
+fn preference(accept: &str, format: Format) -> Option<Preference> {
+    let (ty, sub) = format.media_type();
+    let mut best: Option<(u8, Preference)> = None;
+    for (position, range) in accept.split(',').enumerate() {
+        let mut parts = range.split(';').map(str::trim);
+        let media = parts.next().unwrap_or("").to_ascii_lowercase();
+        let Some((rt, rs)) = media.split_once('/') else { continue };
+        let specificity = match (rt == ty, rs == sub) {
+            (true, true) => 2,
+            (true, false) if rs == "*" => 1,
+            _ if rt == "*" && rs == "*" => 0,
+            _ => continue,
+        };
+        let q = parts
+            .find_map(|p| p.to_ascii_lowercase().strip_prefix("q=").and_then(|v| v.trim().parse::<f32>().ok()))
+            .unwrap_or(1.0);
+        if best.is_none_or(|(s, _)| specificity > s) {
+            best = Some((specificity, Preference { q, position }));
+        }
+    }
+    best.map(|(_, p)| p)
 }
 
 /// Reads the body up to the configured limit; a longer one is 413.
@@ -138,7 +187,7 @@ impl FromRequest<AppState> for AnimationBody {
 
     async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
         let format = Format::of_body(req.headers())?;
-        let reply = Format::accepted(req.headers(), format);
+        let reply = Format::accepted(req.headers(), format)?;
         let bytes = body_bytes(req, state).await?;
         let anim = match format {
             Format::Json => convert::animation_in(parse_json(&bytes)?, state.config.max_frames)?,

@@ -14,8 +14,10 @@ use crate::AppState;
 /// `POST /v1/controls`: animation (JSON or CSV) → control curves at the animation's rate.
 pub async fn measure_controls(
     State(state): State<AppState>,
+    headers: HeaderMap,
     body: AnimationBody,
 ) -> Result<Json<wire::ControlCurves>, AppError> {
+    Format::require_json(&headers)?;
     let engine = state.engine()?;
     let anim = body.anim;
     let curves = state
@@ -35,6 +37,7 @@ pub async fn edit_animation(
     let engine = state.engine()?;
     let (anim, format) =
         animation_source(req.animation, req.animation_csv, state.config.max_frames)?;
+    let reply = Format::accepted(&headers, format)?;
     let target = script::EditTarget::of(engine.rig(), &anim, state.config.max_edits);
     let edit = script::edit_request(&req.edits, &req.locks, script::mode(req.mode), &target, "edits")?;
     let frames = anim.len();
@@ -42,10 +45,7 @@ pub async fn edit_animation(
         .inference
         .run("edit", frames, move || engine.edit(&anim, &edit))
         .await?;
-    Ok(AnimationReply {
-        anim: out,
-        format: Format::accepted(&headers, format),
-    })
+    Ok(AnimationReply { anim: out, format: reply })
 }
 
 /// `POST /v1/clean?strength=s`: a noisy tracked animation → cleaned through controls →
@@ -79,6 +79,7 @@ pub async fn synthesize_animation(
     headers: HeaderMap,
     Json(curves): Json<wire::ControlCurves>,
 ) -> Result<AnimationReply, AppError> {
+    let reply = Format::accepted(&headers, Format::Json)?;
     let engine = state.engine()?;
     let curves = convert::curves_in(curves, engine.rig(), state.config.max_frames)?;
     let frames = curves.frames.nrows();
@@ -86,10 +87,7 @@ pub async fn synthesize_animation(
         .inference
         .run("synthesize", frames, move || engine.synthesize(&curves))
         .await?;
-    Ok(AnimationReply {
-        anim: out,
-        format: Format::accepted(&headers, Format::Json),
-    })
+    Ok(AnimationReply { anim: out, format: reply })
 }
 
 /// `GET /v1/model`: regions, controls with units and typical ranges, fps, geometry.

@@ -557,6 +557,10 @@ async fn accept_weighs_q_values() {
         ("text/csv;q=0.4, application/json;q=0.9", false),
         ("text/csv, application/json", true),
         ("*/*", false),
+        ("text/*", true),
+        ("*/*;q=0.1, text/csv;q=0", false),
+        ("application/json;q=0.5, */*", true),
+        ("text/csv;q=0.5, */*;q=0.9", false),
     ] {
         let mut req = post("/v1/edit", &edit_request(animation(3), vec![]));
         req.headers_mut().insert(header::ACCEPT, accept.parse().expect("header"));
@@ -565,4 +569,30 @@ async fn accept_weighs_q_values() {
         let ty = res.headers()[header::CONTENT_TYPE].to_str().expect("ascii").to_owned();
         assert_eq!(ty.starts_with("text/csv"), csv, "{accept}: {ty}");
     }
+}
+
+#[tokio::test]
+async fn an_accept_that_takes_no_answer_format_is_406() {
+    let cases = [
+        ("/v1/edit", "text/csv;q=0", "application/json or text/csv"),
+        ("/v1/edit", "image/png", "application/json or text/csv"),
+        ("/v1/edit", "application/json;q=0, text/csv;q=0, */*", "application/json or text/csv"),
+        ("/v1/controls", "text/csv", "application/json only"),
+        ("/v1/controls", "application/json;q=0, */*", "application/json only"),
+    ];
+    for (path, accept, offered) in cases {
+        let mut req = match path {
+            "/v1/edit" => post(path, &edit_request(animation(3), vec![])),
+            _ => post(path, &animation(3)),
+        };
+        req.headers_mut().insert(header::ACCEPT, accept.parse().expect("header"));
+        let res = send(app(), req).await;
+        assert_eq!(res.status(), StatusCode::NOT_ACCEPTABLE, "{path} {accept}");
+        let err: wire::ErrorBody = body(res).await;
+        assert_eq!(err.error.code, wire::ErrorCode::NotAcceptable);
+        assert!(err.error.message.contains(offered), "{path} {accept}: {}", err.error.message);
+    }
+    let mut req = post("/v1/controls", &animation(3));
+    req.headers_mut().insert(header::ACCEPT, "text/csv, application/json;q=0.2".parse().expect("header"));
+    assert_eq!(send(app(), req).await.status(), StatusCode::OK, "JSON is still acceptable");
 }
