@@ -106,6 +106,38 @@ impl EditOp {
     }
 }
 
+/// The field of a JSON edit op that does not parse as an [`EditOp`], relative to the op
+/// (`amount`, `op`), when one can be named. Serde reads a tagged enum through a buffer that
+/// loses the path of an error inside it, so this asks the op itself: a missing or unknown
+/// field is named by the error, otherwise it is the field whose removal changes the error.
+pub fn op_error_field(op: &serde_json::Value) -> Option<String> {
+    let fields = op.as_object()?;
+    let message = serde_json::from_value::<EditOp>(op.clone()).err()?.to_string();
+    if message.starts_with("unknown variant") || !fields.contains_key("op") {
+        return Some("op".into());
+    }
+    for prefix in ["missing field `", "unknown field `"] {
+        if let Some(name) = message.strip_prefix(prefix).and_then(|rest| rest.split('`').next()) {
+            return Some(name.to_owned());
+        }
+    }
+    fields.keys().filter(|k| *k != "op").find(|key| {
+        let mut without = fields.clone();
+        without.remove(*key);
+        serde_json::from_value::<EditOp>(without.into()).err().is_none_or(|e| e.to_string() != message)
+    }).cloned()
+}
+
+/// In a JSON array of edit ops, the first that does not parse, as `[i].field` (`[i]` when no
+/// field can be named); `None` when every op parses or `ops` is not an array.
+pub fn bad_op_path(ops: &serde_json::Value) -> Option<String> {
+    let (i, op) = ops.as_array()?.iter().enumerate().find(|(_, op)| serde_json::from_value::<EditOp>((*op).clone()).is_err())?;
+    Some(match op_error_field(op) {
+        Some(field) => format!("[{i}].{field}"),
+        None => format!("[{i}]"),
+    })
+}
+
 /// Freezes channels, frames, or channels on frames: locked weights are returned unchanged.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]

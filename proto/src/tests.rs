@@ -300,3 +300,28 @@ fn rig_geometry_decode_refuses_bad_bodies() {
     huge[8..12].copy_from_slice(&u32::MAX.to_le_bytes());
     assert_eq!(RigGeometry::decode(&huge), None);
 }
+
+#[test]
+fn a_bad_edit_op_names_its_field() {
+    use crate::edit::op_error_field;
+    let field = |v: serde_json::Value| op_error_field(&v);
+    let set = |k: &str, v: serde_json::Value| {
+        let mut op = json!({"op": "set", "control": "lips_inner_vertical", "start": 0, "end": 9, "value": 0.5});
+        op[k] = v;
+        op
+    };
+    assert_eq!(field(set("value", json!("wide"))), Some("value".into()));
+    assert_eq!(field(set("start", json!(-1))), Some("start".into()));
+    assert_eq!(field(set("end", json!(2.5))), Some("end".into()));
+    assert_eq!(field(set("ramp", json!(true))), Some("ramp".into()));
+    assert_eq!(field(set("bogus", json!(1))), Some("bogus".into()));
+    assert_eq!(field(json!({"op": "offset", "control": "x", "start": 0, "end": 9})), Some("amount".into()));
+    assert_eq!(field(json!({"op": "teleport", "start": 0})), Some("op".into()));
+    assert_eq!(field(json!({"start": 0, "end": 9})), Some("op".into()));
+    assert_eq!(field(set("value", json!(0.2))), None, "a valid op has no bad field");
+    assert_eq!(field(json!(3)), None, "not an object: the caller's path already names it");
+    let ops = json!([{"op": "close_mouth", "start": 1, "end": 2}, set("end", json!("x")), 4]);
+    assert_eq!(crate::bad_op_path(&ops), Some("[1].end".into()), "the first bad op");
+    assert_eq!(crate::bad_op_path(&json!([4])), Some("[0]".into()));
+    assert_eq!(crate::bad_op_path(&json!([])), None);
+}

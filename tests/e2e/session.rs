@@ -305,12 +305,12 @@ async fn bad_messages_get_an_error_and_the_session_stays_open() -> Result<(), Er
         }
         other => return Err(format!("expected error, got {other:?}").into()),
     }
-    // An op that does not parse is named by its index (serde alone loses the path).
+    // An op that does not parse is named by its index and field (serde alone loses the path).
     let bad_op = r#"{"type": "edit", "seq": 7, "ops": [{"op": "close_mouth", "start": 1, "end": 2}, {"op": "set", "control": "x", "start": -1, "end": 2}]}"#;
     client.send_raw(bad_op).await?;
     match client.recv_json().await? {
         ServerMessage::Error { seq, error } => {
-            assert_eq!((seq, error.code, error.field.as_deref()), (Some(7), ErrorCode::BadRequest, Some("ops[1]")))
+            assert_eq!((seq, error.code, error.field.as_deref()), (Some(7), ErrorCode::BadRequest, Some("ops[1].start")))
         }
         other => return Err(format!("expected error, got {other:?}").into()),
     }

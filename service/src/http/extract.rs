@@ -143,7 +143,7 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, AppError> {
     let de = &mut serde_json::Deserializer::from_slice(bytes);
     let value = serde_path_to_error::deserialize(&mut *de).map_err(|err| {
         let path = err.path().to_string();
-        let field = (path != ".").then_some(path);
+        let field = (path != ".").then(|| inside_edit_op(bytes, err.path()).map_or_else(|| path.clone(), |f| format!("{path}.{f}")));
         AppError::BadRequest {
             field,
             message: err.into_inner().to_string(),
@@ -152,6 +152,20 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, AppError> {
     // One document per body: `{..} xx` or `{..}{..}` is not what the client meant to send.
     de.end().map_err(|err| AppError::BadRequest { field: None, message: format!("after the JSON document: {err}") })?;
     Ok(value)
+}
+
+/// When a parse error's path ends at an edit op (an object with an `op`), the op's own field:
+/// serde loses the path inside a tagged enum, so `edits[1]` becomes `edits[1].amount`.
+fn inside_edit_op(bytes: &[u8], path: &serde_path_to_error::Path) -> Option<String> {
+    use serde_path_to_error::Segment;
+    let root: serde_json::Value = serde_json::from_slice(bytes).ok()?;
+    let node = path.iter().try_fold(&root, |node, segment| match segment {
+        Segment::Seq { index } => node.get(index),
+        Segment::Map { key } => node.get(key),
+        Segment::Enum { .. } | Segment::Unknown => None,
+    })?;
+    node.get("op")?;
+    wire::op_error_field(node)
 }
 
 /// A JSON body of type `T` (requires `Content-Type: application/json`).

@@ -611,17 +611,17 @@ impl Session {
     }
 }
 
-/// The `seq` of a message that failed to parse, when it has a readable one.
 /// A message that did not parse names no field (serde buffers a tagged enum, losing the
-/// path): when it is an `edit`, the first op that does not parse on its own names it, `ops[i]`.
+/// path): when it is an `edit`, the first op that does not parse on its own names it, with its
+/// field where one can be named (`ops[i].amount`).
 fn with_op_field(text: &str, err: AppError) -> AppError {
     let AppError::BadRequest { field: None, message } = err else { return err };
     let value: serde_json::Value = serde_json::from_str(text).unwrap_or_default();
-    let ops = value.get("ops").and_then(|o| o.as_array()).filter(|_| value["type"] == "edit");
-    let bad = ops.and_then(|ops| ops.iter().position(|op| serde_json::from_value::<wire::EditOp>(op.clone()).is_err()));
-    AppError::BadRequest { field: bad.map(|i| format!("ops[{i}]")), message }
+    let field = (value["type"] == "edit").then(|| wire::bad_op_path(&value["ops"])).flatten().map(|p| format!("ops{p}"));
+    AppError::BadRequest { field, message }
 }
 
+/// The `seq` of a message that failed to parse, when it has a readable one.
 fn seq_of(text: &str) -> Option<u64> {
     #[derive(serde::Deserialize)]
     struct Seq {

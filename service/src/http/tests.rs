@@ -331,10 +331,10 @@ async fn malformed_bodies_are_400_with_a_path() {
     assert_eq!(res.status(), StatusCode::BAD_REQUEST);
     let err: wire::ErrorBody = body(res).await;
     assert_eq!(err.error.code, wire::ErrorCode::BadRequest);
-    // Inside an internally tagged enum serde buffers the op, so the path stops at the op.
+    // Inside an internally tagged enum serde buffers the op; the op itself names the field.
     assert_eq!(
         err.error.field.as_deref(),
-        Some("edits[0]"),
+        Some("edits[0].control"),
         "{}",
         err.error.message
     );

@@ -52,7 +52,14 @@ fn rows(frames: &Array2<f32>) -> Vec<Vec<f32>> {
 
 /// Reads an edit script file's content: the `POST /v1/edit` body without an animation.
 pub fn parse_script(text: &str) -> Result<proto::EditRequest, String> {
-    let script: proto::EditRequest = serde_json::from_str(text).map_err(|e| e.to_string())?;
+    let script: proto::EditRequest = serde_json::from_str(text).map_err(|e| {
+        // serde loses the path inside an op (a tagged enum): the op names its bad field.
+        let value: serde_json::Value = serde_json::from_str(text).unwrap_or_default();
+        match proto::bad_op_path(&value["edits"]) {
+            Some(path) => format!("edits{path}: {e}"),
+            None => e.to_string(),
+        }
+    })?;
     if script.animation.is_some() || script.animation_csv.is_some() {
         return Err("an edit script must not carry an animation: the takes are the animations".into());
     }

@@ -143,6 +143,9 @@ fn edit_then_synthesize_and_script_changes_redo() {
     write(&bad, r#"{"edits": [{"op": "teleport"}]}"#);
     let (code, stderr) = run(args(&bad));
     assert_eq!(code, 2, "a bad script is a setup error: {stderr}");
+    write(&bad, r#"{"edits": [{"op": "insert_blink", "start": 3, "end": 9}, {"op": "smile", "start": 0, "end": 9, "amount": "big"}]}"#);
+    let (code, stderr) = run(args(&bad));
+    assert!(code == 2 && stderr.contains("edits[1].amount"), "the bad field is named: {stderr}");
     write(&bad, r#"{"edits": [{"op": "set", "control": "nose_length", "start": 0, "end": 9, "value": 1}]}"#);
     let (code, stderr) = run(args(&bad));
     assert_eq!(code, 2, "an unknown control fails the batch, not each take: {stderr}");
