@@ -27,6 +27,8 @@ pub enum ClientMessage {
         options: SessionOptions,
     },
     /// Applies `ops` on top of the current state; `locks`, when non-empty, replace the session's.
+    /// `seq` must be greater than that of the last edit the session accepted (an edit refused,
+    /// or answered `busy`, may be sent again with its own).
     Edit {
         seq: u64,
         ops: Vec<EditOp>,

@@ -328,6 +328,18 @@ async fn bad_messages_get_an_error_and_the_session_stays_open() -> Result<(), Er
         ))
         .await?;
     assert_eq!(computed(&mut client, &mut local, window).await?.seq, 6);
+    // An edit whose seq is not past the last accepted one is refused and changes nothing.
+    let before = export(&mut client, 7).await?.frames;
+    for seq in [6, 2] {
+        client.send(&edit(seq, offset("lips_inner_vertical", 40, 50, 0.5))).await?;
+        match client.recv_json().await? {
+            ServerMessage::Error { seq: got, error } => {
+                assert_eq!((got, error.code, error.field.as_deref()), (Some(seq), ErrorCode::Invalid, Some("seq")))
+            }
+            other => return Err(format!("expected error, got {other:?}").into()),
+        }
+    }
+    assert_eq!(export(&mut client, 8).await?.frames, before);
     server.stop(Duration::from_secs(10)).await?;
     Ok(())
 }

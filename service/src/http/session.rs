@@ -116,6 +116,9 @@ struct Opened {
     window: usize,
     binary: bool,
     mode: Mode,
+    /// The `seq` of the last edit accepted: a later edit must carry a greater one, so that each
+    /// `done` (and each `folded` entry) names one edit.
+    last_seq: Option<u64>,
     /// This session's share of `--session-frames-budget`, given back when it ends.
     _frames: OwnedSemaphorePermit,
 }
@@ -398,6 +401,7 @@ impl Session {
             window,
             binary,
             mode,
+            last_seq: None,
             _frames: frames_permit,
         })
     }
@@ -465,8 +469,13 @@ impl Session {
             fps: opened.edit.animation().fps,
             max_edits: self.state.config.max_edits,
         };
+        if let Some(last) = opened.last_seq.filter(|last| e.seq <= *last) {
+            return Err(AppError::invalid("seq", format!("seq {} must be greater than that of the last edit accepted ({last})", e.seq)));
+        }
         let req = script::edit_request(&e.ops, &e.locks, opened.mode, &target, "ops")?;
-        Ok(opened.edit.stage(&req)?)
+        opened.edit.stage(&req)?;
+        opened.last_seq = Some(e.seq);
+        Ok(())
     }
 
     /// Runs `compute` on the blocking pool; shutdown does not wait for it. The inner error is
