@@ -36,4 +36,9 @@ pub struct ControlCurves {
     pub names: Vec<String>,
     /// `frames[t][k]`: the value of control `names[k]` at frame `t`.
     pub frames: Vec<Vec<f32>>,
+    /// The timecodes of the animation they were measured on, one per frame (present when it
+    /// had them): `POST /v1/synthesize` keeps its timing, dropped frames included, and writes
+    /// them into its answer.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timecodes: Option<Vec<String>>,
 }

@@ -358,6 +358,7 @@ fn edit_cases(anim: &wire::Animation, control: &str) -> Vec<Case> {
         fps: 60.0,
         names: vec!["no_such_control".into()],
         frames: vec![vec![0.0]; 10],
+        timecodes: None,
     };
     let anim_json = serde_json::to_vec(anim).expect("serialise");
     vec![

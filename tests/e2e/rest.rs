@@ -157,14 +157,22 @@ async fn csv_round_trip_keeps_timecodes_and_rotations() {
     assert_eq!(reply.status, 200, "{}", reply.text());
     assert_csv_layout_kept(&take, &reply.text());
 
-    // The same CSV as JSON in, JSON out: the timecodes travel in the JSON body too.
+    // The same CSV as JSON in, JSON out: the timecodes travel in the JSON body too, and a
+    // synthesis from the curves writes them back (controls | synthesize keeps the timing).
     let headers = [("content-type", "text/csv"), ("accept", "application/json")];
     let reply = server
-        .request("POST", "/v1/controls", &headers, take.into_bytes())
+        .request("POST", "/v1/controls", &headers, take.clone().into_bytes())
         .await
         .expect("controls");
     assert_eq!(reply.status, 200, "{}", reply.text());
-    assert_eq!(reply.json::<wire::ControlCurves>().frames.len(), 180);
+    let curves = reply.json::<wire::ControlCurves>();
+    assert_eq!(curves.frames.len(), 180);
+    let sent = livelink::parse(&take, None).expect("take");
+    assert_eq!(curves.timecodes, sent.timecodes);
+    let reply = server.post_json("/v1/synthesize", &curves, "text/csv").await;
+    assert_eq!(reply.status, 200, "{}", reply.text());
+    let synthesized = livelink::parse(&reply.text(), None).expect("synthesized CSV");
+    assert_eq!(synthesized.timecodes, sent.timecodes);
     server
         .stop(std::time::Duration::from_secs(10))
         .await

@@ -67,6 +67,7 @@ pub fn curves_in(
         fps: wire.fps,
         names: wire.names,
         frames,
+        timecodes: wire.timecodes,
     };
     curves.validate()?;
     Ok(curves)
@@ -78,6 +79,7 @@ pub fn curves_out(curves: &ControlCurves) -> wire::ControlCurves {
         fps: curves.fps,
         names: curves.names.clone(),
         frames: rows(&curves.frames),
+        timecodes: curves.timecodes.clone(),
     }
 }
 

@@ -416,6 +416,7 @@ async fn synthesize_from_measured_controls() {
         names: vec!["nose_length".into()],
         frames: vec![vec![1.0]],
         fps: 30.0,
+        timecodes: None,
     };
     expect_error(
         app(),

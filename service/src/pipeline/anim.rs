@@ -38,6 +38,9 @@ pub struct ControlCurves {
     pub names: Vec<String>,
     /// `(T, K)`.
     pub frames: Array2<f32>,
+    /// The timecodes of the animation they were measured on, one per frame: they carry its
+    /// timing (dropped frames) into a synthesis.
+    pub timecodes: Option<Vec<String>>,
 }
 
 impl Animation {
@@ -56,17 +59,7 @@ impl Animation {
         validate_fps(self.fps)?;
         validate_frames(&self.frames, self.names.len())?;
         if let Some(tc) = &self.timecodes {
-            if tc.len() != self.len() {
-                return Err(PipelineError::invalid(
-                    "timecodes",
-                    format!("{} timecodes for {} frames", tc.len(), self.len()),
-                ));
-            }
-            // They are written back into CSV as they are: a newline or a comma in one would
-            // break the file, and anything else is no timecode either.
-            if let Some(i) = tc.iter().position(|t| !is_timecode(t)) {
-                return Err(PipelineError::invalid(format!("timecodes[{i}]"), format!("{:?} is not HH:MM:SS:FF.mmm", tc[i])));
-            }
+            validate_timecodes(tc, self.len())?;
         }
         if let Some(i) = self.lost.iter().position(|l| l.before > self.len() || !is_timecode(&l.timecode)) {
             return Err(PipelineError::invalid(format!("lost[{i}]"), "a lost row needs a timecode and a frame it comes before"));
@@ -78,20 +71,56 @@ impl Animation {
     /// show dropped frames, in which case the timecodes give the times: the pipeline resamples by
     /// time, not by row.
     pub fn times(&self) -> Vec<f64> {
-        let uniform = || (0..self.len()).map(|i| i as f64 / self.fps).collect();
-        let Some(tc) = &self.timecodes else { return uniform() };
-        match livelink::timecode_times(tc) {
-            Ok(tt) if tt.has_gaps => tt.times,
-            _ => uniform(),
-        }
+        frame_times(self.len(), self.fps, self.timecodes.as_deref())
     }
 }
 
 impl ControlCurves {
-    /// Checks fps, shape and values; names the offending field.
+    /// Number of frames.
+    pub fn len(&self) -> usize {
+        self.frames.nrows()
+    }
+
+    /// True when there is no frame.
+    pub fn is_empty(&self) -> bool {
+        self.frames.nrows() == 0
+    }
+
+    /// Checks fps, shape, values and timecodes; names the offending field.
     pub fn validate(&self) -> Result<(), PipelineError> {
         validate_fps(self.fps)?;
-        validate_frames(&self.frames, self.names.len())
+        validate_frames(&self.frames, self.names.len())?;
+        match &self.timecodes {
+            Some(tc) => validate_timecodes(tc, self.len()),
+            None => Ok(()),
+        }
+    }
+
+    /// Time of each frame in seconds from the first, as [`Animation::times`].
+    pub fn times(&self) -> Vec<f64> {
+        frame_times(self.len(), self.fps, self.timecodes.as_deref())
+    }
+}
+
+/// Uniform frame times (`i / fps`) unless the timecodes show dropped frames.
+fn frame_times(len: usize, fps: f64, timecodes: Option<&[String]>) -> Vec<f64> {
+    let uniform = || (0..len).map(|i| i as f64 / fps).collect();
+    let Some(tc) = timecodes else { return uniform() };
+    match livelink::timecode_times(tc) {
+        Ok(tt) if tt.has_gaps => tt.times,
+        _ => uniform(),
+    }
+}
+
+/// One timecode per frame, each written back into CSV as it is: a newline or a comma in one
+/// would break the file, and anything else is no timecode either.
+fn validate_timecodes(tc: &[String], frames: usize) -> Result<(), PipelineError> {
+    if tc.len() != frames {
+        return Err(PipelineError::invalid("timecodes", format!("{} timecodes for {frames} frames", tc.len())));
+    }
+    match tc.iter().position(|t| !is_timecode(t)) {
+        Some(i) => Err(PipelineError::invalid(format!("timecodes[{i}]"), format!("{:?} is not HH:MM:SS:FF.mmm", tc[i]))),
+        None => Ok(()),
     }
 }
 

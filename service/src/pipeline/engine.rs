@@ -186,7 +186,7 @@ impl Engine {
         let map = ChannelMap::new(&self.bundle().channels, &anim.names)?;
         let weights = canonical_weights(&map, anim.frames.view())?;
         let frames = self.rig().measure(weights.view());
-        Ok(ControlCurves { fps: anim.fps, names: self.rig().ids().to_vec(), frames })
+        Ok(ControlCurves { fps: anim.fps, names: self.rig().ids().to_vec(), frames, timecodes: anim.timecodes.clone() })
     }
 
     /// Applies `req` to `anim` (see the module header). A request without edits returns the
@@ -226,13 +226,14 @@ impl Engine {
         Ok(out)
     }
 
-    /// An animation (the 52 canonical channels, at `controls.fps`) from control curves alone.
-    /// Controls that are not given are held at their neutral value; conditioning channels and
-    /// pass-through channels are 0.
+    /// An animation (the 52 canonical channels, at `controls.fps`, with the curves' timecodes)
+    /// from control curves alone. Controls that are not given are held at their neutral value;
+    /// conditioning channels and pass-through channels are 0.
     pub fn synthesize(&self, controls: &ControlCurves) -> Result<Animation, PipelineError> {
         let full = self.full_controls(controls)?;
         let t = full.nrows();
-        let timeline = bounded(Timeline::uniform(t, controls.fps, self.bundle().fps), t, "fps")?;
+        let field = if controls.timecodes.is_some() { "timecodes" } else { "fps" };
+        let timeline = bounded(Timeline::new(controls.times(), controls.fps, self.bundle().fps), t, field)?;
         let model_controls = timeline.to_model(full.view());
         let model_weights = Array2::zeros((timeline.model_len(), self.bundle().channels.len()));
         let mut frames = Array2::zeros((t, self.bundle().channels.len()));
@@ -244,7 +245,7 @@ impl Engine {
                 frames.column_mut(*c).assign(&y.column(j).mapv(|v| v.clamp(0.0, 1.0)));
             }
         }
-        Ok(Animation { fps: controls.fps, names: self.bundle().channels.clone(), frames, timecodes: None, lost: vec![] })
+        Ok(Animation { fps: controls.fps, names: self.bundle().channels.clone(), frames, timecodes: controls.timecodes.clone(), lost: vec![] })
     }
 
     /// `(T, K)` curves in bundle order from the caller's subset, neutral where absent.

@@ -36,7 +36,7 @@ impl EditSession {
     /// Validates `anim` and measures its controls; no inference yet.
     pub fn open(engine: Engine, anim: Animation) -> Result<EditSession, PipelineError> {
         let state = EditState::new(engine.clone(), &anim)?;
-        let original = ControlCurves { fps: anim.fps, names: engine.rig().ids().to_vec(), frames: state.prep.original.clone() };
+        let original = ControlCurves { fps: anim.fps, names: engine.rig().ids().to_vec(), frames: state.prep.original.clone(), timecodes: anim.timecodes.clone() };
         Ok(EditSession { edited: original.clone(), original, state, pending: None })
     }
 

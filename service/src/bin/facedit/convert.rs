@@ -24,7 +24,7 @@ pub fn read_animation(input: &[u8]) -> Result<Animation, JobError> {
 pub fn read_curves(input: &[u8]) -> Result<ControlCurves, JobError> {
     let wire: proto::ControlCurves = serde_json::from_slice(input).map_err(json_error)?;
     let frames = frames_from_rows(&wire.frames, wire.names.len()).map_err(invalid)?;
-    let curves = ControlCurves { fps: wire.fps, names: wire.names, frames };
+    let curves = ControlCurves { fps: wire.fps, names: wire.names, frames, timecodes: wire.timecodes };
     curves.validate().map_err(invalid)?;
     Ok(curves)
 }
@@ -42,7 +42,7 @@ pub fn write_animation(anim: &Animation) -> Result<Vec<u8>, JobError> {
 
 /// Encodes control curves as the service's JSON body.
 pub fn write_curves(curves: &ControlCurves) -> Result<Vec<u8>, JobError> {
-    let wire = proto::ControlCurves { fps: curves.fps, names: curves.names.clone(), frames: rows(&curves.frames) };
+    let wire = proto::ControlCurves { fps: curves.fps, names: curves.names.clone(), frames: rows(&curves.frames), timecodes: curves.timecodes.clone() };
     serde_json::to_vec(&wire).map_err(|e| JobError::Pipeline(e.to_string()))
 }
 

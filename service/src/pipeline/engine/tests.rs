@@ -163,8 +163,43 @@ fn clean_and_synthesize() {
     let c = e.controls(&a).unwrap();
     let synth = e.synthesize(&c).unwrap();
     assert_eq!(synth.frames.dim(), (64, 52));
-    let bad = ControlCurves { fps: 30.0, names: vec!["mouth".into()], frames: Array2::zeros((4, 1)) };
+    let bad = ControlCurves { fps: 30.0, names: vec!["mouth".into()], frames: Array2::zeros((4, 1)), timecodes: None };
     assert!(matches!(e.synthesize(&bad), Err(PipelineError::Invalid { field, .. }) if field == "names[0]"));
+}
+
+/// `anim` (30 fps) without frames `a..b`, its timecodes showing the drop.
+fn with_dropped_frames(anim: &Animation, a: usize, b: usize) -> Animation {
+    let kept: Vec<usize> = (0..anim.len()).filter(|t| !(a..b).contains(t)).collect();
+    let timecode = |t: usize| format!("00:00:{:02}:{:02}.000", t / 30, t % 30);
+    Animation {
+        frames: anim.frames.select(ndarray::Axis(0), &kept),
+        timecodes: Some(kept.iter().map(|&t| timecode(t)).collect()),
+        ..anim.clone()
+    }
+}
+
+#[test]
+fn control_curves_carry_the_takes_timing_into_a_synthesis() {
+    // The committed networks: they look 99 model frames around each frame, so a lost timing
+    // shows (the synthetic ones are pointwise).
+    let Some(e) = default_engine() else { return };
+    let full = wave_animation(400, 30.0);
+    let gappy = with_dropped_frames(&full, 150, 170);
+    let curves = e.controls(&gappy).unwrap();
+    assert_eq!(curves.timecodes, gappy.timecodes, "the curves keep the take's timecodes");
+    let synth = e.synthesize(&curves).unwrap();
+    assert_eq!(synth.timecodes, gappy.timecodes, "and so does their synthesis");
+    // Beyond the receptive field of the drop, each row is synthesized at its own time: as the
+    // whole take's row of that time, not as the row 20 frames later that a uniform timeline
+    // would make of it.
+    let reference = e.synthesize(&e.controls(&full).unwrap()).unwrap();
+    let uniform = e.synthesize(&ControlCurves { timecodes: None, ..curves.clone() }).unwrap();
+    let worst = |synth: &Animation| {
+        let diff = |t: usize| (synth.frames.row(t - 20).to_owned() - reference.frames.row(t)).fold(0.0f32, |m, v| m.max(v.abs()));
+        (280..380).map(diff).fold(0.0f32, f32::max)
+    };
+    assert!(worst(&synth) < 1e-6, "with timecodes: off by {}", worst(&synth));
+    assert!(worst(&uniform) > 0.02, "without them the timing is lost: off by {}", worst(&uniform));
 }
 
 /// The frame nearest the middle where eyeBlink = 1 (squint, wide 0) closes both lids on the rig.
