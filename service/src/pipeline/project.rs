@@ -59,8 +59,8 @@ impl Projector {
         rig.values_into(w.view(), ks, &mut self.values);
         let mut moved = false;
         for _ in 0..ITERATIONS {
-            let now = max_error(goal, &self.values);
-            if now <= f64::from(TOLERANCE_CM) / 2.0 {
+            let now = Miss::of(goal, &self.values);
+            if now.max <= f64::from(TOLERANCE_CM) / 2.0 {
                 break;
             }
             rig.linearise(w.view(), ks, chans, goal, &mut self.lin);
@@ -70,11 +70,11 @@ impl Projector {
                 self.steps[0].bounded(w.view(), chans, &self.lin.gap_j, &self.lin.gap_r),
                 self.steps[1].bounded(w.view(), chans, &self.lin.dist_j, &self.dist_r),
             ];
-            let mut best: Option<(f64, usize)> = None;
+            let mut best: Option<(Miss, usize)> = None;
             for i in (0..2).filter(|i| found[*i]) {
                 let step = &self.steps[i].delta;
                 let tried = line_search(rig, w, (&mut self.candidates[i], &mut self.candidate_values[i]), ks, chans, step, goal, now);
-                if let Some(e) = tried.filter(|e| best.is_none_or(|(b, _)| *e < b)) {
+                if let Some(e) = tried.filter(|e| best.is_none_or(|(b, _)| e.better_than(&b))) {
                     best = Some((e, i));
                 }
             }
@@ -87,24 +87,39 @@ impl Projector {
     }
 }
 
-/// The largest distance of `values` from `goal`.
-fn max_error(goal: &[f64], values: &[f64]) -> f64 {
-    goal.iter().zip(values).map(|(g, v)| (g - v).abs()).fold(0.0, f64::max)
+/// How far a frame's controls are from their goals: the worst miss first, then the sum of
+/// squares. The sum breaks ties, so that a control that cannot move (an unreachable target,
+/// its channels at their bounds) does not stop the others converging: with the worst miss
+/// alone, no step could beat it.
+#[derive(Debug, Clone, Copy)]
+struct Miss {
+    max: f64,
+    sum_sq: f64,
+}
+
+impl Miss {
+    fn of(goal: &[f64], values: &[f64]) -> Miss {
+        goal.iter().zip(values).fold(Miss { max: 0.0, sum_sq: 0.0 }, |m, (g, v)| Miss { max: m.max.max((g - v).abs()), sum_sq: m.sum_sq + (g - v) * (g - v) })
+    }
+
+    fn better_than(&self, other: &Miss) -> bool {
+        self.max < other.max || (self.max == other.max && self.sum_sq < other.sum_sq)
+    }
 }
 
 /// Writes into `cand` the first of Δw, Δw/2, Δw/4, Δw/8 (clamped to [0, 1]) that lowers the
-/// error below `now`, and returns its error; `values` holds the candidate's controls. Only
+/// miss below `now`, and returns its miss; `values` holds the candidate's controls. Only
 /// `cand[chans]` is written: the other channels equal `w`'s already, since a projection starts
 /// every candidate as a copy of `w` and changes `chans` alone.
 #[allow(clippy::too_many_arguments)] // buffers passed in so that the search allocates nothing
-fn line_search(rig: &ControlRig, w: &Array1<f32>, (cand, values): (&mut Array1<f32>, &mut [f64]), ks: &[usize], chans: &[usize], step: &[f64], goal: &[f64], now: f64) -> Option<f64> {
+fn line_search(rig: &ControlRig, w: &Array1<f32>, (cand, values): (&mut Array1<f32>, &mut [f64]), ks: &[usize], chans: &[usize], step: &[f64], goal: &[f64], now: Miss) -> Option<Miss> {
     ALPHAS.iter().find_map(|alpha| {
         for (j, &c) in chans.iter().enumerate() {
             cand[c] = (f64::from(w[c]) + alpha * step[j]).clamp(0.0, 1.0) as f32;
         }
         rig.values_into(cand.view(), ks, values);
-        let e = max_error(goal, values);
-        (e < now).then_some(e)
+        let e = Miss::of(goal, values);
+        e.better_than(&now).then_some(e)
     })
 }
 

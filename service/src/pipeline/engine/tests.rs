@@ -230,6 +230,20 @@ fn closed_fraction(e: &Engine, anim: &Animation, control: &str, range: (usize, u
 }
 
 #[test]
+fn an_unreachable_target_on_one_lid_does_not_hold_the_other() {
+    let Some(e) = default_engine() else { return };
+    let Some(take) = testutil::real_take("alexdjulin/apfel.csv") else { return };
+    let a = head(&take, 300);
+    // The left lid cannot open 3 cm on this rig; the right one can reach 0.4 cm.
+    let edits = vec![set("eyelid_left", 100, 110, 3.0, 0), set("eyelid_right", 100, 110, 0.4, 0)];
+    let out = e.edit(&a, &req(edits, Mode::Preserve)).unwrap();
+    let c = e.controls(&out).unwrap();
+    let r = e.rig().index("eyelid_right").unwrap();
+    let worst = (100..110).map(|t| (c.frames[[t, r]] - 0.4).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 0.02, "the right lid misses its target by {worst} cm");
+}
+
+#[test]
 fn real_take_identity_and_locality() {
     let Some(e) = default_engine() else { return };
     let Some(take) = testutil::real_take("alexdjulin/apfel.csv") else { return };
