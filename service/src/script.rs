@@ -138,10 +138,7 @@ fn asked(op: &wire::EditOp, frames: usize, len: usize) -> Result<Asked<'_>, Pipe
             return Err(PipelineError::invalid("radius", format!("radius must be 1 to {} frames", frames.min(MAX_RAMP))))
         }
         W::CloseMouth { .. } => Asked::Preset(Preset::CloseMouth),
-        W::OpenMouth { value, .. } => match centimetres(*value, "value")? {
-            v if v < 0.0 => return Err(PipelineError::invalid("value", "a lip distance must be ≥ 0")),
-            value => Asked::Preset(Preset::OpenMouth { value }),
-        },
+        W::OpenMouth { value, .. } => Asked::Preset(Preset::OpenMouth { value: distance(*value, "value")? }),
         W::InsertBlink { .. } => Asked::Preset(Preset::InsertBlink),
         W::Smile { amount, .. } => Asked::Preset(Preset::Smile { amount: centimetres(*amount, "amount")? }),
         W::RaiseBrows { amount, .. } => Asked::Preset(Preset::RaiseBrows { amount: centimetres(*amount, "amount")? }),
@@ -151,17 +148,25 @@ fn asked(op: &wire::EditOp, frames: usize, len: usize) -> Result<Asked<'_>, Pipe
 /// `value` xor `values` (one per frame of the range, each a distance in range).
 fn set_value(value: Option<f32>, values: Option<&[f32]>, len: usize) -> Result<SetValue, PipelineError> {
     match (value, values) {
-        (Some(v), None) => Ok(SetValue::Constant(centimetres(v, "value")?)),
+        (Some(v), None) => Ok(SetValue::Constant(distance(v, "value")?)),
         (None, Some(vs)) if vs.len() != len => {
             Err(PipelineError::invalid("values", format!("{} values for a range of {len} frames", vs.len())))
         }
         (None, Some(vs)) => {
             for (i, v) in vs.iter().enumerate() {
-                centimetres(*v, &format!("values[{i}]"))?;
+                distance(*v, &format!("values[{i}]"))?;
             }
             Ok(SetValue::PerFrame(vs.to_vec()))
         }
         _ => Err(PipelineError::invalid("value", "give exactly one of value or values")),
+    }
+}
+
+/// A control value to reach: every control is a distance, so in `0..=MAX_CM` cm.
+fn distance(v: f32, field: &str) -> Result<f32, PipelineError> {
+    match centimetres(v, field)? {
+        v if v < 0.0 => Err(PipelineError::invalid(field, format!("{v} cm: a distance must be ≥ 0"))),
+        v => Ok(v),
     }
 }
 

@@ -76,6 +76,14 @@ impl Format {
         }
     }
 
+    /// The field of a request that carries an animation in this format.
+    pub fn body_field(self) -> &'static str {
+        match self {
+            Format::Json => "animation",
+            Format::Csv => "animation_csv",
+        }
+    }
+
     fn media_type(self) -> (&'static str, &'static str) {
         match self {
             Format::Json => ("application", "json"),
@@ -142,16 +150,32 @@ async fn body_bytes(req: Request, state: &AppState) -> Result<Bytes, AppError> {
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, AppError> {
     let de = &mut serde_json::Deserializer::from_slice(bytes);
     let value = serde_path_to_error::deserialize(&mut *de).map_err(|err| {
-        let path = err.path().to_string();
-        let field = (path != ".").then(|| inside_edit_op(bytes, err.path()).map_or_else(|| path.clone(), |f| format!("{path}.{f}")));
-        AppError::BadRequest {
-            field,
-            message: err.into_inner().to_string(),
-        }
+        let (path, message) = (err.path().clone(), err.into_inner().to_string());
+        AppError::BadRequest { field: error_field(bytes, &path, &message), message }
     })?;
     // One document per body: `{..} xx` or `{..}{..}` is not what the client meant to send.
     de.end().map_err(|err| AppError::BadRequest { field: None, message: format!("after the JSON document: {err}") })?;
     Ok(value)
+}
+
+/// The field a JSON parse error is about: its path without the segments serde could not name
+/// (`?`, e.g. in a syntax error), the field a missing, unknown or duplicate field error names
+/// appended, and inside an edit op the op's own field. None at the document's root.
+fn error_field(bytes: &[u8], path: &serde_path_to_error::Path, message: &str) -> Option<String> {
+    let mut field = path.to_string().split('.').filter(|s| !s.is_empty() && *s != "?").collect::<Vec<_>>().join(".");
+    let named = ["missing field `", "unknown field `", "duplicate field `"]
+        .iter()
+        .find_map(|p| message.strip_prefix(p).and_then(|rest| rest.split('`').next()));
+    // An unknown field's path already ends at it; a missing one's at its parent.
+    let named = named.filter(|name| field.rsplit('.').next() != Some(*name));
+    if let Some(inner) = inside_edit_op(bytes, path).or(named.map(str::to_owned)) {
+        field = join_field(&field, &inner);
+    }
+    (!field.is_empty()).then_some(field)
+}
+
+fn join_field(path: &str, name: &str) -> String {
+    if path.is_empty() { name.to_owned() } else { format!("{path}.{name}") }
 }
 
 /// When a parse error's path ends at an edit op (an object with an `op`), the op's own field:

@@ -8,6 +8,7 @@ use facedit_proto as wire;
 use super::convert;
 use super::error::AppError;
 use super::extract::{animation_source, AnimationBody, AnimationReply, Format, Json, Query};
+use crate::pipeline::PipelineError;
 use crate::script;
 use crate::AppState;
 
@@ -43,9 +44,18 @@ pub async fn edit_animation(
     let frames = anim.len();
     let out = state
         .inference
-        .run("edit", frames, move || engine.edit(&anim, &edit))
+        .run("edit", frames, move || engine.edit(&anim, &edit).map_err(|e| in_edit_request(e, format)))
         .await?;
     Ok(AnimationReply { anim: out, format: reply })
+}
+
+/// The pipeline names an animation's fields as if it were the whole body (`frames[3][0]`); in an
+/// edit request it is `animation` or `animation_csv`. Lock errors keep their own path.
+fn in_edit_request(err: PipelineError, format: Format) -> PipelineError {
+    match &err {
+        PipelineError::Invalid { field, .. } if !field.starts_with("locks") => err.within(format.body_field()),
+        _ => err,
+    }
 }
 
 /// `POST /v1/clean?strength=s`: a noisy tracked animation → cleaned through controls →

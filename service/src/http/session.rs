@@ -375,13 +375,13 @@ impl Session {
         csv: Option<String>,
         options: &wire::SessionOptions,
     ) -> Result<Opened, AppError> {
-        let (anim, _) = animation_source(animation, csv, self.state.config.max_frames)?;
+        let (anim, format) = animation_source(animation, csv, self.state.config.max_frames)?;
         let (engine, frames, names) = (self.engine.clone(), anim.len(), anim.names.clone());
         let budget = self.state.config.session_frames_budget;
         let refused = || AppError::SessionFramesBudget { frames, budget };
         let share = u32::try_from(frames).map_err(|_| refused())?;
         let frames_permit = self.state.session_frames.clone().try_acquire_many_owned(share).map_err(|_| refused())?;
-        let open = move || EditSession::open(engine, anim);
+        let open = move || EditSession::open(engine, anim).map_err(|e| e.within(format.body_field()));
         let edit = self
             .state
             .inference

@@ -597,3 +597,44 @@ async fn an_accept_that_takes_no_answer_format_is_406() {
     req.headers_mut().insert(header::ACCEPT, "text/csv, application/json;q=0.2".parse().expect("header"));
     assert_eq!(send(app(), req).await.status(), StatusCode::OK, "JSON is still acceptable");
 }
+
+/// A raw body to `uri` with `content_type`.
+fn raw(uri: &str, content_type: &str, body: &str) -> Request<Body> {
+    Request::post(uri).header(header::CONTENT_TYPE, content_type).body(Body::from(body.to_owned())).expect("request")
+}
+
+#[tokio::test]
+async fn errors_name_the_field_the_client_sent() {
+    const CSV: &str = "text/csv";
+    let json = wire::JSON;
+    let (bad, invalid) = (StatusCode::BAD_REQUEST, StatusCode::UNPROCESSABLE_ENTITY);
+    let (b, i) = (wire::ErrorCode::BadRequest, wire::ErrorCode::Invalid);
+    let cases: [(&str, &str, &str, StatusCode, wire::ErrorCode, Option<&str>); 14] = [
+        // Syntax errors name what serde could place, never a `?`.
+        ("/v1/controls", json, r#"{"fps":30,"#, bad, b, None),
+        ("/v1/edit", json, r#"{"edits":[{"op":"close_mouth","start":0,"end":1,}]}"#, bad, b, Some("edits[0]")),
+        // Missing, unknown and duplicate fields are named.
+        ("/v1/controls", json, r#"{"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("fps")),
+        ("/v1/controls", json, r#"{"fps":30,"fps":30,"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("fps")),
+        ("/v1/controls", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1]],"speed":2}"#, bad, b, Some("speed")),
+        // JSON timecodes are held to what a CSV's are: they must increase.
+        ("/v1/clean", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1],[0.2]],"timecodes":["00:00:00:05.000","00:00:00:01.000"]}"#, invalid, i, Some("timecodes[1]")),
+        ("/v1/controls", CSV, "Timecode,JawOpen\n00:00:00:01.000,0.1\n00:99:00:02.000,0.2\n", invalid, i, Some("timecodes[1]")),
+        ("/v1/controls", CSV, "Timecode,JawOpen\n00:00:00:01.000,0.1\n00:00:00:99.000,0.2\n", invalid, i, Some("timecodes[1]")),
+        ("/v1/controls", CSV, "Timecode,JawOpen\n00:00:00:00.000,0.1\n23:59:59:59.000,0.2\n", invalid, i, Some("timecodes")),
+        // Control curves are distances of a face, not any float.
+        ("/v1/synthesize", json, r#"{"fps":30,"names":["lips_inner_vertical"],"frames":[[1],[3e38]]}"#, invalid, i, Some("frames[1][0]")),
+        // Inside an edit request the animation's fields carry its name.
+        ("/v1/edit", json, r#"{"animation":{"fps":30,"names":["jawOpen"],"frames":[[0.1],[1e20]]},"edits":[]}"#, invalid, i, Some("animation.frames[1][0]")),
+        ("/v1/edit", json, r#"{"animation":{"fps":30,"names":["jawOpen","jawOpen"],"frames":[[0.1,0.1]]},"edits":[]}"#, invalid, i, Some("animation.names[1]")),
+        ("/v1/edit", json, r#"{"animation_csv":"Timecode,JawOpen\n00:00:00:00.000,0.1\n00:00:00:01.000,1e20\n","edits":[]}"#, invalid, i, Some("animation_csv.frames[1][0]")),
+        // A distance is not negative.
+        ("/v1/edit", json, r#"{"animation":{"fps":30,"names":["jawOpen"],"frames":[[0.1],[0.2]]},"edits":[{"op":"set","control":"lips_inner_vertical","start":0,"end":2,"value":-5}]}"#, invalid, i, Some("edits[0].value")),
+    ];
+    for (uri, ty, text, status, code, field) in cases {
+        let res = send(app(), raw(uri, ty, text)).await;
+        assert_eq!(res.status(), status, "{text}");
+        let err: wire::ErrorBody = body(res).await;
+        assert_eq!((err.error.code, err.error.field.as_deref()), (code, field), "{text}: {}", err.error.message);
+    }
+}

@@ -3,6 +3,7 @@
 
 use ndarray::Array2;
 
+use super::edit::MAX_CM;
 use super::engine::PipelineError;
 use super::livelink;
 
@@ -86,10 +87,14 @@ impl ControlCurves {
         self.frames.nrows() == 0
     }
 
-    /// Checks fps, shape, values and timecodes; names the offending field.
+    /// Checks fps, shape, values (finite, within ±[`MAX_CM`] cm) and timecodes; names the
+    /// offending field.
     pub fn validate(&self) -> Result<(), PipelineError> {
         validate_fps(self.fps)?;
         validate_frames(&self.frames, self.names.len())?;
+        if let Some(((t, k), v)) = self.frames.indexed_iter().find(|(_, v)| v.abs() > MAX_CM) {
+            return Err(PipelineError::invalid(format!("frames[{t}][{k}]"), format!("{v} cm is beyond ±{MAX_CM} cm")));
+        }
         match &self.timecodes {
             Some(tc) => validate_timecodes(tc, self.len()),
             None => Ok(()),
@@ -113,15 +118,19 @@ fn frame_times(len: usize, fps: f64, timecodes: Option<&[String]>) -> Vec<f64> {
 }
 
 /// One timecode per frame, each written back into CSV as it is: a newline or a comma in one
-/// would break the file, and anything else is no timecode either.
+/// would break the file, and anything else is no timecode either. They must increase, as a
+/// CSV's must (they give the frames' times).
 fn validate_timecodes(tc: &[String], frames: usize) -> Result<(), PipelineError> {
     if tc.len() != frames {
         return Err(PipelineError::invalid("timecodes", format!("{} timecodes for {frames} frames", tc.len())));
     }
-    match tc.iter().position(|t| !is_timecode(t)) {
-        Some(i) => Err(PipelineError::invalid(format!("timecodes[{i}]"), format!("{:?} is not HH:MM:SS:FF.mmm", tc[i]))),
-        None => Ok(()),
+    if let Some(i) = tc.iter().position(|t| !is_timecode(t)) {
+        return Err(PipelineError::invalid(format!("timecodes[{i}]"), format!("{:?} is not HH:MM:SS:FF.mmm", tc[i])));
     }
+    if frames >= 2 {
+        livelink::timecode_times(tc)?;
+    }
+    Ok(())
 }
 
 /// A timecode as a CSV field can carry it: `HH:MM:SS:FF.mmm`, no comma, no line break.

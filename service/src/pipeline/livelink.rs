@@ -33,7 +33,7 @@ pub(crate) fn parse_timecode(tc: &str) -> Option<(f64, f64)> {
     let mut parts = tc.trim().split([':', ';']);
     let mut num = || parts.next().and_then(|p| p.parse::<f64>().ok());
     let (h, m, s, ff) = (num()?, num()?, num()?, num()?);
-    if parts.next().is_some() || [h, m, s, ff].iter().any(|v| !v.is_finite() || *v < 0.0) {
+    if parts.next().is_some() || [h, m, s, ff].iter().any(|v| !v.is_finite() || *v < 0.0) || h >= 24.0 || m >= 60.0 || s >= 60.0 {
         return None;
     }
     Some((h * 3600.0 + m * 60.0 + s, ff))
@@ -52,6 +52,9 @@ pub fn timecode_times(timecodes: &[String]) -> Result<TimecodeTimes, PipelineErr
         return Err(PipelineError::invalid("timecodes", "at least two frames are needed to derive fps"));
     }
     let rate = timecode_rate(&parsed);
+    if let Some(i) = parsed.iter().position(|(_, ff)| *ff >= rate) {
+        return Err(PipelineError::invalid(format!("timecodes[{i}]"), format!("{:?}: frame {} is past the timecode rate ({rate})", timecodes[i], parsed[i].1)));
+    }
     let mut times = Vec::with_capacity(parsed.len());
     let mut day = 0.0;
     for (i, (s, ff)) in parsed.iter().enumerate() {
@@ -154,12 +157,19 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
     let (fps, timecodes) = match tc_col {
         // One frame has no rate to derive: the fallback, else the timecode rate.
         Some(_) if timecodes.len() == 1 => (fallback_fps.unwrap_or(SINGLE_FRAME_FPS), Some(timecodes)),
-        Some(_) => (timecode_times(&timecodes)?.fps, Some(timecodes)),
+        Some(_) => (derived_fps(&timecodes)?, Some(timecodes)),
         None => (fallback_fps.ok_or_else(|| PipelineError::invalid("Timecode", "no Timecode column and no fps given"))?, None),
     };
     let anim = Animation { fps, names, frames, timecodes, lost };
     anim.validate()?;
     Ok(anim)
+}
+
+/// The frame rate a CSV's timecodes give, refused on `timecodes` when it is no frame rate.
+fn derived_fps(timecodes: &[String]) -> Result<f64, PipelineError> {
+    let fps = timecode_times(timecodes)?.fps;
+    super::anim::validate_fps(fps).map_err(|_| PipelineError::invalid("timecodes", format!("the timecodes give {fps} frames per second")))?;
+    Ok(fps)
 }
 
 /// A row that carries none of the value columns.
