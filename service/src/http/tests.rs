@@ -609,7 +609,7 @@ async fn errors_name_the_field_the_client_sent() {
     let json = wire::JSON;
     let (bad, invalid) = (StatusCode::BAD_REQUEST, StatusCode::UNPROCESSABLE_ENTITY);
     let (b, i) = (wire::ErrorCode::BadRequest, wire::ErrorCode::Invalid);
-    let cases: [(&str, &str, &str, StatusCode, wire::ErrorCode, Option<&str>); 14] = [
+    let cases = [
         // Syntax errors name what serde could place, never a `?`.
         ("/v1/controls", json, r#"{"fps":30,"#, bad, b, None),
         ("/v1/edit", json, r#"{"edits":[{"op":"close_mouth","start":0,"end":1,}]}"#, bad, b, Some("edits[0]")),
