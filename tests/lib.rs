@@ -228,6 +228,14 @@ impl Client {
         Ok(self.ws.flush().await?)
     }
 
+    /// Sends `n` binary messages in one flush (clients may not send binary: each is refused).
+    pub async fn burst_binary(&mut self, n: usize) -> Result<(), Error> {
+        for _ in 0..n {
+            self.ws.feed(Message::binary(vec![0u8; 8])).await?;
+        }
+        Ok(self.ws.flush().await?)
+    }
+
     /// Sends raw text (for the malformed-message tests only).
     pub async fn send_raw(&mut self, text: &str) -> Result<(), Error> {
         Ok(self.ws.send(Message::text(text.to_owned())).await?)

@@ -53,7 +53,8 @@ pub struct SessionOptions {
     /// Send weights as binary messages (see [`BinaryFrames`]) instead of `frames` JSON.
     #[serde(default)]
     pub binary: bool,
-    /// Most frames per `frames` message; the server's default when absent.
+    /// Most frames per `frames` message, at least 1 (the server's largest when more); the
+    /// server's default when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub window_frames: Option<usize>,
 }

@@ -96,8 +96,10 @@ pub struct Config {
     pub session_open_timeout_secs: u64,
 
     /// How often an open session is pinged, in seconds; a client that has sent nothing (no
-    /// message, no Pong) for two of these is closed (1001) and its slot given back: a vanished
-    /// or hung peer must not hold a session slot until restart. 0 turns pings off.
+    /// message, no Pong) for two of these is closed (1001) and its slot given back, and one that
+    /// takes no message for two of these plus a second per MB of it (it stopped reading) is
+    /// dropped: a vanished or hung peer must not hold a session slot until restart. 0 turns
+    /// pings off.
     #[arg(long, env = "FACEDIT_SESSION_PING_SECS", default_value_t = 20)]
     pub session_ping_secs: u64,
 

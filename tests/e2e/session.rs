@@ -746,6 +746,53 @@ async fn a_client_that_answers_no_ping_is_closed_and_frees_its_slot() -> Result<
 }
 
 #[tokio::test]
+async fn a_client_that_stops_reading_while_frames_stream_frees_its_slot() -> Result<(), Error> {
+    let config = Config { max_sessions: 1, session_ping_secs: 1, ..Config::from_defaults() };
+    let server = Server::start_with(config).await;
+    let info = model(&server).await;
+    let mut client = server.session().await?;
+    let frames = 8000;
+    open(&mut client, &animation(&info.channels, frames, info.fps), SessionOptions::default()).await?;
+    // Whole-take edits stream megabytes of frames the client never reads: the server's sends
+    // wait on full buffers, where no ping is checked.
+    for seq in 1..=20u64 {
+        let amount = if seq % 2 == 0 { 0.1 } else { -0.1 };
+        client.send(&edit(seq, offset("lips_inner_vertical", 0, frames, amount))).await?;
+    }
+    session_once_free(&server).await.ok_or("a client that stopped reading kept its slot")?;
+    drop(client);
+    server.stop(Duration::from_secs(10)).await?;
+    Ok(())
+}
+
+#[tokio::test]
+async fn binary_messages_count_against_the_rate_limit_and_window_0_is_refused() -> Result<(), Error> {
+    let config = Config { session_messages_per_sec: 5, ..Config::from_defaults() };
+    let server = Server::start_with(config).await;
+    let info = model(&server).await;
+    let mut client = server.session().await?;
+    let anim = animation(&info.channels, 16, info.fps);
+    let options = SessionOptions { window_frames: Some(0), ..Default::default() };
+    client.send(&ClientMessage::Open { animation: Some(anim), animation_csv: None, options }).await?;
+    match client.recv_json().await? {
+        ServerMessage::Error { error, .. } => assert_eq!(error.field.as_deref(), Some("options.window_frames")),
+        other => return Err(format!("expected error, got {other:?}").into()),
+    }
+    client.burst_binary(20).await?;
+    let mut codes = Vec::new();
+    for _ in 0..20 {
+        match client.recv_json().await? {
+            ServerMessage::Error { error, .. } => codes.push(error.code),
+            other => return Err(format!("expected error, got {other:?}").into()),
+        }
+    }
+    let limited = codes.iter().filter(|c| **c == ErrorCode::RateLimited).count();
+    assert!(limited >= 10, "only {limited} of 20 binary messages were rate-limited at 5/s: {codes:?}");
+    server.stop(Duration::from_secs(10)).await?;
+    Ok(())
+}
+
+#[tokio::test]
 async fn a_client_slow_to_read_a_long_export_is_not_taken_for_silent() -> Result<(), Error> {
     let config = Config { session_ping_secs: 1, ..Config::from_defaults() };
     let server = Server::start_with(config).await;

@@ -89,6 +89,9 @@ enum End {
     Unreadable,
     /// The client answered no ping for two intervals; Close 1001 was sent.
     Unresponsive,
+    /// The client took no message for two ping intervals (it stopped reading while the server
+    /// had frames to send); the socket was dropped, since no Close could reach it either.
+    Stalled,
 }
 
 /// One message read from the client.
@@ -241,9 +244,29 @@ impl Session {
             warn!(silent_secs = self.heard.elapsed().as_secs(), "client answers no ping");
             return Err(self.close(close_code::AWAY, "no answer to pings", End::Unresponsive).await);
         }
-        match self.socket.send(Message::Ping(Default::default())).await {
-            Ok(()) => Ok(()),
-            Err(_) => Err(End::Client),
+        self.deliver(Message::Ping(Default::default())).await
+    }
+
+    /// Sends one message. With pings on, a client that does not take it within two ping
+    /// intervals plus a second per MB (the socket's buffers full: it stopped reading) is given
+    /// up like a silent one, so that it cannot hold its slot while the server waits to send;
+    /// one that reads a long export slowly is not.
+    async fn deliver(&mut self, msg: Message) -> Result<(), End> {
+        let Some(every) = self.state.config.session_ping() else {
+            return self.socket.send(msg).await.map_err(|_| End::Client);
+        };
+        let bytes = match &msg {
+            Message::Text(t) => t.len(),
+            Message::Binary(b) => b.len(),
+            _ => 0,
+        };
+        let limit = 2 * every + Duration::from_secs_f64(bytes as f64 / 1e6);
+        match tokio::time::timeout(limit, self.socket.send(msg)).await {
+            Ok(sent) => sent.map_err(|_| End::Client),
+            Err(_) => {
+                warn!(stalled_secs = limit.as_secs_f64(), "client takes no message");
+                Err(End::Stalled)
+            }
         }
     }
 
@@ -283,6 +306,9 @@ impl Session {
         self.heard = tokio::time::Instant::now();
         match msg {
             Message::Text(text) => Some(self.parse(text.as_str())),
+            Message::Binary(_) if !self.bucket.take(self.state.config.session_messages_per_sec) => {
+                Some(Incoming::Bad { seq: None, err: AppError::RateLimited { limit: self.state.config.session_messages_per_sec } })
+            }
             Message::Binary(_) => {
                 let message =
                     "binary messages go from server to client only; send JSON text".to_owned();
@@ -375,6 +401,9 @@ impl Session {
         csv: Option<String>,
         options: &wire::SessionOptions,
     ) -> Result<Opened, AppError> {
+        if options.window_frames == Some(0) {
+            return Err(AppError::invalid("options.window_frames", "a window holds at least 1 frame"));
+        }
         let (anim, format) = animation_source(animation, csv, self.state.config.max_frames)?;
         let (engine, frames, names) = (self.engine.clone(), anim.len(), anim.names.clone());
         let budget = self.state.config.session_frames_budget;
@@ -521,7 +550,7 @@ impl Session {
             } else {
                 self.text(&frames_msg(seq, w))?
             };
-            self.socket.send(msg).await.map_err(|_| End::Client)?;
+            self.deliver(msg).await?;
         }
         self.state.metrics.count_frames("session_edit", changed);
         Ok(changed)
@@ -574,7 +603,7 @@ impl Session {
 
     async fn send(&mut self, msg: &ServerMessage) -> Result<(), End> {
         let msg = self.text(msg)?;
-        self.socket.send(msg).await.map_err(|_| End::Client)
+        self.deliver(msg).await
     }
 
     fn text(&self, msg: &ServerMessage) -> Result<Message, End> {
@@ -600,8 +629,8 @@ impl Session {
             code,
             reason: reason.into(),
         };
-        if self.socket.send(Message::Close(Some(frame))).await.is_err() {
-            return end;
+        if let Err(failed) = self.deliver(Message::Close(Some(frame))).await {
+            return if matches!(failed, End::Stalled) { failed } else { end };
         }
         let drain = async {
             while let Some(Ok(msg)) = self.socket.recv().await {
