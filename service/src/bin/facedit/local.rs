@@ -97,7 +97,7 @@ fn pipeline(err: PipelineError) -> JobError {
 }
 
 /// Decodes a take: Live Link Face CSV (fps from its timecodes) or a JSON animation.
-fn read_animation(format: TakeFormat, input: &[u8]) -> Result<Animation, JobError> {
+pub fn read_animation(format: TakeFormat, input: &[u8]) -> Result<Animation, JobError> {
     match format {
         TakeFormat::Csv => {
             let text = std::str::from_utf8(input).map_err(|_| JobError::Input("CSV is not UTF-8".into()))?;

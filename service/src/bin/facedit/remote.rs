@@ -12,6 +12,8 @@ use ureq::Agent;
 
 use crate::backend::{Backend, JobError, ModelFacts, Operation, Produced};
 use crate::retry::{is_transient_status, parse_retry_after, Attempt, RetryPolicy};
+use crate::convert;
+use crate::local::read_animation;
 use crate::tree::{Job, TakeFormat};
 
 /// Largest response accepted (a long take as CSV is tens of MB).
@@ -106,12 +108,34 @@ impl Backend for Remote {
 
     fn process(&self, op: &Operation, job: &Job, input: &[u8]) -> Result<Produced, JobError> {
         let bytes = self.send(&request(op, job, input)?)?;
-        let frames = match job.out_format {
-            TakeFormat::Csv => Some(bytecount_lines(&bytes).saturating_sub(1)),
-            TakeFormat::Json => None,
-        };
-        Ok(Produced { bytes, frames })
+        let frames = checked_answer(op, job, input, &bytes)?;
+        Ok(Produced { bytes, frames: Some(frames) })
     }
+}
+
+/// The frames of a 200 answer, once it is known to be the take asked for: in the job's output
+/// format, with the input's frames (and, for an animation, its columns). Anything else (a
+/// proxy's error page, a truncated body) fails the take instead of being recorded as done.
+fn checked_answer(op: &Operation, job: &Job, input: &[u8], answer: &[u8]) -> Result<usize, JobError> {
+    let wrong = |why: String| JobError::Remote { status: 200, message: format!("the answer is not the take asked for: {why}") };
+    let answered = |format| read_animation(format, answer).map_err(|e| wrong(e.to_string()));
+    let (sent, got) = match op {
+        Operation::Synthesize => (convert::read_curves(input)?.len(), answered(job.out_format)?.len()),
+        Operation::Controls => {
+            (read_animation(job.format, input)?.len(), convert::read_curves(answer).map_err(|e| wrong(e.to_string()))?.len())
+        }
+        Operation::Clean { .. } | Operation::Edit(_) => {
+            let (asked, out) = (read_animation(job.format, input)?, answered(job.out_format)?);
+            if out.names != asked.names {
+                return Err(wrong(format!("{} columns, the take has {}", out.names.len(), asked.names.len())));
+            }
+            (asked.len(), out.len())
+        }
+    };
+    if got != sent {
+        return Err(wrong(format!("{got} frames, the take has {sent}")));
+    }
+    Ok(got)
 }
 
 /// A blocking agent with one overall deadline per request and a short connect timeout.
@@ -185,11 +209,6 @@ fn edit_body(script: &EditRequest, format: TakeFormat, input: &[u8]) -> Result<E
         }
     }
     Ok(body)
-}
-
-/// Newlines in a CSV body: its frames plus the header.
-fn bytecount_lines(bytes: &[u8]) -> usize {
-    bytes.iter().filter(|b| **b == b'\n').count()
 }
 
 /// `facedit health URL`: true when a GET answers 2xx within `timeout`.

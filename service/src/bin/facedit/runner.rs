@@ -12,7 +12,7 @@ use std::time::Instant;
 use crate::atomic::write_atomic;
 use crate::backend::{Backend, JobError, Operation};
 use crate::progress::{Progress, Summary};
-use crate::tree::{foreign_output, newer_than_input, record_path, up_to_date, Failure, Job, PENDING};
+use crate::tree::{foreign_output, newer_than_input, output_record, record_path, up_to_date, Failure, Job, PENDING};
 
 /// How to run a batch.
 pub struct Batch<'a> {
@@ -135,7 +135,7 @@ fn guarded(batch: &Batch<'_>, job: &Job) -> Outcome {
 /// (and so is up to date); false otherwise, or when the record cannot be written.
 fn adopted(batch: &Batch<'_>, job: &Job) -> bool {
     let adopt = batch.adopt && !batch.force && foreign_output(job) && newer_than_input(job);
-    adopt && write_atomic(&record_path(&job.output), batch.recipe.as_bytes()).is_ok()
+    adopt && output_record(job, batch.recipe).is_some_and(|r| write_atomic(&record_path(&job.output), r.as_bytes()).is_ok())
 }
 
 /// Read, process, write atomically, recording the recipe. A file at the output path that
@@ -151,7 +151,8 @@ fn process(batch: &Batch<'_>, job: &Job) -> Outcome {
     let record = record_path(&job.output);
     write_atomic(&record, format!("{PENDING}{}", batch.recipe).as_bytes())?;
     write_atomic(&job.output, &produced.bytes)?;
-    write_atomic(&record, batch.recipe.as_bytes())?;
+    let made = output_record(job, batch.recipe).ok_or_else(|| std::io::Error::other("the output vanished as it was written"))?;
+    write_atomic(&record, made.as_bytes())?;
     Ok(produced.frames)
 }
 
@@ -237,7 +238,8 @@ mod tests {
         let summary = run(&adopting, planned, early);
         assert_eq!((summary.up_to_date, summary.written, summary.failures.len()), (1, 0, 1));
         assert_eq!(backend.calls.load(Ordering::Relaxed), 0, "nothing recomputed");
-        assert_eq!(fs::read_to_string(record_path(&dir.path().join("out/a.csv"))).unwrap(), "test 1");
+        let record = fs::read_to_string(record_path(&dir.path().join("out/a.csv"))).unwrap();
+        assert!(record.starts_with("test 1\ninput \"a.csv\""), "{record}");
         assert_eq!(fs::read_to_string(dir.path().join("out/b.csv")).unwrap(), "stale");
     }
 

@@ -214,12 +214,27 @@ pub const RECORD_DIR: &str = ".facedit";
 /// Starts the record of an output being written (not up to date until the record is final).
 pub const PENDING: &str = "pending: ";
 
-/// True when `job`'s output exists, is at least as new as its input, and was made by this
-/// `recipe` (the command, its options, the edit script's content): a re-run with another
-/// script or strength redoes it. Outputs are only ever renamed into place once complete, so an
-/// existing output is a complete one.
+/// True when `job`'s output exists, is at least as new as its input, and its record is the one
+/// [`output_record`] writes now: made by this `recipe` (the command, its options, the edit script's
+/// content, the model), from this input as it is, in this format, and not changed since. A
+/// re-run with another script, strength or model redoes it, and so does an output path that
+/// another input (another take, a re-pointed link) wrote. Outputs are only ever renamed into
+/// place once complete, so an existing output is a complete one.
 pub fn up_to_date(job: &Job, recipe: &str) -> bool {
-    newer_than_input(job) && fs::read_to_string(record_path(&job.output)).is_ok_and(|r| r == recipe)
+    newer_than_input(job) && output_record(job, recipe).is_some_and(|now| fs::read_to_string(record_path(&job.output)).is_ok_and(|r| r == now))
+}
+
+/// The record of `job`'s output as it stands: `recipe`, then which input made it (its path
+/// under the input root, size and modification time) and the output's format and size.
+/// `None` when either file cannot be read.
+pub fn output_record(job: &Job, recipe: &str) -> Option<String> {
+    let (input, output) = (fs::metadata(&job.input).ok()?, fs::metadata(&job.output).ok()?);
+    let mtime = input.modified().ok()?.duration_since(std::time::UNIX_EPOCH).ok()?.as_nanos();
+    let format = match job.out_format {
+        TakeFormat::Csv => "csv",
+        TakeFormat::Json => "json",
+    };
+    Some(format!("{recipe}\ninput {:?} bytes={} mtime-ns={mtime}\noutput {format} bytes={}\n", job.rel, input.len(), output.len()))
 }
 
 /// True when `job`'s output exists and is at least as new as its input.
@@ -335,8 +350,20 @@ mod tests {
         let now = SystemTime::now();
         set_mtime(&input, now - Duration::from_secs(60));
         set_mtime(&output, now - Duration::from_secs(30));
+        assert!(!up_to_date(&job, "clean 1"), "a record that names no input (an older facedit's)");
+        touch(&record_path(&output), &output_record(&job, "clean 1").unwrap());
         assert!(up_to_date(&job, "clean 1"));
         assert!(!up_to_date(&job, "clean 0.5"), "made by another recipe");
+        assert!(!up_to_date(&Job { rel: "other.csv".into(), ..job.clone() }, "clean 1"), "made from another take");
+        assert!(!up_to_date(&Job { out_format: TakeFormat::Json, ..job.clone() }, "clean 1"), "in another format");
+        touch(&output, "yy");
+        set_mtime(&output, now - Duration::from_secs(30));
+        assert!(!up_to_date(&job, "clean 1"), "the output changed since");
+        touch(&output, "y");
+        set_mtime(&output, now - Duration::from_secs(30));
+        touch(&input, "x2");
+        set_mtime(&input, now - Duration::from_secs(90));
+        assert!(!up_to_date(&job, "clean 1"), "another input at the same path, older than the output");
         set_mtime(&input, now);
         assert!(!up_to_date(&job, "clean 1"), "input changed after the output");
         assert_eq!(record_path(&output), dir.path().join(".facedit/out.csv.recipe"));

@@ -56,18 +56,32 @@ fn job(format: TakeFormat, out_format: TakeFormat) -> Job {
     Job { input: "t".into(), output: "o".into(), rel: "t".into(), format, out_format, bytes: 1 }
 }
 
+/// A two-frame Live Link Face take.
+const TAKE: &str = "Timecode,BlendShapeCount,JawOpen\n00:00:00:00.000,1,0.1\n00:00:00:01.000,1,0.2\n";
+
 #[test]
 fn retries_503_then_succeeds_and_sends_csv_with_strength() {
-    let (base, rx) = scripted(vec![(503, "retry-after: 0\r\n", "{}"), (200, "", "a\nb\nc\n")]);
+    let (base, rx) = scripted(vec![(503, "retry-after: 0\r\n", "{}"), (200, "", TAKE)]);
     let remote = Remote::new(&base, Some("k".into()), quick(), Duration::from_secs(5)).unwrap();
     let out = remote
-        .process(&Operation::Clean { strength: 0.5 }, &job(TakeFormat::Csv, TakeFormat::Csv), b"csv,body")
+        .process(&Operation::Clean { strength: 0.5 }, &job(TakeFormat::Csv, TakeFormat::Csv), TAKE.as_bytes())
         .unwrap();
-    assert_eq!((out.bytes, out.frames), (b"a\nb\nc\n".to_vec(), Some(2)));
+    assert_eq!((out.bytes, out.frames), (TAKE.as_bytes().to_vec(), Some(2)));
     let (first, body) = rx.recv().unwrap();
     assert_eq!(first, "POST /v1/clean?strength=0.5 HTTP/1.1");
-    assert_eq!(body, "csv,body");
+    assert_eq!(body, TAKE);
     assert!(rx.recv().is_ok(), "the retry reached the server");
+}
+
+#[test]
+fn a_200_that_is_not_the_take_fails_it() {
+    let short = "Timecode,BlendShapeCount,JawOpen\n00:00:00:00.000,1,0.1\n";
+    for (answer, why) in [("<html>maintenance</html>", "is not"), (short, "1 frames, the take has 2"), ("", "is not")] {
+        let (base, _rx) = scripted(vec![(200, "", answer)]);
+        let remote = Remote::new(&base, None, quick(), Duration::from_secs(5)).unwrap();
+        let err = remote.process(&Operation::Clean { strength: 1.0 }, &job(TakeFormat::Csv, TakeFormat::Csv), TAKE.as_bytes()).unwrap_err();
+        assert!(err.to_string().contains(why), "{answer:?}: {err}");
+    }
 }
 
 #[test]
