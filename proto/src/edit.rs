@@ -95,6 +95,21 @@ pub enum EditOp {
 }
 
 impl EditOp {
+    /// The frame range `start..end` every op has.
+    pub fn range(&self) -> (usize, usize) {
+        match *self {
+            Self::Set { start, end, .. }
+            | Self::Offset { start, end, .. }
+            | Self::Scale { start, end, .. }
+            | Self::Smooth { start, end, .. }
+            | Self::CloseMouth { start, end, .. }
+            | Self::OpenMouth { start, end, .. }
+            | Self::InsertBlink { start, end, .. }
+            | Self::Smile { start, end, .. }
+            | Self::RaiseBrows { start, end, .. } => (start, end),
+        }
+    }
+
     /// The control this op edits; `None` for a preset (it names the controls it acts on).
     pub fn control(&self) -> Option<&str> {
         match self {

@@ -118,7 +118,7 @@ pub struct EngineArgs {
     #[arg(long, env = "FACEDIT_RETRIES", default_value_t = 6)]
     pub retries: u32,
     /// Per-request timeout, seconds.
-    #[arg(long, env = "FACEDIT_REQUEST_TIMEOUT_S", default_value_t = 300)]
+    #[arg(long, env = "FACEDIT_REQUEST_TIMEOUT_S", default_value_t = 300, value_parser = clap::value_parser!(u64).range(1..))]
     pub request_timeout_s: u64,
 }
 

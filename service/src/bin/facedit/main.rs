@@ -107,6 +107,9 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
     if same_path(&args.input, &args.output) {
         bail!("the output must differ from the input (outputs never overwrite takes)");
     }
+    if args.input.is_dir() && args.output.is_file() {
+        bail!("the output {} is a file; a folder of takes needs an output folder", args.output.display());
+    }
     let out_format = output_format(&op, &args)?;
     let found = tree::discover(&args.input, Some(&args.output), |f| op.accepts(f));
     let takes = match args.shard {
@@ -123,24 +126,49 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
     let recipe = op.recipe(&model.bundle_sha256);
     tracing::info!(op = op.name(), takes = jobs.len(), shard = ?args.shard.map(|s| s.to_string()), bundle_sha256 = %model.bundle_sha256, "planned");
     if args.dry_run {
-        print_plan(&jobs, args.force, args.adopt, &recipe);
+        print_plan(&jobs, &failures, args.force, args.adopt, &recipe);
         return Ok(None);
     }
+    writable_output_root(&args, &jobs)?;
     let workers = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let batch = runner::Batch { op: &op, backend: backend.as_ref(), workers, force: args.force, adopt: args.adopt, recipe: &recipe, progress: !args.no_progress };
     Ok(Some(runner::run(&batch, jobs, failures)))
 }
 
-/// An edit script's control ids against the model's: an unknown one fails the batch before any
-/// take (it would fail every take alike).
+/// What of an edit script does not depend on the take, against the model: an unknown control
+/// or an empty range fails the batch before any take (it would fail every take alike).
 fn check_controls(op: &Operation, controls: &[String]) -> anyhow::Result<()> {
     let Operation::Edit(script) = op else { return Ok(()) };
-    for (i, control) in script.edits.iter().enumerate().filter_map(|(i, e)| Some((i, e.control()?))) {
-        if !controls.iter().any(|c| c == control) {
+    for (i, edit) in script.edits.iter().enumerate() {
+        if let Some(control) = edit.control().filter(|c| !controls.iter().any(|k| k == c)) {
             bail!("edit script: edits[{i}].control: unknown control id {control:?}; the model's are {}", controls.join(", "));
+        }
+        let (start, end) = edit.range();
+        if start >= end {
+            bail!("edit script: edits[{i}].start: start {start} must be before end {end}");
         }
     }
     Ok(())
+}
+
+/// The output folder (a single take's: its output's) exists or can be made, and takes files:
+/// a folder no take can be written to is a setup error, not every take's failure.
+fn writable_output_root(args: &BatchArgs, jobs: &[Job]) -> anyhow::Result<()> {
+    let single_output = jobs.first().filter(|_| args.input.is_file()).and_then(|j| j.output.parent());
+    let root = match single_output {
+        Some(parent) if parent.as_os_str().is_empty() => Path::new("."),
+        Some(parent) => parent,
+        None => args.output.as_path(),
+    };
+    std::fs::create_dir_all(root).with_context(|| format!("creating the output folder {}", root.display()))?;
+    tempfile_in(root).with_context(|| format!("the output folder {} takes no file", root.display()))
+}
+
+/// Creates and removes a hidden file in `dir`.
+fn tempfile_in(dir: &Path) -> std::io::Result<()> {
+    let probe = dir.join(format!(".facedit-probe-{}", std::process::id()));
+    std::fs::File::create(&probe)?;
+    std::fs::remove_file(&probe)
 }
 
 /// True when both paths exist and are the same file or directory.
@@ -185,7 +213,12 @@ fn output_format(op: &Operation, args: &BatchArgs) -> anyhow::Result<Option<Take
 }
 
 /// `--dry-run`: one line per take on stdout (the command's requested output, not a log).
-fn print_plan(jobs: &[Job], force: bool, adopt: bool, recipe: &str) {
+fn print_plan(jobs: &[Job], failures: &[tree::Failure], force: bool, adopt: bool, recipe: &str) {
+    // What fails before processing (unreadable entries, outputs two takes would share) is part
+    // of the plan: the real run reports each as failed.
+    for f in failures {
+        println!("fail\t{}\t{}", f.path.display(), f.reason);
+    }
     for job in jobs {
         let state = match (force, tree::up_to_date(job, recipe), tree::foreign_output(job)) {
             (false, true, _) => "up-to-date",

@@ -34,6 +34,12 @@ fn cli_child_process() {
 
 /// Runs `facedit <args>` in a child process; returns its exit status and stderr.
 fn facedit(args: &[&str]) -> (i32, String) {
+    let (code, _, stderr) = facedit_with_stdout(args);
+    (code, stderr)
+}
+
+/// [`facedit`], with its stdout too (the test harness's lines among the command's).
+fn facedit_with_stdout(args: &[&str]) -> (i32, String, String) {
     let exe = std::env::current_exe().expect("test executable");
     let output = Process::new(exe)
         .args(["tests::cli_child_process", "--exact", "--nocapture", "--test-threads=1"])
@@ -42,7 +48,8 @@ fn facedit(args: &[&str]) -> (i32, String) {
         .env("RUST_LOG", "warn")
         .output()
         .expect("spawn the CLI");
-    (output.status.code().unwrap_or(-1), String::from_utf8_lossy(&output.stderr).into_owned())
+    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+    (output.status.code().unwrap_or(-1), text(&output.stdout), text(&output.stderr))
 }
 
 /// Three good CSV takes in a nested tree, one JSON take, one broken CSV.
@@ -213,6 +220,19 @@ fn usage_errors_exit_2() {
     let (root, same) = (dir.path().to_str().unwrap(), dir.path().join(".").to_string_lossy().into_owned());
     assert_eq!(facedit(&["clean", root, "-o", &same]).0, 2, "in place is refused");
     assert_eq!(fs::read_to_string(&input).unwrap(), livelink_csv(10, 0), "take untouched");
+    // Setup errors that would otherwise fail every take alike.
+    let takes = dir.path().join("takes");
+    write(&takes.join("t.csv"), &livelink_csv(10, 0));
+    let (takes, file) = (takes.to_str().unwrap(), input.to_str().unwrap());
+    assert_eq!(facedit(&["clean", takes, "-o", file]).0, 2, "a folder of takes into a file");
+    let under_a_file = input.join("sub");
+    let (code, stderr) = facedit(&["clean", takes, "-o", under_a_file.to_str().unwrap()]);
+    assert!(code == 2 && stderr.contains("output folder"), "no output folder can be made: {stderr}");
+    let script = dir.path().join("s.json");
+    write(&script, r#"{"edits": [{"op": "close_mouth", "start": 40, "end": 10}]}"#);
+    let (code, stderr) = facedit(&["edit", takes, "-o", "y", "-e", script.to_str().unwrap()]);
+    assert!(code == 2 && stderr.contains("edits[0].start"), "an empty range in the script: {stderr}");
+    assert_eq!(facedit(&["clean", takes, "-o", "y", "--server", "http://127.0.0.1:9", "--request-timeout-s", "0"]).0, 2);
 }
 
 /// The real Live Link Face takes (skipped when the data directory is absent): every take is
@@ -245,6 +265,13 @@ fn dry_run_lists_and_writes_nothing() {
     let (code, stderr) = facedit(&["clean", input.to_str().unwrap(), "-o", output.to_str().unwrap(), "--dry-run"]);
     assert_eq!(code, 0, "{stderr}");
     assert!(!output.exists(), "a dry run writes nothing");
+    // Takes that would fail before processing are listed too: two takes writing one output.
+    let curves = r#"{"fps": 30, "names": ["jawOpen"], "frames": [[0.1]]}"#;
+    write(&input.join("a.json"), curves);
+    let (code, stdout, stderr) = facedit_with_stdout(&["clean", input.to_str().unwrap(), "-o", output.to_str().unwrap(), "--format", "json", "--dry-run"]);
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(stdout.matches("fail\t").count(), 2, "{stdout}");
+    assert_eq!(stdout.matches("another input also writes").count(), 2, "{stdout}");
 }
 
 /// SIGKILL in the middle of a batch: every output present afterwards is complete, and the re-run
