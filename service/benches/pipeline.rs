@@ -85,12 +85,12 @@ fn scene(engine: &Engine, n: usize) -> Animation {
         if let Ok(a) = livelink::parse(&text, None) {
             let frames = a.frames.slice(s![..n.min(a.len()), ..]).to_owned();
             let timecodes = a.timecodes.map(|t| t[..frames.nrows()].to_vec());
-            return Animation { fps: a.fps, names: a.names, frames, timecodes, lost: vec![] };
+            return Animation { fps: a.fps, names: a.names, frames, timecodes, lost: vec![], source: None };
         }
     }
     let names = engine.bundle().channels.clone();
     let frames = Array2::from_shape_fn((n, names.len()), |(t, c)| 0.3 + 0.2 * ((t + c) as f32 * 0.1).sin());
-    Animation { fps: 30.0, names, frames, timecodes: None, lost: vec![] }
+    Animation { fps: 30.0, names, frames, timecodes: None, lost: vec![], source: None }
 }
 
 fn inference(models: &Models, bundle: &Bundle) {
@@ -234,7 +234,7 @@ fn drag(engine: &Engine) {
 fn load_take(engine: &Engine) -> Animation {
     let names = engine.bundle().channels.clone();
     let frames = Array2::from_shape_fn((600, names.len()), |(t, c)| 0.3 + 0.2 * ((t as f32 * 0.07) + c as f32 * 0.9).sin());
-    Animation { fps: 60.0, names, frames, timecodes: None, lost: vec![] }
+    Animation { fps: 60.0, names, frames, timecodes: None, lost: vec![], source: None }
 }
 
 /// Step `i` of the load generator's drag of control `k` on a take of `len` frames: `set` over 16

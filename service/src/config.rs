@@ -59,8 +59,10 @@ pub struct Config {
 
     /// Most frames all open sessions may hold together: a session keeps about 1.8 KiB per frame
     /// of its take once open (weights, controls), about 2.1 KiB once edited end to end (cached
-    /// network passes), so this bounds their memory (the default, 1.0–1.2 GiB). An `open` past
-    /// it gets a `too_many_sessions` error.
+    /// network passes), plus the take's text when opened from CSV (kept so that a CSV export
+    /// changes only the edited cells; about 0.8 KiB per frame of Live Link Face CSV), so this
+    /// bounds their memory (the default, 1.0–1.2 GiB, up to 1.7 GiB when every session came
+    /// from CSV). An `open` past it gets a `too_many_sessions` error.
     #[arg(long, env = "FACEDIT_SESSION_FRAMES_BUDGET", default_value_t = 600_000,
         value_parser = clap::value_parser!(u32).range(1..))]
     pub session_frames_budget: u32,

@@ -86,6 +86,7 @@ pub(crate) fn csv_take(channels: &[String], frames: usize) -> String {
         frames,
         timecodes: None,
         lost: vec![],
+        source: None,
     })
     .expect("csv")
 }
@@ -251,4 +252,44 @@ async fn stalled_and_idle_connections_are_closed_after_the_header_timeout() {
     // Meanwhile (and after) the server serves as usual.
     assert_eq!(server.get("/healthz").await.status, 200);
     server.stop(std::time::Duration::from_secs(10)).await.expect("stop");
+}
+
+/// On every real take: no edits, or a clean at strength 0, answer the CSV exactly as it came
+/// (header spelling, digits, lost rows, line endings); an edit changes only the rows it reaches.
+#[tokio::test]
+async fn a_real_csv_comes_back_byte_for_byte_where_nothing_changed() {
+    let takes = facedit_service::pipeline::data_dir().join("takes");
+    if !takes.is_dir() {
+        eprintln!("skipping: no takes at {}", takes.display());
+        return;
+    }
+    let mut files = csv_files(&takes);
+    files.sort();
+    assert!(files.len() >= 10, "the data README lists 18 takes: {files:?}");
+    let server = Server::start().await;
+    let headers = [("content-type", "text/csv"), ("accept", "text/csv")];
+    for file in files {
+        let take = std::fs::read_to_string(&file).expect("take");
+        let clean0 = server.request("POST", "/v1/clean?strength=0", &headers, take.clone().into_bytes()).await.expect("clean");
+        assert_eq!(clean0.status, 200, "{}: {}", file.display(), clean0.text());
+        assert!(clean0.text() == take, "{}: strength 0 changed the text", file.display());
+        let req = EditRequest { animation_csv: Some(take.clone()), edits: vec![EditOp::InsertBlink { start: 10, end: 14, ramp: 0 }], ..Default::default() };
+        let edited = server.post_json("/v1/edit", &req, "text/csv").await;
+        assert_eq!(edited.status, 200, "{}: {}", file.display(), edited.text());
+        let (sent, got) = (take.lines().collect::<Vec<_>>(), edited.text());
+        let got: Vec<&str> = got.lines().collect();
+        assert_eq!(got.len(), sent.len(), "{}: every row comes back", file.display());
+        assert_eq!(got[0], sent[0], "{}: the header as it was", file.display());
+        let changed = sent.iter().zip(&got).filter(|(a, b)| a != b).count();
+        assert!(changed > 0 && changed < sent.len() / 2, "{}: {changed} of {} rows changed by a blink at the start", file.display(), sent.len());
+    }
+    server.stop(std::time::Duration::from_secs(10)).await.expect("stop");
+}
+
+/// The `.csv` files under `dir`, at any depth.
+fn csv_files(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let entries = std::fs::read_dir(dir).into_iter().flatten().flatten().map(|e| e.path());
+    entries
+        .flat_map(|p| if p.is_dir() { csv_files(&p) } else { vec![p].into_iter().filter(|p| p.extension().is_some_and(|x| x == "csv")).collect() })
+        .collect()
 }

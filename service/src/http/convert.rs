@@ -31,6 +31,7 @@ pub fn animation_in(wire: wire::Animation, max_frames: usize) -> Result<Animatio
         frames,
         timecodes: wire.timecodes,
         lost: vec![],
+        source: None,
     };
     anim.validate()?;
     Ok(anim)

@@ -21,6 +21,9 @@ pub struct Animation {
     /// Live Link Face's tracking-lost rows (a timecode, no values): not frames, but written back
     /// where they were, so that a CSV comes back with every row it had.
     pub lost: Vec<LostRow>,
+    /// The CSV text this animation was read from, when it was: written back, its records that
+    /// did not change come out byte for byte, and the unchanged cells of the others as they were.
+    pub source: Option<std::sync::Arc<livelink::CsvSource>>,
 }
 
 /// A row of a Live Link Face CSV without values (tracking was lost there).
@@ -190,7 +193,7 @@ mod tests {
 
     fn anim(frames: Array2<f32>) -> Animation {
         let names = (0..frames.ncols()).map(|i| format!("c{i}")).collect();
-        Animation { fps: 30.0, names, frames, timecodes: None, lost: vec![] }
+        Animation { fps: 30.0, names, frames, timecodes: None, lost: vec![], source: None }
     }
 
     #[test]

@@ -245,7 +245,7 @@ impl Engine {
                 frames.column_mut(*c).assign(&y.column(j).mapv(|v| v.clamp(0.0, 1.0)));
             }
         }
-        Ok(Animation { fps: controls.fps, names: self.bundle().channels.clone(), frames, timecodes: controls.timecodes.clone(), lost: vec![] })
+        Ok(Animation { fps: controls.fps, names: self.bundle().channels.clone(), frames, timecodes: controls.timecodes.clone(), lost: vec![], source: None })
     }
 
     /// `(T, K)` curves in bundle order from the caller's subset, neutral where absent.

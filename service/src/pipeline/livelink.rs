@@ -108,17 +108,42 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
     Some(v[v.len() / 2])
 }
 
+/// The text of a Live Link Face CSV, as it was read.
+#[derive(Debug, PartialEq)]
+pub struct CsvSource {
+    text: String,
+}
+
+/// A reader of Live Link Face CSV text: fields trimmed, rows of any length (lost rows are short).
+fn reader(text: &str) -> csv::Reader<&[u8]> {
+    csv::ReaderBuilder::new().trim(csv::Trim::All).flexible(true).from_reader(text.as_bytes())
+}
+
+/// Where a CSV's columns are: the Timecode column, the value columns, and their names.
+struct Columns {
+    timecode: Option<usize>,
+    values: Vec<usize>,
+    names: Vec<String>,
+}
+
+impl Columns {
+    fn of(headers: &csv::StringRecord) -> Columns {
+        let timecode = headers.iter().position(|h| h.eq_ignore_ascii_case("timecode"));
+        let skip = |i: usize, h: &str| Some(i) == timecode || h.eq_ignore_ascii_case("blendshapecount");
+        let values: Vec<usize> = headers.iter().enumerate().filter(|(i, h)| !skip(*i, h)).map(|(i, _)| i).collect();
+        let names = values.iter().map(|&i| headers[i].to_owned()).collect();
+        Columns { timecode, values, names }
+    }
+}
+
 /// Parses a Live Link Face CSV. `fallback_fps` is used only when there is no Timecode column.
 pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, PipelineError> {
-    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).flexible(true).from_reader(text.as_bytes());
+    let mut reader = reader(text);
     let headers = reader.headers().map_err(|e| PipelineError::invalid("csv", e.to_string()))?.clone();
     if headers.iter().all(str::is_empty) {
         return Err(PipelineError::invalid("csv", "empty: no header row"));
     }
-    let tc_col = headers.iter().position(|h| h.eq_ignore_ascii_case("timecode"));
-    let skip = |i: usize, h: &str| Some(i) == tc_col || h.eq_ignore_ascii_case("blendshapecount");
-    let cols: Vec<usize> = headers.iter().enumerate().filter(|(i, h)| !skip(*i, h)).map(|(i, _)| i).collect();
-    let names: Vec<String> = cols.iter().map(|&i| headers[i].to_owned()).collect();
+    let Columns { timecode: tc_col, values: cols, names } = Columns::of(&headers);
     let mut values = Vec::new();
     let mut timecodes = Vec::new();
     let mut lost = Vec::new();
@@ -160,7 +185,8 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
         Some(_) => (derived_fps(&timecodes)?, Some(timecodes)),
         None => (fallback_fps.ok_or_else(|| PipelineError::invalid("Timecode", "no Timecode column and no fps given"))?, None),
     };
-    let anim = Animation { fps, names, frames, timecodes, lost };
+    let source = Some(std::sync::Arc::new(CsvSource { text: text.to_owned() }));
+    let anim = Animation { fps, names, frames, timecodes, lost, source };
     anim.validate()?;
     Ok(anim)
 }
@@ -184,6 +210,9 @@ pub fn write(anim: &Animation) -> Result<String, PipelineError> {
     let reserved = |n: &str| n.trim().eq_ignore_ascii_case("timecode") || n.trim().eq_ignore_ascii_case("blendshapecount");
     if let Some(i) = anim.names.iter().position(|n| reserved(n)) {
         return Err(PipelineError::invalid(format!("names[{i}]"), "a Live Link Face CSV reserves this column name"));
+    }
+    if let Some(text) = anim.source.as_deref().and_then(|src| rewrite(src, anim)) {
+        return Ok(text);
     }
     // Flexible: a tracking-lost row is a timecode and a 0, as Live Link Face writes it.
     let mut w = csv::WriterBuilder::new().flexible(true).from_writer(Vec::new());
@@ -213,6 +242,60 @@ pub fn write(anim: &Animation) -> Result<String, PipelineError> {
     write_lost_before(anim.len(), &mut w)?;
     let bytes = w.into_inner().map_err(|e| PipelineError::invalid("csv", e.to_string()))?;
     String::from_utf8(bytes).map_err(|e| PipelineError::invalid("csv", e.to_string()))
+}
+
+/// `anim` written over the CSV it was read from: every record whose cells all hold the
+/// animation's values is copied as it was (line ending, quoting, digits), the others are
+/// rebuilt from their own fields with only the changed cells rewritten. `None` when the
+/// animation no longer fits its source (other columns, frames or timecodes).
+fn rewrite(src: &CsvSource, anim: &Animation) -> Option<String> {
+    let mut reader = reader(&src.text);
+    let columns = Columns::of(reader.headers().ok()?);
+    if columns.names != anim.names {
+        return None;
+    }
+    let mut out = String::with_capacity(src.text.len());
+    let mut start = usize::try_from(reader.position().byte()).ok()?;
+    out.push_str(src.text.get(..start)?);
+    let (mut t, mut record) = (0, csv::StringRecord::new());
+    while reader.read_record(&mut record).ok()? {
+        let end = usize::try_from(reader.position().byte()).ok()?;
+        let raw = src.text.get(start..end)?;
+        start = end;
+        if is_lost_frame(&record, &columns.values) {
+            out.push_str(raw);
+            continue;
+        }
+        let timecode = columns.timecode.and_then(|c| record.get(c));
+        if t >= anim.len() || timecode != anim.timecodes.as_ref().map(|tc| tc[t].as_str()) {
+            return None;
+        }
+        let row = anim.frames.row(t);
+        let same = |k: usize, c: usize| record.get(c).and_then(|v| v.parse::<f32>().ok()).is_some_and(|v| v.to_bits() == row[k].to_bits());
+        if columns.values.iter().enumerate().all(|(k, &c)| same(k, c)) {
+            out.push_str(raw);
+        } else {
+            let mut fields: Vec<String> = record.iter().map(str::to_owned).collect();
+            for (k, &c) in columns.values.iter().enumerate().filter(|(k, c)| !same(*k, **c)) {
+                fields[c] = format!("{}", row[k]);
+            }
+            out.push_str(&record_line(&fields, raw)?);
+        }
+        t += 1;
+    }
+    (t == anim.len()).then_some(out)
+}
+
+/// `fields` as one CSV record ending as `raw` (the record it replaces) ended.
+fn record_line(fields: &[String], raw: &str) -> Option<String> {
+    let mut w = csv::WriterBuilder::new().flexible(true).terminator(csv::Terminator::Any(b'\n')).from_writer(Vec::new());
+    w.write_record(fields).ok()?;
+    let written = String::from_utf8(w.into_inner().ok()?).ok()?;
+    // The blank lines before it and its line ending, as they were.
+    let body = raw.trim_start_matches(['\r', '\n']);
+    let lead = &raw[..raw.len() - body.len()];
+    let end = &body[body.trim_end_matches(['\r', '\n']).len()..];
+    Some(format!("{lead}{}{end}", written.trim_end_matches('\n')))
 }
 
 /// `HH:MM:SS:FF.mmm` for `t` seconds at a 60 fps timecode rate.
@@ -337,7 +420,28 @@ mod tests {
         assert!(parse(text, None).is_err());
         let a = parse(text, Some(60.0)).unwrap();
         assert_eq!((a.fps, a.len()), (60.0, 2));
-        assert!(write(&a).unwrap().starts_with("Timecode,BlendShapeCount,jawOpen"));
+        assert_eq!(write(&a).unwrap(), text, "written back in its own layout");
+        let generated = Animation { source: None, ..a };
+        assert!(write(&generated).unwrap().starts_with("Timecode,BlendShapeCount,jawOpen"));
+    }
+
+    #[test]
+    fn a_csv_comes_back_as_it_was_but_for_the_cells_that_changed() {
+        // A BOM, CRLF line endings, quoting, extra digits, lowercase headers, a lost row, no final
+        // line break: all kept.
+        let text = "\u{feff}timecode,BlendshapeCount,\"JawOpen\",HeadYaw\r\n\
+                    00:00:00:00.000,2,0.1000000001,-0.0278781932\r\n\
+                    00:00:00:01.000,0\r\n\
+                    00:00:00:02.000,2,0.2,0.0000000000\r\n\
+                    00:00:00:03.000,2,0.3,0.5";
+        let mut a = parse(text, None).unwrap();
+        assert_eq!(write(&a).unwrap(), text, "unchanged: byte for byte");
+        a.frames[[1, 0]] = 0.75;
+        let expected = text.replace("00:00:00:02.000,2,0.2,0.0000000000", "00:00:00:02.000,2,0.75,0.0000000000");
+        assert_eq!(write(&a).unwrap(), expected, "only the changed cell is rewritten");
+        // An animation that no longer fits its source is written in the standard layout.
+        let other = Animation { names: vec!["jawOpen".into(), "HeadYaw".into()], ..a };
+        assert!(write(&other).unwrap().starts_with("Timecode,BlendShapeCount,jawOpen,HeadYaw\n"));
     }
 
     #[test]

@@ -15,7 +15,7 @@ pub fn read_animation(input: &[u8]) -> Result<Animation, JobError> {
     let wire: proto::Animation = serde_json::from_slice(input).map_err(json_error)?;
     // Ragged rows fail here (naming the row); validate() then checks fps, NaN/Inf and timecodes.
     let frames = frames_from_rows(&wire.frames, wire.names.len()).map_err(invalid)?;
-    let anim = Animation { fps: wire.fps, names: wire.names, frames, timecodes: wire.timecodes, lost: vec![] };
+    let anim = Animation { fps: wire.fps, names: wire.names, frames, timecodes: wire.timecodes, lost: vec![], source: None };
     anim.validate().map_err(invalid)?;
     Ok(anim)
 }

@@ -29,7 +29,7 @@ pub(crate) fn wave_animation(t: usize, fps: f64) -> Animation {
     let frames = Array2::from_shape_fn((t, names.len()), |(i, c)| {
         0.5 + 0.4 * ((i as f32 / fps as f32) * (1.0 + c as f32 * 0.37) + c as f32).sin()
     });
-    Animation { fps, names, frames, timecodes: None, lost: vec![] }
+    Animation { fps, names, frames, timecodes: None, lost: vec![], source: None }
 }
 
 /// The first `n` frames of an animation.
@@ -41,6 +41,7 @@ pub(crate) fn head(anim: &Animation, n: usize) -> Animation {
         frames: anim.frames.slice(s![..n, ..]).to_owned(),
         timecodes: anim.timecodes.as_ref().map(|t| t[..n].to_vec()),
         lost: anim.lost.iter().filter(|l| l.before <= n).cloned().collect(),
+        source: None,
     }
 }
 
