@@ -89,8 +89,8 @@ enum End {
     Unreadable,
     /// The client answered no ping for two intervals; Close 1001 was sent.
     Unresponsive,
-    /// The client took no message for two ping intervals (it stopped reading while the server
-    /// had frames to send); the socket was dropped, since no Close could reach it either.
+    /// The client took no message for two ping intervals and more (it stopped reading while the
+    /// server had frames to send); the socket was dropped, since no Close could reach it either.
     Stalled,
 }
 
@@ -306,10 +306,10 @@ impl Session {
         self.heard = tokio::time::Instant::now();
         match msg {
             Message::Text(text) => Some(self.parse(text.as_str())),
-            Message::Binary(_) if !self.bucket.take(self.state.config.session_messages_per_sec) => {
-                Some(Incoming::Bad { seq: None, err: AppError::RateLimited { limit: self.state.config.session_messages_per_sec } })
-            }
             Message::Binary(_) => {
+                if let Some(err) = self.rate_limited() {
+                    return Some(Incoming::Bad { seq: None, err });
+                }
                 let message =
                     "binary messages go from server to client only; send JSON text".to_owned();
                 Some(Incoming::Bad {
@@ -325,20 +325,20 @@ impl Session {
         }
     }
 
+    /// Takes a token for one client message; the error when there is none left this second.
+    fn rate_limited(&mut self) -> Option<AppError> {
+        let limit = self.state.config.session_messages_per_sec;
+        (!self.bucket.take(limit)).then_some(AppError::RateLimited { limit })
+    }
+
     /// Rate-limits and parses a text message; a refused one keeps its `seq` when it has one.
     fn parse(&mut self, text: &str) -> Incoming {
         let limit = self.state.config.max_body_bytes;
         if text.len() > limit {
             return Incoming::Bad { seq: None, err: AppError::PayloadTooLarge { limit } };
         }
-        if !self.bucket.take(self.state.config.session_messages_per_sec) {
-            let err = AppError::RateLimited {
-                limit: self.state.config.session_messages_per_sec,
-            };
-            return Incoming::Bad {
-                seq: seq_of(text),
-                err,
-            };
+        if let Some(err) = self.rate_limited() {
+            return Incoming::Bad { seq: seq_of(text), err };
         }
         match parse_json::<ClientMessage>(text.as_bytes()) {
             Ok(msg) => Incoming::Msg(msg),

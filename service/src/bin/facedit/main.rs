@@ -122,7 +122,7 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
     // model that would remake it.
     let backend = backend(&args.engine)?;
     let model = backend.model().context("asking the backend which model it runs")?;
-    check_controls(&op, &model.controls)?;
+    check_script(&op, &model.controls)?;
     let recipe = op.recipe(&model.bundle_sha256);
     tracing::info!(op = op.name(), takes = jobs.len(), shard = ?args.shard.map(|s| s.to_string()), bundle_sha256 = %model.bundle_sha256, "planned");
     if args.dry_run {
@@ -137,7 +137,7 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
 
 /// What of an edit script does not depend on the take, against the model: an unknown control
 /// or an empty range fails the batch before any take (it would fail every take alike).
-fn check_controls(op: &Operation, controls: &[String]) -> anyhow::Result<()> {
+fn check_script(op: &Operation, controls: &[String]) -> anyhow::Result<()> {
     let Operation::Edit(script) = op else { return Ok(()) };
     for (i, edit) in script.edits.iter().enumerate() {
         if let Some(control) = edit.control().filter(|c| !controls.iter().any(|k| k == c)) {
