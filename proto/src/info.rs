@@ -110,6 +110,20 @@ pub struct VersionInfo {
     pub api: String,
     /// The loaded bundle, or null while it loads.
     pub bundle: Option<BundleVersion>,
+    /// What this instance accepts (its configuration): a client can refuse a request the
+    /// service would refuse before sending it.
+    pub limits: ServiceLimits,
+}
+
+/// The request limits an instance enforces.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ServiceLimits {
+    /// Largest request body and WebSocket message, in bytes (413 / `payload_too_large` past it).
+    pub max_body_bytes: usize,
+    /// Most frames in one animation or control-curve body.
+    pub max_frames: usize,
+    /// Most edit operations, and most locks, in one request.
+    pub max_edits: usize,
 }
 
 /// Identity of the loaded bundle.

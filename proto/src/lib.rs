@@ -29,7 +29,7 @@ pub use edit::{bad_op_path, op_error_field, CleanQuery, EditOp, EditRequest, Loc
 pub use error::{ErrorBody, ErrorCode, ErrorDetail};
 pub use info::{
     BlinkInfo, BundleVersion, ClosureInfo, ControlInfo, GeometryInfo, Health, LandmarkInfo,
-    ModelInfo, Readiness, RegionInfo, VersionInfo,
+    ModelInfo, Readiness, RegionInfo, ServiceLimits, VersionInfo,
 };
 pub use rig::{RigGeometry, RigInfo, SparseDelta};
 pub use ws::{BinaryFrames, ClientMessage, ExportFormat, ServerMessage, SessionOptions};

@@ -118,6 +118,11 @@ pub async fn report_version(State(state): State<AppState>) -> Json<wire::Version
         version: env!("CARGO_PKG_VERSION").into(),
         api: wire::API_VERSION.into(),
         bundle,
+        limits: wire::ServiceLimits {
+            max_body_bytes: state.config.max_body_bytes,
+            max_frames: state.config.max_frames,
+            max_edits: state.config.max_edits,
+        },
     })
 }
 

@@ -25,6 +25,8 @@ pub struct Remote {
     base: String,
     api_key: Option<String>,
     policy: RetryPolicy,
+    /// The server's body limit, once [`Backend::model`] has asked it.
+    max_body_bytes: std::sync::OnceLock<usize>,
 }
 
 /// One HTTP request, built once and re-sent on every retry.
@@ -43,7 +45,7 @@ impl Remote {
         if !base.starts_with("http://") {
             return Err(format!("--server must be an http:// URL (this build has no TLS client), got {base:?}"));
         }
-        Ok(Self { agent: agent(timeout), base, api_key, policy })
+        Ok(Self { agent: agent(timeout), base, api_key, policy, max_body_bytes: std::sync::OnceLock::new() })
     }
 
     fn send(&self, req: &Request) -> Result<Vec<u8>, JobError> {
@@ -103,11 +105,17 @@ impl Backend for Remote {
         let model: ModelInfo = self.get_json("/v1/model")?;
         let version: VersionInfo = self.get_json("/v1/version")?;
         let bundle = version.bundle.ok_or_else(|| JobError::Remote { status: 200, message: "the server has no bundle loaded".into() })?;
+        let _ = self.max_body_bytes.set(version.limits.max_body_bytes);
         Ok(ModelFacts { bundle_sha256: bundle.sha256, controls: model.controls.into_iter().map(|c| c.id).collect() })
     }
 
     fn process(&self, op: &Operation, job: &Job, input: &[u8]) -> Result<Produced, JobError> {
-        let bytes = self.send(&request(op, job, input)?)?;
+        let req = request(op, job, input)?;
+        // Refused before sending: a 413 met mid-upload reads as a broken connection, retried.
+        if let Some(&limit) = self.max_body_bytes.get().filter(|limit| req.body.len() > **limit) {
+            return Err(JobError::Input(format!("the request is {} bytes, over the server's limit of {limit} (its --max-body-bytes)", req.body.len())));
+        }
+        let bytes = self.send(&req)?;
         let frames = checked_answer(op, job, input, &bytes)?;
         Ok(Produced { bytes, frames: Some(frames) })
     }

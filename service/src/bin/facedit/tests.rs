@@ -329,7 +329,11 @@ struct Service {
 
 impl Service {
     fn start() -> Self {
-        use facedit_service::{config::Config, pipeline::Engine, AppState};
+        Self::start_with(facedit_service::config::Config::from_defaults())
+    }
+
+    fn start_with(config: facedit_service::config::Config) -> Self {
+        use facedit_service::{pipeline::Engine, AppState};
         let bundle = synthetic_bundle();
         let models = synthetic_models(&bundle);
         let engine = Engine::new(std::sync::Arc::new(bundle), std::sync::Arc::new(models)).unwrap();
@@ -341,7 +345,7 @@ impl Service {
             let runtime = tokio::runtime::Runtime::new().unwrap();
             runtime.block_on(async move {
                 let listener = tokio::net::TcpListener::from_std(listener).unwrap();
-                let state = AppState::with_engine(Config::from_defaults(), engine);
+                let state = AppState::with_engine(config, engine);
                 let _ = facedit_service::run(listener, state, async move { let _ = stopped.await; }).await;
             });
         });
@@ -417,4 +421,20 @@ fn server_mode_matches_in_process_and_reports_an_unreachable_server() {
     assert_eq!(code, 2, "no server to ask which model it runs is a setup error: {stderr}");
     assert!(stderr.contains("cannot reach the server"), "{stderr}");
     assert!(!dir.path().join("gone").exists(), "nothing written");
+}
+
+/// A take larger than the server's body limit fails at once with the limit named, without being
+/// uploaded (a 413 met mid-upload reads as a broken connection, which was retried).
+#[test]
+fn a_take_over_the_servers_body_limit_is_not_sent() {
+    let dir = TempDir::new("e2e-limit");
+    write(&dir.path().join("in/t.csv"), &livelink_csv(90, 1));
+    let config = facedit_service::config::Config { max_body_bytes: 4000, ..facedit_service::config::Config::from_defaults() };
+    let service = Service::start_with(config);
+    let (input, output) = (dir.path().join("in"), dir.path().join("out"));
+    let started = std::time::Instant::now();
+    let (code, stderr) = facedit_remote(&["clean", input.to_str().unwrap(), "-o", output.to_str().unwrap(), "--server", &service.base]);
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("over the server's limit of 4000"), "{stderr}");
+    assert!(started.elapsed() < std::time::Duration::from_secs(5), "no retries: {:?}", started.elapsed());
 }
