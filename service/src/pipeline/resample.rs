@@ -34,9 +34,12 @@ impl Timeline {
         let uniform = times.iter().enumerate().all(|(i, t)| *t == i as f64 / caller_fps);
         let identity = uniform && caller_fps == model_fps;
         let last = times.last().copied().unwrap_or(0.0);
-        // A small tolerance so that 201 / 30 * 30 still yields 202 frames. Saturates rather
-        // than wraps: a span of absurd length must reach `within_work_bound` as such.
-        let model_len = if identity { n } else { ((last * model_fps + 1e-6).floor() as usize).saturating_add(1) };
+        // The grid reaches the last caller frame (one model frame past it when it falls between
+        // two), so that the networks see an edit of the last frames: a grid that stopped short
+        // left the last frame to the projection alone, a step. A small tolerance so that
+        // 201 / 30 * 30 still yields 202 frames. Saturates rather than wraps: a span of absurd
+        // length must reach `within_work_bound` as such.
+        let model_len = if identity { n } else { ((last * model_fps - 1e-6).ceil().max(0.0) as usize).saturating_add(1) };
         Timeline { times, model_fps, model_len, identity }
     }
 

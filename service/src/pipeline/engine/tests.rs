@@ -245,6 +245,18 @@ fn an_unreachable_target_on_one_lid_does_not_hold_the_other() {
 }
 
 #[test]
+fn an_edit_of_the_last_frame_reaches_the_networks() {
+    // 600 frames at 60 fps: the last one falls between two model frames (299.5 at 30 fps).
+    let Some(e) = default_engine() else { return };
+    let a = wave_animation(600, 60.0);
+    let out = e.edit(&a, &req(vec![set("lips_inner_vertical", 599, 600, 0.1, 0)], Mode::Preserve)).unwrap();
+    let changed = (0..600).filter(|&t| out.frames.row(t) != a.frames.row(t)).count();
+    // A grid that stopped short of the last frame left it to the projection alone: one frame
+    // changed, a step. Seen by the networks, the frames before it ease in.
+    assert!(changed > 10, "only {changed} frames changed");
+}
+
+#[test]
 fn real_take_identity_and_locality() {
     let Some(e) = default_engine() else { return };
     let Some(take) = testutil::real_take("alexdjulin/apfel.csv") else { return };
