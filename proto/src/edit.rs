@@ -95,18 +95,18 @@ pub enum EditOp {
 }
 
 impl EditOp {
-    /// The frame range `start..end` every op has.
-    pub fn range(&self) -> (usize, usize) {
+    /// The frame range `start..end` and the `ramp` every op has.
+    pub fn span(&self) -> (usize, usize, usize) {
         match *self {
-            Self::Set { start, end, .. }
-            | Self::Offset { start, end, .. }
-            | Self::Scale { start, end, .. }
-            | Self::Smooth { start, end, .. }
-            | Self::CloseMouth { start, end, .. }
-            | Self::OpenMouth { start, end, .. }
-            | Self::InsertBlink { start, end, .. }
-            | Self::Smile { start, end, .. }
-            | Self::RaiseBrows { start, end, .. } => (start, end),
+            Self::Set { start, end, ramp, .. }
+            | Self::Offset { start, end, ramp, .. }
+            | Self::Scale { start, end, ramp, .. }
+            | Self::Smooth { start, end, ramp, .. }
+            | Self::CloseMouth { start, end, ramp }
+            | Self::OpenMouth { start, end, ramp, .. }
+            | Self::InsertBlink { start, end, ramp }
+            | Self::Smile { start, end, ramp, .. }
+            | Self::RaiseBrows { start, end, ramp, .. } => (start, end, ramp),
         }
     }
 

@@ -94,7 +94,7 @@ pub fn edit_request(
 
 /// One wire op → one edit, or the edits a preset expands to. Field paths are relative to the op.
 fn edit_op(op: &wire::EditOp, t: &EditTarget<'_>) -> Result<Vec<Edit>, PipelineError> {
-    let (start, end, ramp) = span(op);
+    let (start, end, ramp) = op.span();
     let range = t.range(start, end, ramp)?;
     match asked(op, t.frames, end - start)? {
         Asked::Curve(control, op) => Ok(vec![Edit { control: t.control(control)?, range, op, ramp }]),
@@ -106,22 +106,6 @@ fn edit_op(op: &wire::EditOp, t: &EditTarget<'_>) -> Result<Vec<Edit>, PipelineE
 enum Asked<'a> {
     Curve(&'a str, EditOp),
     Preset(Preset),
-}
-
-/// The range and ramp every op has.
-fn span(op: &wire::EditOp) -> (usize, usize, usize) {
-    use wire::EditOp as W;
-    match *op {
-        W::Set { start, end, ramp, .. }
-        | W::Offset { start, end, ramp, .. }
-        | W::Scale { start, end, ramp, .. }
-        | W::Smooth { start, end, ramp, .. }
-        | W::CloseMouth { start, end, ramp }
-        | W::OpenMouth { start, end, ramp, .. }
-        | W::InsertBlink { start, end, ramp }
-        | W::Smile { start, end, ramp, .. }
-        | W::RaiseBrows { start, end, ramp, .. } => (start, end, ramp),
-    }
 }
 
 /// Checks an op's own values (`len` = frames in its range) and maps it to the pipeline's terms.

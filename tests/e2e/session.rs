@@ -722,13 +722,19 @@ async fn a_message_far_over_the_size_limit_is_told_and_closes_with_1009() -> Res
     Ok(())
 }
 
-#[tokio::test]
-async fn a_client_that_answers_no_ping_is_closed_and_frees_its_slot() -> Result<(), Error> {
-    let config = Config { max_sessions: 1, session_ping_secs: 1, ..Config::from_defaults() };
+/// A server with `config` and a session opened on a `frames`-frame animation.
+async fn opened(config: Config, frames: usize) -> Result<(Server, Client), Error> {
     let server = Server::start_with(config).await;
     let info = model(&server).await;
     let mut client = server.session().await?;
-    open(&mut client, &animation(&info.channels, 16, info.fps), SessionOptions::default()).await?;
+    open(&mut client, &animation(&info.channels, frames, info.fps), SessionOptions::default()).await?;
+    Ok((server, client))
+}
+
+#[tokio::test]
+async fn a_client_that_answers_no_ping_is_closed_and_frees_its_slot() -> Result<(), Error> {
+    let config = Config { max_sessions: 1, session_ping_secs: 1, ..Config::from_defaults() };
+    let (server, mut client) = opened(config, 16).await?;
     // Reading answers the pings: three intervals later the session still works.
     let quiet = tokio::time::timeout(Duration::from_millis(3200), client.recv()).await;
     assert!(quiet.is_err(), "the server sent something other than pings: {quiet:?}");
@@ -748,11 +754,8 @@ async fn a_client_that_answers_no_ping_is_closed_and_frees_its_slot() -> Result<
 #[tokio::test]
 async fn a_client_that_stops_reading_while_frames_stream_frees_its_slot() -> Result<(), Error> {
     let config = Config { max_sessions: 1, session_ping_secs: 1, ..Config::from_defaults() };
-    let server = Server::start_with(config).await;
-    let info = model(&server).await;
-    let mut client = server.session().await?;
     let frames = 8000;
-    open(&mut client, &animation(&info.channels, frames, info.fps), SessionOptions::default()).await?;
+    let (server, mut client) = opened(config, frames).await?;
     // Whole-take edits stream megabytes of frames the client never reads: the server's sends
     // wait on full buffers, where no ping is checked.
     for seq in 1..=20u64 {
@@ -795,12 +798,9 @@ async fn binary_messages_count_against_the_rate_limit_and_window_0_is_refused() 
 #[tokio::test]
 async fn a_client_slow_to_read_a_long_export_is_not_taken_for_silent() -> Result<(), Error> {
     let config = Config { session_ping_secs: 1, ..Config::from_defaults() };
-    let server = Server::start_with(config).await;
-    let info = model(&server).await;
-    let mut client = server.session().await?;
     // A JSON export of ~16 MB: more than the socket buffers hold, so the server's send waits on
     // the client, which does not read for 3.5 s (two ping intervals and more).
-    open(&mut client, &animation(&info.channels, 28_000, info.fps), SessionOptions::default()).await?;
+    let (server, mut client) = opened(config, 28_000).await?;
     client.send(&ClientMessage::Export { seq: 1, format: wire::ExportFormat::Json }).await?;
     tokio::time::sleep(Duration::from_millis(3500)).await;
     match client.recv().await? {

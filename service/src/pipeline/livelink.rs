@@ -272,30 +272,39 @@ fn rewrite(src: &CsvSource, anim: &Animation) -> Option<String> {
         }
         let row = anim.frames.row(t);
         let same = |k: usize, c: usize| record.get(c).and_then(|v| v.parse::<f32>().ok()).is_some_and(|v| v.to_bits() == row[k].to_bits());
-        if columns.values.iter().enumerate().all(|(k, &c)| same(k, c)) {
+        let changed: Vec<(usize, usize)> = columns.values.iter().copied().enumerate().filter(|&(k, c)| !same(k, c)).collect();
+        if changed.is_empty() {
             out.push_str(raw);
         } else {
             let mut fields: Vec<String> = record.iter().map(str::to_owned).collect();
-            for (k, &c) in columns.values.iter().enumerate().filter(|(k, c)| !same(*k, **c)) {
+            for (k, c) in changed {
                 fields[c] = format!("{}", row[k]);
             }
-            out.push_str(&record_line(&fields, raw)?);
+            // The blank lines before it and its line ending, as they were.
+            let body = raw.trim_start_matches(['\r', '\n']);
+            out.push_str(&raw[..raw.len() - body.len()]);
+            push_record(&mut out, &fields);
+            out.push_str(&body[body.trim_end_matches(['\r', '\n']).len()..]);
         }
         t += 1;
     }
     (t == anim.len()).then_some(out)
 }
 
-/// `fields` as one CSV record ending as `raw` (the record it replaces) ended.
-fn record_line(fields: &[String], raw: &str) -> Option<String> {
-    let mut w = csv::WriterBuilder::new().flexible(true).terminator(csv::Terminator::Any(b'\n')).from_writer(Vec::new());
-    w.write_record(fields).ok()?;
-    let written = String::from_utf8(w.into_inner().ok()?).ok()?;
-    // The blank lines before it and its line ending, as they were.
-    let body = raw.trim_start_matches(['\r', '\n']);
-    let lead = &raw[..raw.len() - body.len()];
-    let end = &body[body.trim_end_matches(['\r', '\n']).len()..];
-    Some(format!("{lead}{}{end}", written.trim_end_matches('\n')))
+/// `fields` as one CSV record (no line ending), quoted where a field needs it.
+fn push_record(out: &mut String, fields: &[String]) {
+    for (i, f) in fields.iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        if f.contains([',', '"', '\n', '\r']) {
+            out.push('"');
+            out.push_str(&f.replace('"', "\"\""));
+            out.push('"');
+        } else {
+            out.push_str(f);
+        }
+    }
 }
 
 /// `HH:MM:SS:FF.mmm` for `t` seconds at a 60 fps timecode rate.
@@ -423,6 +432,13 @@ mod tests {
         assert_eq!(write(&a).unwrap(), text, "written back in its own layout");
         let generated = Animation { source: None, ..a };
         assert!(write(&generated).unwrap().starts_with("Timecode,BlendShapeCount,jawOpen"));
+    }
+
+    #[test]
+    fn a_rebuilt_record_quotes_what_needs_it() {
+        let mut out = String::new();
+        push_record(&mut out, &["a".into(), "b,c".into(), "d\"e".into(), "".into()]);
+        assert_eq!(out, "a,\"b,c\",\"d\"\"e\",");
     }
 
     #[test]

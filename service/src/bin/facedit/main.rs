@@ -143,7 +143,7 @@ fn check_script(op: &Operation, controls: &[String]) -> anyhow::Result<()> {
         if let Some(control) = edit.control().filter(|c| !controls.iter().any(|k| k == c)) {
             bail!("edit script: edits[{i}].control: unknown control id {control:?}; the model's are {}", controls.join(", "));
         }
-        let (start, end) = edit.range();
+        let (start, end, _) = edit.span();
         if start >= end {
             bail!("edit script: edits[{i}].start: start {start} must be before end {end}");
         }

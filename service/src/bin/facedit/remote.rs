@@ -53,26 +53,28 @@ impl Remote {
     }
 
     fn attempt(&self, req: &Request) -> Result<Vec<u8>, Attempt<JobError>> {
-        let mut builder = self
+        let builder = self
             .agent
             .post(format!("{}{}", self.base, req.path))
             .header("content-type", req.content_type)
             .header("accept", req.accept);
-        if let Some(key) = &self.api_key {
-            builder = builder.header("authorization", format!("Bearer {key}"));
+        answer(self.authorized(builder).send(&req.body[..]).map_err(classify_transport)?)
+    }
+
+    /// `builder` with the API key, when there is one.
+    fn authorized<B>(&self, builder: ureq::RequestBuilder<B>) -> ureq::RequestBuilder<B> {
+        match &self.api_key {
+            Some(key) => builder.header("authorization", format!("Bearer {key}")),
+            None => builder,
         }
-        answer(builder.send(&req.body[..]).map_err(classify_transport)?)
     }
 
     /// `GET path` as JSON of type `T`, with the same retries as the takes.
     fn get_json<T: serde::de::DeserializeOwned>(&self, path: &str) -> Result<T, JobError> {
         let body = self.policy.run(
             |_| {
-                let mut builder = self.agent.get(format!("{}{path}", self.base)).header("accept", "application/json");
-                if let Some(key) = &self.api_key {
-                    builder = builder.header("authorization", format!("Bearer {key}"));
-                }
-                answer(builder.call().map_err(classify_transport)?)
+                let builder = self.agent.get(format!("{}{path}", self.base)).header("accept", "application/json");
+                answer(self.authorized(builder).call().map_err(classify_transport)?)
             },
             std::thread::sleep,
         )?;

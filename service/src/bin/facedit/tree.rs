@@ -230,10 +230,7 @@ pub fn up_to_date(job: &Job, recipe: &str) -> bool {
 pub fn output_record(job: &Job, recipe: &str) -> Option<String> {
     let (input, output) = (fs::metadata(&job.input).ok()?, fs::metadata(&job.output).ok()?);
     let mtime = input.modified().ok()?.duration_since(std::time::UNIX_EPOCH).ok()?.as_nanos();
-    let format = match job.out_format {
-        TakeFormat::Csv => "csv",
-        TakeFormat::Json => "json",
-    };
+    let format = job.out_format.extension();
     Some(format!("{recipe}\ninput {:?} bytes={} mtime-ns={mtime}\noutput {format} bytes={}\n", job.rel, input.len(), output.len()))
 }
 
