@@ -11,9 +11,10 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Animation {
-    /// Frames per second, finite and positive.
+    /// Frames per second, from 1 to 1000.
+    #[schemars(range(min = 1, max = 1000))]
     pub fps: f64,
-    /// Channel names, one per column.
+    /// Channel names, one per column, none blank, no two naming the same channel.
     pub names: Vec<String>,
     /// `frames[t][c]`: the weight of channel `names[c]` at frame `t`; every row has `names.len()`
     /// finite values.
@@ -30,7 +31,8 @@ pub struct Animation {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ControlCurves {
-    /// Frames per second, finite and positive.
+    /// Frames per second, from 1 to 1000.
+    #[schemars(range(min = 1, max = 1000))]
     pub fps: f64,
     /// Control ids, one per column.
     pub names: Vec<String>,

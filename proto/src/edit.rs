@@ -136,11 +136,26 @@ pub fn op_error_field(op: &serde_json::Value) -> Option<String> {
             return Some(name.to_owned());
         }
     }
-    fields.keys().filter(|k| *k != "op").find(|key| {
+    let fails_the_same = |fields: serde_json::Map<String, serde_json::Value>| {
+        serde_json::from_value::<EditOp>(fields.into()).err().is_some_and(|e| e.to_string() == message)
+    };
+    let key = fields.keys().filter(|k| *k != "op").find(|key| {
         let mut without = fields.clone();
         without.remove(*key);
-        serde_json::from_value::<EditOp>(without.into()).err().is_none_or(|e| e.to_string() != message)
-    }).cloned()
+        !fails_the_same(without)
+    })?;
+    // In an array (`values`), the first element that fails: the shortest prefix failing alike.
+    let element = fields[key].as_array().and_then(|items| {
+        (0..items.len()).find(|&i| {
+            let mut prefix = fields.clone();
+            prefix.insert(key.clone(), items[..=i].to_vec().into());
+            fails_the_same(prefix)
+        })
+    });
+    Some(match element {
+        Some(i) => format!("{key}[{i}]"),
+        None => key.clone(),
+    })
 }
 
 /// In a JSON array of edit ops, the first that does not parse, as `[i].field` (`[i]` when no

@@ -315,6 +315,10 @@ fn a_bad_edit_op_names_its_field() {
     assert_eq!(field(set("end", json!(2.5))), Some("end".into()));
     assert_eq!(field(set("ramp", json!(true))), Some("ramp".into()));
     assert_eq!(field(set("bogus", json!(1))), Some("bogus".into()));
+    let per_frame = |values: serde_json::Value| json!({"op": "set", "control": "lips_inner_vertical", "start": 0, "end": 3, "values": values});
+    assert_eq!(field(per_frame(json!([0.1, null, 0.3]))), Some("values[1]".into()), "the element");
+    assert_eq!(field(per_frame(json!([0.1, 0.2, "x", null]))), Some("values[2]".into()), "the first one");
+    assert_eq!(field(per_frame(json!("flat"))), Some("values".into()), "not an array: the field");
     assert_eq!(field(json!({"op": "offset", "control": "x", "start": 0, "end": 9})), Some("amount".into()));
     assert_eq!(field(json!({"op": "teleport", "start": 0})), Some("op".into()));
     assert_eq!(field(json!({"start": 0, "end": 9})), Some("op".into()));

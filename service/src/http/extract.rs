@@ -288,14 +288,14 @@ pub struct Query<T>(pub T);
 impl<T: DeserializeOwned + Send, S: Send + Sync> FromRequestParts<S> for Query<T> {
     type Rejection = AppError;
 
-    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, Self::Rejection> {
-        match axum::extract::Query::<T>::from_request_parts(parts, state).await {
-            Ok(axum::extract::Query(value)) => Ok(Query(value)),
-            Err(rejection) => Err(AppError::BadRequest {
-                field: Some("query".into()),
-                message: rejection.body_text(),
-            }),
-        }
+    async fn from_request_parts(parts: &mut Parts, _: &S) -> Result<Self, Self::Rejection> {
+        let pairs = form_urlencoded::parse(parts.uri.query().unwrap_or("").as_bytes());
+        serde_path_to_error::deserialize(serde_urlencoded::Deserializer::new(pairs)).map(Query).map_err(|err| {
+            // The parameter's name when the error is about one (`strength`), else the query.
+            let field = err.path().to_string();
+            let field = if field.is_empty() || field == "." { "query".to_owned() } else { field };
+            AppError::BadRequest { field: Some(field), message: format!("query string: {}", err.into_inner()) }
+        })
     }
 }
 

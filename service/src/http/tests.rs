@@ -630,6 +630,15 @@ async fn errors_name_the_field_the_client_sent() {
         ("/v1/edit", json, r#"{"animation_csv":"Timecode,JawOpen\n00:00:00:00.000,0.1\n00:00:00:01.000,1e20\n","edits":[]}"#, invalid, i, Some("animation_csv.frames[1][0]")),
         // A distance is not negative.
         ("/v1/edit", json, r#"{"animation":{"fps":30,"names":["jawOpen"],"frames":[[0.1],[0.2]]},"edits":[{"op":"set","control":"lips_inner_vertical","start":0,"end":2,"value":-5}]}"#, invalid, i, Some("edits[0].value")),
+        // Inside a per-frame array, the element.
+        ("/v1/edit", json, r#"{"animation":{"fps":30,"names":["jawOpen"],"frames":[[0.1],[0.2]]},"edits":[{"op":"set","control":"lips_inner_vertical","start":0,"end":2,"values":[1,null]}]}"#, bad, b, Some("edits[0].values[1]")),
+        // The query's parameter, not the query.
+        ("/v1/clean?strength=abc", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("strength")),
+        ("/v1/clean?strenght=0.5", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("strenght")),
+        // A column needs a name; a frame rate is at least one frame a second.
+        ("/v1/controls", json, r#"{"fps":30,"names":["jawOpen",""],"frames":[[0.1,0.2]]}"#, invalid, i, Some("names[1]")),
+        ("/v1/controls", json, r#"{"fps":1e-30,"names":["jawOpen"],"frames":[[0.1]]}"#, invalid, i, Some("fps")),
+        ("/v1/synthesize", json, r#"{"fps":0.5,"names":["lips_inner_vertical"],"frames":[[1]]}"#, invalid, i, Some("fps")),
     ];
     for (uri, ty, text, status, code, field) in cases {
         let res = send(app(), raw(uri, ty, text)).await;

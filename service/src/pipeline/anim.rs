@@ -141,10 +141,16 @@ fn is_timecode(t: &str) -> bool {
     !t.contains(|c: char| c == ',' || c.is_control()) && livelink::parse_timecode(t).is_some()
 }
 
-/// A frame rate must be finite, positive and not absurd.
+/// A frame rate must be finite and not absurd: from one frame a second (a coarser animation
+/// gives the networks nothing to follow) to 1000.
+/// The frame rates an animation or control curves may have.
+pub const MIN_FPS: f64 = 1.0;
+/// See [`MIN_FPS`].
+pub const MAX_FPS: f64 = 1000.0;
+
 pub(crate) fn validate_fps(fps: f64) -> Result<(), PipelineError> {
-    if !(fps.is_finite() && fps > 0.0 && fps <= 1000.0) {
-        return Err(PipelineError::invalid("fps", format!("{fps} is not a frame rate in (0, 1000]")));
+    if !(fps.is_finite() && (MIN_FPS..=MAX_FPS).contains(&fps)) {
+        return Err(PipelineError::invalid("fps", format!("{fps} is not a frame rate in [{MIN_FPS}, {MAX_FPS}]")));
     }
     Ok(())
 }
@@ -206,8 +212,14 @@ mod tests {
     fn empty_and_bad_fps_are_refused() {
         assert!(anim(Array2::zeros((0, 2))).validate().is_err());
         let mut a = anim(array![[0.0]]);
-        a.fps = 0.0;
-        assert!(matches!(a.validate(), Err(PipelineError::Invalid { ref field, .. }) if field == "fps"));
+        for fps in [0.0, 1e-30, 0.99, 1000.5, f64::NAN] {
+            a.fps = fps;
+            assert!(matches!(a.validate(), Err(PipelineError::Invalid { ref field, .. }) if field == "fps"), "{fps}");
+        }
+        for fps in [MIN_FPS, 59.94, MAX_FPS] {
+            a.fps = fps;
+            assert!(a.validate().is_ok(), "{fps}");
+        }
     }
 
     #[test]

@@ -21,14 +21,17 @@ pub struct ChannelMap {
 }
 
 impl ChannelMap {
-    /// Maps `names` onto `channels`. Two columns naming the same channel are refused, naming the
-    /// second one (`names[i]`).
+    /// Maps `names` onto `channels`. A blank name, and two columns naming the same channel, are
+    /// refused, naming the column (`names[i]`): neither could be told apart on the way out.
     pub fn new(channels: &[String], names: &[String]) -> Result<ChannelMap, PipelineError> {
         let mut canonical_to_column = vec![None; channels.len()];
         let mut column_to_canonical = Vec::with_capacity(names.len());
         let mut seen: HashMap<String, usize> = HashMap::new();
         for (i, name) in names.iter().enumerate() {
             let key = name.trim().to_ascii_lowercase();
+            if key.is_empty() {
+                return Err(PipelineError::invalid(format!("names[{i}]"), "a column needs a name"));
+            }
             if let Some(first) = seen.insert(key, i) {
                 return Err(PipelineError::invalid(
                     format!("names[{i}]"),
@@ -98,6 +101,15 @@ mod tests {
         let names = ["jawOpen", "JawOpen"].map(String::from).to_vec();
         let err = ChannelMap::new(&channels(), &names).unwrap_err();
         assert!(matches!(err, PipelineError::Invalid { ref field, .. } if field == "names[1]"));
+    }
+
+    #[test]
+    fn blank_names_are_refused_with_the_field() {
+        for blank in ["", "  "] {
+            let names = ["jawOpen", blank].map(String::from).to_vec();
+            let err = ChannelMap::new(&channels(), &names).unwrap_err();
+            assert!(matches!(err, PipelineError::Invalid { ref field, .. } if field == "names[1]"), "{blank:?}");
+        }
     }
 
     #[test]

@@ -57,7 +57,7 @@ fn bits(a: &Array2<f32>) -> Vec<u32> {
     a.iter().map(|v| v.to_bits()).collect()
 }
 
-fn assert_invalid(r: Result<Animation, PipelineError>, field: &str) {
+fn assert_invalid<T: std::fmt::Debug>(r: Result<T, PipelineError>, field: &str) {
     match r {
         Err(PipelineError::Invalid { field: f, .. }) => assert_eq!(f, field),
         other => panic!("expected Invalid {{ {field} }}, got {other:?}"),
@@ -333,7 +333,8 @@ fn frame_times_that_would_make_millions_of_model_frames_are_refused() {
         assert_invalid(e.edit(&a, &req(vec![], Mode::Preserve)), "fps");
         assert_invalid(e.clean(&a, 1.0), "fps");
         assert!(matches!(crate::pipeline::EditSession::open(e.clone(), a.clone()), Err(PipelineError::Invalid { field, .. }) if field == "fps"));
-        let curves = e.controls(&a).unwrap();
+        assert_invalid(e.controls(&a), "fps");
+        let curves = ControlCurves { fps, ..e.controls(&wave_animation(2, 30.0)).unwrap() };
         assert_invalid(e.synthesize(&curves), "fps");
     }
     // An eighth of the model's rate is accepted at any length.
