@@ -43,5 +43,10 @@ pub const JSON: &str = "application/json";
 /// The media type of Live Link Face CSV bodies.
 pub const CSV: &str = "text/csv";
 
+/// The response header naming the model behind an answer: the hex SHA-256 of the bundle's
+/// `bundle.json` (`GET /v1/version`'s `bundle.sha256`). Every answer of an instance with its
+/// bundle loaded carries it, so a client of several replicas knows which model made each one.
+pub const BUNDLE_HEADER: &str = "x-facedit-bundle-sha256";
+
 /// The media type of binary bodies (`GET /v1/rig/geometry`).
 pub const OCTET_STREAM: &str = "application/octet-stream";

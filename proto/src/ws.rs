@@ -86,6 +86,12 @@ pub enum ServerMessage {
         /// Most ops (and most locks) one `edit` may carry: a client replaying many edits on a
         /// new session splits them into messages of at most this many.
         max_ops: usize,
+        /// The model serving the session (hex SHA-256 of its `bundle.json`, as
+        /// `GET /v1/version`'s `bundle.sha256`): a client re-opening a session on another
+        /// replica learns whether its edits now run on another model. Always sent; empty when
+        /// read from a server older than the field.
+        #[serde(default)]
+        bundle_sha256: String,
         controls: ControlCurves,
     },
     /// Weights of frames `start..end` (end exclusive), which all changed with edit `seq`.

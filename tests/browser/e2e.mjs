@@ -7,6 +7,7 @@
 
 import crypto from 'node:crypto';
 import fs from 'node:fs';
+import os from 'node:os';
 import path from 'node:path';
 import { ARTIFACTS, ROOT, Service, check, freePort, launch, newPage, runTests, sleep } from './harness.mjs';
 import { controlCurve, differingFrames, loadBundle, readCSV } from './checks.mjs';
@@ -38,6 +39,18 @@ async function shot(page, name, { fullPage = false, keepMessages = false } = {})
   if (!keepMessages) await page.evaluate(() => document.querySelectorAll('.msg').forEach((m) => m.remove()));
   await page.screenshot({ path: path.join(ARTIFACTS, name), fullPage });
 }
+/** A copy of the bundle that differs only in `created`: another model's identity, the same networks. */
+function relabelledBundle() {
+  const dir = fs.mkdtempSync(path.join(os.tmpdir(), 'facedit-bundle-'));
+  fs.cpSync(BUNDLE_DIR, dir, { recursive: true });
+  const manifest = fs.readFileSync(path.join(dir, 'bundle.json'), 'utf8').replace('"created": "', '"created": "relabelled ');
+  fs.writeFileSync(path.join(dir, 'bundle.json'), manifest);
+  const sha = crypto.createHash('sha256').update(manifest).digest('hex');
+  const sums = fs.readFileSync(path.join(dir, 'SHA256SUMS'), 'utf8').split('\n');
+  fs.writeFileSync(path.join(dir, 'SHA256SUMS'), sums.map((l) => (l.endsWith(' bundle.json') ? `${sha}  bundle.json` : l)).join('\n'));
+  return dir;
+}
+
 const idle = (page) => page.evaluate(() => window.facedit.waitIdle());
 
 async function waitOpen(page, timeout = 60000) {
@@ -461,8 +474,17 @@ const tests = [
       const msg = await page.waitForSelector('.msg.warn', { timeout: 5000 });
       check(/Lost the connection/.test(await msg.textContent()), 'no lost-connection message');
       await shot(page, 'reconnect-lost.png', { keepMessages: true });
-      await service.start();
+      // It comes back with another model (a rolling update): the editor says so.
+      const original = service.bundle;
+      service.bundle = relabelledBundle();
+      try {
+        await service.start();
+      } finally {
+        fs.rmSync(service.bundle, { recursive: true, force: true }); // loaded by now, or never
+        service.bundle = original;
+      }
       await page.waitForFunction(() => document.getElementById('conn').dataset.state === 'open', null, { timeout: 30000 });
+      await page.waitForFunction(() => [...document.querySelectorAll('.msg.warn')].some((m) => /another model/.test(m.textContent)), null, { timeout: 5000 });
       await idle(page);
       const out = await exportCSV(page, 'demo-after-reconnect.csv');
       const lips = controlCurve(bundle, out.names, out.rows, 'lips_inner_vertical');

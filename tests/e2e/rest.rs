@@ -195,6 +195,9 @@ async fn operational_routes() {
     if let Some(recorded) = facedit_tests::bundle_manifest_sha256() {
         assert_eq!(bundle.sha256, recorded, "the bundle's identity is its manifest's SHA-256");
     }
+    // Every answer names the model behind it, errors included.
+    let model = server.get("/v1/model").await;
+    assert_eq!(model.headers.get(wire::BUNDLE_HEADER).and_then(|v| v.to_str().ok()), Some(bundle.sha256.as_str()));
     let missing = server.get("/v1/missing").await;
     assert_eq!(missing.status, 404);
     assert_eq!(
@@ -202,6 +205,7 @@ async fn operational_routes() {
         wire::ErrorCode::NotFound
     );
     assert!(missing.headers.contains_key("x-request-id"));
+    assert!(missing.headers.contains_key(wire::BUNDLE_HEADER));
     let metrics = server.get("/metrics").await.text();
     assert!(
         metrics.contains("facedit_http_request_duration_seconds"),

@@ -35,11 +35,13 @@ async fn open(
             window_frames,
             controls,
             session,
+            bundle_sha256,
             ..
         } => {
             assert_eq!(names, anim.names);
             assert_eq!(controls.frames.len(), anim.frames.len());
             assert!(!session.is_empty());
+            assert!(bundle_sha256.len() == 64 && bundle_sha256.chars().all(|c| c.is_ascii_hexdigit()), "opened names the model: {bundle_sha256:?}");
             Ok((frames, window_frames))
         }
         other => Err(format!("expected opened, got {other:?}").into()),
@@ -208,12 +210,16 @@ async fn a_session_opens_on_csv_and_exports_csv() -> Result<(), Error> {
     let ServerMessage::Opened {
         frames,
         window_frames,
+        bundle_sha256,
         ..
     } = client.recv_json().await?
     else {
         return Err("expected opened".into());
     };
     assert_eq!(frames, 90);
+    if let Some(recorded) = facedit_tests::bundle_manifest_sha256() {
+        assert_eq!(bundle_sha256, recorded, "opened names the session's model");
+    }
     let mut local = vec![Vec::new(); frames];
     client
         .send(&edit(

@@ -349,7 +349,7 @@ pub fn cors(config: &Config) -> Option<CorsLayer> {
         .allow_origin(AllowOrigin::list(origins))
         .allow_methods([Method::GET, Method::POST])
         .allow_headers([header::AUTHORIZATION, header::CONTENT_TYPE, header::ACCEPT, HeaderName::from_static("x-api-key")])
-        .expose_headers([HeaderName::from_static("x-request-id")])
+        .expose_headers([HeaderName::from_static("x-request-id"), HeaderName::from_static(facedit_proto::BUNDLE_HEADER)])
         .max_age(Duration::from_secs(600));
     Some(layer)
 }

@@ -24,6 +24,7 @@ pub mod session;
 mod tests;
 
 use axum::extract::{DefaultBodyLimit, MatchedPath, Request};
+use axum::http::HeaderValue;
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{any, get, post, MethodRouter};
@@ -36,6 +37,7 @@ use tracing::{info_span, Level};
 
 use crate::AppState;
 use error::AppError;
+use facedit_proto as wire;
 
 /// Every route, with limits, metrics, request ids and tracing.
 pub fn router(state: AppState) -> Router {
@@ -69,6 +71,7 @@ pub fn router(state: AppState) -> Router {
             state.clone(),
             metrics::track,
         ))
+        .layer(middleware::from_fn_with_state(state.clone(), name_the_model))
         .layer(middleware::from_fn_with_state(auth::Auth::from_config(&state.config), auth::require_key))
         .layer(middleware::from_fn_with_state(
             state.clone(),
@@ -98,6 +101,17 @@ fn request_span(req: &Request) -> tracing::Span {
         .and_then(|v| v.to_str().ok())
         .unwrap_or("");
     info_span!("request", method = %req.method(), route, request_id = id)
+}
+
+/// Names the model behind every answer once the bundle is loaded ([`wire::BUNDLE_HEADER`]).
+async fn name_the_model(axum::extract::State(state): axum::extract::State<AppState>, req: Request, next: Next) -> Response {
+    let mut response = next.run(req).await;
+    if let Ok(engine) = state.engine() {
+        if let Ok(value) = HeaderValue::from_str(&engine.bundle().digest) {
+            response.headers_mut().insert(wire::BUNDLE_HEADER, value);
+        }
+    }
+    response
 }
 
 /// Answers 503 `timeout` when a request takes longer than the configured limit. The session

@@ -384,6 +384,7 @@ impl Session {
                     names: opened.names.clone(),
                     window_frames: opened.window,
                     max_ops: self.state.config.max_edits,
+                    bundle_sha256: opened.edit.engine().bundle().digest.clone(),
                     controls: convert::curves_out(opened.edit.controls()),
                 };
                 self.opened = Some(opened);

@@ -439,9 +439,13 @@ async fn model_and_version_describe_the_bundle() {
     assert_eq!(info.presets.len(), 5);
     // The synthetic bundle declares no per-region receptive field: each region reports the bundle's.
     assert!(info.regions.iter().all(|r| r.receptive_field == info.receptive_field));
-    let version: wire::VersionInfo = body(send(app(), get("/v1/version")).await).await;
+    let res = send(app(), get("/v1/version")).await;
+    let named = res.headers().get(wire::BUNDLE_HEADER).and_then(|v| v.to_str().ok()).map(str::to_owned);
+    let version: wire::VersionInfo = body(res).await;
     assert_eq!(version.api, "v1");
-    assert_eq!(version.bundle.map(|b| b.name), Some("synthetic".into()));
+    let bundle = version.bundle.expect("a bundle");
+    assert_eq!(bundle.name, "synthetic");
+    assert_eq!(named, Some(bundle.sha256), "answers name the model behind them");
     let res = send(app(), get("/v1/openapi.json")).await;
     assert_eq!(res.status(), StatusCode::OK);
 }

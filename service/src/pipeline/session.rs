@@ -40,6 +40,11 @@ impl EditSession {
         Ok(EditSession { edited: original.clone(), original, state, pending: None })
     }
 
+    /// The engine the session runs on.
+    pub fn engine(&self) -> &Engine {
+        &self.state.engine
+    }
+
     /// Original control curves, caller's rate.
     pub fn controls(&self) -> &ControlCurves {
         &self.original

@@ -129,8 +129,12 @@ function onOpened(msg, model) {
     timeline.invalidate();
     channelsDirty = true;
     faceDirty = true;
-    say(app.modeChange ? `Mode ${$('mode').value}: session re-opened and edits re-applied.`
-      : 'Reconnected: session re-opened and edits re-applied.', 'info');
+    if (msg.modelChanged) {
+      say('Reconnected to a service running another model: edits re-applied, but their result may differ from before.', 'warn', 12000);
+    } else {
+      say(app.modeChange ? `Mode ${$('mode').value}: session re-opened and edits re-applied.`
+        : 'Reconnected: session re-opened and edits re-applied.', 'info');
+    }
     app.modeChange = false;
     return;
   }

@@ -111,8 +111,12 @@ export class Session extends EventTarget {
         const replay = this.everOpened;
         this.everOpened = true;
         this.retries = 0;
+        // Re-opened on a replica running another model (a rolling update): the edits replay,
+        // but what they give may differ from what the user saw.
+        const modelChanged = replay && !!this.model && !!msg.bundle_sha256 && msg.bundle_sha256 !== this.model;
+        if (msg.bundle_sha256) this.model = msg.bundle_sha256;
         this.setState('open', { session: msg.session });
-        this.emit('opened', { ...msg, replay });
+        this.emit('opened', { ...msg, replay, modelChanged });
         // A replay is queued by `restore()` and goes out through `pending()`, split to the
         // session's `max_ops` and re-sent when busy, like any edit.
         if (replay) this.hooks.restore();

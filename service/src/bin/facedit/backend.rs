@@ -76,6 +76,9 @@ pub struct Produced {
     pub bytes: Vec<u8>,
     /// Frames processed, when the backend knows (for the frames/s figure).
     pub frames: Option<usize>,
+    /// The model that made it (hex SHA-256 of its `bundle.json`) when the answer names one:
+    /// a service updated mid-batch makes later takes with another model than setup saw.
+    pub bundle_sha256: Option<String>,
 }
 
 /// Why one take failed; the take is reported and the batch goes on.

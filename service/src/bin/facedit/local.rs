@@ -71,7 +71,7 @@ impl Backend for Local {
             Output::Anim(anim) => write_animation(&anim, job.out_format)?,
             Output::Curves(curves) => convert::write_curves(&curves)?,
         };
-        Ok(Produced { bytes, frames: Some(frames) })
+        Ok(Produced { bytes, frames: Some(frames), bundle_sha256: None })
     }
 }
 

@@ -131,7 +131,7 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
     }
     writable_output_root(&args, &jobs)?;
     let workers = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let batch = runner::Batch { op: &op, backend: backend.as_ref(), workers, force: args.force, adopt: args.adopt, recipe: &recipe, progress: !args.no_progress };
+    let batch = runner::Batch { op: &op, backend: backend.as_ref(), workers, force: args.force, adopt: args.adopt, recipe: &recipe, bundle_sha256: &model.bundle_sha256, progress: !args.no_progress };
     Ok(Some(runner::run(&batch, jobs, failures)))
 }
 

@@ -27,6 +27,16 @@ pub struct Remote {
     policy: RetryPolicy,
     /// The server's body limit, once [`Backend::model`] has asked it.
     max_body_bytes: std::sync::OnceLock<usize>,
+    /// The model setup saw, once [`Backend::model`] has asked it.
+    setup_model: std::sync::OnceLock<String>,
+    /// Whether a take has been answered by another model than setup's (warned once).
+    model_changed: std::sync::atomic::AtomicBool,
+}
+
+/// A 2xx answer: its body and the model it names ([`facedit_proto::BUNDLE_HEADER`]).
+struct Answer {
+    body: Vec<u8>,
+    bundle_sha256: Option<String>,
 }
 
 /// One HTTP request, built once and re-sent on every retry.
@@ -45,14 +55,14 @@ impl Remote {
         if !base.starts_with("http://") {
             return Err(format!("--server must be an http:// URL (this build has no TLS client), got {base:?}"));
         }
-        Ok(Self { agent: agent(timeout), base, api_key, policy, max_body_bytes: std::sync::OnceLock::new() })
+        Ok(Self { agent: agent(timeout), base, api_key, policy, max_body_bytes: Default::default(), setup_model: Default::default(), model_changed: Default::default() })
     }
 
-    fn send(&self, req: &Request) -> Result<Vec<u8>, JobError> {
+    fn send(&self, req: &Request) -> Result<Answer, JobError> {
         self.policy.run(|_| self.attempt(req), std::thread::sleep)
     }
 
-    fn attempt(&self, req: &Request) -> Result<Vec<u8>, Attempt<JobError>> {
+    fn attempt(&self, req: &Request) -> Result<Answer, Attempt<JobError>> {
         let builder = self
             .agent
             .post(format!("{}{}", self.base, req.path))
@@ -77,16 +87,18 @@ impl Remote {
                 answer(self.authorized(builder).call().map_err(classify_transport)?)
             },
             std::thread::sleep,
-        )?;
+        )?
+        .body;
         serde_json::from_slice(&body).map_err(|e| JobError::Input(format!("GET {path}: unexpected answer ({e}); is the server older than this facedit?")))
     }
 }
 
-/// A response's body, or its status classified. Statuses are classified here (the agent has
+/// A 2xx response's body and the model it names, or its status classified. Statuses are classified here (the agent has
 /// http_status_as_error off), so the body of an error answer, the service's JSON error, is
 /// still read.
-fn answer(mut response: ureq::http::Response<ureq::Body>) -> Result<Vec<u8>, Attempt<JobError>> {
+fn answer(mut response: ureq::http::Response<ureq::Body>) -> Result<Answer, Attempt<JobError>> {
     let status = response.status().as_u16();
+    let bundle_sha256 = header(&response, facedit_proto::BUNDLE_HEADER);
     let retry_after = header(&response, "retry-after").and_then(|v| parse_retry_after(&v));
     let body = response
         .body_mut()
@@ -95,7 +107,7 @@ fn answer(mut response: ureq::http::Response<ureq::Body>) -> Result<Vec<u8>, Att
         .read_to_vec()
         .map_err(classify_transport)?;
     match status {
-        200..=299 => Ok(body),
+        200..=299 => Ok(Answer { body, bundle_sha256 }),
         s if is_transient_status(s) => Err(Attempt::Transient(remote_error(s, &body), retry_after)),
         s => Err(Attempt::Permanent(remote_error(s, &body))),
     }
@@ -108,6 +120,7 @@ impl Backend for Remote {
         let version: VersionInfo = self.get_json("/v1/version")?;
         let bundle = version.bundle.ok_or_else(|| JobError::Remote { status: 200, message: "the server has no bundle loaded".into() })?;
         let _ = self.max_body_bytes.set(version.limits.max_body_bytes);
+        let _ = self.setup_model.set(bundle.sha256.clone());
         Ok(ModelFacts { bundle_sha256: bundle.sha256, controls: model.controls.into_iter().map(|c| c.id).collect() })
     }
 
@@ -117,9 +130,21 @@ impl Backend for Remote {
         if let Some(&limit) = self.max_body_bytes.get().filter(|limit| req.body.len() > **limit) {
             return Err(JobError::Input(format!("the request is {} bytes, over the server's limit of {limit} (its --max-body-bytes)", req.body.len())));
         }
-        let bytes = self.send(&req)?;
+        let Answer { body: bytes, bundle_sha256 } = self.send(&req)?;
         let frames = checked_answer(op, job, input, &bytes)?;
-        Ok(Produced { bytes, frames: Some(frames) })
+        self.note_model(job, bundle_sha256.as_deref());
+        Ok(Produced { bytes, frames: Some(frames), bundle_sha256 })
+    }
+}
+
+impl Remote {
+    /// Warns, once, when a take was made by another model than setup saw (a rolling update
+    /// mid-batch): its record names the model that made it, so a re-run redoes the others.
+    fn note_model(&self, job: &Job, answered: Option<&str>) {
+        let Some((setup, answered)) = self.setup_model.get().zip(answered) else { return };
+        if setup != answered && !self.model_changed.swap(true, std::sync::atomic::Ordering::Relaxed) {
+            tracing::warn!(take = %job.rel.display(), setup_model = %setup, model = %answered, "the server's model changed during the batch; each output's record names the model that made it, and a re-run redoes the takes an older model made");
+        }
     }
 }
 

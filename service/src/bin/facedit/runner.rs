@@ -29,6 +29,8 @@ pub struct Batch<'a> {
     /// How outputs are made (command, options, script): recorded beside each output, and an
     /// output made another way is not up to date.
     pub recipe: &'a str,
+    /// The model setup saw (`recipe` includes it).
+    pub bundle_sha256: &'a str,
     /// Draw the progress bar (when stderr is a terminal).
     pub progress: bool,
 }
@@ -151,7 +153,12 @@ fn process(batch: &Batch<'_>, job: &Job) -> Outcome {
     let record = record_path(&job.output);
     write_atomic(&record, format!("{PENDING}{}", batch.recipe).as_bytes())?;
     write_atomic(&job.output, &produced.bytes)?;
-    let made = output_record(job, batch.recipe).ok_or_else(|| std::io::Error::other("the output vanished as it was written"))?;
+    // Made by another model than setup's (a service updated mid-batch): recorded as such.
+    let recipe = match &produced.bundle_sha256 {
+        Some(model) if *model != batch.bundle_sha256 => batch.op.recipe(model),
+        _ => batch.recipe.to_owned(),
+    };
+    let made = output_record(job, &recipe).ok_or_else(|| std::io::Error::other("the output vanished as it was written"))?;
     write_atomic(&record, made.as_bytes())?;
     Ok(produced.frames)
 }
@@ -182,12 +189,14 @@ mod tests {
             if text.contains("bad") {
                 return Err(JobError::Input("bad take".into()));
             }
-            Ok(Produced { bytes: text.to_uppercase().into_bytes(), frames: Some(10) })
+            // A take naming "new" is answered by another model than setup's.
+            let bundle_sha256 = text.contains("new").then(|| "new".to_owned());
+            Ok(Produced { bytes: text.to_uppercase().into_bytes(), frames: Some(10), bundle_sha256 })
         }
     }
 
     fn batch<'a>(op: &'a Operation, backend: &'a Upper, force: bool) -> Batch<'a> {
-        Batch { op, backend, workers: 3, force, adopt: false, recipe: "test 1", progress: false }
+        Batch { op, backend, workers: 3, force, adopt: false, recipe: "test 1", bundle_sha256: "upper", progress: false }
     }
 
     /// Writes `(path under root, text)` files, creating their directories.
@@ -222,6 +231,29 @@ mod tests {
         let forced = run(&batch(&op, &backend, true), planned, early);
         assert_eq!((forced.written, forced.failures.len()), (2, 0));
         assert_eq!(fs::read_to_string(dir.path().join("out/b.csv")).unwrap(), "OK B", "--force overwrites");
+    }
+
+    #[test]
+    fn an_output_made_by_another_model_than_setups_is_recorded_as_such() {
+        let dir = TempDir::new("model");
+        write_files(dir.path(), &[("in/a.csv", "ok a"), ("in/b.csv", "ok b, new model")]);
+        let (op, backend) = (Operation::Controls, Upper { calls: AtomicUsize::new(0) });
+        let record = |name: &str| fs::read_to_string(record_path(&dir.path().join("out").join(name))).unwrap();
+        let run_with = |model: &str| {
+            let recipe = op.recipe(model);
+            let (planned, early) = jobs(dir.path());
+            run(&Batch { recipe: &recipe, bundle_sha256: model, ..batch(&op, &backend, false) }, planned, early)
+        };
+        let first = run_with("upper");
+        assert_eq!(first.written, 2);
+        assert!(record("a.csv").starts_with(&op.recipe("upper")), "{}", record("a.csv"));
+        assert!(record("b.csv").starts_with(&op.recipe("new")), "{}", record("b.csv"));
+        let again = run_with("upper");
+        assert_eq!((again.written, again.up_to_date), (1, 1), "the take another model made is redone");
+        // Once the update has finished, the takes the older model made are redone.
+        let updated = run_with("new");
+        assert_eq!((updated.written, updated.up_to_date), (1, 1));
+        assert!(record("a.csv").starts_with(&op.recipe("new")), "{}", record("a.csv"));
     }
 
     #[test]
