@@ -2,6 +2,7 @@
 //! it over the destination, fsync the directory. A reader (or a re-run after a crash) sees either
 //! the old file, no file, or the complete new one — never a prefix.
 
+use std::ffi::{OsStr, OsString};
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
@@ -35,13 +36,33 @@ fn parent_dir(path: &Path) -> &Path {
     }
 }
 
-/// A unique temporary name beside `path`: `.<name>.<pid>.<n>.facedit-tmp`.
+/// A unique temporary name beside `path`: `.<name>.<pid>.<n>.facedit-tmp`, the name shortened
+/// as [`fitted_name`] does when the whole would be too long for a file name.
 fn temp_path(path: &Path) -> PathBuf {
     static COUNTER: AtomicU64 = AtomicU64::new(0);
     let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-    let name = path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default();
-    let tmp = format!(".{name}.{}.{n}{TMP_SUFFIX}", std::process::id());
-    parent_dir(path).join(tmp)
+    let name = path.file_name().unwrap_or_default();
+    parent_dir(path).join(fitted_name(".", name, &format!(".{}.{n}{TMP_SUFFIX}", std::process::id())))
+}
+
+/// The longest file name most file systems take, in bytes.
+const NAME_MAX: usize = 255;
+
+/// `prefix + name + suffix`, or, when that would be longer than a file name may be, with `name`
+/// cut short and a hash of the whole of it in its place: a take whose own name fits still gets
+/// its temporary file and its record, each its own (distinct names keep distinct hashes).
+pub fn fitted_name(prefix: &str, name: &OsStr, suffix: &str) -> OsString {
+    let bytes = name.as_encoded_bytes();
+    if prefix.len() + bytes.len() + suffix.len() <= NAME_MAX {
+        return [OsStr::new(prefix), name, OsStr::new(suffix)].into_iter().collect();
+    }
+    use sha2::{Digest, Sha256};
+    let hash: String = Sha256::digest(bytes).iter().take(8).map(|b| format!("{b:02x}")).collect();
+    let keep = NAME_MAX - prefix.len() - suffix.len() - hash.len() - 1;
+    // Cut at a character boundary where the name is text (the shortened name is never parsed).
+    let lossy = name.to_string_lossy();
+    let cut = (0..=keep.min(lossy.len())).rev().find(|i| lossy.is_char_boundary(*i)).unwrap_or(0);
+    format!("{prefix}{}~{hash}{suffix}", &lossy[..cut]).into()
 }
 
 /// Makes the rename durable (the directory entry itself). A no-op where directories cannot be
@@ -113,5 +134,23 @@ mod tests {
         assert_eq!(a.parent(), Some(Path::new("/x/y")));
         let name = a.file_name().unwrap().to_string_lossy().into_owned();
         assert!(name.starts_with('.') && name.ends_with(TMP_SUFFIX));
+    }
+
+    #[test]
+    fn a_take_whose_name_fits_gets_its_temporary_file_and_record() {
+        let dir = TempDir::new("atomic-long");
+        for len in [NAME_MAX - 4, NAME_MAX - 8] {
+            let name = format!("{}.csv", "é".repeat(len / 2 - 2) + &"t".repeat(len % 2));
+            assert!(name.len() <= NAME_MAX, "{}", name.len());
+            let target = dir.path().join(&name);
+            write_atomic(&target, b"take").unwrap();
+            let record = crate::tree::record_path(&target);
+            write_atomic(&record, b"record").unwrap();
+            assert_eq!((fs::read(&target).unwrap(), fs::read(&record).unwrap()), (b"take".to_vec(), b"record".to_vec()));
+        }
+        // Two long names alike in their first 200 bytes keep records of their own.
+        let (a, b) = ("a".repeat(250), format!("{}b", "a".repeat(249)));
+        assert_ne!(crate::tree::record_path(Path::new(&a)), crate::tree::record_path(Path::new(&b)));
+        assert_eq!(fitted_name(".", OsStr::new("take.csv"), ".recipe"), OsString::from(".take.csv.recipe"), "short names as they are");
     }
 }

@@ -112,6 +112,10 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
     }
     let out_format = output_format(&op, &args)?;
     let found = tree::discover(&args.input, Some(&args.output), |f| op.accepts(f));
+    let skipped = found.skipped.describe();
+    if let Some(line) = &skipped {
+        tracing::info!("{line}");
+    }
     let takes = match args.shard {
         Some(shard) => shard.select(found.takes),
         None => found.takes,
@@ -132,7 +136,7 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
     writable_output_root(&args, &jobs)?;
     let workers = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let batch = runner::Batch { op: &op, backend: backend.as_ref(), workers, force: args.force, adopt: args.adopt, recipe: &recipe, bundle_sha256: &model.bundle_sha256, progress: !args.no_progress };
-    Ok(Some(runner::run(&batch, jobs, failures)))
+    Ok(Some(Summary { skipped, ..runner::run(&batch, jobs, failures) }))
 }
 
 /// What of an edit script does not depend on the take, against the model: an unknown control

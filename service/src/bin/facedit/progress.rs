@@ -86,6 +86,8 @@ pub struct Summary {
     pub bytes: u64,
     /// Wall time of the processing phase.
     pub elapsed: Duration,
+    /// What the walk for takes passed over, when anything (one line of the report).
+    pub skipped: Option<String>,
 }
 
 impl Summary {
@@ -106,6 +108,9 @@ impl Summary {
             let _ = write!(out, ", {} frames ({:.0} frames/s)", self.frames, self.frames as f64 / secs);
         }
         out.push('\n');
+        if let Some(skipped) = &self.skipped {
+            let _ = writeln!(out, "  {skipped}");
+        }
         for failure in &self.failures {
             let _ = writeln!(out, "  FAILED {}: {}", failure.path.display(), failure.reason);
         }
@@ -133,6 +138,9 @@ mod tests {
         assert!(text.starts_with("facedit clean: 3 takes: 1 written, 1 up to date, 1 failed"), "{text}");
         assert!(text.contains("300 frames/s"), "{text}");
         assert!(text.contains("FAILED lib/bad.csv: invalid input: x"), "{text}");
+        assert!(!text.contains("skipped"), "{text}");
+        summary.skipped = Some("skipped: 2 hidden".into());
+        assert!(summary.render().contains("\n  skipped: 2 hidden\n"), "{}", summary.render());
         assert_eq!(summary.exit_code(), 1);
     }
 }

@@ -45,6 +45,11 @@ pub fn run(batch: &Batch<'_>, jobs: Vec<Job>, failures: Vec<Failure>) -> Summary
     let (pending, done): (Vec<Job>, Vec<Job>) =
         jobs.into_iter().partition(|job| batch.force || !(up_to_date(job, batch.recipe) || adopted(batch, job)));
     let progress = Progress::new(&pending, batch.progress);
+    if !progress.visible() {
+        for job in &done {
+            tracing::info!(take = %job.rel.display(), "up to date");
+        }
+    }
     let started = Instant::now();
     let outcomes = execute(batch, &pending, &progress);
     progress.finish();

@@ -191,10 +191,12 @@ fn a_model_update_redoes_the_outputs() {
     let path = |p: &str| dir.path().join(p).to_string_lossy().into_owned();
     write(&dir.path().join("in/t.csv"), &livelink_csv(60, 4));
     copy_bundle(&dir.path().join("bundle"), |m| m);
-    let run = || facedit_remote(&["clean", &path("in"), "-o", &path("out"), "--bundle", &path("bundle")]);
+    let run = || facedit_remote_logging(&["clean", &path("in"), "-o", &path("out"), "--bundle", &path("bundle")], "info");
     let (code, stderr) = run();
     assert!(code == 0 && stderr.contains("1 written"), "{stderr}");
-    assert!(run().1.contains("1 up to date"), "same model: skipped");
+    let (_, again) = run();
+    assert!(again.contains("1 up to date"), "same model: skipped: {again}");
+    assert!(again.lines().any(|l| l.contains("up to date") && l.contains("take=t.csv")), "and logged: {again}");
     copy_bundle(&dir.path().join("bundle"), |m| m.replacen("\"created\": \"", "\"created\": \"retrained ", 1));
     let (code, stderr) = run();
     assert!(code == 0 && stderr.contains("1 written"), "a model update remakes the take: {stderr}");
@@ -366,12 +368,17 @@ impl Drop for Service {
 
 /// Runs `facedit` without the synthetic in-process backend (so `--server` is what answers).
 fn facedit_remote(args: &[&str]) -> (i32, String) {
+    facedit_remote_logging(args, "warn")
+}
+
+/// [`facedit_remote`] logging at `level` (`RUST_LOG`).
+fn facedit_remote_logging(args: &[&str], level: &str) -> (i32, String) {
     let exe = std::env::current_exe().expect("test executable");
     let output = Process::new(exe)
         .args(["tests::cli_child_process", "--exact", "--nocapture", "--test-threads=1"])
         .env(CHILD_ARGS, args.join("\u{1f}"))
         .env_remove(SYNTHETIC)
-        .env("RUST_LOG", "warn")
+        .env("RUST_LOG", level)
         .output()
         .expect("spawn the CLI");
     (output.status.code().unwrap_or(-1), String::from_utf8_lossy(&output.stderr).into_owned())

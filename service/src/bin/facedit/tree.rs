@@ -82,11 +82,42 @@ pub struct Found {
     pub bytes: u64,
 }
 
-/// What [`discover`] found: takes in sorted order, plus entries that could not be read.
+/// What [`discover`] found: takes in sorted order, entries that could not be read, and what
+/// it passed over.
 #[derive(Debug, Default)]
 pub struct Discovery {
     pub takes: Vec<Found>,
     pub errors: Vec<Failure>,
+    pub skipped: Skipped,
+}
+
+/// What a walk passed over on purpose, told in the summary so that no take goes missing unseen.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct Skipped {
+    /// Dot-files and dot-directories (each directory counts once, not its content).
+    pub hidden: usize,
+    /// Files whose extension this command does not read.
+    pub not_takes: usize,
+    /// The output folder, when it lies inside the input folder.
+    pub output_folder: Option<PathBuf>,
+}
+
+impl Skipped {
+    /// One line for the summary, or None when nothing was skipped.
+    pub fn describe(&self) -> Option<String> {
+        let mut parts = Vec::new();
+        if self.hidden > 0 {
+            parts.push(format!("{} hidden (names starting with '.')", self.hidden));
+        }
+        if self.not_takes > 0 {
+            let files = if self.not_takes == 1 { "file" } else { "files" };
+            parts.push(format!("{} {files} this command does not read (by extension)", self.not_takes));
+        }
+        if let Some(folder) = &self.output_folder {
+            parts.push(format!("the output folder {} inside the input", folder.display()));
+        }
+        (!parts.is_empty()).then(|| format!("skipped: {}", parts.join(", ")))
+    }
 }
 
 /// Walks `input` (a file or a directory) for takes whose format `accepts` allows.
@@ -101,7 +132,8 @@ pub fn discover(input: &Path, exclude: Option<&Path>, accepts: impl Fn(TakeForma
     }
     let exclude = exclude.and_then(|p| fs::canonicalize(p).ok());
     let walk = WalkDir::new(input).follow_links(true).sort_by_file_name();
-    let entries = walk.into_iter().filter_entry(|e| keep_entry(e, exclude.as_deref()));
+    let mut skipped = Skipped::default();
+    let entries = walk.into_iter().filter_entry(|e| keep_entry(e, exclude.as_deref(), &mut skipped));
     for entry in entries {
         match entry {
             Ok(entry) if entry.file_type().is_file() => add_file(input, &entry, &accepts, &mut found),
@@ -109,6 +141,7 @@ pub fn discover(input: &Path, exclude: Option<&Path>, accepts: impl Fn(TakeForma
             Err(err) => found.errors.push(walk_failure(input, err)),
         }
     }
+    found.skipped = Skipped { not_takes: found.skipped.not_takes, ..skipped };
     found
 }
 
@@ -124,19 +157,25 @@ fn single_file(input: &Path, accepts: &impl Fn(TakeFormat) -> bool, found: &mut 
     }
 }
 
-/// Skips dot-entries below the root and the excluded (output) directory.
-fn keep_entry(entry: &walkdir::DirEntry, exclude: Option<&Path>) -> bool {
+/// Skips dot-entries below the root and the excluded (output) directory, counting them.
+fn keep_entry(entry: &walkdir::DirEntry, exclude: Option<&Path>, skipped: &mut Skipped) -> bool {
     if entry.depth() > 0 && entry.file_name().to_string_lossy().starts_with('.') {
+        skipped.hidden += 1;
         return false;
     }
-    match exclude {
-        Some(ex) if entry.file_type().is_dir() => fs::canonicalize(entry.path()).map_or(true, |p| p != ex),
-        _ => true,
+    let excluded = match exclude {
+        Some(ex) if entry.file_type().is_dir() => fs::canonicalize(entry.path()).is_ok_and(|p| p == ex),
+        _ => false,
+    };
+    if excluded {
+        skipped.output_folder = Some(entry.path().to_path_buf());
     }
+    !excluded
 }
 
 fn add_file(root: &Path, entry: &walkdir::DirEntry, accepts: &impl Fn(TakeFormat) -> bool, found: &mut Discovery) {
     let Some(format) = TakeFormat::from_path(entry.path()).filter(|f| accepts(*f)) else {
+        found.skipped.not_takes += 1;
         return;
     };
     let rel = entry.path().strip_prefix(root).unwrap_or(entry.path()).to_path_buf();
@@ -204,8 +243,7 @@ fn split_collisions(jobs: Vec<Job>) -> (Vec<Job>, Vec<Failure>) {
 pub fn record_path(output: &Path) -> PathBuf {
     // OsString, not a lossy string: two names that differ only in bytes that are not UTF-8
     // must not share a record.
-    let mut name = output.file_name().unwrap_or_default().to_owned();
-    name.push(".recipe");
+    let name = crate::atomic::fitted_name("", output.file_name().unwrap_or_default(), ".recipe");
     output.parent().unwrap_or(Path::new("")).join(RECORD_DIR).join(name)
 }
 
@@ -271,8 +309,12 @@ mod tests {
         let rels: Vec<_> = found.takes.iter().map(|f| f.rel.to_string_lossy().into_owned()).collect();
         assert_eq!(rels, ["a/deep/x.json", "a/take1.CSV", "b/take2.csv"]);
         assert!(found.errors.is_empty());
+        // What was passed over is counted: .hidden/ (once) and a/.tmp.csv; notes.txt.
+        assert_eq!(found.skipped, Skipped { hidden: 2, not_takes: 1, output_folder: None });
+        assert_eq!(found.skipped.describe().as_deref(), Some("skipped: 2 hidden (names starting with '.'), 1 file this command does not read (by extension)"));
         let csv_only = discover(dir.path(), None, |f| f == TakeFormat::Csv);
         assert_eq!(csv_only.takes.len(), 2);
+        assert_eq!(csv_only.skipped.not_takes, 2, "the JSON take too");
     }
 
     #[test]
@@ -282,6 +324,8 @@ mod tests {
         touch(&dir.path().join("out/a/take1.csv"), "x");
         let found = discover(dir.path(), Some(&dir.path().join("out")), |_| true);
         assert!(found.takes.iter().all(|f| !f.rel.starts_with("out")));
+        assert_eq!(found.skipped.output_folder, Some(dir.path().join("out")), "and said so");
+        assert!(found.skipped.describe().is_some_and(|d| d.ends_with("out inside the input")));
     }
 
     #[test]
