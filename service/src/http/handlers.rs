@@ -8,7 +8,7 @@ use facedit_proto as wire;
 use super::convert;
 use super::error::AppError;
 use super::extract::{animation_source, AnimationBody, AnimationReply, Format, Json, Query};
-use crate::pipeline::PipelineError;
+use crate::pipeline::{livelink, PipelineError};
 use crate::script;
 use crate::AppState;
 
@@ -83,7 +83,8 @@ pub async fn clean_animation(
     })
 }
 
-/// `POST /v1/synthesize`: control curves → animation (the 52 ARKit channels, canonical order).
+/// `POST /v1/synthesize`: control curves → animation (the 52 ARKit channels, canonical order; as
+/// CSV, a Live Link Face take with its rotation columns at 0).
 pub async fn synthesize_animation(
     State(state): State<AppState>,
     headers: HeaderMap,
@@ -93,10 +94,15 @@ pub async fn synthesize_animation(
     let engine = state.engine()?;
     let curves = convert::curves_in(curves, engine.rig(), state.config.max_frames)?;
     let frames = curves.frames.nrows();
+    let rotations = engine.bundle().rotations.clone();
     let out = state
         .inference
         .run("synthesize", frames, move || engine.synthesize(&curves))
         .await?;
+    let out = match reply {
+        Format::Csv => livelink::synthesized_take(out, &rotations),
+        Format::Json => out,
+    };
     Ok(AnimationReply { anim: out, format: reply })
 }
 

@@ -244,6 +244,19 @@ pub fn write(anim: &Animation) -> Result<String, PipelineError> {
     String::from_utf8(bytes).map_err(|e| PipelineError::invalid("csv", e.to_string()))
 }
 
+/// A synthesized animation (the bundle's ARKit channels, no CSV of its own) laid out as a Live
+/// Link Face take, which importers of those takes expect: the names in Live Link Face's
+/// PascalCase, then the `rotations` columns (head and eyes), held at 0 since control curves say
+/// nothing of them. `BlendShapeCount` then reads 61, as in a capture.
+pub fn synthesized_take(mut anim: Animation, rotations: &[String]) -> Animation {
+    let channels = anim.names.len();
+    anim.names = anim.names.iter().map(|n| super::names::to_pascal(n)).chain(rotations.iter().cloned()).collect();
+    let mut frames = Array2::zeros((anim.len(), anim.names.len()));
+    frames.slice_mut(ndarray::s![.., ..channels]).assign(&anim.frames);
+    anim.frames = frames;
+    anim
+}
+
 /// `anim` written over the CSV it was read from: every record whose cells all hold the
 /// animation's values is copied as it was (line ending, quoting, digits), the others are
 /// rebuilt from their own fields with only the changed cells rewritten. `None` when the

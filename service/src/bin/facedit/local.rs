@@ -41,7 +41,12 @@ impl Local {
         if let Operation::Synthesize = op {
             let curves = convert::read_curves(input)?;
             let frames = curves.frames.nrows();
-            return Ok((Output::Anim(self.engine.synthesize(&curves).map_err(pipeline)?), frames));
+            let anim = self.engine.synthesize(&curves).map_err(pipeline)?;
+            let anim = match job.out_format {
+                TakeFormat::Csv => livelink::synthesized_take(anim, &self.engine.bundle().rotations),
+                TakeFormat::Json => anim,
+            };
+            return Ok((Output::Anim(anim), frames));
         }
         let anim = read_animation(job.format, input)?;
         let frames = anim.len();

@@ -163,6 +163,9 @@ fn edit_then_synthesize_and_script_changes_redo() {
     let (code, stderr) = facedit(&["synthesize", curves.to_str().unwrap(), "-o", synth.to_str().unwrap(), "--format", "csv"]);
     assert_eq!(code, 0, "{stderr}");
     assert_eq!(files_under(&synth), ["t.csv"]);
+    // A Live Link Face take: PascalCase names, then the rotation columns.
+    let header = fs::read_to_string(synth.join("t.csv")).unwrap().lines().next().unwrap_or_default().to_owned();
+    assert!(header.starts_with("Timecode,BlendShapeCount,EyeBlinkLeft,") && header.ends_with(",HeadYaw"), "{header}");
 }
 
 /// The committed bundle copied to `to`, with `bundle.json` changed by `edit` and its line of
@@ -414,6 +417,12 @@ fn server_mode_matches_in_process_and_reports_an_unreachable_server() {
         assert_eq!(code, 0, "{step:?}: {stderr}");
     }
     assert_eq!(files_under(&dir.path().join("synth")).len(), 4);
+    let (code, stderr) = facedit(&["synthesize", &path("curves"), "-o", &path("synth-local"), "--format", "csv"]);
+    assert_eq!(code, 0, "{stderr}");
+    for take in ["s1/a.csv", "s2/j.csv"] {
+        let remote = fs::read(dir.path().join("synth").join(take)).unwrap();
+        assert_eq!(remote, fs::read(dir.path().join("synth-local").join(take)).unwrap(), "{take}: same take from the curves");
+    }
     let (code, stderr) = facedit(&["edit", &path("in"), "-o", &path("edited-local"), "-e", &path("s.json")]);
     assert_eq!(code, 0, "{stderr}");
     for take in ["s1/a.csv", "s2/j.json"] {
