@@ -139,6 +139,22 @@ def test_production_overlay():
     assert objs[("ConfigMap", "facedit-config")]["data"]["FACEDIT_BIND"] == "0.0.0.0:8080", "merged, not replaced"
 
 
+def memory_bytes(quantity: str) -> int:
+    units = {"Ki": 2**10, "Mi": 2**20, "Gi": 2**30}
+    return int(quantity[:-2]) * units[quantity[-2:]] if quantity[-2:] in units else int(quantity)
+
+
+@pytest.mark.parametrize("kust", ["base", "overlays/production"])
+def test_sessions_fit_the_memory_limit(kust):
+    # At worst a session frame holds ~2.9 KiB (edited end to end, opened from CSV: the figures of
+    # `facedit-service --help`); sessions may take at most two thirds of the limit, the rest is
+    # the networks' and the REST requests'. The service's default budget would not fit.
+    objs = objects(kust)
+    limit = memory_bytes(container(objs[("Deployment", "facedit")])["resources"]["limits"]["memory"])
+    budget = int(objs[("ConfigMap", "facedit-config")]["data"]["FACEDIT_SESSION_FRAMES_BUDGET"])
+    assert budget * 2.9 * 1024 <= limit * 2 / 3, (budget, limit)
+
+
 def test_renderer_rejects_what_it_does_not_implement(tmp_path):
     (tmp_path / "kustomization.yaml").write_text("resources: []\ncommonLabels: {a: b}\n")
     with pytest.raises(ValueError, match="commonLabels"):
