@@ -53,6 +53,9 @@ export const unitTests = [
       throws(() => parseFile(''), /empty/);
       throws(() => parseFile('{"fps": 30, "names": ["jawOpen"], "frames": [[0.1], [NaN]]}'), /not valid JSON/);
       throws(() => parseFile('{"fps": 30, "names": ["jawOpen"], "frames": [[0.1], ["x"]]}'), /not a number/);
+      // The service's own bounds, told before any upload.
+      throws(() => parseFile('{"fps": 0.5, "names": ["jawOpen"], "frames": [[0.1], [0.2]]}'), /1 to 1000 frames per second/);
+      throws(() => parseFile('{"fps": 30, "names": ["jawOpen", " "], "frames": [[0.1, 0], [0.2, 0]]}'), /channel 2 has no name/);
       check(fpsFromTimecodes(['00:00:00:00.000', '00:00:00:01.000', '00:00:00:02.000', '00:00:01:00.000']) !== null, 'fps');
     },
   },

@@ -9,8 +9,11 @@ export class BadFile extends Error {}
 
 /** Builds an animation from row arrays (validates shape and values). */
 export function fromRows(fps, names, rows, timecodes = null) {
-  if (!(fps > 0 && Number.isFinite(fps))) throw new BadFile(`frame rate must be a positive number (got ${fps})`);
+  // The service's bounds (`fps` in the OpenAPI document): refused here, before any upload.
+  if (!(fps >= 1 && fps <= 1000)) throw new BadFile(`frame rate must be 1 to 1000 frames per second (got ${fps})`);
   if (!Array.isArray(names) || names.length === 0) throw new BadFile('no channel names');
+  const blank = names.findIndex((n) => String(n).trim() === '');
+  if (blank >= 0) throw new BadFile(`channel ${blank + 1} has no name`);
   if (!Array.isArray(rows) || rows.length < 2) throw new BadFile('an animation needs at least two frames');
   const C = names.length;
   const frames = new Float32Array(rows.length * C);
