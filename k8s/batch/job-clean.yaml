@@ -1,5 +1,5 @@
-# `facedit clean` over a take library, split across N pods: pod i runs --shard i/N (the takes,
-# sorted by path, dealt round-robin). Outputs are written atomically and a re-run skips the ones
+# `facedit clean` over a take library, split across N pods: pod i runs --shard i/N (the takes
+# whose path hashes to i). Outputs are written atomically and a re-run skips the ones
 # already complete and newer than their take, so a retried pod (or a re-applied Job) resumes
 # without losing or duplicating work. N = completions = parallelism = FACEDIT_SHARDS.
 apiVersion: batch/v1

@@ -116,12 +116,14 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
     if let Some(line) = &skipped {
         tracing::info!("{line}");
     }
-    let takes = match args.shard {
-        Some(shard) => shard.select(found.takes),
-        None => found.takes,
-    };
-    let (jobs, mut failures) = tree::plan(&args.input, &args.output, takes, |f| out_format.unwrap_or(op.default_output(f)));
+    // The whole library is planned before it is dealt, so that two takes writing one output
+    // fail in whichever shards hold them, and each failure is told by one shard only.
+    let (mut jobs, mut failures) = tree::plan(&args.input, &args.output, found.takes, |f| out_format.unwrap_or(op.default_output(f)));
     failures.extend(found.errors);
+    if let Some(shard) = args.shard {
+        jobs.retain(|job| shard.owns(&job.rel));
+        failures.retain(|f| shard.owns(f.path.strip_prefix(&args.input).unwrap_or(&f.path)));
+    }
     // The backend first, even for --dry-run: whether an output is up to date depends on the
     // model that would remake it.
     let backend = backend(&args.engine)?;

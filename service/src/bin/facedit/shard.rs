@@ -1,14 +1,19 @@
 //! `--shard i/N`: a deterministic split of a take library across N workers (an Indexed Job's pods).
 //!
-//! Takes are sorted by their path relative to the input root and dealt round-robin, so every pod
-//! computes the same split from the same library without talking to the others, and shard sizes
-//! differ by at most one take.
+//! A take belongs to the shard its path (relative to the input root) hashes to, so every pod
+//! computes the same split without talking to the others, and the split of a take never depends
+//! on the rest of the library: a take added between two pods' starts, or before a failed pod is
+//! retried, moves no other take to another shard (dealing by sorted position did, and then some
+//! takes fell in no shard). Shards balance in expectation: N shards of a library of n takes hold
+//! n/N ± a few √(n/N).
 
 use std::fmt;
+use std::path::Path;
 use std::str::FromStr;
 
-/// One shard of `count`: this worker handles the takes whose sorted position `p` has
-/// `p % count == index`.
+use sha2::{Digest, Sha256};
+
+/// One shard of `count`: this worker handles the takes whose path hashes to `index`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Shard {
     /// Zero-based index of this worker (an Indexed Job's `JOB_COMPLETION_INDEX`).
@@ -18,14 +23,12 @@ pub struct Shard {
 }
 
 impl Shard {
-    /// Keeps this shard's items from `items`, which must already be in the canonical (sorted) order.
-    pub fn select<T>(&self, items: Vec<T>) -> Vec<T> {
-        items
-            .into_iter()
-            .enumerate()
-            .filter(|(pos, _)| pos % self.count == self.index)
-            .map(|(_, item)| item)
-            .collect()
+    /// Whether the take at `rel` (its path under the input root) is this shard's: the first 8
+    /// bytes of the SHA-256 of the path, modulo the count (stable across runs, builds, machines).
+    pub fn owns(&self, rel: &Path) -> bool {
+        let digest = Sha256::digest(rel.as_os_str().as_encoded_bytes());
+        let key = u64::from_be_bytes(digest[..8].try_into().unwrap_or_default());
+        key % self.count as u64 == self.index as u64
     }
 }
 
@@ -67,20 +70,22 @@ mod tests {
 
     #[test]
     fn shards_partition_exactly_and_balance() {
-        let items: Vec<usize> = (0..23).collect();
-        let mut seen = Vec::new();
+        let takes: Vec<String> = (0..4000).map(|i| format!("actor{}/take{i}.csv", i % 7)).collect();
+        let mut seen = 0;
         for index in 0..4 {
-            let part = Shard { index, count: 4 }.select(items.clone());
-            assert!(part.len() == 5 || part.len() == 6, "unbalanced: {}", part.len());
-            seen.extend(part);
+            let part = takes.iter().filter(|t| Shard { index, count: 4 }.owns(Path::new(t))).count();
+            assert!((900..=1100).contains(&part), "unbalanced: {part} of 4000 in shard {index}");
+            seen += part;
         }
-        seen.sort_unstable();
-        assert_eq!(seen, items, "every take in exactly one shard");
+        assert_eq!(seen, takes.len(), "every take in exactly one shard");
+        assert!(takes.iter().all(|t| Shard { index: 0, count: 1 }.owns(Path::new(t))));
     }
 
     #[test]
-    fn more_shards_than_takes_leaves_some_empty() {
-        assert!(Shard { index: 5, count: 8 }.select(vec![1, 2, 3]).is_empty());
-        assert_eq!(Shard { index: 0, count: 1 }.select(vec![1, 2]), vec![1, 2]);
+    fn a_takes_shard_depends_on_its_path_alone() {
+        // The same path, the same shard, whatever else the library holds; pinned so that pods
+        // of different builds agree (Python: int.from_bytes(sha256(path).digest()[:8], "big") % 3).
+        let owner = |rel: &str| (0..3).find(|&index| Shard { index, count: 3 }.owns(Path::new(rel)));
+        assert_eq!([owner("a.csv"), owner("s1/deep/b.csv"), owner("take 7.json")], [Some(0), Some(0), Some(1)]);
     }
 }

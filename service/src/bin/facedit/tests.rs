@@ -126,6 +126,29 @@ fn shards_split_the_library_exactly() {
     let curves: facedit_proto::ControlCurves =
         serde_json::from_str(&fs::read_to_string(output.join("s1/a.json")).unwrap()).unwrap();
     assert_eq!((curves.names.len(), curves.frames.len()), (12, 90));
+
+    // Takes arriving between shard runs move no other take to another shard, and two takes
+    // writing one output fail once each, in whichever shards hold them.
+    let fresh = dir.path().join("fresh");
+    let fresh_s = fresh.to_str().unwrap();
+    let (_, first) = facedit(&["controls", input_s, "-o", fresh_s, "--shard", "0/3"]);
+    for (rel, seed) in [("s1/0new.csv", 5), ("x.csv", 6), ("x.json", 7)] {
+        let take = if rel.ends_with(".json") { json_take(30) } else { livelink_csv(30, seed) };
+        write(&input.join(rel), &take);
+    }
+    let mut failed = 0;
+    for shard in ["1/3", "2/3", "0/3"] {
+        let (_, stderr) = facedit(&["controls", input_s, "-o", fresh_s, "--shard", shard]);
+        failed += stderr.matches("another input also writes").count();
+    }
+    assert_eq!(failed, 2, "each of the clashing takes told once");
+    assert_eq!(files_under(&fresh), ["s1/0new.json", "s1/a.json", "s1/deep/b.json", "s2/c.json", "s2/j.json"], "shard 0 then: {first}");
+}
+
+/// A small JSON take of `frames` frames.
+fn json_take(frames: usize) -> String {
+    let rows: Vec<String> = (0..frames).map(|t| format!("[{}, 0.1]", 0.01 * t as f32)).collect();
+    format!(r#"{{"fps": 30.0, "names": ["jawOpen", "eyeBlinkLeft"], "frames": [{}]}}"#, rows.join(", "))
 }
 
 #[test]
