@@ -6,7 +6,6 @@ use std::ffi::{OsStr, OsString};
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Suffix of temporary files; the tree walk ignores them (they are also dot-files).
 pub const TMP_SUFFIX: &str = ".facedit-tmp";
@@ -15,9 +14,7 @@ pub const TMP_SUFFIX: &str = ".facedit-tmp";
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
     let dir = parent_dir(path);
     fs::create_dir_all(dir)?;
-    let guard = TempFile { path: temp_path(path) };
-    // create_new: never truncate a temporary file some other writer still owns.
-    let mut file = OpenOptions::new().write(true).create_new(true).open(&guard.path)?;
+    let (mut file, guard) = create_temp(path)?;
     file.write_all(bytes)?;
     // Data on disk before the rename: otherwise a crash right after it can leave a complete
     // name with empty or partial content on delayed-allocation file systems (ext4, xfs).
@@ -36,13 +33,36 @@ fn parent_dir(path: &Path) -> &Path {
     }
 }
 
-/// A unique temporary name beside `path`: `.<name>.<pid>.<n>.facedit-tmp`, the name shortened
-/// as [`fitted_name`] does when the whole would be too long for a file name.
+/// A new temporary file beside `path`, and the guard that removes it. Created with
+/// `create_new`, so never a file some other writer owns; a name already taken (a leftover of
+/// a killed run, or another pod's on a shared volume) is passed over for the next, and left
+/// alone.
+fn create_temp(path: &Path) -> io::Result<(File, TempFile)> {
+    create_temp_from(path, || temp_path(path))
+}
+
+/// [`create_temp`] with the names to try from `names`.
+fn create_temp_from(path: &Path, mut names: impl FnMut() -> PathBuf) -> io::Result<(File, TempFile)> {
+    let mut taken = None;
+    for _ in 0..8 {
+        let tmp = names();
+        match OpenOptions::new().write(true).create_new(true).open(&tmp) {
+            Ok(file) => return Ok((file, TempFile { path: tmp })),
+            Err(err) if err.kind() == io::ErrorKind::AlreadyExists => taken = Some(tmp),
+            Err(err) => return Err(io::Error::new(err.kind(), format!("creating {}: {err}", tmp.display()))),
+        }
+    }
+    let at = taken.map(|t| t.display().to_string()).unwrap_or_default();
+    Err(io::Error::new(io::ErrorKind::AlreadyExists, format!("no free temporary name beside {} (last tried {at})", path.display())))
+}
+
+/// A unique temporary name beside `path`: `.<name>.<random>.facedit-tmp`, the name shortened as
+/// [`fitted_name`] does when the whole would be too long for a file name. Random, not the
+/// process id: in a container every run is pid 1, so a killed run's names would come back.
 fn temp_path(path: &Path) -> PathBuf {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
     let name = path.file_name().unwrap_or_default();
-    parent_dir(path).join(fitted_name(".", name, &format!(".{}.{n}{TMP_SUFFIX}", std::process::id())))
+    let unique = uuid::Uuid::new_v4().simple().to_string();
+    parent_dir(path).join(fitted_name(".", name, &format!(".{}{TMP_SUFFIX}", &unique[..16])))
 }
 
 /// The longest file name most file systems take, in bytes.
@@ -134,6 +154,23 @@ mod tests {
         assert_eq!(a.parent(), Some(Path::new("/x/y")));
         let name = a.file_name().unwrap().to_string_lossy().into_owned();
         assert!(name.starts_with('.') && name.ends_with(TMP_SUFFIX));
+    }
+
+    #[test]
+    fn a_leftover_temporary_file_is_passed_over_and_kept() {
+        let dir = TempDir::new("atomic-leftover");
+        let target = dir.path().join("take.csv");
+        let leftover = dir.path().join(".take.csv.0123456789abcdef.facedit-tmp");
+        fs::write(&leftover, b"a killed run's").unwrap();
+        // The first name tried is the leftover's: the writer moves on to the next.
+        let mut names = [leftover.clone(), dir.path().join(".take.csv.fresh.facedit-tmp")].into_iter();
+        let (file, guard) = create_temp_from(&target, || names.next().unwrap()).unwrap();
+        assert_eq!(guard.path, dir.path().join(".take.csv.fresh.facedit-tmp"));
+        drop((file, guard));
+        assert_eq!(fs::read(&leftover).unwrap(), b"a killed run's", "not ours: left alone");
+        assert!(!dir.path().join(".take.csv.fresh.facedit-tmp").exists(), "ours: removed");
+        write_atomic(&target, b"take").unwrap();
+        assert_eq!(fs::read(&target).unwrap(), b"take");
     }
 
     #[test]

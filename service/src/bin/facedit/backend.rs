@@ -102,6 +102,9 @@ pub enum JobError {
     /// The output path holds a file with no facedit record, which is left alone.
     #[error("{0} exists with no facedit record: not overwritten (--adopt takes an older facedit's outputs as done, --force overwrites)")]
     Unrecorded(String),
+    /// The output was changed since facedit wrote it (by hand?), and is left alone.
+    #[error("{0} was changed since facedit wrote it: not overwritten (--force overwrites)")]
+    ChangedSince(String),
 }
 
 /// What a batch checks before its first take: which model runs it and what it can edit.

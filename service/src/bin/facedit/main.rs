@@ -37,7 +37,7 @@ use backend::{Backend, Operation};
 use cli::{BatchArgs, Cli, Command, EngineArgs, FormatArg};
 use progress::Summary;
 use retry::RetryPolicy;
-use tree::{Job, TakeFormat};
+use tree::{Holder, Job, TakeFormat};
 
 /// Exit status for a usage or setup error (bad options, no bundle), as clap uses.
 const SETUP_ERROR: u8 = 2;
@@ -226,10 +226,11 @@ fn print_plan(jobs: &[Job], failures: &[tree::Failure], force: bool, adopt: bool
         println!("fail\t{}\t{}", f.path.display(), f.reason);
     }
     for job in jobs {
-        let state = match (force, tree::up_to_date(job, recipe), tree::foreign_output(job)) {
+        let state = match (force, tree::up_to_date(job, recipe), tree::holder(job)) {
             (false, true, _) => "up-to-date",
-            (false, false, true) if adopt && tree::newer_than_input(job) => "adopt",
-            (false, false, true) => "not-facedit's",
+            (false, false, Holder::Unrecorded) if adopt && tree::newer_than_input(job) => "adopt",
+            (false, false, Holder::Unrecorded) => "not-facedit's",
+            (false, false, Holder::ChangedSince) => "changed",
             _ => "write",
         };
         println!("{state}\t{}\t{}", job.input.display(), job.output.display());

@@ -12,7 +12,7 @@ use std::time::Instant;
 use crate::atomic::write_atomic;
 use crate::backend::{Backend, JobError, Operation};
 use crate::progress::{Progress, Summary};
-use crate::tree::{foreign_output, newer_than_input, output_record, record_path, up_to_date, Failure, Job, PENDING};
+use crate::tree::{holder, newer_than_input, output_record, record_path, up_to_date, Failure, Holder, Job, PENDING};
 
 /// How to run a batch.
 pub struct Batch<'a> {
@@ -141,15 +141,19 @@ fn guarded(batch: &Batch<'_>, job: &Job) -> Outcome {
 /// With `--adopt`, an unrecorded output newer than its take is recorded as made by this recipe
 /// (and so is up to date); false otherwise, or when the record cannot be written.
 fn adopted(batch: &Batch<'_>, job: &Job) -> bool {
-    let adopt = batch.adopt && !batch.force && foreign_output(job) && newer_than_input(job);
+    let adopt = batch.adopt && !batch.force && holder(job) == Holder::Unrecorded && newer_than_input(job);
     adopt && output_record(job, batch.recipe).is_some_and(|r| write_atomic(&record_path(&job.output), r.as_bytes()).is_ok())
 }
 
 /// Read, process, write atomically, recording the recipe. A file at the output path that
-/// facedit did not write (a take kept in the output folder) is left alone unless `--force`.
+/// facedit did not write (a take kept in the output folder), or an output changed since facedit
+/// wrote it, is left alone unless `--force`.
 fn process(batch: &Batch<'_>, job: &Job) -> Outcome {
-    if !batch.force && foreign_output(job) {
-        return Err(JobError::Unrecorded(job.output.display().to_string()));
+    match holder(job) {
+        _ if batch.force => {}
+        Holder::Unrecorded => return Err(JobError::Unrecorded(job.output.display().to_string())),
+        Holder::ChangedSince => return Err(JobError::ChangedSince(job.output.display().to_string())),
+        Holder::Nothing | Holder::Facedit => {}
     }
     let input = fs::read(&job.input)?;
     let produced = batch.backend.process(batch.op, job, &input)?;
@@ -259,6 +263,25 @@ mod tests {
         let updated = run_with("new");
         assert_eq!((updated.written, updated.up_to_date), (1, 1));
         assert!(record("a.csv").starts_with(&op.recipe("new")), "{}", record("a.csv"));
+    }
+
+    #[test]
+    fn an_output_changed_since_it_was_written_is_kept() {
+        let dir = TempDir::new("changed");
+        write_files(dir.path(), &[("in/a.csv", "ok a")]);
+        let (op, backend) = (Operation::Controls, Upper { calls: AtomicUsize::new(0) });
+        let out = dir.path().join("out/a.csv");
+        let (planned, early) = jobs(dir.path());
+        assert_eq!(run(&batch(&op, &backend, false), planned, early).written, 1);
+        fs::write(&out, "OK A, fixed by hand").unwrap();
+        let (planned, early) = jobs(dir.path());
+        let kept = run(&batch(&op, &backend, false), planned, early);
+        assert_eq!((kept.written, kept.failures.len()), (0, 1));
+        assert!(kept.failures[0].reason.contains("changed since facedit wrote it"), "{}", kept.failures[0].reason);
+        assert_eq!(fs::read_to_string(&out).unwrap(), "OK A, fixed by hand");
+        let (planned, early) = jobs(dir.path());
+        assert_eq!(run(&batch(&op, &backend, true), planned, early).written, 1, "--force overwrites");
+        assert_eq!(fs::read_to_string(&out).unwrap(), "OK A");
     }
 
     #[test]

@@ -263,13 +263,50 @@ pub fn up_to_date(job: &Job, recipe: &str) -> bool {
 }
 
 /// The record of `job`'s output as it stands: `recipe`, then which input made it (its path
-/// under the input root, size and modification time) and the output's format and size.
-/// `None` when either file cannot be read.
+/// under the input root, size and modification time) and the output's format, size and
+/// modification time. `None` when either file cannot be read.
 pub fn output_record(job: &Job, recipe: &str) -> Option<String> {
-    let (input, output) = (fs::metadata(&job.input).ok()?, fs::metadata(&job.output).ok()?);
-    let mtime = input.modified().ok()?.duration_since(std::time::UNIX_EPOCH).ok()?.as_nanos();
-    let format = job.out_format.extension();
-    Some(format!("{recipe}\ninput {:?} bytes={} mtime-ns={mtime}\noutput {format} bytes={}\n", job.rel, input.len(), output.len()))
+    let input = fs::metadata(&job.input).ok()?;
+    let mtime = mtime_ns(&input)?;
+    Some(format!("{recipe}\ninput {:?} bytes={} mtime-ns={mtime}\n{}\n", job.rel, input.len(), output_line(job)?))
+}
+
+/// The record's last line: the output as it stands (format, size, modification time).
+fn output_line(job: &Job) -> Option<String> {
+    let output = fs::metadata(&job.output).ok()?;
+    Some(format!("output {} bytes={} mtime-ns={}", job.out_format.extension(), output.len(), mtime_ns(&output)?))
+}
+
+fn mtime_ns(meta: &fs::Metadata) -> Option<u128> {
+    Some(meta.modified().ok()?.duration_since(std::time::UNIX_EPOCH).ok()?.as_nanos())
+}
+
+/// What a job's output path holds, as far as overwriting it goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Holder {
+    /// Nothing yet.
+    Nothing,
+    /// An output facedit wrote (or was writing), as it left it.
+    Facedit,
+    /// A file with no facedit record: a take or anything else the user keeps there.
+    Unrecorded,
+    /// An output facedit wrote, changed since (its size or modification time differs from its
+    /// record's): perhaps fixed by hand, so not overwritten unasked either.
+    ChangedSince,
+}
+
+/// Who holds `job`'s output path (see [`Holder`]). A record older than the output's
+/// modification time in records reads as facedit's: such outputs are remade once.
+pub fn holder(job: &Job) -> Holder {
+    if !job.output.exists() {
+        return Holder::Nothing;
+    }
+    let Ok(record) = fs::read_to_string(record_path(&job.output)) else { return Holder::Unrecorded };
+    let recorded = record.lines().last().filter(|l| !record.starts_with(PENDING) && l.contains(" mtime-ns="));
+    match recorded {
+        Some(line) if output_line(job).as_deref() != Some(line) => Holder::ChangedSince,
+        _ => Holder::Facedit,
+    }
 }
 
 /// True when `job`'s output exists and is at least as new as its input.
@@ -278,11 +315,6 @@ pub fn newer_than_input(job: &Job) -> bool {
     matches!((modified(&job.output), modified(&job.input)), (Some(out), Some(inp)) if out >= inp)
 }
 
-/// True when `job`'s output path holds a file that facedit did not write (no record): a take
-/// or anything else the user keeps there, which a batch must not overwrite unasked.
-pub fn foreign_output(job: &Job) -> bool {
-    job.output.exists() && !record_path(&job.output).exists()
-}
 
 #[cfg(test)]
 mod tests {
@@ -384,10 +416,10 @@ mod tests {
         };
         assert!(!up_to_date(&job, "clean 1"), "missing output is not done");
         touch(&output, "y");
-        assert!(foreign_output(&job), "a file facedit did not write");
+        assert_eq!(holder(&job), Holder::Unrecorded, "a file facedit did not write");
         assert!(!up_to_date(&job, "clean 1"), "nor is it done");
         touch(&record_path(&output), "clean 1");
-        assert!(!foreign_output(&job));
+        assert_eq!(holder(&job), Holder::Facedit, "a record that names no output (an older facedit's)");
         let now = SystemTime::now();
         set_mtime(&input, now - Duration::from_secs(60));
         set_mtime(&output, now - Duration::from_secs(30));
@@ -397,11 +429,17 @@ mod tests {
         assert!(!up_to_date(&job, "clean 0.5"), "made by another recipe");
         assert!(!up_to_date(&Job { rel: "other.csv".into(), ..job.clone() }, "clean 1"), "made from another take");
         assert!(!up_to_date(&Job { out_format: TakeFormat::Json, ..job.clone() }, "clean 1"), "in another format");
+        assert_eq!(holder(&job), Holder::Facedit);
         touch(&output, "yy");
         set_mtime(&output, now - Duration::from_secs(30));
         assert!(!up_to_date(&job, "clean 1"), "the output changed since");
+        assert_eq!(holder(&job), Holder::ChangedSince, "and is not overwritten unasked");
+        touch(&output, "z");
+        set_mtime(&output, now - Duration::from_secs(20));
+        assert_eq!(holder(&job), Holder::ChangedSince, "changed to the same size");
         touch(&output, "y");
         set_mtime(&output, now - Duration::from_secs(30));
+        assert_eq!(holder(&job), Holder::Facedit, "as it was recorded");
         touch(&input, "x2");
         set_mtime(&input, now - Duration::from_secs(90));
         assert!(!up_to_date(&job, "clean 1"), "another input at the same path, older than the output");
