@@ -104,6 +104,9 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
     if !args.input.exists() {
         bail!("input {} does not exist", args.input.display());
     }
+    if !args.input.is_file() && !args.input.is_dir() {
+        bail!("input {} is neither a file nor a folder", args.input.display());
+    }
     if same_path(&args.input, &args.output) {
         bail!("the output must differ from the input (outputs never overwrite takes)");
     }
@@ -113,9 +116,6 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
     let out_format = output_format(&op, &args)?;
     let found = tree::discover(&args.input, Some(&args.output), |f| op.accepts(f));
     let skipped = found.skipped.describe();
-    if let Some(line) = &skipped {
-        tracing::info!("{line}");
-    }
     // The whole library is planned before it is dealt, so that two takes writing one output
     // fail in whichever shards hold them, and each failure is told by one shard only.
     let (mut jobs, mut failures) = tree::plan(&args.input, &args.output, found.takes, |f| out_format.unwrap_or(op.default_output(f)));
@@ -133,6 +133,10 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
     tracing::info!(op = op.name(), takes = jobs.len(), shard = ?args.shard.map(|s| s.to_string()), bundle_sha256 = %model.bundle_sha256, "planned");
     if args.dry_run {
         print_plan(&jobs, &failures, args.force, args.adopt, &recipe);
+        // Beside the plan, as the summary would tell it.
+        if let Some(line) = &skipped {
+            eprintln!("facedit {}: {line}", op.name());
+        }
         return Ok(None);
     }
     writable_output_root(&args, &jobs)?;

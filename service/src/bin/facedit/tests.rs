@@ -240,6 +240,10 @@ fn usage_errors_exit_2() {
     let dir = TempDir::new("e2e-usage");
     let missing = dir.path().join("nope");
     assert_eq!(facedit(&["clean", missing.to_str().unwrap(), "-o", "x"]).0, 2);
+    let pipe = dir.path().join("pipe.csv");
+    assert!(Process::new("mkfifo").arg(&pipe).status().unwrap().success());
+    let (code, stderr) = facedit(&["clean", pipe.to_str().unwrap(), "-o", "x.csv"]);
+    assert!(code == 2 && stderr.contains("neither a file nor a folder"), "a pipe is no take: {stderr}");
     let input = dir.path().join("t.csv");
     write(&input, &livelink_csv(10, 0));
     let (code, stderr) = facedit(&["controls", input.to_str().unwrap(), "-o", "x.csv"]);
@@ -300,6 +304,11 @@ fn dry_run_lists_and_writes_nothing() {
     assert_eq!(code, 0, "{stderr}");
     assert_eq!(stdout.matches("fail\t").count(), 2, "{stdout}");
     assert_eq!(stdout.matches("another input also writes").count(), 2, "{stdout}");
+    // What the walk passed over is told beside the plan too.
+    write(&input.join("notes.txt"), "x");
+    let (_, stdout, stderr) = facedit_with_stdout(&["clean", input.to_str().unwrap(), "-o", output.to_str().unwrap(), "--dry-run"]);
+    assert!(stderr.contains("facedit clean: skipped: 1 file this command does not read"), "{stderr}");
+    assert!(!stdout.contains("skipped"), "the plan's lines stay parseable: {stdout}");
 }
 
 /// SIGKILL in the middle of a batch: every output present afterwards is complete, and the re-run

@@ -98,6 +98,8 @@ pub struct Skipped {
     pub hidden: usize,
     /// Files whose extension this command does not read.
     pub not_takes: usize,
+    /// Entries that are neither files nor folders (pipes, sockets, devices, dangling links).
+    pub special: usize,
     /// The output folder, when it lies inside the input folder.
     pub output_folder: Option<PathBuf>,
 }
@@ -112,6 +114,9 @@ impl Skipped {
         if self.not_takes > 0 {
             let files = if self.not_takes == 1 { "file" } else { "files" };
             parts.push(format!("{} {files} this command does not read (by extension)", self.not_takes));
+        }
+        if self.special > 0 {
+            parts.push(format!("{} neither files nor folders", self.special));
         }
         if let Some(folder) = &self.output_folder {
             parts.push(format!("the output folder {} inside the input", folder.display()));
@@ -137,11 +142,12 @@ pub fn discover(input: &Path, exclude: Option<&Path>, accepts: impl Fn(TakeForma
     for entry in entries {
         match entry {
             Ok(entry) if entry.file_type().is_file() => add_file(input, &entry, &accepts, &mut found),
-            Ok(_) => {}
+            Ok(entry) if entry.file_type().is_dir() => {}
+            Ok(_) => found.skipped.special += 1,
             Err(err) => found.errors.push(walk_failure(input, err)),
         }
     }
-    found.skipped = Skipped { not_takes: found.skipped.not_takes, ..skipped };
+    found.skipped = Skipped { not_takes: found.skipped.not_takes, special: found.skipped.special, ..skipped };
     found
 }
 
@@ -157,10 +163,13 @@ fn single_file(input: &Path, accepts: &impl Fn(TakeFormat) -> bool, found: &mut 
     }
 }
 
-/// Skips dot-entries below the root and the excluded (output) directory, counting them.
+/// Skips dot-entries below the root and the excluded (output) directory, counting them
+/// (facedit's own records and temporary files are not worth telling).
 fn keep_entry(entry: &walkdir::DirEntry, exclude: Option<&Path>, skipped: &mut Skipped) -> bool {
-    if entry.depth() > 0 && entry.file_name().to_string_lossy().starts_with('.') {
-        skipped.hidden += 1;
+    let name = entry.file_name().to_string_lossy();
+    if entry.depth() > 0 && name.starts_with('.') {
+        let facedits = name == RECORD_DIR || name.ends_with(crate::atomic::TMP_SUFFIX);
+        skipped.hidden += usize::from(!facedits);
         return false;
     }
     let excluded = match exclude {
@@ -342,11 +351,17 @@ mod tests {
         assert_eq!(rels, ["a/deep/x.json", "a/take1.CSV", "b/take2.csv"]);
         assert!(found.errors.is_empty());
         // What was passed over is counted: .hidden/ (once) and a/.tmp.csv; notes.txt.
-        assert_eq!(found.skipped, Skipped { hidden: 2, not_takes: 1, output_folder: None });
+        assert_eq!(found.skipped, Skipped { hidden: 2, not_takes: 1, special: 0, output_folder: None });
         assert_eq!(found.skipped.describe().as_deref(), Some("skipped: 2 hidden (names starting with '.'), 1 file this command does not read (by extension)"));
         let csv_only = discover(dir.path(), None, |f| f == TakeFormat::Csv);
         assert_eq!(csv_only.takes.len(), 2);
         assert_eq!(csv_only.skipped.not_takes, 2, "the JSON take too");
+        // facedit's own records and temporary files are not told; a pipe is.
+        touch(&dir.path().join("a/.facedit/take1.csv.recipe"), "x");
+        touch(&dir.path().join("a/.take1.csv.0123.facedit-tmp"), "x");
+        assert!(std::process::Command::new("mkfifo").arg(dir.path().join("b/pipe.csv")).status().unwrap().success());
+        let again = discover(dir.path(), None, |_| true);
+        assert_eq!((again.skipped.hidden, again.skipped.special, again.takes.len()), (2, 1, 3), "{:?}", again.skipped);
     }
 
     #[test]
