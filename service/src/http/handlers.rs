@@ -84,7 +84,7 @@ pub async fn clean_animation(
 }
 
 /// `POST /v1/synthesize`: control curves → animation (the 52 ARKit channels, canonical order; as
-/// CSV, a Live Link Face take with its rotation columns at 0).
+/// CSV, laid out as a Live Link Face capture, rotations at 0).
 pub async fn synthesize_animation(
     State(state): State<AppState>,
     headers: HeaderMap,
@@ -94,13 +94,12 @@ pub async fn synthesize_animation(
     let engine = state.engine()?;
     let curves = convert::curves_in(curves, engine.rig(), state.config.max_frames)?;
     let frames = curves.frames.nrows();
-    let rotations = engine.bundle().rotations.clone();
     let out = state
         .inference
         .run("synthesize", frames, move || engine.synthesize(&curves))
         .await?;
     let out = match reply {
-        Format::Csv => livelink::synthesized_take(out, &rotations),
+        Format::Csv => livelink::synthesized_take(out),
         Format::Json => out,
     };
     Ok(AnimationReply { anim: out, format: reply })

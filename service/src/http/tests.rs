@@ -412,18 +412,22 @@ async fn synthesize_from_measured_controls() {
     let out: wire::Animation = body(res).await;
     assert_eq!(out.frames.len(), 16);
     assert_eq!(out.names.len(), 52);
-    // As CSV, a Live Link Face take: PascalCase names, then the bundle's rotations, at 0.
+    // As CSV, laid out as a Live Link Face capture: its 61 columns in its order, rotations at 0.
     let mut req = post("/v1/synthesize", &curves);
     req.headers_mut().insert(header::ACCEPT, HeaderValue::from_static("text/csv"));
     let res = send(app(), req).await;
     assert_eq!(res.status(), StatusCode::OK);
     let bytes = to_bytes(res.into_body(), usize::MAX).await.expect("body");
     let take = crate::pipeline::livelink::parse(std::str::from_utf8(&bytes).expect("utf-8"), None).expect("a take");
-    let pascal: Vec<String> = out.names.iter().map(|n| crate::pipeline::names::to_pascal(n)).chain(["HeadYaw".to_owned()]).collect();
-    assert_eq!(take.names, pascal);
-    assert!(take.frames.column(52).iter().all(|v| *v == 0.0));
+    assert_eq!(take.names, crate::pipeline::livelink::CAPTURE_COLUMNS);
+    for (j, name) in take.names.iter().enumerate() {
+        match out.names.iter().position(|n| n.eq_ignore_ascii_case(name)) {
+            Some(c) => assert!(take.frames.column(j).iter().zip(&out.frames).all(|(v, row)| *v == row[c]), "{name}"),
+            None => assert!(take.frames.column(j).iter().all(|v| *v == 0.0), "{name} is not synthesized: 0"),
+        }
+    }
     let first_row = std::str::from_utf8(&bytes).expect("utf-8").lines().nth(1).expect("a row").to_owned();
-    assert_eq!(first_row.split(',').nth(1), Some("53"), "BlendShapeCount counts the columns");
+    assert_eq!(first_row.split(',').nth(1), Some("61"), "BlendShapeCount counts the columns");
     let unknown = wire::ControlCurves {
         names: vec!["nose_length".into()],
         frames: vec![vec![1.0]],

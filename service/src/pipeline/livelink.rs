@@ -244,17 +244,37 @@ pub fn write(anim: &Animation) -> Result<String, PipelineError> {
     String::from_utf8(bytes).map_err(|e| PipelineError::invalid("csv", e.to_string()))
 }
 
-/// A synthesized animation (the bundle's ARKit channels, no CSV of its own) laid out as a Live
-/// Link Face take, which importers of those takes expect: the names in Live Link Face's
-/// PascalCase, then the `rotations` columns (head and eyes), held at 0 since control curves say
-/// nothing of them. `BlendShapeCount` then reads 61, as in a capture.
-pub fn synthesized_take(mut anim: Animation, rotations: &[String]) -> Animation {
-    let channels = anim.names.len();
-    anim.names = anim.names.iter().map(|n| super::names::to_pascal(n)).chain(rotations.iter().cloned()).collect();
-    let mut frames = Array2::zeros((anim.len(), anim.names.len()));
-    frames.slice_mut(ndarray::s![.., ..channels]).assign(&anim.frames);
-    anim.frames = frames;
-    anim
+/// The columns of a Live Link Face capture after `Timecode,BlendShapeCount`, in its order (the
+/// app's export layout; importers of its takes may read columns by position).
+pub const CAPTURE_COLUMNS: [&str; 61] = [
+    "EyeBlinkLeft", "EyeLookDownLeft", "EyeLookInLeft", "EyeLookOutLeft", "EyeLookUpLeft",
+    "EyeSquintLeft", "EyeWideLeft", "EyeBlinkRight", "EyeLookDownRight", "EyeLookInRight",
+    "EyeLookOutRight", "EyeLookUpRight", "EyeSquintRight", "EyeWideRight", "JawForward",
+    "JawRight", "JawLeft", "JawOpen", "MouthClose", "MouthFunnel", "MouthPucker", "MouthRight",
+    "MouthLeft", "MouthSmileLeft", "MouthSmileRight", "MouthFrownLeft", "MouthFrownRight",
+    "MouthDimpleLeft", "MouthDimpleRight", "MouthStretchLeft", "MouthStretchRight",
+    "MouthRollLower", "MouthRollUpper", "MouthShrugLower", "MouthShrugUpper", "MouthPressLeft",
+    "MouthPressRight", "MouthLowerDownLeft", "MouthLowerDownRight", "MouthUpperUpLeft",
+    "MouthUpperUpRight", "BrowDownLeft", "BrowDownRight", "BrowInnerUp", "BrowOuterUpLeft",
+    "BrowOuterUpRight", "CheekPuff", "CheekSquintLeft", "CheekSquintRight", "NoseSneerLeft",
+    "NoseSneerRight", "TongueOut", "HeadYaw", "HeadPitch", "HeadRoll", "LeftEyeYaw",
+    "LeftEyePitch", "LeftEyeRoll", "RightEyeYaw", "RightEyePitch", "RightEyeRoll",
+];
+
+/// A synthesized animation (ARKit channels, no CSV of its own) laid out as a Live Link Face
+/// capture: [`CAPTURE_COLUMNS`] in order, the head and eye rotations (and any channel it does
+/// not carry) held at 0, since control curves say nothing of them; a column the capture layout
+/// does not name comes after. `BlendShapeCount` then reads 61, as in a capture.
+pub fn synthesized_take(anim: Animation) -> Animation {
+    let extra = anim.names.iter().filter(|n| !CAPTURE_COLUMNS.iter().any(|c| c.eq_ignore_ascii_case(n)));
+    let names: Vec<String> = CAPTURE_COLUMNS.iter().map(|c| c.to_string()).chain(extra.cloned()).collect();
+    let mut frames = Array2::zeros((anim.len(), names.len()));
+    for (j, name) in names.iter().enumerate() {
+        if let Some(c) = anim.names.iter().position(|n| n.eq_ignore_ascii_case(name)) {
+            frames.column_mut(j).assign(&anim.frames.column(c));
+        }
+    }
+    Animation { names, frames, ..anim }
 }
 
 /// `anim` written over the CSV it was read from: every record whose cells all hold the
@@ -338,6 +358,20 @@ mod tests {
         12:22:00:02.595,3,0.3,1.0625,0.5\n\
         12:22:00:06.595,3,0.4,0.0,0.0\n\
         12:22:00:08.595,0\n";
+
+    #[test]
+    fn capture_columns_are_a_real_captures_and_a_synthesized_take_keeps_them() {
+        if let Some(take) = crate::pipeline::testutil::real_take("alexdjulin/apfel.csv") {
+            assert_eq!(take.names, CAPTURE_COLUMNS, "the layout of a Live Link Face export");
+        }
+        let names = vec!["jawOpen".to_owned(), "eyeBlinkLeft".to_owned(), "custom".to_owned()];
+        let anim = Animation { fps: 30.0, names, frames: ndarray::array![[0.5, 0.25, 7.0]], timecodes: None, lost: vec![], source: None };
+        let take = synthesized_take(anim);
+        assert_eq!(take.names.len(), 62);
+        assert_eq!((&take.names[..61], take.names[61].as_str()), (&CAPTURE_COLUMNS.map(String::from)[..], "custom"));
+        let at = |name: &str| take.frames[[0, take.names.iter().position(|n| n == name).unwrap()]];
+        assert_eq!((at("JawOpen"), at("EyeBlinkLeft"), at("custom"), at("HeadYaw")), (0.5, 0.25, 7.0, 0.0));
+    }
 
     #[test]
     fn parses_by_name_and_derives_fps_with_gaps() {

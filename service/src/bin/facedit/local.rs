@@ -43,7 +43,7 @@ impl Local {
             let frames = curves.frames.nrows();
             let anim = self.engine.synthesize(&curves).map_err(pipeline)?;
             let anim = match job.out_format {
-                TakeFormat::Csv => livelink::synthesized_take(anim, &self.engine.bundle().rotations),
+                TakeFormat::Csv => livelink::synthesized_take(anim),
                 TakeFormat::Json => anim,
             };
             return Ok((Output::Anim(anim), frames));

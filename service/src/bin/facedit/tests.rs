@@ -186,9 +186,10 @@ fn edit_then_synthesize_and_script_changes_redo() {
     let (code, stderr) = facedit(&["synthesize", curves.to_str().unwrap(), "-o", synth.to_str().unwrap(), "--format", "csv"]);
     assert_eq!(code, 0, "{stderr}");
     assert_eq!(files_under(&synth), ["t.csv"]);
-    // A Live Link Face take: PascalCase names, then the rotation columns.
+    // Laid out as a Live Link Face capture.
     let header = fs::read_to_string(synth.join("t.csv")).unwrap().lines().next().unwrap_or_default().to_owned();
-    assert!(header.starts_with("Timecode,BlendShapeCount,EyeBlinkLeft,") && header.ends_with(",HeadYaw"), "{header}");
+    let capture = facedit_service::pipeline::livelink::CAPTURE_COLUMNS.join(",");
+    assert_eq!(header, format!("Timecode,BlendShapeCount,{capture}"));
 }
 
 /// The committed bundle copied to `to`, with `bundle.json` changed by `edit` and its line of
