@@ -321,6 +321,9 @@ fn rewrite(src: &CsvSource, anim: &Animation) -> Option<String> {
         }
         t += 1;
     }
+    // What follows the last record: a CRLF file's last `\n` (the reader stops at its `\r`),
+    // trailing blank lines.
+    out.push_str(src.text.get(start..)?);
     (t == anim.len()).then_some(out)
 }
 
@@ -497,6 +500,10 @@ mod tests {
                     00:00:00:01.000,0\r\n\
                     00:00:00:02.000,2,0.2,0.0000000000\r\n\
                     00:00:00:03.000,2,0.3,0.5";
+        for ending in ["\r\n", "\r\n\r\n", "\n"] {
+            let ended = format!("{text}{ending}");
+            assert_eq!(write(&parse(&ended, None).unwrap()).unwrap(), ended, "ending {ending:?}: byte for byte");
+        }
         let mut a = parse(text, None).unwrap();
         assert_eq!(write(&a).unwrap(), text, "unchanged: byte for byte");
         a.frames[[1, 0]] = 0.75;
