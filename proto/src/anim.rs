@@ -20,7 +20,8 @@ pub struct Animation {
     /// finite values.
     pub frames: Vec<Vec<f32>>,
     /// Live Link Face timecodes, one per frame, written back unchanged (present when the
-    /// animation came from CSV).
+    /// animation came from CSV). They must increase and give the frame rate `fps` says (within
+    /// 1%; a take shorter than a second at any standard timecode rate).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub timecodes: Option<Vec<String>>,
 }

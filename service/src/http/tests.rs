@@ -652,6 +652,9 @@ async fn errors_name_the_field_the_client_sent() {
         ("/v1/edit", json, r#"{"animation":{"fps":30,"names":["jawOpen"],"frames":[[0.1],[0.2]]},"edits":[{"op":"set","control":"lips_inner_vertical","start":0,"end":2,"value":-5}]}"#, invalid, i, Some("edits[0].value")),
         // Inside a per-frame array, the element.
         ("/v1/edit", json, r#"{"animation":{"fps":30,"names":["jawOpen"],"frames":[[0.1],[0.2]]},"edits":[{"op":"set","control":"lips_inner_vertical","start":0,"end":2,"values":[1,null]}]}"#, bad, b, Some("edits[0].values[1]")),
+        // JSON timecodes give the frame rate fps says: written to CSV they are all that tells it.
+        ("/v1/clean", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1],[0.1],[0.1]],"timecodes":["00:00:00:00.000","00:00:00:00.030","00:00:00:00.060"]}"#, invalid, i, Some("timecodes")),
+        ("/v1/controls", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1],[0.1],[0.1]],"timecodes":["00:00:00:58.000","00:00:00:59.000","00:00:01:00.000"]}"#, invalid, i, Some("timecodes")),
         // The query's parameter, not the query.
         ("/v1/clean?strength=abc", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("strength")),
         ("/v1/clean?strenght=0.5", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("strenght")),

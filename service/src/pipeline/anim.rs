@@ -63,7 +63,7 @@ impl Animation {
         validate_fps(self.fps)?;
         validate_frames(&self.frames, self.names.len())?;
         if let Some(tc) = &self.timecodes {
-            validate_timecodes(tc, self.len())?;
+            validate_timecodes(tc, self.len(), self.fps)?;
         }
         if let Some(i) = self.lost.iter().position(|l| l.before > self.len() || !is_timecode(&l.timecode)) {
             return Err(PipelineError::invalid(format!("lost[{i}]"), "a lost row needs a timecode and a frame it comes before"));
@@ -99,7 +99,7 @@ impl ControlCurves {
             return Err(PipelineError::invalid(format!("frames[{t}][{k}]"), format!("{v} cm is beyond ±{MAX_CM} cm")));
         }
         match &self.timecodes {
-            Some(tc) => validate_timecodes(tc, self.len()),
+            Some(tc) => validate_timecodes(tc, self.len(), self.fps),
             None => Ok(()),
         }
     }
@@ -122,8 +122,9 @@ fn frame_times(len: usize, fps: f64, timecodes: Option<&[String]>) -> Vec<f64> {
 
 /// One timecode per frame, each written back into CSV as it is: a newline or a comma in one
 /// would break the file, and anything else is no timecode either. They must increase, as a
-/// CSV's must (they give the frames' times).
-fn validate_timecodes(tc: &[String], frames: usize) -> Result<(), PipelineError> {
+/// CSV's must (they give the frames' times), and give the frame rate `fps` says (within 1%):
+/// written to CSV they are all that tells it.
+fn validate_timecodes(tc: &[String], frames: usize, fps: f64) -> Result<(), PipelineError> {
     if tc.len() != frames {
         return Err(PipelineError::invalid("timecodes", format!("{} timecodes for {frames} frames", tc.len())));
     }
@@ -131,7 +132,10 @@ fn validate_timecodes(tc: &[String], frames: usize) -> Result<(), PipelineError>
         return Err(PipelineError::invalid(format!("timecodes[{i}]"), format!("{:?} is not HH:MM:SS:FF.mmm", tc[i])));
     }
     if frames >= 2 {
-        livelink::timecode_times(tc)?;
+        let times = livelink::timecode_times(tc)?;
+        if !livelink::agrees_with(&times, fps) {
+            return Err(PipelineError::invalid("timecodes", format!("the timecodes give {} frames per second, fps says {fps}", times.fps)));
+        }
     }
     Ok(())
 }
@@ -236,7 +240,16 @@ mod tests {
             assert!(matches!(a.validate(), Err(PipelineError::Invalid { field, .. }) if field == format!("timecodes[{at}]")), "{bad:?}");
         }
         a.timecodes = Some(["10:00:00:00.000", "10:00:00:01.000"].map(String::from).to_vec());
-        assert!(a.validate().is_ok());
+        assert!(a.validate().is_ok(), "within a second: 30 fps at a 30 fps timecode rate");
+        // They give the frame rate fps says: measured where a second rolls over, else at any
+        // standard timecode rate.
+        let mut b = anim(Array2::zeros((3, 1)));
+        b.timecodes = Some(["00:00:00:58.000", "00:00:00:59.000", "00:00:01:00.000"].map(String::from).to_vec());
+        assert!(matches!(b.validate(), Err(PipelineError::Invalid { field, .. }) if field == "timecodes"), "60 fps timecodes, fps 30");
+        b.fps = 60.0;
+        assert!(b.validate().is_ok());
+        b.timecodes = Some(["00:00:00:00.000", "00:00:00:00.030", "00:00:00:00.060"].map(String::from).to_vec());
+        assert!(b.validate().is_err(), "2000 fps at 60, 800 at 24: no rate gives 60");
     }
 
     #[test]

@@ -20,6 +20,9 @@ pub struct TimecodeTimes {
     pub fps: f64,
     /// Some step is longer than 1.5 median steps (dropped frames).
     pub has_gaps: bool,
+    /// The timecode rate (FF per second) was measured where a second rolls over; a take that
+    /// never crosses a second is read at 60, Live Link Face's rate, and its fps is a guess.
+    pub rate_measured: bool,
 }
 
 /// Frame rate given to a one-frame take (nothing to derive it from): Live Link Face's timecode rate.
@@ -51,7 +54,10 @@ pub fn timecode_times(timecodes: &[String]) -> Result<TimecodeTimes, PipelineErr
     if parsed.len() < 2 {
         return Err(PipelineError::invalid("timecodes", "at least two frames are needed to derive fps"));
     }
-    let rate = timecode_rate(&parsed);
+    let (rate, rate_measured) = match timecode_rate(&parsed) {
+        Some(rate) => (rate, true),
+        None => (60.0, false),
+    };
     if let Some(i) = parsed.iter().position(|(_, ff)| *ff >= rate) {
         return Err(PipelineError::invalid(format!("timecodes[{i}]"), format!("{:?}: frame {} is past the timecode rate ({rate})", timecodes[i], parsed[i].1)));
     }
@@ -67,12 +73,22 @@ pub fn timecode_times(timecodes: &[String]) -> Result<TimecodeTimes, PipelineErr
     }
     let t0 = times[0];
     times.iter_mut().for_each(|t| *t -= t0);
-    frame_rate(times)
+    Ok(TimecodeTimes { rate_measured, ..frame_rate(times)? })
+}
+
+/// Whether timecodes read as `times` give the frame rate `fps` (within 1%). When the timecode
+/// rate was not measured, at any standard rate: the times scale with it.
+pub fn agrees_with(times: &TimecodeTimes, fps: f64) -> bool {
+    let close = |given: f64| (given / fps - 1.0).abs() <= 0.01;
+    match times.rate_measured {
+        true => close(times.fps),
+        false => TIMECODE_RATES.iter().any(|rate| close(times.fps * rate / 60.0)),
+    }
 }
 
 /// The timecode rate: the FF count at which the second rolls over, measured at second
-/// boundaries and snapped to a standard rate (60 when the take never crosses a second).
-fn timecode_rate(parsed: &[(f64, f64)]) -> f64 {
+/// boundaries and snapped to a standard rate (None when the take never crosses a second).
+fn timecode_rate(parsed: &[(f64, f64)]) -> Option<f64> {
     let steps: Vec<f64> = parsed.windows(2).filter(|w| w[0].0 == w[1].0).map(|w| w[1].1 - w[0].1).collect();
     let step = median(steps).unwrap_or(1.0);
     let rolls: Vec<f64> = parsed
@@ -80,10 +96,8 @@ fn timecode_rate(parsed: &[(f64, f64)]) -> f64 {
         .filter(|w| w[1].0 == w[0].0 + 1.0)
         .map(|w| w[0].1 + step - w[1].1)
         .collect();
-    match median(rolls) {
-        Some(r) => *TIMECODE_RATES.iter().min_by(|a, b| (*a - r).abs().total_cmp(&(*b - r).abs())).unwrap_or(&60.0),
-        None => 60.0,
-    }
+    let r = median(rolls)?;
+    TIMECODE_RATES.iter().copied().min_by(|a, b| (*a - r).abs().total_cmp(&(*b - r).abs()))
 }
 
 /// fps from the steps that are not gaps; refuses non-increasing timecodes.
@@ -97,7 +111,7 @@ fn frame_rate(times: Vec<f64>) -> Result<TimecodeTimes, PipelineError> {
     let fps = regular.len() as f64 / regular.iter().sum::<f64>();
     let fps = (fps * 100.0).round() / 100.0;
     let has_gaps = regular.len() < dts.len();
-    Ok(TimecodeTimes { times, fps, has_gaps })
+    Ok(TimecodeTimes { times, fps, has_gaps, rate_measured: true })
 }
 
 fn median(mut v: Vec<f64>) -> Option<f64> {
