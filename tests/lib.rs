@@ -268,9 +268,22 @@ impl Client {
         }
     }
 
-    /// Sends a Close of its own.
+    /// Closes the session as a client should: a Close (1000), then the server's answer, which
+    /// must come and echo the code (RFC 6455 §5.5.1; a browser reports 1006 otherwise).
     pub async fn close(&mut self) -> Result<(), Error> {
-        Ok(self.ws.close(None).await?)
+        use tokio_tungstenite::tungstenite::protocol::{frame::coding::CloseCode, CloseFrame};
+        self.ws.close(Some(CloseFrame { code: CloseCode::Normal, reason: "done".into() })).await?;
+        loop {
+            match tokio::time::timeout(Duration::from_secs(5), self.ws.next()).await? {
+                Some(Ok(Message::Close(frame))) => {
+                    let code = frame.map(|f| u16::from(f.code));
+                    return if code == Some(1000) { Ok(()) } else { Err(format!("the server answered Close with {code:?}").into()) };
+                }
+                Some(Ok(_)) => continue, // messages already on their way
+                Some(Err(err)) => return Err(format!("no Close answered: {err}").into()),
+                None => return Err("the server dropped the socket without answering the Close".into()),
+            }
+        }
     }
 }
 

@@ -107,6 +107,9 @@ fn session_messages_snapshot() {
         &done,
         json!({"type": "done", "seq": 7, "folded": [4, 5, 6], "changed_frames": 12}),
     );
+    // Nothing folded: still there, as the README shows it.
+    let alone = ServerMessage::Done { seq: 8, folded: vec![], changed_frames: 3 };
+    snapshot(&alone, json!({"type": "done", "seq": 8, "folded": [], "changed_frames": 3}));
 }
 
 #[test]

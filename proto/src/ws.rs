@@ -102,10 +102,10 @@ pub enum ServerMessage {
         weights: Vec<Vec<f32>>,
     },
     /// Edit `seq` is computed and every changed frame was sent; `folded` lists earlier edits whose
-    /// effect is included (they get no `done` of their own).
+    /// effect is included (they get no `done` of their own), `[]` when there were none.
     Done {
         seq: u64,
-        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        #[serde(default)]
         folded: Vec<u64>,
         /// Number of frames sent for it.
         changed_frames: usize,

@@ -693,25 +693,27 @@ async fn open_sessions_share_a_budget_of_frames() -> Result<(), Error> {
     Ok(())
 }
 
-/// A server with a 64 KiB message limit and an opened session that has just sent `bytes` of
-/// text and been answered `payload_too_large`.
-async fn refused_oversized(bytes: usize) -> Result<(Server, Client), Error> {
+/// A server with a 64 KiB message limit and an opened session that has just sent an edit (seq
+/// 7) padded to `bytes` of text and been answered `payload_too_large`, with the edit's seq when
+/// the message was read whole (`seq`).
+async fn refused_oversized(bytes: usize, seq: Option<u64>) -> Result<(Server, Client), Error> {
     let config = Config { max_body_bytes: 64 * 1024, ..Config::from_defaults() };
     let server = Server::start_with(config).await;
     let info = model(&server).await;
     let mut client = server.session().await?;
     open(&mut client, &animation(&info.channels, 16, info.fps), SessionOptions::default()).await?;
-    client.send_raw(&"x".repeat(bytes)).await?;
+    let head = r#"{"type":"edit","seq":7,"ops":[],"pad":""#;
+    client.send_raw(&format!("{head}{}\"}}", "x".repeat(bytes - head.len() - 2))).await?;
     match client.recv().await? {
-        Received::Json(ServerMessage::Error { seq: None, error }) => assert_eq!(error.code, ErrorCode::PayloadTooLarge),
-        other => return Err(format!("expected payload_too_large, got {other:?}").into()),
+        Received::Json(ServerMessage::Error { seq: told, error }) if told == seq => assert_eq!(error.code, ErrorCode::PayloadTooLarge),
+        other => return Err(format!("expected payload_too_large for seq {seq:?}, got {other:?}").into()),
     }
     Ok((server, client))
 }
 
 #[tokio::test]
 async fn a_message_over_the_size_limit_gets_an_error_and_the_session_stays_open() -> Result<(), Error> {
-    let (server, mut client) = refused_oversized(70 * 1024).await?;
+    let (server, mut client) = refused_oversized(70 * 1024, Some(7)).await?;
     export(&mut client, 1).await?;
     server.stop(Duration::from_secs(10)).await?;
     Ok(())
@@ -719,7 +721,7 @@ async fn a_message_over_the_size_limit_gets_an_error_and_the_session_stays_open(
 
 #[tokio::test]
 async fn a_message_far_over_the_size_limit_is_told_and_closes_with_1009() -> Result<(), Error> {
-    let (server, mut client) = refused_oversized(100 * 1024).await?;
+    let (server, mut client) = refused_oversized(100 * 1024, None).await?;
     match client.recv().await? {
         Received::Close(code) => assert_eq!(code, Some(1009)),
         other => return Err(format!("expected Close 1009, got {other:?}").into()),

@@ -195,7 +195,7 @@ impl Session {
                         .close(close_code::AWAY, "server shutting down", End::Shutdown)
                         .await
                 }
-                Some(Incoming::Closed) => return End::Client,
+                Some(Incoming::Closed) => return self.answer_close().await,
                 Some(Incoming::Unreadable(err)) => return self.unreadable(err).await,
                 Some(Incoming::Bad { seq, err }) => self.send_error(seq, err).await,
                 Some(Incoming::Msg(msg)) => self.handle(msg).await,
@@ -335,7 +335,7 @@ impl Session {
     fn parse(&mut self, text: &str) -> Incoming {
         let limit = self.state.config.max_body_bytes;
         if text.len() > limit {
-            return Incoming::Bad { seq: None, err: AppError::PayloadTooLarge { limit } };
+            return Incoming::Bad { seq: seq_of(text), err: AppError::PayloadTooLarge { limit } };
         }
         if let Some(err) = self.rate_limited() {
             return Incoming::Bad { seq: seq_of(text), err };
@@ -622,6 +622,17 @@ impl Session {
         let _ = self.send_error(None, err).await;
         self.close(close_code::ERROR, "internal error", End::Failed)
             .await
+    }
+
+    /// Completes a close the client started: the socket queued the Close answering it, which
+    /// goes out only with the next write, so it is flushed here (a second at most). Dropped
+    /// unsent, every client-side close read as 1006 (abnormal) instead of its own code.
+    async fn answer_close(&mut self) -> End {
+        use futures::SinkExt;
+        if tokio::time::timeout(Duration::from_secs(1), self.socket.flush()).await.is_err() {
+            warn!("client takes no Close answer");
+        }
+        End::Client
     }
 
     /// Sends a Close frame, then waits briefly for the client's so the handshake completes.
