@@ -216,6 +216,12 @@ pub struct EditRequest {
     pub mode: Mode,
 }
 
+/// The query of a route that takes no parameter: any is refused, naming it, so that a
+/// misplaced option (`/v1/edit?mode=regenerate`) is not ignored silently.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoParams {}
+
 /// Query of `POST /v1/clean` (`?strength=0.5`); the body is the animation, JSON or CSV.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]

@@ -132,6 +132,17 @@ fn preference(accept: &str, format: Format) -> Option<Preference> {
 
 /// Reads the body up to the configured limit; a longer one is 413.
 async fn body_bytes(req: Request, state: &AppState) -> Result<Bytes, AppError> {
+    let limit = state.config.max_body_bytes;
+    // A declared length over the limit is refused at once, not after waiting for the body.
+    let declared = req.headers().get(header::CONTENT_LENGTH).and_then(|v| v.to_str().ok()?.parse::<u64>().ok());
+    if declared.is_some_and(|len| len > limit as u64) {
+        return Err(AppError::PayloadTooLarge { limit });
+    }
+    // Bodies are read as sent: a compressed one would only fail later as bad JSON or CSV.
+    if let Some(encoding) = req.headers().get(header::CONTENT_ENCODING).filter(|v| !v.as_bytes().eq_ignore_ascii_case(b"identity")) {
+        let found = encoding.to_str().unwrap_or("?").to_owned();
+        return Err(AppError::UnsupportedMediaType { found: format!("content-encoding {found}"), accepted: "uncompressed bodies only" });
+    }
     Bytes::from_request(req, state).await.map_err(|rejection| {
         if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
             AppError::PayloadTooLarge {
@@ -242,8 +253,10 @@ pub fn csv_animation(bytes: &[u8], max_frames: usize) -> Result<Animation, AppEr
         message: format!("CSV is not UTF-8: {e}"),
     })?;
     // Over the limit in rows already: refused before a full parse (a hostile body must not
-    // cost one, nor be judged on what the parse finds first).
-    let rows = text.lines().filter(|l| !l.trim().is_empty()).count().saturating_sub(1);
+    // cost one, nor be judged on what the parse finds first). Tracking-lost rows (a timecode
+    // and a 0) are no frames, so they do not count.
+    let frame_row = |l: &&str| l.bytes().filter(|b| *b == b',').nth(1).is_some();
+    let rows = text.lines().filter(frame_row).count().saturating_sub(1);
     if rows > max_frames {
         return Err(AppError::TooManyFrames { field: "frames".into(), frames: rows, limit: max_frames });
     }
@@ -282,6 +295,18 @@ pub fn animation_source(
     }
 }
 
+/// A route that answers JSON only: 406 before anything else unless `Accept` (when given) takes
+/// JSON ([`Format::require_json`]).
+pub struct JsonOnly;
+
+impl<S: Send + Sync> FromRequestParts<S> for JsonOnly {
+    type Rejection = AppError;
+
+    async fn from_request_parts(parts: &mut Parts, _: &S) -> Result<Self, Self::Rejection> {
+        Format::require_json(&parts.headers).map(|()| JsonOnly)
+    }
+}
+
 /// A query string of type `T`; a rejection names the parameter when it can.
 pub struct Query<T>(pub T);
 
@@ -291,10 +316,16 @@ impl<T: DeserializeOwned + Send, S: Send + Sync> FromRequestParts<S> for Query<T
     async fn from_request_parts(parts: &mut Parts, _: &S) -> Result<Self, Self::Rejection> {
         let pairs = form_urlencoded::parse(parts.uri.query().unwrap_or("").as_bytes());
         serde_path_to_error::deserialize(serde_urlencoded::Deserializer::new(pairs)).map(Query).map_err(|err| {
-            // The parameter's name when the error is about one (`strength`), else the query.
-            let field = err.path().to_string();
-            let field = if field.is_empty() || field == "." { "query".to_owned() } else { field };
-            AppError::BadRequest { field: Some(field), message: format!("query string: {}", err.into_inner()) }
+            // The parameter's name when the error is about one (`strength`, also an unknown or
+            // repeated one), else the query.
+            let (path, message) = (err.path().to_string(), err.into_inner().to_string());
+            let named = ["unknown field `", "duplicate field `"].iter().find_map(|p| message.strip_prefix(p)?.split('`').next());
+            let field = match (path.as_str(), named) {
+                ("" | ".", Some(name)) => name.to_owned(),
+                ("" | ".", None) => "query".to_owned(),
+                (path, _) => path.to_owned(),
+            };
+            AppError::BadRequest { field: Some(field), message: format!("query string: {message}") }
         })
     }
 }

@@ -7,7 +7,7 @@ use facedit_proto as wire;
 
 use super::convert;
 use super::error::AppError;
-use super::extract::{animation_source, AnimationBody, AnimationReply, Format, Json, Query};
+use super::extract::{animation_source, AnimationBody, AnimationReply, Format, Json, JsonOnly, Query};
 use crate::pipeline::{livelink, PipelineError};
 use crate::script;
 use crate::AppState;
@@ -15,10 +15,10 @@ use crate::AppState;
 /// `POST /v1/controls`: animation (JSON or CSV) → control curves at the animation's rate.
 pub async fn measure_controls(
     State(state): State<AppState>,
-    headers: HeaderMap,
+    _: JsonOnly,
+    _: Query<wire::NoParams>,
     body: AnimationBody,
 ) -> Result<Json<wire::ControlCurves>, AppError> {
-    Format::require_json(&headers)?;
     let engine = state.engine()?;
     let anim = body.anim;
     let curves = state
@@ -33,6 +33,7 @@ pub async fn measure_controls(
 pub async fn edit_animation(
     State(state): State<AppState>,
     headers: HeaderMap,
+    _: Query<wire::NoParams>,
     Json(req): Json<wire::EditRequest>,
 ) -> Result<AnimationReply, AppError> {
     let engine = state.engine()?;
@@ -88,6 +89,7 @@ pub async fn clean_animation(
 pub async fn synthesize_animation(
     State(state): State<AppState>,
     headers: HeaderMap,
+    _: Query<wire::NoParams>,
     Json(curves): Json<wire::ControlCurves>,
 ) -> Result<AnimationReply, AppError> {
     let reply = Format::accepted(&headers, Format::Json)?;
@@ -108,12 +110,14 @@ pub async fn synthesize_animation(
 /// `GET /v1/model`: regions, controls with units and typical ranges, fps, geometry.
 pub async fn describe_model(
     State(state): State<AppState>,
+    _: JsonOnly,
+    _: Query<wire::NoParams>,
 ) -> Result<Json<wire::ModelInfo>, AppError> {
     Ok(Json(convert::model_info(state.engine()?.bundle())))
 }
 
 /// `GET /v1/version`: service, API and bundle versions.
-pub async fn report_version(State(state): State<AppState>) -> Json<wire::VersionInfo> {
+pub async fn report_version(State(state): State<AppState>, _: JsonOnly, _: Query<wire::NoParams>) -> Json<wire::VersionInfo> {
     let bundle = state
         .engine()
         .ok()
@@ -132,7 +136,7 @@ pub async fn report_version(State(state): State<AppState>) -> Json<wire::Version
 }
 
 /// `GET /v1/openapi.json`: the committed OpenAPI document.
-pub async fn openapi_document() -> Response {
+pub async fn openapi_document(_: JsonOnly) -> Response {
     (
         [(header::CONTENT_TYPE, wire::JSON)],
         wire::schema::OPENAPI_JSON,

@@ -84,7 +84,7 @@ impl RigBodies {
 }
 
 /// `GET /v1/rig`: vertex and triangle counts, shape names, units, bounds.
-pub async fn describe_rig(State(state): State<AppState>) -> Result<Json<wire::RigInfo>, AppError> {
+pub async fn describe_rig(State(state): State<AppState>, _: super::extract::JsonOnly) -> Result<Json<wire::RigInfo>, AppError> {
     let rig = state.rig.as_ref().ok_or(AppError::NoRig)?;
     Ok(Json(rig.info.clone()))
 }

@@ -374,6 +374,13 @@ async fn limits_answer_413_and_415() {
         Some("frames"),
     )
     .await;
+    // Tracking-lost rows are no frames: ten frames and three lost rows fit a limit of ten.
+    let mut csv = String::from("Timecode,BlendShapeCount,JawOpen\n");
+    for t in 0..13 {
+        let row = if t % 4 == 3 { format!("00:00:00:{t:02}.000,0\n") } else { format!("00:00:00:{t:02}.000,1,0.5\n") };
+        csv.push_str(&row);
+    }
+    assert_eq!(send(app.clone(), raw("/v1/controls", wire::CSV, &csv)).await.status(), StatusCode::OK, "{csv}");
     let text = Request::post("/v1/controls")
         .header(header::CONTENT_TYPE, "text/plain")
         .body(Body::from("x"))
@@ -570,6 +577,23 @@ async fn a_json_only_route_says_so_to_csv() {
 }
 
 #[tokio::test]
+async fn bodies_are_judged_by_their_headers_first() {
+    // A declared length over the limit: 413 at once, without waiting for a body.
+    let mut req = raw("/v1/controls", wire::JSON, "{}");
+    req.headers_mut().insert(header::CONTENT_LENGTH, HeaderValue::from_static("99999999"));
+    expect_error(app(), req, StatusCode::PAYLOAD_TOO_LARGE, wire::ErrorCode::PayloadTooLarge, None).await;
+    // A compressed body is no JSON or CSV this service reads.
+    for encoding in ["gzip", "br"] {
+        let mut req = raw("/v1/controls", wire::JSON, "{}");
+        req.headers_mut().insert(header::CONTENT_ENCODING, HeaderValue::from_static(encoding));
+        expect_error(app(), req, StatusCode::UNSUPPORTED_MEDIA_TYPE, wire::ErrorCode::UnsupportedMediaType, None).await;
+    }
+    let mut plain = post("/v1/controls", &animation(3));
+    plain.headers_mut().insert(header::CONTENT_ENCODING, HeaderValue::from_static("identity"));
+    assert_eq!(send(app(), plain).await.status(), StatusCode::OK);
+}
+
+#[tokio::test]
 async fn accept_weighs_q_values() {
     for (accept, csv) in [
         ("text/csv;q=0, application/json", false),
@@ -600,10 +624,14 @@ async fn an_accept_that_takes_no_answer_format_is_406() {
         ("/v1/edit", "application/json;q=0, text/csv;q=0, */*", "application/json or text/csv"),
         ("/v1/controls", "text/csv", "application/json only"),
         ("/v1/controls", "application/json;q=0, */*", "application/json only"),
+        ("/v1/controls", "text/html", "application/json only"),
+        ("/v1/model", "text/csv", "application/json only"),
+        ("/v1/version", "text/csv", "application/json only"),
     ];
     for (path, accept, offered) in cases {
         let mut req = match path {
             "/v1/edit" => post(path, &edit_request(animation(3), vec![])),
+            "/v1/model" | "/v1/version" => get(path),
             _ => post(path, &animation(3)),
         };
         req.headers_mut().insert(header::ACCEPT, accept.parse().expect("header"));
@@ -658,6 +686,10 @@ async fn errors_name_the_field_the_client_sent() {
         // The query's parameter, not the query.
         ("/v1/clean?strength=abc", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("strength")),
         ("/v1/clean?strenght=0.5", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("strenght")),
+        // A parameter a route does not take is refused, not ignored; a repeated one is named.
+        ("/v1/edit?mode=regenerate", json, r#"{"animation":{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}}"#, bad, b, Some("mode")),
+        ("/v1/controls?foo=1", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("foo")),
+        ("/v1/clean?strength=0.5&strength=1", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("strength")),
         // A column needs a name; a frame rate is at least one frame a second.
         ("/v1/controls", json, r#"{"fps":30,"names":["jawOpen",""],"frames":[[0.1,0.2]]}"#, invalid, i, Some("names[1]")),
         ("/v1/controls", json, r#"{"fps":1e-30,"names":["jawOpen"],"frames":[[0.1]]}"#, invalid, i, Some("fps")),
