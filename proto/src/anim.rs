@@ -37,7 +37,7 @@ pub struct ControlCurves {
     pub fps: f64,
     /// Control ids, one per column.
     pub names: Vec<String>,
-    /// `frames[t][k]`: the value of control `names[k]` at frame `t`.
+    /// `frames[t][k]`: the value of control `names[k]` at frame `t`, a distance in [0, 100] cm.
     pub frames: Vec<Vec<f32>>,
     /// The timecodes of the animation they were measured on, one per frame (present when it
     /// had them): `POST /v1/synthesize` keeps its timing, dropped frames included, and writes

@@ -18,10 +18,13 @@ pub enum EditOp {
         start: usize,
         end: usize,
         #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[schemars(range(min = 0, max = 100))]
         value: Option<f32>,
         #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[schemars(inner(range(min = 0, max = 100)))]
         values: Option<Vec<f32>>,
         #[serde(default)]
+        #[schemars(range(max = 100000))]
         ramp: usize,
     },
     /// Add `amount` (in the control's unit) to the control.
@@ -29,8 +32,10 @@ pub enum EditOp {
         control: String,
         start: usize,
         end: usize,
+        #[schemars(range(min = -100, max = 100))]
         amount: f32,
         #[serde(default)]
+        #[schemars(range(max = 100000))]
         ramp: usize,
     },
     /// Scale the control's excursion from its neutral value by `factor` (1 leaves it, 0 sets
@@ -39,8 +44,10 @@ pub enum EditOp {
         control: String,
         start: usize,
         end: usize,
+        #[schemars(range(min = -100, max = 100))]
         factor: f32,
         #[serde(default)]
+        #[schemars(range(max = 100000))]
         ramp: usize,
     },
     /// Smooth the control with a moving average of `radius` frames each side.
@@ -48,8 +55,10 @@ pub enum EditOp {
         control: String,
         start: usize,
         end: usize,
+        #[schemars(range(min = 1, max = 100000))]
         radius: usize,
         #[serde(default)]
+        #[schemars(range(max = 100000))]
         ramp: usize,
     },
     /// Preset: close the mouth over the range (frames already closer stay as they are).
@@ -57,14 +66,17 @@ pub enum EditOp {
         start: usize,
         end: usize,
         #[serde(default)]
+        #[schemars(range(max = 100000))]
         ramp: usize,
     },
     /// Preset: open the mouth to `value` cm (inner lip distance).
     OpenMouth {
         start: usize,
         end: usize,
+        #[schemars(range(min = 0, max = 100))]
         value: f32,
         #[serde(default)]
+        #[schemars(range(max = 100000))]
         ramp: usize,
     },
     /// Preset: a blink: both eyelids closed over the range (lids already closer stay as they
@@ -74,22 +86,27 @@ pub enum EditOp {
         start: usize,
         end: usize,
         #[serde(default)]
+        #[schemars(range(max = 100000))]
         ramp: usize,
     },
     /// Preset: smile by `amount` (cm added to the mouth-corner controls).
     Smile {
         start: usize,
         end: usize,
+        #[schemars(range(min = -100, max = 100))]
         amount: f32,
         #[serde(default)]
+        #[schemars(range(max = 100000))]
         ramp: usize,
     },
     /// Preset: raise the brows by `amount` (cm).
     RaiseBrows {
         start: usize,
         end: usize,
+        #[schemars(range(min = -100, max = 100))]
         amount: f32,
         #[serde(default)]
+        #[schemars(range(max = 100000))]
         ramp: usize,
     },
 }
@@ -172,7 +189,9 @@ pub fn bad_op_path(ops: &serde_json::Value) -> Option<String> {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Lock {
-    /// Channel names to freeze; empty means every channel.
+    /// Channel names to freeze (as the animation names them, or in either ARKit spelling), or
+    /// region names (`lower_face`, `eyelids`, `upper_face`: every channel the region writes);
+    /// empty means every channel.
     #[serde(default)]
     pub channels: Vec<String>,
     /// First locked frame; with `end`. Both absent means every frame.
@@ -228,6 +247,7 @@ pub struct NoParams {}
 pub struct CleanQuery {
     /// 0 returns the input, 1 (default) the fully cleaned animation; in between blends.
     #[serde(default = "full_strength")]
+    #[schemars(range(min = 0, max = 1))]
     pub strength: f32,
 }
 

@@ -84,15 +84,9 @@ pub fn curves_out(curves: &ControlCurves) -> wire::ControlCurves {
     }
 }
 
+/// The pipeline's own rule, checked before the frames are converted.
 fn check_fps(fps: f64) -> Result<(), AppError> {
-    if fps.is_finite() && fps > 0.0 {
-        Ok(())
-    } else {
-        Err(AppError::invalid(
-            "fps",
-            "fps must be a finite number above 0",
-        ))
-    }
+    Ok(crate::pipeline::anim::validate_fps(fps)?)
 }
 
 fn check_len(frames: usize, limit: usize) -> Result<(), AppError> {

@@ -159,6 +159,8 @@ async fn body_bytes(req: Request, state: &AppState) -> Result<Bytes, AppError> {
 
 /// Parses JSON, naming the field where it failed.
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, AppError> {
+    // A UTF-8 byte-order mark (some Windows editors write one) is no part of the document.
+    let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
     let de = &mut serde_json::Deserializer::from_slice(bytes);
     let value = serde_path_to_error::deserialize(&mut *de).map_err(|err| {
         let (path, message) = (err.path().clone(), err.into_inner().to_string());

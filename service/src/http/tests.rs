@@ -577,6 +577,12 @@ async fn a_json_only_route_says_so_to_csv() {
 }
 
 #[tokio::test]
+async fn a_json_body_may_start_with_a_byte_order_mark() {
+    let text = format!("\u{feff}{}", serde_json::to_string(&animation(3)).expect("json"));
+    assert_eq!(send(app(), raw("/v1/controls", wire::JSON, &text)).await.status(), StatusCode::OK);
+}
+
+#[tokio::test]
 async fn bodies_are_judged_by_their_headers_first() {
     // A declared length over the limit: 413 at once, without waiting for a body.
     let mut req = raw("/v1/controls", wire::JSON, "{}");
@@ -672,6 +678,7 @@ async fn errors_name_the_field_the_client_sent() {
         ("/v1/controls", CSV, "Timecode,JawOpen\n00:00:00:00.000,0.1\n23:59:59:59.000,0.2\n", invalid, i, Some("timecodes")),
         // Control curves are distances of a face, not any float.
         ("/v1/synthesize", json, r#"{"fps":30,"names":["lips_inner_vertical"],"frames":[[1],[3e38]]}"#, invalid, i, Some("frames[1][0]")),
+        ("/v1/synthesize", json, r#"{"fps":30,"names":["lips_inner_vertical"],"frames":[[1],[-5]]}"#, invalid, i, Some("frames[1][0]")),
         // Inside an edit request the animation's fields carry its name.
         ("/v1/edit", json, r#"{"animation":{"fps":30,"names":["jawOpen"],"frames":[[0.1],[1e20]]},"edits":[]}"#, invalid, i, Some("animation.frames[1][0]")),
         ("/v1/edit", json, r#"{"animation":{"fps":30,"names":["jawOpen","jawOpen"],"frames":[[0.1,0.1]]},"edits":[]}"#, invalid, i, Some("animation.names[1]")),
@@ -686,6 +693,8 @@ async fn errors_name_the_field_the_client_sent() {
         // The query's parameter, not the query.
         ("/v1/clean?strength=abc", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("strength")),
         ("/v1/clean?strenght=0.5", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("strenght")),
+        // Messages say what was sent: an fps far out of range in exponent form.
+        ("/v1/controls", json, r#"{"fps":1e308,"names":["jawOpen"],"frames":[[0.1]]}"#, invalid, i, Some("fps")),
         // A parameter a route does not take is refused, not ignored; a repeated one is named.
         ("/v1/edit?mode=regenerate", json, r#"{"animation":{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}}"#, bad, b, Some("mode")),
         ("/v1/controls?foo=1", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("foo")),

@@ -90,13 +90,14 @@ impl ControlCurves {
         self.frames.nrows() == 0
     }
 
-    /// Checks fps, shape, values (finite, within ±[`MAX_CM`] cm) and timecodes; names the
-    /// offending field.
+    /// Checks fps, shape, values (distances: finite, in [0, [`MAX_CM`]] cm) and timecodes;
+    /// names the offending field.
     pub fn validate(&self) -> Result<(), PipelineError> {
         validate_fps(self.fps)?;
         validate_frames(&self.frames, self.names.len())?;
-        if let Some(((t, k), v)) = self.frames.indexed_iter().find(|(_, v)| v.abs() > MAX_CM) {
-            return Err(PipelineError::invalid(format!("frames[{t}][{k}]"), format!("{v} cm is beyond ±{MAX_CM} cm")));
+        // Every control is a distance between landmarks.
+        if let Some(((t, k), v)) = self.frames.indexed_iter().find(|(_, v)| !(0.0..=MAX_CM).contains(*v)) {
+            return Err(PipelineError::invalid(format!("frames[{t}][{k}]"), format!("{v} cm is no distance in [0, {MAX_CM}] cm")));
         }
         match &self.timecodes {
             Some(tc) => validate_timecodes(tc, self.len(), self.fps),
@@ -154,7 +155,9 @@ pub const MAX_FPS: f64 = 1000.0;
 
 pub(crate) fn validate_fps(fps: f64) -> Result<(), PipelineError> {
     if !(fps.is_finite() && (MIN_FPS..=MAX_FPS).contains(&fps)) {
-        return Err(PipelineError::invalid("fps", format!("{fps} is not a frame rate in [{MIN_FPS}, {MAX_FPS}]")));
+        // In exponent form when huge: 1e308 would print as 309 digits.
+        let shown = if fps.abs() > 1e6 { format!("{fps:e}") } else { format!("{fps}") };
+        return Err(PipelineError::invalid("fps", format!("{shown} is not a frame rate in [{MIN_FPS}, {MAX_FPS}]")));
     }
     Ok(())
 }
@@ -174,7 +177,8 @@ pub(crate) fn validate_frames(frames: &Array2<f32>, n_names: usize) -> Result<()
         ));
     }
     if let Some(((t, c), v)) = frames.indexed_iter().find(|(_, v)| !v.is_finite()) {
-        return Err(PipelineError::invalid(format!("frames[{t}][{c}]"), format!("{v} is not finite")));
+        let why = if v.is_infinite() { " (a number beyond ±3.4e38, the range of a 32-bit float, reads as one)" } else { "" };
+        return Err(PipelineError::invalid(format!("frames[{t}][{c}]"), format!("{v} is not finite{why}")));
     }
     Ok(())
 }
@@ -224,6 +228,8 @@ mod tests {
             a.fps = fps;
             assert!(a.validate().is_ok(), "{fps}");
         }
+        let huge = validate_fps(1e308).unwrap_err().to_string();
+        assert!(huge.contains("1e308 is not a frame rate in [1, 1000]"), "{huge}");
     }
 
     #[test]

@@ -148,7 +148,7 @@ pub(crate) fn validate_range(field: &str, r: FrameRange, len: usize) -> Result<(
 
 fn check_cm(field: String, v: f32) -> Result<(), PipelineError> {
     if !v.is_finite() || v.abs() > MAX_CM {
-        return Err(PipelineError::invalid(field, format!("{v} is not a finite value within ±{MAX_CM} cm")));
+        return Err(PipelineError::invalid(field, format!("{v} is not within ±{MAX_CM} cm")));
     }
     Ok(())
 }

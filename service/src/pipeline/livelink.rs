@@ -197,7 +197,7 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
         // One frame has no rate to derive: the fallback, else the timecode rate.
         Some(_) if timecodes.len() == 1 => (fallback_fps.unwrap_or(SINGLE_FRAME_FPS), Some(timecodes)),
         Some(_) => (derived_fps(&timecodes)?, Some(timecodes)),
-        None => (fallback_fps.ok_or_else(|| PipelineError::invalid("Timecode", "no Timecode column and no fps given"))?, None),
+        None => (fallback_fps.ok_or_else(|| PipelineError::invalid("Timecode", "no Timecode column: a Live Link Face take's timecodes give its frame rate (send the take as JSON with fps otherwise)"))?, None),
     };
     let source = Some(std::sync::Arc::new(CsvSource { text: text.to_owned() }));
     let anim = Animation { fps, names, frames, timecodes, lost, source };
