@@ -4,6 +4,8 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use facedit_service::pipeline::livelink::CAPTURE_COLUMNS;
+
 /// A fresh directory under the system temp dir, removed on drop.
 pub struct TempDir(PathBuf);
 
@@ -30,39 +32,18 @@ impl Drop for TempDir {
     }
 }
 
-/// The 52 ARKit blendshapes in Live Link Face (PascalCase) export order.
-pub const LLF_NAMES: [&str; 52] = [
-    "EyeBlinkLeft", "EyeLookDownLeft", "EyeLookInLeft", "EyeLookOutLeft", "EyeLookUpLeft",
-    "EyeSquintLeft", "EyeWideLeft", "EyeBlinkRight", "EyeLookDownRight", "EyeLookInRight",
-    "EyeLookOutRight", "EyeLookUpRight", "EyeSquintRight", "EyeWideRight", "JawForward",
-    "JawRight", "JawLeft", "JawOpen", "MouthClose", "MouthFunnel", "MouthPucker", "MouthRight",
-    "MouthLeft", "MouthSmileLeft", "MouthSmileRight", "MouthFrownLeft", "MouthFrownRight",
-    "MouthDimpleLeft", "MouthDimpleRight", "MouthStretchLeft", "MouthStretchRight",
-    "MouthRollLower", "MouthRollUpper", "MouthShrugLower", "MouthShrugUpper", "MouthPressLeft",
-    "MouthPressRight", "MouthLowerDownLeft", "MouthLowerDownRight", "MouthUpperUpLeft",
-    "MouthUpperUpRight", "BrowDownLeft", "BrowDownRight", "BrowInnerUp", "BrowOuterUpLeft",
-    "BrowOuterUpRight", "CheekPuff", "CheekSquintLeft", "CheekSquintRight", "NoseSneerLeft",
-    "NoseSneerRight", "TongueOut",
-];
-
-/// The nine head and eye rotation columns that follow the blendshapes.
-pub const LLF_ROTATIONS: [&str; 9] = [
-    "HeadYaw", "HeadPitch", "HeadRoll", "LeftEyeYaw", "LeftEyePitch", "LeftEyeRoll",
-    "RightEyeYaw", "RightEyePitch", "RightEyeRoll",
-];
-
 /// A synthetic Live Link Face take: `frames` rows at 30 fps of smooth, in-range weights (a jaw
 /// that opens and closes, periodic blinks), deterministic in `seed`.
 pub fn livelink_csv(frames: usize, seed: u32) -> String {
     let mut out = String::from("Timecode,BlendShapeCount");
-    for name in LLF_NAMES.iter().chain(LLF_ROTATIONS.iter()) {
+    for name in CAPTURE_COLUMNS {
         let _ = write!(out, ",{name}");
     }
     out.push('\n');
     for t in 0..frames {
         let (s, f) = (t / 30, t % 30);
         let _ = write!(out, "10:00:{:02}:{:02}.{:03},61", s % 60, f, (t * 7) % 1000);
-        for c in 0..LLF_NAMES.len() + LLF_ROTATIONS.len() {
+        for c in 0..CAPTURE_COLUMNS.len() {
             let phase = (t as f32) * 0.07 + (c as f32) * 0.37 + seed as f32;
             let w = 0.3 + 0.25 * phase.sin();
             let _ = write!(out, ",{w:.6}");
