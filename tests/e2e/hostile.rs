@@ -738,6 +738,7 @@ async fn strangers_get_nothing_on_a_real_port() {
     for headers in [vec![], vec![("authorization", "Bearer wrong-key")]] {
         let reply = server.request("GET", "/v1/model", &headers, Vec::new()).await.expect("GET");
         assert_eq!(reply.status, 401, "{}", reply.text());
+        assert!(!reply.headers.contains_key(wire::BUNDLE_HEADER), "nor which model runs here");
         assert_eq!(reply.json::<ErrorBody>().error.code, wire::ErrorCode::Unauthorized);
     }
     let refused = tokio_tungstenite::connect_async(format!("ws://{}/v1/session", server.addr)).await;

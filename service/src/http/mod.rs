@@ -71,8 +71,9 @@ pub fn router(state: AppState) -> Router {
             state.clone(),
             metrics::track,
         ))
-        .layer(middleware::from_fn_with_state(state.clone(), name_the_model))
         .layer(middleware::from_fn_with_state(auth::Auth::from_config(&state.config), auth::require_key))
+        // Inside the key check: a refused caller learns nothing of the model.
+        .layer(middleware::from_fn_with_state(state.clone(), name_the_model))
         .layer(middleware::from_fn_with_state(
             state.clone(),
             request_timeout,
