@@ -79,6 +79,15 @@ impl Remote {
         }
     }
 
+    /// Warns, once, when a take was made by another model than setup saw (a rolling update
+    /// mid-batch): its record names the model that made it, so a re-run redoes the others.
+    fn note_model(&self, job: &Job, answered: Option<&str>) {
+        let Some((setup, answered)) = self.setup_model.get().zip(answered) else { return };
+        if setup != answered && !self.model_changed.swap(true, std::sync::atomic::Ordering::Relaxed) {
+            tracing::warn!(take = %job.rel.display(), setup_model = %setup, model = %answered, "the server's model changed during the batch; each output's record names the model that made it, and a re-run redoes the takes an older model made");
+        }
+    }
+
     /// `GET path` as JSON of type `T`, with the same retries as the takes.
     fn get_json<T: serde::de::DeserializeOwned>(&self, path: &str) -> Result<T, JobError> {
         let body = self.policy.run(
@@ -93,9 +102,9 @@ impl Remote {
     }
 }
 
-/// A 2xx response's body and the model it names, or its status classified. Statuses are classified here (the agent has
-/// http_status_as_error off), so the body of an error answer, the service's JSON error, is
-/// still read.
+/// A 2xx response's body and the model it names, or its status classified. Statuses are
+/// classified here (the agent has http_status_as_error off), so the body of an error answer,
+/// the service's JSON error, is still read.
 fn answer(mut response: ureq::http::Response<ureq::Body>) -> Result<Answer, Attempt<JobError>> {
     let status = response.status().as_u16();
     let bundle_sha256 = header(&response, facedit_proto::BUNDLE_HEADER);
@@ -137,16 +146,6 @@ impl Backend for Remote {
     }
 }
 
-impl Remote {
-    /// Warns, once, when a take was made by another model than setup saw (a rolling update
-    /// mid-batch): its record names the model that made it, so a re-run redoes the others.
-    fn note_model(&self, job: &Job, answered: Option<&str>) {
-        let Some((setup, answered)) = self.setup_model.get().zip(answered) else { return };
-        if setup != answered && !self.model_changed.swap(true, std::sync::atomic::Ordering::Relaxed) {
-            tracing::warn!(take = %job.rel.display(), setup_model = %setup, model = %answered, "the server's model changed during the batch; each output's record names the model that made it, and a re-run redoes the takes an older model made");
-        }
-    }
-}
 
 /// The frames of a 200 answer, once it is known to be the take asked for: in the job's output
 /// format, with the input's frames (and, for an animation, its columns). Anything else (a
