@@ -137,8 +137,9 @@ pub fn discover(input: &Path, exclude: Option<&Path>, accepts: impl Fn(TakeForma
     }
     let exclude = exclude.and_then(|p| fs::canonicalize(p).ok());
     let walk = WalkDir::new(input).follow_links(true).sort_by_file_name();
-    let mut skipped = Skipped::default();
-    let entries = walk.into_iter().filter_entry(|e| keep_entry(e, exclude.as_deref(), &mut skipped));
+    // What the filter passes over it counts here; the loop counts the files it cannot take.
+    let mut passed_over = Skipped::default();
+    let entries = walk.into_iter().filter_entry(|e| keep_entry(e, exclude.as_deref(), &mut passed_over));
     for entry in entries {
         match entry {
             Ok(entry) if entry.file_type().is_file() => add_file(input, &entry, &accepts, &mut found),
@@ -147,7 +148,8 @@ pub fn discover(input: &Path, exclude: Option<&Path>, accepts: impl Fn(TakeForma
             Err(err) => found.errors.push(walk_failure(input, err)),
         }
     }
-    found.skipped = Skipped { not_takes: found.skipped.not_takes, special: found.skipped.special, ..skipped };
+    found.skipped.hidden = passed_over.hidden;
+    found.skipped.output_folder = passed_over.output_folder;
     found
 }
 
