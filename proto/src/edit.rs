@@ -81,7 +81,9 @@ pub enum EditOp {
     },
     /// Preset: a blink: both eyelids closed over the range (lids already closer stay as they
     /// are), closing and opening over `ramp` frames on each side; `ramp` 0 means half the
-    /// bundle's typical blink, as many frames as that lasts at the animation's rate.
+    /// bundle's typical blink, as many frames as that lasts at the animation's rate. The gaze
+    /// channels pass through: where they hold the rig's lids apart, the lids close as far as
+    /// the eyelid channels can take them.
     InsertBlink {
         start: usize,
         end: usize,
