@@ -84,7 +84,8 @@ pub struct BatchArgs {
     /// wrote no records. Without it such files are never overwritten.
     #[arg(long)]
     pub adopt: bool,
-    /// Process only shard INDEX of COUNT (e.g. 2/8): sorted takes dealt round-robin. In an
+    /// Process only shard INDEX of COUNT (e.g. 2/8): the takes whose path under the input hashes
+    /// to INDEX (SHA-256), so a take's shard never depends on the rest of the library. In an
     /// Indexed Job: --shard $(JOB_COMPLETION_INDEX)/N.
     #[arg(long, env = "FACEDIT_SHARD", value_name = "INDEX/COUNT")]
     pub shard: Option<Shard>,

@@ -63,12 +63,13 @@ fn run_cli(args: impl IntoIterator<Item = std::ffi::OsString>) -> u8 {
             u8::from(!remote::probe(&url, Duration::from_secs(timeout_s)))
         }
         command => match run_batch(command) {
-            Ok(Some(summary)) => {
+            Ok(Finished::Ran(summary)) => {
                 // The summary is the command's user-facing result: printed deliberately, not logged.
                 eprint!("{}", summary.render());
                 summary.exit_code()
             }
-            Ok(None) => 0,
+            // As the run would: 1 when some take is bound to fail (a CI pre-flight can tell).
+            Ok(Finished::Planned { failing }) => u8::from(failing > 0),
             Err(err) => {
                 tracing::error!(cause = %format!("{err:#}"), "facedit failed before processing takes");
                 eprintln!("facedit: {err:#}");
@@ -98,8 +99,16 @@ fn init_tracing() {
     let _ = if json { builder.json().try_init() } else { builder.try_init() };
 }
 
-/// Plans and runs one batch subcommand; `None` for `--dry-run`.
-fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
+/// How a batch subcommand ended.
+enum Finished {
+    /// It ran: the summary.
+    Ran(Summary),
+    /// `--dry-run`: the plan was printed, with this many takes bound to fail.
+    Planned { failing: usize },
+}
+
+/// Plans and runs one batch subcommand.
+fn run_batch(command: Command) -> anyhow::Result<Finished> {
     let (op, args) = operation(command)?;
     if !args.input.exists() {
         bail!("input {} does not exist", args.input.display());
@@ -137,12 +146,12 @@ fn run_batch(command: Command) -> anyhow::Result<Option<Summary>> {
         if let Some(line) = &skipped {
             eprintln!("facedit {}: {line}", op.name());
         }
-        return Ok(None);
+        return Ok(Finished::Planned { failing: failures.len() });
     }
     writable_output_root(&args, &jobs)?;
     let workers = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let batch = runner::Batch { op: &op, backend: backend.as_ref(), workers, force: args.force, adopt: args.adopt, recipe: &recipe, bundle_sha256: &model.bundle_sha256, progress: !args.no_progress };
-    Ok(Some(Summary { skipped, ..runner::run(&batch, jobs, failures) }))
+    Ok(Finished::Ran(Summary { skipped, ..runner::run(&batch, jobs, failures) }))
 }
 
 /// What of an edit script does not depend on the take, against the model: an unknown control

@@ -107,7 +107,8 @@ impl Remote {
 /// the service's JSON error, is still read.
 fn answer(mut response: ureq::http::Response<ureq::Body>) -> Result<Answer, Attempt<JobError>> {
     let status = response.status().as_u16();
-    let bundle_sha256 = header(&response, facedit_proto::BUNDLE_HEADER);
+    // A model identity is 64 hex digits; anything else (a proxy's header) is no identity.
+    let bundle_sha256 = header(&response, facedit_proto::BUNDLE_HEADER).filter(|h| h.len() == 64 && h.bytes().all(|b| b.is_ascii_hexdigit()));
     let retry_after = header(&response, "retry-after").and_then(|v| parse_retry_after(&v));
     let body = response
         .body_mut()

@@ -160,16 +160,21 @@ fn process(batch: &Batch<'_>, job: &Job) -> Outcome {
     // The record first, marked pending: a batch killed before the output is in place leaves a
     // file its re-run knows as facedit's (and redoes), never one it takes for the user's.
     let record = record_path(&job.output);
-    write_atomic(&record, format!("{PENDING}{}", batch.recipe).as_bytes())?;
-    write_atomic(&job.output, &produced.bytes)?;
+    write_atomic(&record, format!("{PENDING}{}", batch.recipe).as_bytes()).map_err(|e| writing(&record, e))?;
+    write_atomic(&job.output, &produced.bytes).map_err(|e| writing(&job.output, e))?;
     // Made by another model than setup's (a service updated mid-batch): recorded as such.
     let recipe = match &produced.bundle_sha256 {
         Some(model) if *model != batch.bundle_sha256 => batch.op.recipe(model),
         _ => batch.recipe.to_owned(),
     };
     let made = output_record(job, &recipe).ok_or_else(|| std::io::Error::other("the output vanished as it was written"))?;
-    write_atomic(&record, made.as_bytes())?;
+    write_atomic(&record, made.as_bytes()).map_err(|e| writing(&record, e))?;
     Ok(produced.frames)
+}
+
+/// A write's error, naming the file (a name too long for the file system says only that).
+fn writing(path: &std::path::Path, err: std::io::Error) -> std::io::Error {
+    std::io::Error::new(err.kind(), format!("writing {}: {err}", path.display()))
 }
 
 #[cfg(test)]

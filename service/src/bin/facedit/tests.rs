@@ -302,7 +302,7 @@ fn dry_run_lists_and_writes_nothing() {
     let curves = r#"{"fps": 30, "names": ["jawOpen"], "frames": [[0.1]]}"#;
     write(&input.join("a.json"), curves);
     let (code, stdout, stderr) = facedit_with_stdout(&["clean", input.to_str().unwrap(), "-o", output.to_str().unwrap(), "--format", "json", "--dry-run"]);
-    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(code, 1, "takes bound to fail: exit 1, as the run would: {stderr}");
     assert_eq!(stdout.matches("fail\t").count(), 2, "{stdout}");
     assert_eq!(stdout.matches("another input also writes").count(), 2, "{stdout}");
     // What the walk passed over is told beside the plan too.

@@ -9,6 +9,7 @@ use std::collections::HashMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 
+use sha2::{Digest, Sha256};
 use walkdir::WalkDir;
 
 /// The two take formats the CLI reads and writes.
@@ -263,29 +264,37 @@ pub const RECORD_DIR: &str = ".facedit";
 /// Starts the record of an output being written (not up to date until the record is final).
 pub const PENDING: &str = "pending: ";
 
-/// True when `job`'s output exists, is at least as new as its input, and its record is the one
-/// [`output_record`] writes now: made by this `recipe` (the command, its options, the edit script's
-/// content, the model), from this input as it is, in this format, and not changed since. A
-/// re-run with another script, strength or model redoes it, and so does an output path that
-/// another input (another take, a re-pointed link) wrote. Outputs are only ever renamed into
-/// place once complete, so an existing output is a complete one.
+/// True when `job`'s output exists, is at least as new as its input, is facedit's as it left it
+/// ([`Holder::Facedit`]), and its record says it was made by this `recipe` (the command, its
+/// options, the edit script's content, the model) from this input as it is, in this format. A re-run with
+/// another script, strength or model redoes it, and so does an output path that another input
+/// (another take, a re-pointed link) wrote. Outputs are only ever renamed into place once
+/// complete, so an existing output is a complete one.
 pub fn up_to_date(job: &Job, recipe: &str) -> bool {
-    newer_than_input(job) && output_record(job, recipe).is_some_and(|now| fs::read_to_string(record_path(&job.output)).is_ok_and(|r| r == now))
+    let format = format!("output {} ", job.out_format.extension());
+    let made = |record: &str| {
+        let Some((how, output)) = record.trim_end().rsplit_once('\n') else { return false };
+        output.starts_with(&format) && made_by(job, recipe).is_some_and(|now| how == now)
+    };
+    newer_than_input(job) && holder(job) == Holder::Facedit && fs::read_to_string(record_path(&job.output)).is_ok_and(|r| made(&r))
 }
 
-/// The record of `job`'s output as it stands: `recipe`, then which input made it (its path
-/// under the input root, size and modification time) and the output's format, size and
-/// modification time. `None` when either file cannot be read.
+/// The record of `job`'s output as it stands: how and from which input it was made
+/// ([`made_by`]), then the output: its format, size, modification time and SHA-256. `None`
+/// when either file cannot be read.
 pub fn output_record(job: &Job, recipe: &str) -> Option<String> {
-    let input = fs::metadata(&job.input).ok()?;
-    let mtime = mtime_ns(&input)?;
-    Some(format!("{recipe}\ninput {:?} bytes={} mtime-ns={mtime}\n{}\n", job.rel, input.len(), output_line(job)?))
+    let output = fs::read(&job.output).ok()?;
+    let mtime = mtime_ns(&fs::metadata(&job.output).ok()?)?;
+    let sha: String = Sha256::digest(&output).iter().map(|b| format!("{b:02x}")).collect();
+    let format = job.out_format.extension();
+    Some(format!("{}\noutput {format} bytes={} mtime-ns={mtime} sha256={sha}\n", made_by(job, recipe)?, output.len()))
 }
 
-/// The record's last line: the output as it stands (format, size, modification time).
-fn output_line(job: &Job) -> Option<String> {
-    let output = fs::metadata(&job.output).ok()?;
-    Some(format!("output {} bytes={} mtime-ns={}", job.out_format.extension(), output.len(), mtime_ns(&output)?))
+/// The record's first lines: `recipe`, then which input made the output (its path under the
+/// input root, size and modification time).
+fn made_by(job: &Job, recipe: &str) -> Option<String> {
+    let input = fs::metadata(&job.input).ok()?;
+    Some(format!("{recipe}\ninput {:?} bytes={} mtime-ns={}", job.rel, input.len(), mtime_ns(&input)?))
 }
 
 fn mtime_ns(meta: &fs::Metadata) -> Option<u128> {
@@ -301,23 +310,30 @@ pub enum Holder {
     Facedit,
     /// A file with no facedit record: a take or anything else the user keeps there.
     Unrecorded,
-    /// An output facedit wrote, changed since (its size or modification time differs from its
+    /// An output facedit wrote, changed since (its size, or its content, differs from its
     /// record's): perhaps fixed by hand, so not overwritten unasked either.
     ChangedSince,
 }
 
-/// Who holds `job`'s output path (see [`Holder`]). A record older than the output's
-/// modification time in records reads as facedit's: such outputs are remade once.
+/// Who holds `job`'s output path (see [`Holder`]). An output whose size and modification time
+/// are the recorded ones is as facedit left it; one whose time moved (a copy of the tree, a
+/// `touch`, another run writing the same output) is judged by its content's SHA-256. A record
+/// of an older facedit, with a size only, is judged by the size.
 pub fn holder(job: &Job) -> Holder {
-    if !job.output.exists() {
-        return Holder::Nothing;
-    }
+    let Ok(meta) = fs::metadata(&job.output) else { return Holder::Nothing };
     let Ok(record) = fs::read_to_string(record_path(&job.output)) else { return Holder::Unrecorded };
-    let recorded = record.lines().last().filter(|l| !record.starts_with(PENDING) && l.contains(" mtime-ns="));
-    match recorded {
-        Some(line) if output_line(job).as_deref() != Some(line) => Holder::ChangedSince,
-        _ => Holder::Facedit,
+    if record.starts_with(PENDING) {
+        return Holder::Facedit;
     }
+    let line = record.lines().last().unwrap_or_default();
+    let field = |name: &str| line.split(' ').find_map(|f| f.strip_prefix(name)?.strip_prefix('='));
+    let same = match (field("bytes").and_then(|b| b.parse::<u64>().ok()), field("mtime-ns"), field("sha256")) {
+        (Some(bytes), _, _) if bytes != meta.len() => false,
+        (_, Some(mtime), _) if mtime_ns(&meta).is_some_and(|m| m.to_string() == mtime) => true,
+        (_, _, Some(sha)) => fs::read(&job.output).is_ok_and(|out| Sha256::digest(&out).iter().map(|b| format!("{b:02x}")).collect::<String>() == sha),
+        _ => true,
+    };
+    if same { Holder::Facedit } else { Holder::ChangedSince }
 }
 
 /// True when `job`'s output exists and is at least as new as its input.
@@ -455,8 +471,19 @@ mod tests {
         set_mtime(&output, now - Duration::from_secs(20));
         assert_eq!(holder(&job), Holder::ChangedSince, "changed to the same size");
         touch(&output, "y");
+        set_mtime(&output, now - Duration::from_secs(20));
+        assert_eq!(holder(&job), Holder::Facedit, "its time moved (a copy, a touch, a second writer), its content did not");
+        assert!(up_to_date(&job, "clean 1"), "still done");
+        // A record of the previous facedit (a size, no time or hash) is judged by the size.
+        let record = output_record(&job, "clean 1").unwrap();
+        let (how, _) = record.trim_end().rsplit_once('\n').unwrap();
+        touch(&record_path(&output), &format!("{how}\noutput csv bytes=1\n"));
+        assert_eq!(holder(&job), Holder::Facedit);
+        touch(&output, "yy");
+        assert_eq!(holder(&job), Holder::ChangedSince, "a size the older record does not have");
+        touch(&output, "y");
         set_mtime(&output, now - Duration::from_secs(30));
-        assert_eq!(holder(&job), Holder::Facedit, "as it was recorded");
+        touch(&record_path(&output), &record);
         touch(&input, "x2");
         set_mtime(&input, now - Duration::from_secs(90));
         assert!(!up_to_date(&job, "clean 1"), "another input at the same path, older than the output");

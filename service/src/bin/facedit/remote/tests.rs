@@ -61,17 +61,25 @@ const TAKE: &str = "Timecode,BlendShapeCount,JawOpen\n00:00:00:00.000,1,0.1\n00:
 
 #[test]
 fn retries_503_then_succeeds_and_sends_csv_with_strength() {
-    let (base, rx) = scripted(vec![(503, "retry-after: 0\r\n", "{}"), (200, "x-facedit-bundle-sha256: ab12\r\n", TAKE)]);
+    let (base, rx) = scripted(vec![(503, "retry-after: 0\r\n", "{}"), (200, "x-facedit-bundle-sha256: ab12ab12ab12ab12ab12ab12ab12ab12ab12ab12ab12ab12ab12ab12ab12ab12\r\n", TAKE)]);
     let remote = Remote::new(&base, Some("k".into()), quick(), Duration::from_secs(5)).unwrap();
     let out = remote
         .process(&Operation::Clean { strength: 0.5 }, &job(TakeFormat::Csv, TakeFormat::Csv), TAKE.as_bytes())
         .unwrap();
     assert_eq!((out.bytes, out.frames), (TAKE.as_bytes().to_vec(), Some(2)));
-    assert_eq!(out.bundle_sha256.as_deref(), Some("ab12"), "the model the answer names");
+    assert_eq!(out.bundle_sha256.as_deref(), Some("ab12".repeat(16).as_str()), "the model the answer names");
     let (first, body) = rx.recv().unwrap();
     assert_eq!(first, "POST /v1/clean?strength=0.5 HTTP/1.1");
     assert_eq!(body, TAKE);
     assert!(rx.recv().is_ok(), "the retry reached the server");
+}
+
+#[test]
+fn a_header_that_is_no_model_identity_is_ignored() {
+    let (base, _rx) = scripted(vec![(200, "x-facedit-bundle-sha256: ../../evil value\r\n", TAKE)]);
+    let remote = Remote::new(&base, None, quick(), Duration::from_secs(5)).unwrap();
+    let out = remote.process(&Operation::Clean { strength: 1.0 }, &job(TakeFormat::Csv, TakeFormat::Csv), TAKE.as_bytes()).unwrap();
+    assert_eq!(out.bundle_sha256, None);
 }
 
 #[test]
