@@ -66,7 +66,7 @@ fn temp_path(path: &Path) -> PathBuf {
 }
 
 /// The longest file name most file systems take, in bytes.
-const NAME_MAX: usize = 255;
+pub const NAME_MAX: usize = 255;
 
 /// `prefix + name + suffix`, or, when that would be longer than a file name may be, with `name`
 /// cut short and a hash of the whole of it in its place: a take whose own name fits still gets

@@ -221,7 +221,11 @@ pub fn plan(
             Job { input, output, rel: found.rel, format: found.format, out_format, bytes: found.bytes }
         })
         .collect();
-    split_collisions(jobs)
+    let (jobs, mut failures) = split_collisions(jobs);
+    // A take whose output name no file system takes (a long `.csv` name written as `.json`).
+    let (jobs, too_long): (Vec<Job>, Vec<Job>) = jobs.into_iter().partition(|j| j.output.file_name().is_none_or(|n| n.len() <= crate::atomic::NAME_MAX));
+    failures.extend(too_long.into_iter().map(|job| Failure { reason: format!("the output name {} is longer than {} bytes", job.output.display(), crate::atomic::NAME_MAX), path: job.input }));
+    (jobs, failures)
 }
 
 fn output_path(single: bool, output: &Path, rel: &Path, format: TakeFormat) -> PathBuf {
@@ -415,6 +419,12 @@ mod tests {
         let (jobs, failures) = plan(dir.path(), &dir.path().join("o"), found.takes, |_| TakeFormat::Json);
         assert!(jobs.is_empty());
         assert_eq!(failures.len(), 2);
+        // A name that fits as .csv but not as .json fails before any work.
+        let long = format!("{}.csv", "t".repeat(251));
+        touch(&dir.path().join("long").join(&long), "x");
+        let found = discover(&dir.path().join("long"), None, |_| true);
+        let (jobs, failures) = plan(&dir.path().join("long"), &dir.path().join("o"), found.takes, |_| TakeFormat::Json);
+        assert!(jobs.is_empty() && failures[0].reason.contains("longer than 255 bytes"), "{failures:?}");
     }
 
     #[test]
