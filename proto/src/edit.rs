@@ -243,6 +243,16 @@ pub struct EditRequest {
 #[serde(deny_unknown_fields)]
 pub struct NoParams {}
 
+/// Query of the `/v1/session` upgrade: only the API key, for clients that cannot set a header
+/// on a WebSocket (browsers).
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SessionParams {
+    /// The API key (`Authorization: Bearer` does the same).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub api_key: Option<String>,
+}
+
 /// Query of `POST /v1/clean` (`?strength=0.5`); the body is the animation, JSON or CSV.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]

@@ -164,7 +164,9 @@ fn within_limit(v: f32, limit: f32, unit: &str, field: &str) -> Result<f32, Pipe
     if v.is_finite() && v.abs() <= limit {
         Ok(v)
     } else {
-        Err(PipelineError::invalid(field, format!("{v} is not a finite number within ±{limit}{unit}")))
+        // JSON numbers past the range of a 32-bit float arrive as infinite: say "beyond".
+        let shown = if v.is_infinite() { "a number beyond ±3.4e38".to_owned() } else { v.to_string() };
+        Err(PipelineError::invalid(field, format!("{shown} is not within ±{limit}{unit}")))
     }
 }
 

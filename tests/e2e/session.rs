@@ -693,6 +693,31 @@ async fn open_sessions_share_a_budget_of_frames() -> Result<(), Error> {
     Ok(())
 }
 
+#[tokio::test]
+async fn tracking_lost_rows_are_charged_like_frames() -> Result<(), Error> {
+    let config = Config { session_frames_budget: 100, ..Config::from_defaults() };
+    let server = Server::start_with(config).await;
+    // 30 frames, then `lost` tracking-lost rows: each stretches the timeline the passes span.
+    let take = |lost: usize| {
+        let mut csv = String::from("Timecode,BlendShapeCount,JawOpen\n");
+        for t in 0..30 + lost {
+            let tc = format!("00:00:{:02}:{:02}.000", t / 60, t % 60);
+            csv.push_str(&if t < 30 { format!("{tc},1,0.5\n") } else { format!("{tc},0\n") });
+        }
+        ClientMessage::Open { animation: None, animation_csv: Some(csv), options: SessionOptions::default() }
+    };
+    let mut over = server.session().await?;
+    over.send(&take(80)).await?;
+    match over.recv_json().await? {
+        ServerMessage::Error { error, .. } => assert_eq!(error.code, ErrorCode::TooManySessions, "{}", error.message),
+        other => return Err(format!("110 rows against a budget of 100: expected a refusal, got {other:?}").into()),
+    }
+    over.send(&take(60)).await?;
+    assert!(matches!(over.recv_json().await?, ServerMessage::Opened { frames: 30, .. }), "90 rows fit");
+    server.stop(Duration::from_secs(10)).await?;
+    Ok(())
+}
+
 /// A server with a 64 KiB message limit and an opened session that has just sent an edit (seq
 /// 7) padded to `bytes` of text and been answered `payload_too_large`, with the edit's seq when
 /// the message was read whole (`seq`).

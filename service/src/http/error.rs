@@ -27,7 +27,9 @@ pub enum AppError {
     Invalid { field: String, message: String },
     #[error("the body is larger than the limit of {limit} bytes")]
     PayloadTooLarge { limit: usize },
-    #[error("{frames} frames is more than the limit of {limit}")]
+    /// `frames`: rows of the body, a CSV's tracking-lost rows included (each one stretches the
+    /// timeline the networks run over as much as a frame does).
+    #[error("{frames} rows is more than the limit of {limit} (tracking-lost CSV rows count)")]
     TooManyFrames {
         field: String,
         frames: usize,

@@ -255,18 +255,18 @@ pub fn csv_animation(bytes: &[u8], max_frames: usize) -> Result<Animation, AppEr
         message: format!("CSV is not UTF-8: {e}"),
     })?;
     // Over the limit in rows already: refused before a full parse (a hostile body must not
-    // cost one, nor be judged on what the parse finds first). Tracking-lost rows (a timecode
-    // and a 0) are no frames, so they do not count.
-    let frame_row = |l: &&str| l.bytes().filter(|b| *b == b',').nth(1).is_some();
-    let rows = text.lines().filter(frame_row).count().saturating_sub(1);
+    // cost one, nor be judged on what the parse finds first). Tracking-lost rows count: each
+    // stretches the timeline the networks run over as a frame does, so a body of them alone
+    // would buy unbounded work.
+    let rows = text.lines().filter(|l| !l.trim().is_empty()).count().saturating_sub(1);
     if rows > max_frames {
         return Err(AppError::TooManyFrames { field: "frames".into(), frames: rows, limit: max_frames });
     }
     let anim = livelink::parse(text, None)?;
-    if anim.len() > max_frames {
+    if anim.len() + anim.lost.len() > max_frames {
         return Err(AppError::TooManyFrames {
             field: "frames".into(),
-            frames: anim.len(),
+            frames: anim.len() + anim.lost.len(),
             limit: max_frames,
         });
     }

@@ -136,7 +136,7 @@ pub async fn report_version(State(state): State<AppState>, _: JsonOnly, _: Query
 }
 
 /// `GET /v1/openapi.json`: the committed OpenAPI document.
-pub async fn openapi_document(_: JsonOnly) -> Response {
+pub async fn openapi_document(_: JsonOnly, _: Query<wire::NoParams>) -> Response {
     (
         [(header::CONTENT_TYPE, wire::JSON)],
         wire::schema::OPENAPI_JSON,

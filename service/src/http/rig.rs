@@ -84,13 +84,17 @@ impl RigBodies {
 }
 
 /// `GET /v1/rig`: vertex and triangle counts, shape names, units, bounds.
-pub async fn describe_rig(State(state): State<AppState>, _: super::extract::JsonOnly) -> Result<Json<wire::RigInfo>, AppError> {
+pub async fn describe_rig(
+    State(state): State<AppState>,
+    _: super::extract::JsonOnly,
+    _: super::extract::Query<wire::NoParams>,
+) -> Result<Json<wire::RigInfo>, AppError> {
     let rig = state.rig.as_ref().ok_or(AppError::NoRig)?;
     Ok(Json(rig.info.clone()))
 }
 
 /// `GET /v1/rig/geometry`: the binary mesh and sparse blendshape deltas.
-pub async fn rig_geometry(State(state): State<AppState>) -> Result<Response, AppError> {
+pub async fn rig_geometry(State(state): State<AppState>, _: super::extract::Query<wire::NoParams>) -> Result<Response, AppError> {
     let rig = state.rig.as_ref().ok_or(AppError::NoRig)?;
     let content_type = [(
         header::CONTENT_TYPE,

@@ -36,6 +36,7 @@ const RETRY_AFTER_MS: u64 = 100;
 /// `GET /v1/session`: upgrades to a WebSocket, within the open-session limit.
 pub async fn open_session(
     State(state): State<AppState>,
+    _: super::extract::Query<wire::SessionParams>,
     ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
 ) -> Result<Response, AppError> {
     // A plain GET (no upgrade headers) gets our JSON error, not axum's text/plain rejection.
@@ -407,9 +408,11 @@ impl Session {
         }
         let (anim, format) = animation_source(animation, csv, self.state.config.max_frames)?;
         let (engine, frames, names) = (self.engine.clone(), anim.len(), anim.names.clone());
+        // Tracking-lost rows are charged like frames: the session's passes span them too.
+        let rows = frames + anim.lost.len();
         let budget = self.state.config.session_frames_budget;
-        let refused = || AppError::SessionFramesBudget { frames, budget };
-        let share = u32::try_from(frames).map_err(|_| refused())?;
+        let refused = || AppError::SessionFramesBudget { frames: rows, budget };
+        let share = u32::try_from(rows).map_err(|_| refused())?;
         let frames_permit = self.state.session_frames.clone().try_acquire_many_owned(share).map_err(|_| refused())?;
         let open = move || EditSession::open(engine, anim).map_err(|e| e.within(format.body_field()));
         let edit = self

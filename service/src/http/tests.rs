@@ -374,13 +374,18 @@ async fn limits_answer_413_and_415() {
         Some("frames"),
     )
     .await;
-    // Tracking-lost rows are no frames: ten frames and three lost rows fit a limit of ten.
-    let mut csv = String::from("Timecode,BlendShapeCount,JawOpen\n");
-    for t in 0..13 {
-        let row = if t % 4 == 3 { format!("00:00:00:{t:02}.000,0\n") } else { format!("00:00:00:{t:02}.000,1,0.5\n") };
-        csv.push_str(&row);
-    }
-    assert_eq!(send(app.clone(), raw("/v1/controls", wire::CSV, &csv)).await.status(), StatusCode::OK, "{csv}");
+    // Tracking-lost rows count: each stretches the timeline the networks run over, so a body of
+    // them would otherwise buy unbounded work. Seven frames and three lost rows fit ten.
+    let take = |rows: usize| {
+        let mut csv = String::from("Timecode,BlendShapeCount,JawOpen\n");
+        for t in 0..rows {
+            let row = if t % 4 == 3 { format!("00:00:00:{t:02}.000,0\n") } else { format!("00:00:00:{t:02}.000,1,0.5\n") };
+            csv.push_str(&row);
+        }
+        csv
+    };
+    assert_eq!(send(app.clone(), raw("/v1/controls", wire::CSV, &take(10))).await.status(), StatusCode::OK);
+    expect_error(app.clone(), raw("/v1/controls", wire::CSV, &take(11)), StatusCode::PAYLOAD_TOO_LARGE, wire::ErrorCode::TooManyFrames, Some("frames")).await;
     let text = Request::post("/v1/controls")
         .header(header::CONTENT_TYPE, "text/plain")
         .body(Body::from("x"))
@@ -577,6 +582,13 @@ async fn a_json_only_route_says_so_to_csv() {
 }
 
 #[tokio::test]
+async fn get_routes_refuse_parameters_they_do_not_take() {
+    for (uri, field) in [("/v1/openapi.json?v=2", "v"), ("/v1/model?x=1", "x"), ("/v1/session?foo=1", "foo"), ("/v1/session?api_key=k&foo=1", "foo")] {
+        expect_error(app(), get(uri), StatusCode::BAD_REQUEST, wire::ErrorCode::BadRequest, Some(field)).await;
+    }
+}
+
+#[tokio::test]
 async fn a_json_body_may_start_with_a_byte_order_mark() {
     let text = format!("\u{feff}{}", serde_json::to_string(&animation(3)).expect("json"));
     assert_eq!(send(app(), raw("/v1/controls", wire::JSON, &text)).await.status(), StatusCode::OK);
@@ -699,8 +711,10 @@ async fn errors_name_the_field_the_client_sent() {
         ("/v1/edit?mode=regenerate", json, r#"{"animation":{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}}"#, bad, b, Some("mode")),
         ("/v1/controls?foo=1", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("foo")),
         ("/v1/clean?strength=0.5&strength=1", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("strength")),
-        // A column needs a name; a frame rate is at least one frame a second.
+        // A column needs a name, also in a CSV with a trailing comma on every line.
+        ("/v1/controls", CSV, "Timecode,JawOpen,\n00:00:00:00.000,0.1,\n00:00:00:01.000,0.2,\n", invalid, i, Some("names[1]")),
         ("/v1/controls", json, r#"{"fps":30,"names":["jawOpen",""],"frames":[[0.1,0.2]]}"#, invalid, i, Some("names[1]")),
+        // A frame rate is at least one frame a second.
         ("/v1/controls", json, r#"{"fps":1e-30,"names":["jawOpen"],"frames":[[0.1]]}"#, invalid, i, Some("fps")),
         ("/v1/synthesize", json, r#"{"fps":0.5,"names":["lips_inner_vertical"],"frames":[[1]]}"#, invalid, i, Some("fps")),
     ];

@@ -256,6 +256,10 @@ mod tests {
         assert!(b.validate().is_ok());
         b.timecodes = Some(["00:00:00:00.000", "00:00:00:00.030", "00:00:00:00.060"].map(String::from).to_vec());
         assert!(b.validate().is_err(), "2000 fps at 60, 800 at 24: no rate gives 60");
+        // Two frames of a 30 fps take with a dropped frame between them.
+        let mut c = anim(Array2::zeros((2, 1)));
+        c.timecodes = Some(["16:48:39:57.243", "16:48:40:01.242"].map(String::from).to_vec());
+        assert!(c.validate().is_ok(), "a short take's one step may be a dropped frame");
     }
 
     #[test]

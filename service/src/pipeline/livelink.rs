@@ -79,12 +79,18 @@ pub fn timecode_times(timecodes: &[String]) -> Result<TimecodeTimes, PipelineErr
 /// Whether timecodes read as `times` give the frame rate `fps` (within 1%). When the timecode
 /// rate was not measured, at any standard rate: the times scale with it.
 pub fn agrees_with(times: &TimecodeTimes, fps: f64) -> bool {
-    let close = |given: f64| (given / fps - 1.0).abs() <= 0.01;
+    // A few frames tell no rate if one step is a dropped frame: there, any whole number of
+    // frame steps per timecode step will do.
+    let steps: &[f64] = if times.times.len() <= SHORT_TAKE { &[1.0, 2.0, 3.0, 4.0] } else { &[1.0] };
+    let close = |given: f64| steps.iter().any(|k| (k * given / fps - 1.0).abs() <= 0.01);
     match times.rate_measured {
         true => close(times.fps),
         false => TIMECODE_RATES.iter().any(|rate| close(times.fps * rate / 60.0)),
     }
 }
+
+/// Takes this short (frames) may hold a dropped frame in most of their steps.
+const SHORT_TAKE: usize = 8;
 
 /// The timecode rate: the FF count at which the second rolls over, measured at second
 /// boundaries and snapped to a standard rate (None when the take never crosses a second).
@@ -158,6 +164,10 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
         return Err(PipelineError::invalid("csv", "empty: no header row"));
     }
     let Columns { timecode: tc_col, values: cols, names } = Columns::of(&headers);
+    // Before any row: a blank header (a trailing comma on every line) is the column's fault.
+    if let Some(k) = names.iter().position(|n| n.trim().is_empty()) {
+        return Err(PipelineError::invalid(format!("names[{k}]"), "a column needs a name (a trailing comma on each line?)"));
+    }
     let mut values = Vec::new();
     let mut timecodes = Vec::new();
     let mut lost = Vec::new();
