@@ -260,6 +260,19 @@ mod tests {
         let mut c = anim(Array2::zeros((2, 1)));
         c.timecodes = Some(["16:48:39:57.243", "16:48:40:01.242"].map(String::from).to_vec());
         assert!(c.validate().is_ok(), "a short take's one step may be a dropped frame");
+        // Steps of one and two frames across a second; two dropped frames across a second
+        // (a roll that reads as 55, between 50 and 60: FF 54 says 60).
+        let mut d = anim(Array2::zeros((3, 1)));
+        d.timecodes = Some(["16:48:39:55.243", "16:48:39:57.243", "16:48:40:01.242"].map(String::from).to_vec());
+        assert!(d.validate().is_ok(), "steps of 1 and 2 frames");
+        c.timecodes = Some(["01:00:10:54.000", "01:00:11:00.000"].map(String::from).to_vec());
+        c.fps = 20.0;
+        assert!(c.validate().is_ok(), "one step of 3 frames at 20 fps, 60 fps timecodes");
+        // Longer takes agree within 1%, or not at all.
+        let mut e = anim(Array2::zeros((10, 1)));
+        e.timecodes = Some((0..10).map(|t| format!("00:00:{:02}:{:02}.000", (2 * t + 50) / 60, (2 * t + 50) % 60)).collect());
+        e.fps = 60.0;
+        assert!(e.validate().is_err(), "30 fps steps are no 60 fps take");
     }
 
     #[test]

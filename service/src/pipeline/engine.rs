@@ -41,7 +41,7 @@ use super::controls::ControlRig;
 use super::edit::{self, EditRequest, Lock, Mode};
 use super::project::Projector;
 use super::names::{canonical_index, ChannelMap};
-use super::resample::{Timeline, MAX_EXTRA_MODEL_FRAMES, MAX_UPSAMPLING};
+use super::resample::{Timeline, MAX_EXTRA_MODEL_FRAMES, MAX_UPSAMPLING, MODEL_FRAMES_PER_LOST_ROW};
 use crate::bundle::Bundle;
 use crate::runtime::{Models, RuntimeError};
 
@@ -233,7 +233,7 @@ impl Engine {
         let full = self.full_controls(controls)?;
         let t = full.nrows();
         let field = if controls.timecodes.is_some() { "timecodes" } else { "fps" };
-        let timeline = bounded(Timeline::new(controls.times(), controls.fps, self.bundle().fps), t, field)?;
+        let timeline = bounded(Timeline::new(controls.times(), controls.fps, self.bundle().fps), (t, 0), field)?;
         let model_controls = timeline.to_model(full.view());
         let model_weights = Array2::zeros((timeline.model_len(), self.bundle().channels.len()));
         let mut frames = Array2::zeros((t, self.bundle().channels.len()));
@@ -272,8 +272,7 @@ impl Engine {
         let map = ChannelMap::new(&self.bundle().channels, &anim.names)?;
         let weights = canonical_weights(&map, anim.frames.view())?;
         let field = if anim.timecodes.is_some() { "timecodes" } else { "fps" };
-        let rows = anim.len() + anim.lost.len();
-        let timeline = bounded(Timeline::new(anim.times(), anim.fps, self.bundle().fps), rows, field)?;
+        let timeline = bounded(Timeline::new(anim.times(), anim.fps, self.bundle().fps), (anim.len(), anim.lost.len()), field)?;
         let model_weights = timeline.to_model(weights.view());
         let original = self.rig().measure(weights.view());
         Ok(Prepared { map, weights, timeline, model_weights, original })
@@ -303,17 +302,17 @@ impl Engine {
 
 /// `timeline`, unless its model grid is more work than a request of `rows` rows warrants (a
 /// client error on `field`, which set the frame times).
-fn bounded(timeline: Timeline, rows: usize, field: &str) -> Result<Timeline, PipelineError> {
-    if timeline.within_work_bound(rows) {
+/// `timeline` when `(frames, lost rows)` may cost it ([`Timeline::within_work_bound`]).
+fn bounded(timeline: Timeline, (frames, lost): (usize, usize), field: &str) -> Result<Timeline, PipelineError> {
+    if timeline.within_work_bound(frames, lost) {
         return Ok(timeline);
     }
+    let (span, model) = (timeline.span_secs(), timeline.model_len());
     Err(PipelineError::invalid(
         field,
         format!(
-            "{} rows span {:.1} s, {} model frames; at most {MAX_UPSAMPLING} per row + {MAX_EXTRA_MODEL_FRAMES}",
-            rows,
-            timeline.span_secs(),
-            timeline.model_len()
+            "{frames} frames and {lost} tracking-lost rows span {span:.1} s, {model} model frames; at most {MAX_UPSAMPLING} per frame, \
+             {MODEL_FRAMES_PER_LOST_ROW} per lost row, + {MAX_EXTRA_MODEL_FRAMES}"
         ),
     ))
 }

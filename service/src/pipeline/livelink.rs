@@ -79,14 +79,22 @@ pub fn timecode_times(timecodes: &[String]) -> Result<TimecodeTimes, PipelineErr
 /// Whether timecodes read as `times` give the frame rate `fps` (within 1%). When the timecode
 /// rate was not measured, at any standard rate: the times scale with it.
 pub fn agrees_with(times: &TimecodeTimes, fps: f64) -> bool {
-    // A few frames tell no rate if one step is a dropped frame: there, any whole number of
-    // frame steps per timecode step will do.
-    let steps: &[f64] = if times.times.len() <= SHORT_TAKE { &[1.0, 2.0, 3.0, 4.0] } else { &[1.0] };
-    let close = |given: f64| steps.iter().any(|k| (k * given / fps - 1.0).abs() <= 0.01);
-    match times.rate_measured {
-        true => close(times.fps),
-        false => TIMECODE_RATES.iter().any(|rate| close(times.fps * rate / 60.0)),
-    }
+    // Times were read at 60 when the rate was not measured; at rate r they are 60 / r as long.
+    let scales: Vec<f64> = match times.rate_measured {
+        true => vec![1.0],
+        false => TIMECODE_RATES.iter().map(|rate| 60.0 / rate).collect(),
+    };
+    // A few frames tell no rate when a step is a dropped frame: there, every step must be a
+    // whole number of frames at `fps`.
+    let whole_frames = |scale: f64| {
+        times.times.windows(2).all(|w| {
+            let k = (w[1] - w[0]) * scale * fps;
+            k.round() >= 1.0 && (k - k.round()).abs() <= 0.05
+        })
+    };
+    let close = |scale: f64| (times.fps / scale / fps - 1.0).abs() <= 0.01;
+    let short = times.times.len() <= SHORT_TAKE;
+    scales.into_iter().any(|scale| close(scale) || (short && whole_frames(scale)))
 }
 
 /// Takes this short (frames) may hold a dropped frame in most of their steps.
@@ -103,7 +111,10 @@ fn timecode_rate(parsed: &[(f64, f64)]) -> Option<f64> {
         .map(|w| w[0].1 + step - w[1].1)
         .collect();
     let r = median(rolls)?;
-    TIMECODE_RATES.iter().copied().min_by(|a, b| (*a - r).abs().total_cmp(&(*b - r).abs()))
+    // A rate above every frame count seen (a roll measured across a dropped frame can fall
+    // between two rates).
+    let top = parsed.iter().map(|(_, ff)| *ff).fold(0.0, f64::max);
+    TIMECODE_RATES.iter().copied().filter(|rate| *rate > top).min_by(|a, b| (*a - r).abs().total_cmp(&(*b - r).abs()))
 }
 
 /// fps from the steps that are not gaps; refuses non-increasing timecodes.

@@ -12,6 +12,9 @@ pub const MAX_UPSAMPLING: usize = 8;
 /// Model frames allowed on top of that, for the gaps of dropped frames (5 minutes at 30 fps;
 /// the tracking-lost rows of a Live Link Face take count as rows, so their gaps are free).
 pub const MAX_EXTRA_MODEL_FRAMES: usize = 9000;
+/// Model frames a tracking-lost row may stand for: Live Link Face writes one per capture frame
+/// (24 fps or more, 1.25 model frames at most), with room to spare.
+pub const MODEL_FRAMES_PER_LOST_ROW: usize = 2;
 
 /// The mapping between one animation's frame times and the model grid.
 #[derive(Debug, Clone)]
@@ -43,12 +46,15 @@ impl Timeline {
         Timeline { times, model_fps, model_len, identity }
     }
 
-    /// Whether the model grid stays within the work a request of `rows` rows (its frames and
-    /// any tracking-lost rows) may cause: at most [`MAX_UPSAMPLING`] model frames per row plus
-    /// [`MAX_EXTRA_MODEL_FRAMES`] (for dropped-frame gaps). A tiny request with a tiny frame
-    /// rate or a timecode jump of hours would otherwise make millions of model frames.
-    pub fn within_work_bound(&self, rows: usize) -> bool {
-        self.model_len <= rows.saturating_mul(MAX_UPSAMPLING).saturating_add(MAX_EXTRA_MODEL_FRAMES)
+    /// Whether the model grid stays within the work a request of `frames` frames and `lost`
+    /// tracking-lost rows may cause: at most [`MAX_UPSAMPLING`] model frames per frame,
+    /// [`MODEL_FRAMES_PER_LOST_ROW`] per lost row, plus [`MAX_EXTRA_MODEL_FRAMES`] (for
+    /// dropped-frame gaps). A tiny request with a tiny frame rate or a timecode jump of hours
+    /// would otherwise make millions of model frames, and a body of lost rows spread apart
+    /// would buy the slow-take allowance without a frame.
+    pub fn within_work_bound(&self, frames: usize, lost: usize) -> bool {
+        let allowed = frames.saturating_mul(MAX_UPSAMPLING).saturating_add(lost.saturating_mul(MODEL_FRAMES_PER_LOST_ROW));
+        self.model_len <= allowed.saturating_add(MAX_EXTRA_MODEL_FRAMES)
     }
 
     /// Seconds from the first caller frame to the last.

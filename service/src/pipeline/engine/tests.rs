@@ -347,6 +347,12 @@ fn frame_times_that_would_make_millions_of_model_frames_are_refused() {
     assert_eq!(e.clean(&gappy, 1.0).unwrap().frames.dim(), gappy.frames.dim());
     gappy.lost.clear();
     assert_invalid(e.clean(&gappy, 1.0), "timecodes");
+    // Lost rows spread apart do not buy the slow-take allowance: 2000 of them over ten minutes
+    // (one per 0.3 s, where Live Link Face writes one per capture frame) are refused.
+    let mut spread = wave_animation(4, 60.0);
+    spread.timecodes = Some(["00:00:00:00.000", "00:00:00:01.000", "00:10:00:00.000", "00:10:00:01.000"].map(String::from).to_vec());
+    spread.lost = (0..2000).map(|i| crate::pipeline::LostRow { before: 2, timecode: format!("00:{:02}:{:02}:00.000", i * 3 / 600, i * 3 / 10 % 60) }).collect();
+    assert_invalid(e.clean(&spread, 1.0), "timecodes");
     // A timecode jump of an hour in four frames.
     let mut a = wave_animation(4, 60.0);
     a.timecodes = Some(["00:00:00:00.000", "00:00:00:01.000", "00:00:00:02.000", "01:00:00:00.000"].map(String::from).to_vec());
