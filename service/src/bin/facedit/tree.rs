@@ -169,20 +169,22 @@ fn single_file(input: &Path, accepts: &impl Fn(TakeFormat) -> bool, found: &mut 
 /// Skips dot-entries below the root and the excluded (output) directory, counting them
 /// (facedit's own records and temporary files are not worth telling).
 fn keep_entry(entry: &walkdir::DirEntry, exclude: Option<&Path>, skipped: &mut Skipped) -> bool {
-    let name = entry.file_name().to_string_lossy();
-    if entry.depth() > 0 && name.starts_with('.') {
-        let facedits = name == RECORD_DIR || name.ends_with(crate::atomic::TMP_SUFFIX);
-        skipped.hidden += usize::from(!facedits);
-        return false;
-    }
+    // The output folder first: a hidden one (`-o takes/.cleaned`) is still told as the output.
     let excluded = match exclude {
         Some(ex) if entry.file_type().is_dir() => fs::canonicalize(entry.path()).is_ok_and(|p| p == ex),
         _ => false,
     };
     if excluded {
         skipped.output_folder = Some(entry.path().to_path_buf());
+        return false;
     }
-    !excluded
+    let name = entry.file_name().to_string_lossy();
+    if entry.depth() > 0 && name.starts_with('.') {
+        let facedits = name == RECORD_DIR || name.ends_with(crate::atomic::TMP_SUFFIX);
+        skipped.hidden += usize::from(!facedits);
+        return false;
+    }
+    true
 }
 
 fn add_file(root: &Path, entry: &walkdir::DirEntry, accepts: &impl Fn(TakeFormat) -> bool, found: &mut Discovery) {
@@ -395,6 +397,10 @@ mod tests {
         assert!(found.takes.iter().all(|f| !f.rel.starts_with("out")));
         assert_eq!(found.skipped.output_folder, Some(dir.path().join("out")), "and said so");
         assert!(found.skipped.describe().is_some_and(|d| d.ends_with("out inside the input")));
+        // A hidden output folder is still told as the output folder.
+        touch(&dir.path().join(".cleaned/a/take1.csv"), "x");
+        let hidden = discover(dir.path(), Some(&dir.path().join(".cleaned")), |_| true);
+        assert_eq!((hidden.skipped.output_folder, hidden.skipped.hidden), (Some(dir.path().join(".cleaned")), 2));
     }
 
     #[test]
