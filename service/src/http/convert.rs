@@ -8,13 +8,14 @@ use ndarray::Array2;
 
 use super::error::AppError;
 use crate::bundle::Bundle;
-use crate::pipeline::anim::{Animation, ControlCurves};
+use crate::pipeline::anim::{validate_fps, Animation, ControlCurves};
 use crate::pipeline::controls::ControlRig;
 use crate::script::PRESETS;
 
 /// A wire animation → a pipeline animation, checking shape, values and the frame limit.
 pub fn animation_in(wire: wire::Animation, max_frames: usize) -> Result<Animation, AppError> {
-    check_fps(wire.fps)?;
+    // The pipeline's own rule, before the frames are converted.
+    validate_fps(wire.fps)?;
     check_len(wire.frames.len(), max_frames)?;
     if let Some(tc) = &wire.timecodes {
         if tc.len() != wire.frames.len() {
@@ -53,7 +54,8 @@ pub fn curves_in(
     rig: &ControlRig,
     max_frames: usize,
 ) -> Result<ControlCurves, AppError> {
-    check_fps(wire.fps)?;
+    // The pipeline's own rule, before the frames are converted.
+    validate_fps(wire.fps)?;
     check_len(wire.frames.len(), max_frames)?;
     for (k, id) in wire.names.iter().enumerate() {
         if rig.index(id).is_none() {
@@ -82,11 +84,6 @@ pub fn curves_out(curves: &ControlCurves) -> wire::ControlCurves {
         frames: rows(&curves.frames),
         timecodes: curves.timecodes.clone(),
     }
-}
-
-/// The pipeline's own rule, checked before the frames are converted.
-fn check_fps(fps: f64) -> Result<(), AppError> {
-    Ok(crate::pipeline::anim::validate_fps(fps)?)
 }
 
 fn check_len(frames: usize, limit: usize) -> Result<(), AppError> {

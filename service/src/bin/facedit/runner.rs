@@ -12,7 +12,7 @@ use std::time::Instant;
 use crate::atomic::write_atomic;
 use crate::backend::{Backend, JobError, Operation};
 use crate::progress::{Progress, Summary};
-use crate::tree::{holder, newer_than_input, output_record, record_path, up_to_date, Failure, Holder, Job, PENDING};
+use crate::tree::{holder, newer_than_input, output_record, record_of, record_path, up_to_date, Failure, Holder, Job, PENDING};
 
 /// How to run a batch.
 pub struct Batch<'a> {
@@ -167,7 +167,8 @@ fn process(batch: &Batch<'_>, job: &Job) -> Outcome {
         Some(model) if *model != batch.bundle_sha256 => batch.op.recipe(model),
         _ => batch.recipe.to_owned(),
     };
-    let made = output_record(job, &recipe).ok_or_else(|| std::io::Error::other("the output vanished as it was written"))?;
+    // Hashed from the bytes just written, not read back.
+    let made = record_of(job, &recipe, &produced.bytes).ok_or_else(|| std::io::Error::other("the output vanished as it was written"))?;
     write_atomic(&record, made.as_bytes()).map_err(|e| writing(&record, e))?;
     Ok(produced.frames)
 }

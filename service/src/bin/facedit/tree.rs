@@ -277,23 +277,28 @@ pub const PENDING: &str = "pending: ";
 /// (another take, a re-pointed link) wrote. Outputs are only ever renamed into place once
 /// complete, so an existing output is a complete one.
 pub fn up_to_date(job: &Job, recipe: &str) -> bool {
+    let Ok(record) = fs::read_to_string(record_path(&job.output)) else { return false };
+    let Some((how, output)) = record.trim_end().rsplit_once('\n') else { return false };
     let format = format!("output {} ", job.out_format.extension());
-    let made = |record: &str| {
-        let Some((how, output)) = record.trim_end().rsplit_once('\n') else { return false };
-        output.starts_with(&format) && made_by(job, recipe).is_some_and(|now| how == now)
-    };
-    newer_than_input(job) && holder(job) == Holder::Facedit && fs::read_to_string(record_path(&job.output)).is_ok_and(|r| made(&r))
+    newer_than_input(job)
+        && output.starts_with(&format)
+        && made_by(job, recipe).is_some_and(|now| how == now)
+        && fs::metadata(&job.output).is_ok_and(|meta| as_recorded(job, &meta, &record))
 }
 
-/// The record of `job`'s output as it stands: how and from which input it was made
-/// ([`made_by`]), then the output: its format, size, modification time and SHA-256. `None`
-/// when either file cannot be read.
+/// The record of `job`'s output as it stands (read back from the file): see [`record_of`].
+/// `None` when either file cannot be read.
 pub fn output_record(job: &Job, recipe: &str) -> Option<String> {
-    let output = fs::read(&job.output).ok()?;
+    record_of(job, recipe, &fs::read(&job.output).ok()?)
+}
+
+/// The record of `job`'s output, whose content is `output` (just written): how and from which
+/// input it was made ([`made_by`]), then the output: its format, size, modification time and
+/// SHA-256. `None` when either file cannot be read.
+pub fn record_of(job: &Job, recipe: &str, output: &[u8]) -> Option<String> {
     let mtime = mtime_ns(&fs::metadata(&job.output).ok()?)?;
-    let sha: String = Sha256::digest(&output).iter().map(|b| format!("{b:02x}")).collect();
     let format = job.out_format.extension();
-    Some(format!("{}\noutput {format} bytes={} mtime-ns={mtime} sha256={sha}\n", made_by(job, recipe)?, output.len()))
+    Some(format!("{}\noutput {format} bytes={} mtime-ns={mtime} sha256={}\n", made_by(job, recipe)?, output.len(), sha256_hex(output)))
 }
 
 /// The record's first lines: `recipe`, then which input made the output (its path under the
@@ -305,6 +310,10 @@ fn made_by(job: &Job, recipe: &str) -> Option<String> {
 
 fn mtime_ns(meta: &fs::Metadata) -> Option<u128> {
     Some(meta.modified().ok()?.duration_since(std::time::UNIX_EPOCH).ok()?.as_nanos())
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// What a job's output path holds, as far as overwriting it goes.
@@ -328,18 +337,23 @@ pub enum Holder {
 pub fn holder(job: &Job) -> Holder {
     let Ok(meta) = fs::metadata(&job.output) else { return Holder::Nothing };
     let Ok(record) = fs::read_to_string(record_path(&job.output)) else { return Holder::Unrecorded };
+    if as_recorded(job, &meta, &record) { Holder::Facedit } else { Holder::ChangedSince }
+}
+
+/// Whether the output (`meta`) is as its `record` left it (see [`holder`]); a pending record's
+/// output is facedit's.
+fn as_recorded(job: &Job, meta: &fs::Metadata, record: &str) -> bool {
     if record.starts_with(PENDING) {
-        return Holder::Facedit;
+        return true;
     }
     let line = record.lines().last().unwrap_or_default();
     let field = |name: &str| line.split(' ').find_map(|f| f.strip_prefix(name)?.strip_prefix('='));
-    let same = match (field("bytes").and_then(|b| b.parse::<u64>().ok()), field("mtime-ns"), field("sha256")) {
+    match (field("bytes").and_then(|b| b.parse::<u64>().ok()), field("mtime-ns"), field("sha256")) {
         (Some(bytes), _, _) if bytes != meta.len() => false,
-        (_, Some(mtime), _) if mtime_ns(&meta).is_some_and(|m| m.to_string() == mtime) => true,
-        (_, _, Some(sha)) => fs::read(&job.output).is_ok_and(|out| Sha256::digest(&out).iter().map(|b| format!("{b:02x}")).collect::<String>() == sha),
+        (_, Some(mtime), _) if mtime_ns(meta).is_some_and(|m| m.to_string() == mtime) => true,
+        (_, _, Some(sha)) => fs::read(&job.output).is_ok_and(|out| sha256_hex(&out) == sha),
         _ => true,
-    };
-    if same { Holder::Facedit } else { Holder::ChangedSince }
+    }
 }
 
 /// True when `job`'s output exists and is at least as new as its input.
@@ -347,7 +361,6 @@ pub fn newer_than_input(job: &Job) -> bool {
     let modified = |p: &Path| fs::metadata(p).and_then(|m| m.modified()).ok();
     matches!((modified(&job.output), modified(&job.input)), (Some(out), Some(inp)) if out >= inp)
 }
-
 
 #[cfg(test)]
 mod tests {
