@@ -81,9 +81,10 @@ pub enum EditOp {
     },
     /// Preset: a blink: both eyelids closed over the range (lids already closer stay as they
     /// are), closing and opening over `ramp` frames on each side; `ramp` 0 means half the
-    /// bundle's typical blink, as many frames as that lasts at the animation's rate. The gaze
-    /// channels pass through: where they hold the rig's lids apart, the lids close as far as
-    /// the eyelid channels can take them.
+    /// bundle's typical blink, as many frames as that lasts at the animation's rate. Where the
+    /// take's gaze (`eyeLook*`) holds the rig's lids apart even at `eyeBlink` = 1, both eyes'
+    /// gaze is eased toward straight ahead by one factor, the least that closes the lids, over
+    /// the blink's ramp; lock any `eyeLook*` channel (or `eyelids`) to keep the gaze as it is.
     InsertBlink {
         start: usize,
         end: usize,

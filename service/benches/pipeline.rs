@@ -8,7 +8,9 @@
 //! at several lengths, to show that a change to tract or to the runtime's rewrites leaves results
 //! bit for bit unchanged: run it on both builds, compare. `drag-digest` (only when named) does
 //! the same for whole editing sessions: the animation after a drag of each of four controls, on
-//! the load generator's synthetic take and on the real take.
+//! the load generator's synthetic take and on the real take. `blink-fidelity` (only when named)
+//! inserts blinks across every real take and counts those whose lids close, and how far the
+//! gaze was eased.
 //! Needs the committed bundle (`models/default`, or `$FACEDIT_BUNDLE`); the real take comes
 //! from `$FACEDIT_DATA` (default `../shared/data`), a synthetic animation otherwise.
 
@@ -227,6 +229,17 @@ fn drag(engine: &Engine) {
     // The same pause spent spinning: what is left of the difference is the time away from the
     // step's data (caches refilled), what goes is the CPU's idling (wake-up, the VM's scheduling).
     bench_paced("  same, 28 ms busy-wait after each", Duration::from_secs(2), Pause::Spin(pause), step);
+    // The same drag of a lid: where it asks for a near-closure the take's gaze holds open, each
+    // frame's projection also searches the gaze's ease (`engine`, "Fidelity correction").
+    let k = engine.rig().index("eyelid_left").expect("lid control");
+    let mut session = EditSession::open(engine.clone(), load_take(engine)).expect("open");
+    let mut i = 0usize;
+    let mut step = || {
+        i += 1;
+        edit_step(&mut session, drag_edit(engine, k, i, 600));
+    };
+    settle(engine, 300, &mut step);
+    bench("EditSession eyelid_left drag step, 600 @60fps", Duration::from_secs(3), &mut step);
     edit_in_a_fully_edited_take(engine);
 }
 
@@ -360,6 +373,9 @@ fn main() {
     if named("drag-digest") {
         drag_digest(&engine);
     }
+    if named("blink-fidelity") {
+        blink_fidelity(&engine);
+    }
 }
 
 /// The window lengths `inference` times: `$FACEDIT_LENGTHS` (comma-separated), as
@@ -384,4 +400,99 @@ fn named(name: &str) -> bool {
 
 fn sections() -> Vec<String> {
     std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect()
+}
+
+/// Inserted blinks on every real take: one `insert_blink` of the bundle's typical length every
+/// 150 frames (5 s at 30 fps), all of a take's in one preserve edit. A blink counts as closed
+/// when both lids measure under the bundle's closure threshold on every frame of its range;
+/// those that do not are printed with their lids' openings and the take's gaze. Also counts the
+/// blinks whose gaze was eased, by how much at most, and whether any gaze moved farther from a
+/// blink than its ramp and the ease's spread.
+fn blink_fidelity(engine: &Engine) {
+    let takes = real_takes(&data_dir().join("takes"));
+    println!("## insert_blink every 150 frames on {} real takes (preserve)", takes.len());
+    let (mut closed, mut all, mut eased, mut most) = (0usize, 0usize, 0usize, 0.0f32);
+    for (name, anim) in takes {
+        let report = blinks_on(engine, &anim);
+        for (r, lids) in report.open() {
+            println!("  open: {name} frames {}..{} lids {:.3} {:.3} cm; gaze {}", r.start, r.end, lids[0], lids[1], gaze_at(&anim, r.start));
+        }
+        let (n, m) = (report.ranges.len(), report.eased.iter().filter(|e| **e > 0.0).count());
+        let take_most = report.eased.iter().copied().fold(0.0, f32::max);
+        println!("blink-fidelity {name}: {} of {n} closed", n - report.open().count());
+        println!("blink-gaze {name}: eased on {m} of {n} blinks, by at most {take_most:.3}; gaze changed away from the blinks: {}", report.moved_elsewhere);
+        (closed, all, eased, most) = (closed + n - report.open().count(), all + n, eased + m, most.max(take_most));
+    }
+    println!("blink-fidelity all real takes: {closed} of {all} closed ({:.1}%)", 100.0 * closed as f64 / all.max(1) as f64);
+    println!("blink-gaze all real takes: eased on {eased} of {all} blinks, by at most {most:.3}");
+}
+
+/// What [`blinks_on`] found on one take.
+struct BlinkReport {
+    ranges: Vec<FrameRange>,
+    /// Per blink, each lid's widest opening over its range (cm).
+    lids: Vec<[f32; 2]>,
+    threshold: f32,
+    /// Per blink, the largest change of a gaze channel over its range and ramps.
+    eased: Vec<f32>,
+    moved_elsewhere: bool,
+}
+
+impl BlinkReport {
+    /// The blinks left open, with their lids' openings.
+    fn open(&self) -> impl Iterator<Item = (&FrameRange, &[f32; 2])> {
+        self.ranges.iter().zip(&self.lids).filter(|(_, l)| l.iter().any(|v| *v >= self.threshold))
+    }
+}
+
+fn blinks_on(engine: &Engine, anim: &Animation) -> BlinkReport {
+    let rig = engine.rig();
+    let len = (rig.blink_frames() as f64 * anim.fps / engine.bundle().fps).round().max(1.0) as usize;
+    let ranges: Vec<FrameRange> = (75..anim.len().saturating_sub(75)).step_by(150).map(|t| FrameRange { start: t, end: t + len }).collect();
+    let edits = ranges.iter().flat_map(|r| Preset::InsertBlink.expand(*r, 0, rig, anim.fps)).collect();
+    let out = engine.edit(anim, &EditRequest { edits, locks: vec![], mode: Mode::Preserve }).expect("edit");
+    let measured = engine.controls(&out).expect("controls").frames;
+    let ks = ["eyelid_left", "eyelid_right"].map(|c| rig.index(c).expect("lid control"));
+    let lids = ranges.iter().map(|r| ks.map(|k| (r.start..r.end).map(|t| measured[[t, k]]).fold(0.0f32, f32::max))).collect();
+    // The ramp (half a blink each side) plus the ease's spread (as much again).
+    let reach = 2 * rig.half_blink_frames(anim.fps);
+    let near = |r: &FrameRange| r.start.saturating_sub(reach)..(r.end + reach).min(anim.len());
+    let gaze = gaze_columns(anim);
+    let change = |t: usize| gaze.iter().map(|&c| (out.frames[[t, c]] - anim.frames[[t, c]]).abs()).fold(0.0f32, f32::max);
+    let eased = ranges.iter().map(|r| near(r).map(change).fold(0.0, f32::max)).collect();
+    let moved_elsewhere = (0..anim.len()).any(|t| !ranges.iter().any(|r| near(r).contains(&t)) && change(t) > 0.0);
+    BlinkReport { ranges, lids, threshold: engine.bundle().closure.eyelid_threshold_cm, eased, moved_elsewhere }
+}
+
+/// Columns of `anim`'s gaze channels (`eyeLook*`).
+fn gaze_columns(anim: &Animation) -> Vec<usize> {
+    (0..anim.names.len()).filter(|c| anim.names[*c].to_ascii_lowercase().starts_with("eyelook")).collect()
+}
+
+/// `anim`'s gaze channels at frame `t`, as `name value` pairs.
+fn gaze_at(anim: &Animation, t: usize) -> String {
+    gaze_columns(anim).iter().map(|&c| format!("{} {:.2}", anim.names[c], anim.frames[[t, c]])).collect::<Vec<_>>().join(", ")
+}
+
+/// Every Live Link Face CSV under `dir`, by path relative to it, sorted.
+fn real_takes(dir: &std::path::Path) -> Vec<(String, Animation)> {
+    let mut paths = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = entry.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.extension().is_some_and(|e| e == "csv") {
+                paths.push(p);
+            }
+        }
+    }
+    paths.sort();
+    paths.into_iter()
+        .filter_map(|p| {
+            let anim = livelink::parse(&std::fs::read_to_string(&p).ok()?, None).ok()?;
+            Some((p.strip_prefix(dir).unwrap_or(&p).display().to_string(), anim))
+        })
+        .collect()
 }

@@ -19,7 +19,10 @@
 //! `CORRECTION_RERUN_CM`. Where the networks still cannot reach the target (a small or briefly
 //! trained model saturates), the region's output weights on that frame are moved the least that
 //! makes the rig measure the target (Gauss-Newton on the landmark gaps, weights kept in [0, 1],
-//! locks respected). Both steps touch only the edited frames, so the locality above still holds.
+//! locks respected). Where even that leaves a lid open (the rig's lids follow the gaze), the
+//! region's conditioning channels, the gaze, are eased toward straight ahead as well, and the
+//! ease is spread over half a blink each side. These steps touch only the edited frames and
+//! their ramps, so the locality above still holds.
 //!
 //! # Incremental updates
 //! A session's edit that falls inside an existing cluster (same window) does not recompute the
@@ -104,8 +107,19 @@ pub(crate) struct RegionPlan {
     pub outputs: Vec<usize>,
     /// Controls among the inputs.
     pub controls: Vec<usize>,
+    /// Channels among the inputs that no region writes (the gaze, for the eyelids): the
+    /// projection may ease them where the region's own channels cannot close a control.
+    pub conditioning: Vec<usize>,
     /// Model frames each side an output frame depends on.
     pub receptive_field: usize,
+}
+
+impl RegionPlan {
+    /// Every channel the region may write: its outputs, then its conditioning channels (the
+    /// columns of a cluster's delta, in this order).
+    pub fn adjustable(&self) -> impl Iterator<Item = usize> + '_ {
+        self.outputs.iter().chain(&self.conditioning).copied()
+    }
 }
 
 /// The editing engine: cheap to clone and share (`Arc` inside), `Send + Sync`. Every call is
@@ -141,6 +155,7 @@ impl Engine {
     pub fn new(bundle: Arc<Bundle>, models: Arc<Models>) -> Result<Engine, PipelineError> {
         let rig = ControlRig::from_bundle(&bundle);
         let mut regions = Vec::new();
+        let written: Vec<usize> = bundle.regions.iter().flat_map(|r| &r.outputs).filter_map(|o| canonical_index(&bundle.channels, o)).collect();
         for r in &bundle.regions {
             let mismatch = |m: String| RuntimeError::Load { region: r.name.clone(), message: m };
             let model = models.region(&r.name).ok_or_else(|| mismatch("no network loaded".into()))?;
@@ -155,8 +170,9 @@ impl Engine {
             let outputs = r.outputs.iter().map(|o| canonical_index(&bundle.channels, o).ok_or_else(|| mismatch(format!("output {o} unknown"))));
             let outputs: Vec<usize> = outputs.collect::<Result<_, _>>()?;
             let controls = inputs.iter().filter_map(|s| if let Source::Control(k) = s { Some(*k) } else { None }).collect();
+            let conditioning = inputs.iter().filter_map(|s| if let Source::Channel(c) = s { Some(*c) } else { None }).filter(|c| !written.contains(c)).collect();
             let receptive_field = bundle.receptive_field_of(r);
-            regions.push(RegionPlan { name: r.name.clone(), inputs, outputs, controls, receptive_field });
+            regions.push(RegionPlan { name: r.name.clone(), inputs, outputs, controls, conditioning, receptive_field });
         }
         Ok(Engine { inner: Arc::new(Inner { bundle, models, rig, regions }) })
     }
@@ -375,7 +391,7 @@ fn lock_columns(engine: &Engine, name: &str, anim: &Animation, map: &ChannelMap)
         return Some(vec![col]);
     }
     if let Some(plan) = engine.regions().iter().find(|r| r.name == name) {
-        return Some(plan.outputs.iter().filter_map(|c| map.canonical_to_column[*c]).collect());
+        return Some(plan.adjustable().filter_map(|c| map.canonical_to_column[c]).collect());
     }
     // A known channel the animation does not carry: nothing to lock.
     canonical_index(&engine.bundle().channels, name).map(|_| Vec::new())
@@ -392,8 +408,12 @@ struct Cluster {
     changed: (usize, usize),
     /// Caller frames the cluster changes, `a..b`.
     influence: (usize, usize),
-    /// `(influence length, n_out)`: f(edited) − f(original) at the caller's frames.
+    /// `(influence length, n_out + n_conditioning)`: f(edited) − f(original) at the caller's
+    /// frames, then what the conditioning channels were eased by (0 elsewhere).
     delta: Array2<f32>,
+    /// Per influence frame, the factor the projection needed on the conditioning channels
+    /// ([`EditState::gaze_scale`]; 1 where none).
+    scales: Vec<f32>,
     /// What a later edit in the same window needs to recompute only its own reach.
     passes: Passes,
 }
@@ -652,17 +672,22 @@ impl EditState {
             (false, Some(_)) => (None, (win.wa, win.wb)),
             (false, None) => (None, reach),
         };
-        let mut delta = match &second {
+        let delta = match &second {
             Some(s) => win.delta_at_caller(tl, s - &*fo),
             None => delta_first,
         };
+        let mut delta = with_columns(delta, self.engine.regions()[r].conditioning.len());
+        let mut scales = vec![1.0; delta.nrows()];
         if !targets.is_empty() {
             let project_span = edited_span.map(|e| union(e, tl.model_to_caller_span(reach.0, reach.1)));
             let carry = project_span.zip(prev).map(|(span, p)| Carry { span, prev: p });
-            self.project(r, &win, &mut delta, &targets, carry);
+            self.project(r, &win, &mut delta, &mut scales, &targets, carry);
+        }
+        if !self.engine.regions()[r].conditioning.is_empty() {
+            self.ease_conditioning(r, &mut delta, &scales, win.influence);
         }
         let passes = Passes { window: win.clone(), baseline: fo, first, targets, misses, second };
-        Ok(Cluster { changed, influence: win.influence, delta, passes })
+        Ok(Cluster { changed, influence: win.influence, delta, scales, passes })
     }
 
     /// The network on `curves` over `win`, `(n_out, window)`, and the model frames whose output
@@ -703,9 +728,11 @@ impl EditState {
     /// Where the networks still miss an edit, moves the region's output weights on that frame
     /// the least (minimum norm, Gauss-Newton on the rig's Jacobian) so that the measured
     /// controls reach their targets; weights stay in [0, 1], locked cells are left alone.
-    /// Given a span of caller frames and the previous cluster, target frames outside the span
-    /// take their rows of its projected delta instead (their inputs are unchanged).
-    fn project(&self, r: usize, win: &Window, delta: &mut Array2<f32>, targets: &[(usize, usize)], carry: Option<Carry<&Cluster>>) {
+    /// Where that leaves a control above its target, the conditioning channels are eased too
+    /// ([`Self::gaze_scale`], per frame into `scales`). Given a span of caller frames and the
+    /// previous cluster, target frames outside the span take their rows of its projected delta
+    /// and its scales instead (their inputs are unchanged).
+    fn project(&self, r: usize, win: &Window, delta: &mut Array2<f32>, scales: &mut [f32], targets: &[(usize, usize)], carry: Option<Carry<&Cluster>>) {
         let plan = &self.engine.regions()[r];
         let mut projector = Projector::default();
         // Per-frame lists, reused: a drag re-projects every edited frame of its cluster.
@@ -720,6 +747,7 @@ impl EditState {
             let row = t - win.influence.0;
             if let Some(prev) = carry.filter(|c| c.keeps(t)).map(|c| c.prev).filter(|p| (p.influence.0..p.influence.1).contains(&t)) {
                 delta.row_mut(row).assign(&prev.delta.row(t - prev.influence.0));
+                scales[row] = prev.scales[t - prev.influence.0];
                 continue;
             }
             free.clear();
@@ -738,7 +766,9 @@ impl EditState {
             goal.extend(ks.iter().map(|&k| f64::from(self.edited[[t, k]])));
             chans.clear();
             chans.extend(free.iter().map(|f| f.1));
-            if !projector.project(self.engine.rig(), &mut w, &ks, &chans, &goal) {
+            let moved = projector.project(self.engine.rig(), &mut w, &ks, &chans, &goal);
+            scales[row] = if self.easeable(r, t) { self.gaze_scale(r, &mut projector, &mut w, &ks, &chans, &mut goal) } else { 1.0 };
+            if !moved && scales[row] == 1.0 {
                 continue;
             }
             for &(j, c, col) in &free {
@@ -747,6 +777,68 @@ impl EditState {
                     _ => self.input.frames[[t, col]],
                 };
                 delta[[row, j]] = w[c] - base;
+            }
+        }
+    }
+
+    /// Whether region `r` has conditioning channels at frame `t` that may be eased: the
+    /// animation carries them and none is locked there.
+    fn easeable(&self, r: usize, t: usize) -> bool {
+        let cond = &self.engine.regions()[r].conditioning;
+        let cols = || cond.iter().map(|&c| self.prep.map.canonical_to_column[c]);
+        !cond.is_empty() && cols().all(|col| col.is_some_and(|col| !is_locked(&self.locks, t, col)))
+    }
+
+    /// After the region's own channels were projected into `w`: when they leave a control above
+    /// its goal (a lid still open at `eyeBlink` = 1, because on the rig the lids follow the
+    /// gaze and a raised or sideways gaze holds them apart), the largest factor in [0, 1] by
+    /// which scaling every conditioning channel (toward 0: the gaze toward straight ahead, both
+    /// eyes alike, so they stay conjugate) lets the own channels reach it; 1 when they did
+    /// without, 0 when even that is not enough. Found by bisection to 1/64; `w` ends projected
+    /// at that factor. Goals already met, or asking for more opening than was reached, are held
+    /// where the first projection left them: the gaze is never moved to open a lid.
+    fn gaze_scale(&self, r: usize, projector: &mut Projector, w: &mut ndarray::Array1<f32>, ks: &[usize], chans: &[usize], goal: &mut [f64]) -> f32 {
+        if !projector.left_above(goal) {
+            return 1.0;
+        }
+        goal.iter_mut().zip(projector.values()).for_each(|(g, v)| *g = g.min(*v));
+        let start = w.clone();
+        let cond = &self.engine.regions()[r].conditioning;
+        let mut closes = |scale: f32, w: &mut ndarray::Array1<f32>| {
+            w.assign(&start);
+            cond.iter().for_each(|&c| w[c] = scale * start[c]);
+            projector.project(self.engine.rig(), w, ks, chans, goal);
+            !projector.left_above(goal)
+        };
+        if !closes(0.0, w) {
+            return 0.0;
+        }
+        let (mut lo, mut hi) = (0.0f32, 1.0f32);
+        let mut trial = start.clone();
+        for _ in 0..6 {
+            let mid = 0.5 * (lo + hi);
+            if closes(mid, &mut trial) { lo = mid } else { hi = mid }
+        }
+        closes(lo, w);
+        lo
+    }
+
+    /// Writes region `r`'s conditioning columns of `delta` from the per-frame `scales` of a
+    /// cluster over caller frames `influence`: each frame takes the strongest ease within half a
+    /// blink of it, fading linearly with the distance, so the gaze eases in and out over the
+    /// blink's ramp instead of jumping where the lids first need it.
+    fn ease_conditioning(&self, r: usize, delta: &mut Array2<f32>, scales: &[f32], influence: (usize, usize)) {
+        let plan = &self.engine.regions()[r];
+        let reach = self.engine.rig().half_blink_frames(self.input.fps);
+        for row in 0..scales.len() {
+            let near = row.saturating_sub(reach)..(row + reach + 1).min(scales.len());
+            let scale = near.map(|u| 1.0 - (1.0 - scales[u]) * (1.0 - row.abs_diff(u) as f32 / (reach + 1) as f32)).fold(1.0f32, f32::min);
+            for (i, &c) in plan.conditioning.iter().enumerate() {
+                let ease = match self.prep.map.canonical_to_column[c] {
+                    Some(col) if scale < 1.0 => (scale - 1.0) * self.input.frames[[influence.0 + row, col]],
+                    _ => 0.0,
+                };
+                delta[[row, plan.outputs.len() + i]] = ease;
             }
         }
     }
@@ -819,14 +911,15 @@ impl EditState {
         curves
     }
 
-    /// The output value of region `r`'s output `j` (caller column `col`) at frame `t`.
+    /// The output value of region `r`'s adjustable channel `j` (caller column `col`) at frame
+    /// `t`. A conditioning channel is the input plus what the projection eased, in either mode.
     fn compose_value(&self, r: usize, t: usize, j: usize, col: usize, delta: f32) -> f32 {
         let input = self.input.frames[[t, col]];
         if is_locked(&self.locks, t, col) {
             return input;
         }
         match (&self.mode, &self.regen_base[r]) {
-            (Mode::Regenerate, Some(base)) => (base[[t, j]] + delta).clamp(0.0, 1.0),
+            (Mode::Regenerate, Some(base)) if j < base.ncols() => (base[[t, j]] + delta).clamp(0.0, 1.0),
             _ if delta == 0.0 => input,
             _ => (input + delta).clamp(0.0, 1.0),
         }
@@ -835,11 +928,11 @@ impl EditState {
     /// Recomposes region `r`'s output columns on caller frames `a..b`, marking changed frames.
     #[allow(clippy::needless_range_loop)] // `t` indexes the input, the output and `changed_out`
     fn compose_rows(&mut self, r: usize, a: usize, b: usize, changed_out: &mut [bool]) {
-        let outputs = self.engine.regions()[r].outputs.clone();
+        let channels: Vec<usize> = self.engine.regions()[r].adjustable().collect();
         let edited = !self.clusters[r].is_empty();
         for t in a..b.min(self.input.len()) {
             let cluster = self.clusters[r].iter().find(|c| t >= c.influence.0 && t < c.influence.1);
-            for (j, &c) in outputs.iter().enumerate() {
+            for (j, &c) in channels.iter().enumerate() {
                 let Some(col) = self.prep.map.canonical_to_column[c] else { continue };
                 let v = match (edited, cluster) {
                     (false, _) => self.input.frames[[t, col]],
@@ -854,6 +947,16 @@ impl EditState {
             }
         }
     }
+}
+
+/// `delta` with `extra` zero columns after its own.
+fn with_columns(delta: Array2<f32>, extra: usize) -> Array2<f32> {
+    if extra == 0 {
+        return delta;
+    }
+    let mut out = Array2::zeros((delta.nrows(), delta.ncols() + extra));
+    out.slice_mut(s![.., ..delta.ncols()]).assign(&delta);
+    out
 }
 
 /// The smallest span holding both spans.

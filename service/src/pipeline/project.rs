@@ -87,6 +87,19 @@ impl Projector {
     }
 }
 
+impl Projector {
+    /// The controls of the last projected frame's weights, in the order of its `ks`.
+    pub fn values(&self) -> &[f64] {
+        &self.values
+    }
+
+    /// Whether the last projection left some control above its goal by more than the
+    /// tolerance: a lid or a mouth more open than asked.
+    pub fn left_above(&self, goal: &[f64]) -> bool {
+        self.values.iter().zip(goal).any(|(v, g)| v - g > f64::from(TOLERANCE_CM) / 2.0)
+    }
+}
+
 /// How far a frame's controls are from their goals: the worst miss first, then the sum of
 /// squares. The sum breaks ties, so that a control that cannot move (an unreachable target,
 /// its channels at their bounds) does not stop the others converging: with the worst miss

@@ -122,7 +122,7 @@ mod tests {
     use std::sync::Arc;
 
     use super::*;
-    use crate::pipeline::edit::{Edit, EditOp, FrameRange, Mode, SetValue};
+    use crate::pipeline::edit::{Edit, EditOp, FrameRange, Mode, Preset, SetValue};
     use crate::pipeline::engine::tests::{synthetic_engine, wave_animation};
 
     fn set(control: &str, start: usize, end: usize, v: f32) -> Edit {
@@ -321,5 +321,21 @@ mod tests {
             vec![set("lips_inner_vertical", 120, 160, 1.2)],
         ];
         check_session_equals_full(&engine, &anim, &steps, Mode::Preserve);
+    }
+
+    #[test]
+    fn a_session_easing_the_gaze_matches_full_recompute() {
+        // The take looks up around frame 1275: closing the lids there eases the gaze, over a
+        // ramp that couples neighbouring frames, so carried frames must keep their factors.
+        let Some((engine, anim)) = real_engine_and_take(1400) else { return };
+        let blink = |start: usize| Preset::InsertBlink.expand(FrameRange { start, end: start + 4 }, 0, engine.rig(), anim.fps);
+        let mut steps: Vec<Vec<Edit>> = (0..6).map(|i| blink(1262 + 3 * i)).collect();
+        steps.push(vec![set("eyelid_left", 1270, 1290, 0.4)]);
+        steps.push(vec![set("eyelid_right", 1283, 1286, 0.0), set("lips_inner_vertical", 1200, 1210, 0.1)]);
+        check_session_equals_full(&engine, &anim, &steps, Mode::Preserve);
+        check_session_equals_full(&engine, &anim, &steps, Mode::Regenerate);
+        let gaze = (0..anim.names.len()).filter(|c| anim.names[*c].to_ascii_lowercase().starts_with("eyelook"));
+        let out = engine.edit(&anim, &EditRequest { edits: steps.concat(), ..Default::default() }).unwrap();
+        assert!(gaze.into_iter().any(|c| out.frames.column(c) != anim.frames.column(c)), "no step eased the gaze");
     }
 }

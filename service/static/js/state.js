@@ -137,7 +137,10 @@ export class Doc {
     if (this.lockedChannels.size) locks.push({ channels: [...this.lockedChannels] });
     for (const r of this.lockedRanges) locks.push({ channels: [], start: r.start, end: r.end });
     if (locks.length === 0 && this.hadLocks) {
-      const noop = this.anim.names.find((n) => (this.model.info.pass_through ?? ['tongueOut']).includes(n[0].toLowerCase() + n.slice(1)));
+      // tongueOut first: a lock on a gaze channel would also stop the gaze easing of frame 0.
+      const passThrough = ['tongueOut', ...(this.model.info.pass_through ?? [])];
+      const camel = (n) => n[0].toLowerCase() + n.slice(1);
+      const noop = passThrough.map((p) => this.anim.names.find((n) => camel(n) === p)).find((n) => n);
       if (noop) locks.push({ channels: [noop], start: 0, end: 1 });
     }
     return locks;

@@ -203,22 +203,17 @@ fn control_curves_carry_the_takes_timing_into_a_synthesis() {
     assert!(worst(&uniform) > 0.02, "without them the timing is lost: off by {}", worst(&uniform));
 }
 
-/// The frame nearest the middle where eyeBlink = 1 (squint, wide 0) closes both lids on the rig.
-fn closable_apex(e: &Engine, a: &Animation, threshold: f32) -> FrameRange {
-    let mut blinked = a.clone();
-    for (c, name) in a.names.iter().enumerate() {
-        let v = match name.to_ascii_lowercase().as_str() {
-            "eyeblinkleft" | "eyeblinkright" => 1.0,
-            "eyesquintleft" | "eyesquintright" | "eyewideleft" | "eyewideright" => 0.0,
-            _ => continue,
-        };
-        blinked.frames.column_mut(c).fill(v);
-    }
-    let c = e.controls(&blinked).unwrap();
-    let (l, r) = (e.rig().index("eyelid_left").unwrap(), e.rig().index("eyelid_right").unwrap());
-    let ok = |t: usize| (t..t + 2).all(|u| c.frames[[u, l]] < 0.7 * threshold && c.frames[[u, r]] < 0.7 * threshold);
-    let mid = a.len() / 2;
-    let t = (0..mid - 20).flat_map(|d| [mid + d, mid - d]).find(|t| ok(*t)).expect("a closable frame");
+/// Columns of `a`'s gaze channels (`eyeLook*`).
+fn gaze_columns(a: &Animation) -> Vec<usize> {
+    (0..a.names.len()).filter(|c| a.names[*c].to_ascii_lowercase().starts_with("eyelook")).collect()
+}
+
+/// Two frames where the take looks up the most (both eyes' `eyeLookUp` summed), away from its
+/// ends: the rig's lids follow the gaze, so even `eyeBlink` = 1 leaves them apart there.
+fn raised_gaze_apex(a: &Animation) -> FrameRange {
+    let up: Vec<usize> = (0..a.names.len()).filter(|c| a.names[*c].to_ascii_lowercase().starts_with("eyelookup")).collect();
+    let raised = |t: usize| up.iter().map(|&c| a.frames[[t, c]]).sum::<f32>();
+    let t = (40..a.len() - 60).max_by(|x, y| raised(*x).total_cmp(&raised(*y))).unwrap();
     FrameRange { start: t, end: t + 2 }
 }
 
@@ -292,15 +287,64 @@ fn edit_fidelity_on_a_real_take() {
             let frac = closed_fraction(&e, &out, "lips_inner_vertical", (range.start, range.end), closure.mouth_threshold_cm);
             assert!(frac >= 0.95, "{take} {mode:?}: mouth closed on {:.0}% of frames", frac * 100.0);
         }
-        // A blink where the eyes are open and the rig can close them: the gaze channels are
-        // pass-through, and with a raised gaze even eyeBlink = 1 leaves the rig's lid above the
-        // threshold, so the apex is the frame nearest the middle where a full blink would count.
-        let apex = closable_apex(&e, &a, closure.eyelid_threshold_cm);
+        // A blink where the take looks up the most: the lids close there only with the gaze
+        // eased (see `an_inserted_blink_eases_a_raised_gaze_and_nothing_else`).
+        let apex = raised_gaze_apex(&a);
         let out = e.edit(&a, &req(Preset::InsertBlink.expand(apex, 0, e.rig(), a.fps), Mode::Preserve)).unwrap();
         for lid in ["eyelid_left", "eyelid_right"] {
             let frac = closed_fraction(&e, &out, lid, (apex.start, apex.end), closure.eyelid_threshold_cm);
             assert!(frac >= 1.0, "{take}: {lid} not closed at the apex");
         }
+    }
+}
+
+#[test]
+fn an_inserted_blink_eases_a_raised_gaze_and_nothing_else() {
+    let Some(e) = default_engine() else { return };
+    let Some(take) = testutil::real_take("alexdjulin/apfel.csv") else { return };
+    let threshold = e.bundle().closure.eyelid_threshold_cm;
+    // The take looks up about 0.6 here: eyeBlink = 1 alone leaves both lids 0.18 cm apart.
+    let apex = FrameRange { start: 1275, end: 1279 };
+    let edits = Preset::InsertBlink.expand(apex, 0, e.rig(), take.fps);
+    let ramp = edits[0].ramp;
+    let reach = e.rig().half_blink_frames(take.fps);
+    let gaze = gaze_columns(&take);
+    for mode in [Mode::Preserve, Mode::Regenerate] {
+        let out = e.edit(&take, &req(edits.clone(), mode)).unwrap();
+        for lid in ["eyelid_left", "eyelid_right"] {
+            let frac = closed_fraction(&e, &out, lid, (apex.start, apex.end), threshold);
+            assert!(frac >= 1.0, "{mode:?}: {lid} closed on {:.0}% of the apex", frac * 100.0);
+        }
+        let (from, to) = (apex.start - ramp - reach, apex.end + ramp + reach);
+        for t in (0..take.len()).filter(|t| !(from..to).contains(t)) {
+            assert!(gaze.iter().all(|&c| out.frames[[t, c]] == take.frames[[t, c]]), "{mode:?}: gaze moved at frame {t}");
+        }
+        for t in from..to {
+            // Both eyes by one factor toward straight ahead, never away from it.
+            let factors: Vec<f32> = gaze.iter().filter(|&&c| take.frames[[t, c]] > 0.05).map(|&c| out.frames[[t, c]] / take.frames[[t, c]]).collect();
+            let (lo, hi) = factors.iter().fold((f32::MAX, f32::MIN), |(lo, hi), f| (lo.min(*f), hi.max(*f)));
+            assert!(hi <= 1.0 && hi - lo < 1e-3, "{mode:?}: frame {t} gaze scaled by {factors:?}");
+        }
+        let eased = gaze.iter().map(|&c| out.frames[[apex.start, c]] - take.frames[[apex.start, c]]).fold(0.0f32, |m, d| m.max(d.abs()));
+        assert!(eased > 0.1, "{mode:?}: the gaze was not eased at the apex ({eased})");
+    }
+}
+
+#[test]
+fn the_gaze_is_never_moved_to_open_a_lid_nor_where_locked() {
+    let Some(e) = default_engine() else { return };
+    let Some(take) = testutil::real_take("alexdjulin/apfel.csv") else { return };
+    let gaze = gaze_columns(&take);
+    let apex = FrameRange { start: 1275, end: 1279 };
+    let unchanged = |out: &Animation| gaze.iter().all(|&c| out.frames.column(c) == take.frames.column(c));
+    // Wider than the rig can open: the lids' channels saturate, and the gaze stays.
+    let open = e.edit(&take, &req(vec![set("eyelid_left", 1275, 1279, 3.0, 2), set("eyelid_right", 1275, 1279, 3.0, 2)], Mode::Preserve)).unwrap();
+    assert!(unchanged(&open), "the gaze moved to open the lids");
+    // A lock on one gaze channel, or on the eyelids region, keeps the whole gaze.
+    for channels in [vec!["eyeLookUpLeft".to_owned()], vec!["eyelids".to_owned()]] {
+        let lock = Lock { channels: channels.clone(), range: None };
+        let request = EditRequest { edits: Preset::InsertBlink.expand(apex, 0, e.rig(), take.fps), locks: vec![lock], mode: Mode::Preserve };
+        assert!(unchanged(&e.edit(&take, &request).unwrap()), "gaze moved under a lock of {channels:?}");
     }
 }
 
