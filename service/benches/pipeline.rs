@@ -10,7 +10,8 @@
 //! the same for whole editing sessions: the animation after a drag of each of four controls, on
 //! the load generator's synthetic take and on the real take. `blink-fidelity` (only when named)
 //! inserts blinks across every real take and counts those whose lids close, and how far the
-//! gaze was eased.
+//! gaze was eased; `mouth-fidelity` (only when named) closes the mouth across every real take and
+//! counts the frames that measure closed.
 //! Needs the committed bundle (`models/default`, or `$FACEDIT_BUNDLE`); the real take comes
 //! from `$FACEDIT_DATA` (default `../shared/data`), a synthetic animation otherwise.
 
@@ -376,6 +377,9 @@ fn main() {
     if named("blink-fidelity") {
         blink_fidelity(&engine);
     }
+    if named("mouth-fidelity") {
+        mouth_fidelity(&engine);
+    }
 }
 
 /// The window lengths `inference` times: `$FACEDIT_LENGTHS` (comma-separated), as
@@ -403,28 +407,56 @@ fn sections() -> Vec<String> {
 }
 
 /// Inserted blinks on every real take: one `insert_blink` of the bundle's typical length every
-/// 150 frames (5 s at 30 fps), all of a take's in one preserve edit. A blink counts as closed
+/// 150 frames (5 s at 30 fps), all of a take's in one edit, in both modes. A blink counts as closed
 /// when both lids measure under the bundle's closure threshold on every frame of its range;
 /// those that do not are printed with their lids' openings and the take's gaze. Also counts the
 /// blinks whose gaze was eased, by how much at most, and whether any gaze moved farther from a
 /// blink than its ramp and the ease's spread.
 fn blink_fidelity(engine: &Engine) {
     let takes = real_takes(&data_dir().join("takes"));
-    println!("## insert_blink every 150 frames on {} real takes (preserve)", takes.len());
-    let (mut closed, mut all, mut eased, mut most) = (0usize, 0usize, 0usize, 0.0f32);
-    for (name, anim) in takes {
-        let report = blinks_on(engine, &anim);
-        for (r, lids) in report.open() {
-            println!("  open: {name} frames {}..{} lids {:.3} {:.3} cm; gaze {}", r.start, r.end, lids[0], lids[1], gaze_at(&anim, r.start));
+    println!("## insert_blink every 150 frames on {} real takes", takes.len());
+    for mode in [Mode::Preserve, Mode::Regenerate] {
+        let (mut closed, mut all, mut eased, mut most) = (0usize, 0usize, 0usize, 0.0f32);
+        for (name, anim) in &takes {
+            let report = blinks_on(engine, anim, mode);
+            for (r, lids) in report.open() {
+                println!("  open: {name} frames {}..{} lids {:.3} {:.3} cm; gaze {}", r.start, r.end, lids[0], lids[1], gaze_at(anim, r.start));
+            }
+            let (n, m) = (report.ranges.len(), report.eased.iter().filter(|e| **e > 0.0).count());
+            let take_most = report.eased.iter().copied().fold(0.0, f32::max);
+            println!("blink-fidelity {mode:?} {name}: {} of {n} closed", n - report.open().count());
+            println!("blink-gaze {mode:?} {name}: eased on {m} of {n} blinks, by at most {take_most:.3}; gaze changed away from the blinks: {}", report.moved_elsewhere);
+            (closed, all, eased, most) = (closed + n - report.open().count(), all + n, eased + m, most.max(take_most));
         }
-        let (n, m) = (report.ranges.len(), report.eased.iter().filter(|e| **e > 0.0).count());
-        let take_most = report.eased.iter().copied().fold(0.0, f32::max);
-        println!("blink-fidelity {name}: {} of {n} closed", n - report.open().count());
-        println!("blink-gaze {name}: eased on {m} of {n} blinks, by at most {take_most:.3}; gaze changed away from the blinks: {}", report.moved_elsewhere);
-        (closed, all, eased, most) = (closed + n - report.open().count(), all + n, eased + m, most.max(take_most));
+        println!("blink-fidelity {mode:?} all real takes: {closed} of {all} closed ({:.1}%)", 100.0 * closed as f64 / all.max(1) as f64);
+        println!("blink-gaze {mode:?} all real takes: eased on {eased} of {all} blinks, by at most {most:.3}");
     }
-    println!("blink-fidelity all real takes: {closed} of {all} closed ({:.1}%)", 100.0 * closed as f64 / all.max(1) as f64);
-    println!("blink-gaze all real takes: eased on {eased} of {all} blinks, by at most {most:.3}");
+}
+
+/// `close_mouth` on every real take: 20 frames every 150 (ramp 3), all of a take's in one edit,
+/// in both modes; the fraction of those frames where `lips_inner_vertical` measures under the
+/// bundle's mouth-closure threshold (the target: at least 95% of them), per take and
+/// over all, with the number of ranges under 95%.
+fn mouth_fidelity(engine: &Engine) {
+    let takes = real_takes(&data_dir().join("takes"));
+    let threshold = engine.bundle().closure.mouth_threshold_cm;
+    let k = engine.rig().index("lips_inner_vertical").expect("mouth control");
+    println!("## close_mouth over 20 frames every 150 on {} real takes", takes.len());
+    for mode in [Mode::Preserve, Mode::Regenerate] {
+        let (mut below, mut frames, mut short, mut ranges_all) = (0usize, 0usize, 0usize, 0usize);
+        for (name, anim) in &takes {
+            let ranges: Vec<FrameRange> = (75..anim.len().saturating_sub(75)).step_by(150).map(|t| FrameRange { start: t, end: t + 20 }).collect();
+            let edits = ranges.iter().flat_map(|r| Preset::CloseMouth.expand(*r, 3, engine.rig(), anim.fps)).collect();
+            let out = engine.edit(anim, &EditRequest { edits, locks: vec![], mode }).expect("edit");
+            let measured = engine.controls(&out).expect("controls").frames;
+            let closed: Vec<usize> = ranges.iter().map(|r| (r.start..r.end).filter(|&t| measured[[t, k]] < threshold).count()).collect();
+            let take_below: usize = closed.iter().sum();
+            let take_short = closed.iter().filter(|c| (**c as f64) < 0.95 * 20.0).count();
+            println!("mouth-fidelity {mode:?} {name}: {take_below} of {} frames closed, {take_short} of {} ranges under 95%", 20 * ranges.len(), ranges.len());
+            (below, frames, short, ranges_all) = (below + take_below, frames + 20 * ranges.len(), short + take_short, ranges_all + ranges.len());
+        }
+        println!("mouth-fidelity {mode:?} all real takes: {below} of {frames} frames closed ({:.1}%), {short} of {ranges_all} ranges under 95%", 100.0 * below as f64 / frames.max(1) as f64);
+    }
 }
 
 /// What [`blinks_on`] found on one take.
@@ -445,12 +477,12 @@ impl BlinkReport {
     }
 }
 
-fn blinks_on(engine: &Engine, anim: &Animation) -> BlinkReport {
+fn blinks_on(engine: &Engine, anim: &Animation, mode: Mode) -> BlinkReport {
     let rig = engine.rig();
     let len = (rig.blink_frames() as f64 * anim.fps / engine.bundle().fps).round().max(1.0) as usize;
     let ranges: Vec<FrameRange> = (75..anim.len().saturating_sub(75)).step_by(150).map(|t| FrameRange { start: t, end: t + len }).collect();
     let edits = ranges.iter().flat_map(|r| Preset::InsertBlink.expand(*r, 0, rig, anim.fps)).collect();
-    let out = engine.edit(anim, &EditRequest { edits, locks: vec![], mode: Mode::Preserve }).expect("edit");
+    let out = engine.edit(anim, &EditRequest { edits, locks: vec![], mode }).expect("edit");
     let measured = engine.controls(&out).expect("controls").frames;
     let ks = ["eyelid_left", "eyelid_right"].map(|c| rig.index(c).expect("lid control"));
     let lids = ranges.iter().map(|r| ks.map(|k| (r.start..r.end).map(|t| measured[[t, k]]).fold(0.0f32, f32::max))).collect();
