@@ -568,14 +568,18 @@ impl EditState {
     }
 
     /// Groups region `r`'s changed frames into clusters whose effects cannot overlap.
+    /// Two changed frames stay apart when their model spans are more than twice the receptive
+    /// field (+ 8) apart, counted on the model grid rather than in caller time: across a gap in
+    /// the timecodes a frame's model span reaches through the gap (the model frames there
+    /// interpolate from it), and two clusters reaching the same frames would compose only one.
     fn cluster_ranges(&self, r: usize, changed: &[bool]) -> Vec<(usize, usize)> {
-        let b = self.engine.bundle();
-        let gap = (2 * self.engine.regions()[r].receptive_field + 8) as f64 / b.fps;
-        let times = self.input.times();
+        let gap = 2 * self.engine.regions()[r].receptive_field + 8;
+        let tl = &self.prep.timeline;
         let mut out: Vec<(usize, usize)> = Vec::new();
         for t in (0..changed.len()).filter(|t| changed[*t]) {
+            let starts = tl.caller_to_model_span(t, t + 1).0;
             match out.last_mut() {
-                Some(last) if times[t] - times[last.1 - 1] <= gap => last.1 = t + 1,
+                Some(last) if starts < tl.caller_to_model_span(last.1 - 1, last.1).1 + gap => last.1 = t + 1,
                 _ => out.push((t, t + 1)),
             }
         }

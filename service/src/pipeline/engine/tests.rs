@@ -203,6 +203,24 @@ fn control_curves_carry_the_takes_timing_into_a_synthesis() {
     assert!(worst(&uniform) > 0.02, "without them the timing is lost: off by {}", worst(&uniform));
 }
 
+#[test]
+fn edits_on_both_sides_of_a_long_timecode_gap_both_reach_their_targets() {
+    // 130 frames (4.3 s) lost: the frames on either side are farther apart in time than two of
+    // the eyelids' receptive fields (53 frames), but the model frames across the gap
+    // interpolate from both.
+    let Some(e) = default_engine() else { return };
+    let gappy = with_dropped_frames(&wave_animation(700, 30.0), 300, 430);
+    let k = e.rig().index("eyelid_left").unwrap();
+    for (before, after) in [(290, 300), (299, 300), (280, 305)] {
+        let edits = vec![set("eyelid_left", before, 300, 0.3, 0), set("eyelid_left", 300, after + 10, 0.9, 0)];
+        let out = e.controls(&e.edit(&gappy, &req(edits, Mode::Preserve)).unwrap()).unwrap();
+        for (range, target) in [(before..300, 0.3), (300..after + 10, 0.9)] {
+            let worst = range.clone().map(|t| (out.frames[[t, k]] - target).abs()).fold(0.0f32, f32::max);
+            assert!(worst < 0.02, "edit {range:?} to {target} missed by {worst} cm");
+        }
+    }
+}
+
 /// Columns of `a`'s gaze channels (`eyeLook*`).
 fn gaze_columns(a: &Animation) -> Vec<usize> {
     (0..a.names.len()).filter(|c| a.names[*c].to_ascii_lowercase().starts_with("eyelook")).collect()
