@@ -83,8 +83,9 @@ pub enum EditOp {
     /// are), closing and opening over `ramp` frames on each side; `ramp` 0 means half the
     /// bundle's typical blink, as many frames as that lasts at the animation's rate. Where the
     /// take's gaze (`eyeLook*`) holds the rig's lids apart even at `eyeBlink` = 1, both eyes'
-    /// gaze is eased toward straight ahead by one factor, the least that closes the lids, over
-    /// the blink's ramp; lock any `eyeLook*` channel (or `eyelids`) to keep the gaze as it is.
+    /// gaze (`eyeLook*` and the eye rotation columns) is scaled toward straight ahead by one
+    /// factor, the least that closes the lids, over the blink's ramp; lock any of those
+    /// channels (or `eyelids`) to keep the gaze as it is.
     InsertBlink {
         start: usize,
         end: usize,

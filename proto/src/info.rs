@@ -18,8 +18,8 @@ pub struct ModelInfo {
     pub receptive_field: usize,
     /// The ARKit channels, canonical order.
     pub channels: Vec<String>,
-    /// Channels no network writes. Only the eyelids' gaze channels (`eyeLook*`) ever change:
-    /// eased toward straight ahead where an edit closes lids that the gaze holds apart.
+    /// Channels no network writes. Only the gaze (`eyeLook*`, with the eye rotation columns)
+    /// ever changes: scaled toward straight ahead where an edit closes lids it holds apart.
     pub pass_through: Vec<String>,
     /// The editable controls, in bundle order.
     pub controls: Vec<ControlInfo>,

@@ -21,7 +21,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use facedit_service::bundle::Bundle;
-use facedit_service::pipeline::edit::{Edit, EditOp, EditRequest, FrameRange, Mode, Preset, SetValue};
+use facedit_service::pipeline::edit::{Edit, EditOp, EditRequest, FrameRange, Lock, Mode, Preset, SetValue};
 use facedit_service::pipeline::{data_dir, livelink, Animation, EditSession, Engine};
 use facedit_service::runtime::Models;
 use ndarray::{s, Array2};
@@ -161,6 +161,19 @@ fn pipeline(engine: &Engine) {
         let req = EditRequest { edits: edits.clone(), locks: vec![], mode };
         bench(&format!("Engine::edit 202 frames {mode:?}"), Duration::from_secs(2), || {
             black_box(engine.edit(&anim, &req).expect("edit"));
+        });
+    }
+    // Both lids closed over a whole minute of the real take: wherever its gaze holds them
+    // apart, each frame's projection also searches the gaze's ease; locked, it does not.
+    let long = scene(engine, 1800);
+    let shut: Vec<Edit> = ["eyelid_left", "eyelid_right"]
+        .map(|c| Edit { control: c.into(), range: FrameRange { start: 0, end: long.len() }, op: EditOp::Set(SetValue::Constant(0.06)), ramp: 0 })
+        .to_vec();
+    let gaze_lock = Lock { channels: vec!["eyeLookUpLeft".into()], range: None };
+    for (label, locks) in [("gaze eased", vec![]), ("gaze locked", vec![gaze_lock])] {
+        let req = EditRequest { edits: shut.clone(), locks, mode: Mode::Preserve };
+        bench(&format!("Engine::edit {} frames, lids at 0.06 end to end, {label}", long.len()), Duration::from_secs(2), || {
+            black_box(engine.edit(&long, &req).expect("edit"));
         });
     }
     bench("Engine::clean 202 frames strength 1", Duration::from_secs(2), || {
@@ -407,29 +420,30 @@ fn sections() -> Vec<String> {
 }
 
 /// Inserted blinks on every real take: one `insert_blink` of the bundle's typical length every
-/// 150 frames (5 s at 30 fps), all of a take's in one edit, in both modes. A blink counts as closed
+/// 150 frames (5 s at 30 fps), all of a take's in one edit, in both modes; then at each take's
+/// three most averted gazes ([`Placement::MostAverted`]). A blink counts as closed
 /// when both lids measure under the bundle's closure threshold on every frame of its range;
 /// those that do not are printed with their lids' openings and the take's gaze. Also counts the
 /// blinks whose gaze was eased, by how much at most, and whether any gaze moved farther from a
 /// blink than its ramp and the ease's spread.
 fn blink_fidelity(engine: &Engine) {
     let takes = real_takes(&data_dir().join("takes"));
-    println!("## insert_blink every 150 frames on {} real takes", takes.len());
-    for mode in [Mode::Preserve, Mode::Regenerate] {
+    for (mode, placement) in [(Mode::Preserve, Placement::Every150), (Mode::Regenerate, Placement::Every150), (Mode::Preserve, Placement::MostAverted)] {
+        println!("## insert_blink, {placement:?}, {mode:?}, on {} real takes", takes.len());
         let (mut closed, mut all, mut eased, mut most) = (0usize, 0usize, 0usize, 0.0f32);
         for (name, anim) in &takes {
-            let report = blinks_on(engine, anim, mode);
+            let report = blinks_on(engine, anim, mode, placement);
             for (r, lids) in report.open() {
                 println!("  open: {name} frames {}..{} lids {:.3} {:.3} cm; gaze {}", r.start, r.end, lids[0], lids[1], gaze_at(anim, r.start));
             }
             let (n, m) = (report.ranges.len(), report.eased.iter().filter(|e| **e > 0.0).count());
             let take_most = report.eased.iter().copied().fold(0.0, f32::max);
-            println!("blink-fidelity {mode:?} {name}: {} of {n} closed", n - report.open().count());
-            println!("blink-gaze {mode:?} {name}: eased on {m} of {n} blinks, by at most {take_most:.3}; gaze changed away from the blinks: {}", report.moved_elsewhere);
+            println!("blink-fidelity {mode:?} {placement:?} {name}: {} of {n} closed", n - report.open().count());
+            println!("blink-gaze {mode:?} {placement:?} {name}: eased on {m} of {n} blinks, by at most {take_most:.3}; gaze changed away from the blinks: {}", report.moved_elsewhere);
             (closed, all, eased, most) = (closed + n - report.open().count(), all + n, eased + m, most.max(take_most));
         }
-        println!("blink-fidelity {mode:?} all real takes: {closed} of {all} closed ({:.1}%)", 100.0 * closed as f64 / all.max(1) as f64);
-        println!("blink-gaze {mode:?} all real takes: eased on {eased} of {all} blinks, by at most {most:.3}");
+        println!("blink-fidelity {mode:?} {placement:?} all real takes: {closed} of {all} closed ({:.1}%)", 100.0 * closed as f64 / all.max(1) as f64);
+        println!("blink-gaze {mode:?} {placement:?} all real takes: eased on {eased} of {all} blinks, by at most {most:.3}");
     }
 }
 
@@ -477,10 +491,40 @@ impl BlinkReport {
     }
 }
 
-fn blinks_on(engine: &Engine, anim: &Animation, mode: Mode) -> BlinkReport {
+/// Where [`blinks_on`] puts its blinks: every 150 frames, or at the take's most averted gaze.
+#[derive(Clone, Copy, Debug)]
+enum Placement {
+    Every150,
+    /// The three frames, at least 150 apart, where the gaze is farthest from straight ahead
+    /// (the sum of both eyes' `eyeLookUp`, `In` and `Out`): the hardest lids to close.
+    MostAverted,
+}
+
+fn blink_starts(anim: &Animation, placement: Placement) -> Vec<usize> {
+    let usable = 10..anim.len().saturating_sub(20);
+    match placement {
+        Placement::Every150 => (75..anim.len().saturating_sub(75)).step_by(150).collect(),
+        Placement::MostAverted => {
+            let cols: Vec<usize> = gaze_columns(anim).into_iter().filter(|c| !anim.names[*c].to_ascii_lowercase().contains("down")).collect();
+            let averted = |t: usize| cols.iter().map(|&c| anim.frames[[t, c]]).sum::<f32>();
+            let mut order: Vec<usize> = usable.collect();
+            order.sort_by(|a, b| averted(*b).total_cmp(&averted(*a)));
+            let mut starts: Vec<usize> = Vec::new();
+            for t in order {
+                if starts.len() < 3 && starts.iter().all(|s| s.abs_diff(t) >= 150) {
+                    starts.push(t);
+                }
+            }
+            starts.sort_unstable();
+            starts
+        }
+    }
+}
+
+fn blinks_on(engine: &Engine, anim: &Animation, mode: Mode, placement: Placement) -> BlinkReport {
     let rig = engine.rig();
     let len = (rig.blink_frames() as f64 * anim.fps / engine.bundle().fps).round().max(1.0) as usize;
-    let ranges: Vec<FrameRange> = (75..anim.len().saturating_sub(75)).step_by(150).map(|t| FrameRange { start: t, end: t + len }).collect();
+    let ranges: Vec<FrameRange> = blink_starts(anim, placement).into_iter().map(|t| FrameRange { start: t, end: t + len }).collect();
     let edits = ranges.iter().flat_map(|r| Preset::InsertBlink.expand(*r, 0, rig, anim.fps)).collect();
     let out = engine.edit(anim, &EditRequest { edits, locks: vec![], mode }).expect("edit");
     let measured = engine.controls(&out).expect("controls").frames;

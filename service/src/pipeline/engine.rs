@@ -20,9 +20,9 @@
 //! trained model saturates), the region's output weights on that frame are moved the least that
 //! makes the rig measure the target (Gauss-Newton on the landmark gaps, weights kept in [0, 1],
 //! locks respected). Where even that leaves a lid open (the rig's lids follow the gaze), the
-//! region's conditioning channels, the gaze, are eased toward straight ahead as well, and the
-//! ease is spread over half a blink each side. These steps touch only the edited frames and
-//! their ramps, so the locality above still holds.
+//! gaze (the region's conditioning channels, with the eye rotations) is scaled toward straight
+//! ahead as well, the least that closes it, eased in and out over the edit's ramp. These steps
+//! touch only the edited frames, so the locality above still holds.
 //!
 //! # Incremental updates
 //! A session's edit that falls inside an existing cluster (same window) does not recompute the
@@ -112,14 +112,6 @@ pub(crate) struct RegionPlan {
     pub conditioning: Vec<usize>,
     /// Model frames each side an output frame depends on.
     pub receptive_field: usize,
-}
-
-impl RegionPlan {
-    /// Every channel the region may write: its outputs, then its conditioning channels (the
-    /// columns of a cluster's delta, in this order).
-    pub fn adjustable(&self) -> impl Iterator<Item = usize> + '_ {
-        self.outputs.iter().chain(&self.conditioning).copied()
-    }
 }
 
 /// The editing engine: cheap to clone and share (`Arc` inside), `Send + Sync`. Every call is
@@ -390,12 +382,28 @@ fn lock_columns(engine: &Engine, name: &str, anim: &Animation, map: &ChannelMap)
     if let Some(col) = anim.names.iter().position(|n| n.eq_ignore_ascii_case(name.trim())) {
         return Some(vec![col]);
     }
-    if let Some(plan) = engine.regions().iter().find(|r| r.name == name) {
-        return Some(plan.adjustable().filter_map(|c| map.canonical_to_column[c]).collect());
+    if let Some(r) = engine.regions().iter().position(|r| r.name == name) {
+        let outputs = engine.regions()[r].outputs.iter().filter_map(|c| map.canonical_to_column[*c]);
+        return Some(outputs.chain(gaze_columns(engine, r, anim, map)).collect());
     }
     // A known channel the animation does not carry: nothing to lock.
     canonical_index(&engine.bundle().channels, name).map(|_| Vec::new())
 }
+
+/// The caller columns region `r`'s gaze easing scales: its conditioning channels the animation
+/// carries and, with them, the Live Link Face eye rotations (the same gaze as angles, which a
+/// consumer driving eye bones reads). Empty when the region has no conditioning column.
+pub(crate) fn gaze_columns(engine: &Engine, r: usize, anim: &Animation, map: &ChannelMap) -> Vec<usize> {
+    let mut cols: Vec<usize> = engine.regions()[r].conditioning.iter().filter_map(|c| map.canonical_to_column[*c]).collect();
+    if !cols.is_empty() {
+        let eye = |n: &str| EYE_ROTATIONS.iter().any(|e| n.trim().eq_ignore_ascii_case(e));
+        cols.extend((0..anim.names.len()).filter(|c| eye(&anim.names[*c])));
+    }
+    cols
+}
+
+/// Live Link Face's eye rotation columns.
+const EYE_ROTATIONS: [&str; 6] = ["LeftEyeYaw", "LeftEyePitch", "LeftEyeRoll", "RightEyeYaw", "RightEyePitch", "RightEyeRoll"];
 
 fn is_locked(locks: &[ResolvedLock], t: usize, col: usize) -> bool {
     locks.iter().any(|l| t >= l.start && t < l.end && l.cols.as_ref().is_none_or(|m| m[col]))
@@ -408,12 +416,14 @@ struct Cluster {
     changed: (usize, usize),
     /// Caller frames the cluster changes, `a..b`.
     influence: (usize, usize),
-    /// `(influence length, n_out + n_conditioning)`: f(edited) − f(original) at the caller's
-    /// frames, then what the conditioning channels were eased by (0 elsewhere).
+    /// `(influence length, n_out)`: f(edited) − f(original) at the caller's frames.
     delta: Array2<f32>,
-    /// Per influence frame, the factor the projection needed on the conditioning channels
+    /// Per influence frame, the factor the projection needed on the gaze
     /// ([`EditState::gaze_scale`]; 1 where none).
     scales: Vec<f32>,
+    /// Per influence frame, the factor the gaze columns are composed with: `scales` spread
+    /// over the edit's ramp ([`EditState::gaze_factors`]).
+    factors: Vec<f32>,
     /// What a later edit in the same window needs to recompute only its own reach.
     passes: Passes,
 }
@@ -488,6 +498,8 @@ pub(crate) struct EditState {
     regen_base: Vec<Option<Array2<f32>>>,
     /// f(original) per (region, window start, window end), model rate.
     baselines: Arc<Mutex<BaselineCache>>,
+    /// Per region, the caller columns its gaze easing scales ([`gaze_columns`]).
+    gaze: Vec<Vec<usize>>,
 }
 
 /// f(original) per (region, window start, window end), shared by clones of a state.
@@ -506,6 +518,7 @@ impl EditState {
     pub fn new(engine: Engine, anim: &Animation) -> Result<EditState, PipelineError> {
         let prep = engine.prepare(anim)?;
         let n = engine.regions().len();
+        let gaze = (0..n).map(|r| gaze_columns(&engine, r, anim, &prep.map)).collect();
         Ok(EditState {
             edited: prep.original.clone(),
             engine,
@@ -517,6 +530,7 @@ impl EditState {
             clusters: vec![Vec::new(); n],
             regen_base: vec![None; n],
             baselines: Arc::default(),
+            gaze,
         })
     }
 
@@ -676,22 +690,19 @@ impl EditState {
             (false, Some(_)) => (None, (win.wa, win.wb)),
             (false, None) => (None, reach),
         };
-        let delta = match &second {
+        let mut delta = match &second {
             Some(s) => win.delta_at_caller(tl, s - &*fo),
             None => delta_first,
         };
-        let mut delta = with_columns(delta, self.engine.regions()[r].conditioning.len());
         let mut scales = vec![1.0; delta.nrows()];
         if !targets.is_empty() {
             let project_span = edited_span.map(|e| union(e, tl.model_to_caller_span(reach.0, reach.1)));
             let carry = project_span.zip(prev).map(|(span, p)| Carry { span, prev: p });
             self.project(r, &win, &mut delta, &mut scales, &targets, carry);
         }
-        if !self.engine.regions()[r].conditioning.is_empty() {
-            self.ease_conditioning(r, &mut delta, &scales, win.influence);
-        }
+        let factors = self.gaze_factors(r, &scales, win.influence, &targets);
         let passes = Passes { window: win.clone(), baseline: fo, first, targets, misses, second };
-        Ok(Cluster { changed, influence: win.influence, delta, scales, passes })
+        Ok(Cluster { changed, influence: win.influence, delta, scales, factors, passes })
     }
 
     /// The network on `curves` over `win`, `(n_out, window)`, and the model frames whose output
@@ -771,7 +782,7 @@ impl EditState {
             chans.clear();
             chans.extend(free.iter().map(|f| f.1));
             let moved = projector.project(self.engine.rig(), &mut w, &ks, &chans, &goal);
-            scales[row] = if self.easeable(r, t) { self.gaze_scale(r, &mut projector, &mut w, &ks, &chans, &mut goal) } else { 1.0 };
+            scales[row] = if self.easeable(r, t) { self.gaze_scale(r, &mut projector, &mut w, &ks, &chans, &goal) } else { 1.0 };
             if !moved && scales[row] == 1.0 {
                 continue;
             }
@@ -785,66 +796,81 @@ impl EditState {
         }
     }
 
-    /// Whether region `r` has conditioning channels at frame `t` that may be eased: the
-    /// animation carries them and none is locked there.
+    /// Whether region `r`'s gaze may be eased at frame `t`: the animation carries some of it
+    /// and none of its columns is locked there (both eyes move together or not at all).
     fn easeable(&self, r: usize, t: usize) -> bool {
-        let cond = &self.engine.regions()[r].conditioning;
-        let cols = || cond.iter().map(|&c| self.prep.map.canonical_to_column[c]);
-        !cond.is_empty() && cols().all(|col| col.is_some_and(|col| !is_locked(&self.locks, t, col)))
+        let cols = &self.gaze[r];
+        !cols.is_empty() && cols.iter().all(|&col| !is_locked(&self.locks, t, col))
     }
 
     /// After the region's own channels were projected into `w`: when they leave a control above
     /// its goal (a lid still open at `eyeBlink` = 1, because on the rig the lids follow the
-    /// gaze and a raised or sideways gaze holds them apart), the largest factor in [0, 1] by
-    /// which scaling every conditioning channel (toward 0: the gaze toward straight ahead, both
-    /// eyes alike, so they stay conjugate) lets the own channels reach it; 1 when they did
-    /// without, 0 when even that is not enough. Found by bisection to 1/64; `w` ends projected
-    /// at that factor. Goals already met, or asking for more opening than was reached, are held
-    /// where the first projection left them: the gaze is never moved to open a lid.
-    fn gaze_scale(&self, r: usize, projector: &mut Projector, w: &mut ndarray::Array1<f32>, ks: &[usize], chans: &[usize], goal: &mut [f64]) -> f32 {
+    /// gaze and a raised or sideways gaze holds them apart), the largest factor in [0, 1] for
+    /// the conditioning channels (toward 0: the gaze toward straight ahead, both eyes alike, so
+    /// they stay conjugate) with which the own channels reach it, found by bisection to 1/64;
+    /// `w` ends projected at that factor. 1 when nothing is served. Which controls count:
+    /// - served: above its goal, and the gaze straight ahead takes it at least halfway there;
+    ///   it aims for what that reaches, so an unreachable goal does not zero the gaze;
+    /// - met (at or below its goal): held where the first projection left it, so the gaze
+    ///   never opens a lid that is closed;
+    /// - any other (above its goal, and the gaze does not help it: its blink locked, or a lid
+    ///   passing the lower one in a downward gaze): free, it misses its goal either way.
+    fn gaze_scale(&self, r: usize, projector: &mut Projector, w: &mut ndarray::Array1<f32>, ks: &[usize], chans: &[usize], goal: &[f64]) -> f32 {
         if !projector.left_above(goal) {
             return 1.0;
         }
-        goal.iter_mut().zip(projector.values()).for_each(|(g, v)| *g = g.min(*v));
+        let first = projector.values().to_vec();
         let start = w.clone();
         let cond = &self.engine.regions()[r].conditioning;
-        let mut closes = |scale: f32, w: &mut ndarray::Array1<f32>| {
+        let rig = self.engine.rig();
+        // Projects at `scale` toward `aims`; true when no control ends above its `bound`.
+        let at = |scale: f32, w: &mut ndarray::Array1<f32>, (aims, bounds): (&[f64], &[f64]), projector: &mut Projector| {
             w.assign(&start);
             cond.iter().for_each(|&c| w[c] = scale * start[c]);
-            projector.project(self.engine.rig(), w, ks, chans, goal);
-            !projector.left_above(goal)
+            projector.project(rig, w, ks, chans, aims);
+            !projector.left_above(bounds)
         };
-        if !closes(0.0, w) {
-            return 0.0;
+        let mut trial = start.clone();
+        let held: Vec<f64> = goal.iter().zip(&first).map(|(g, v)| g.min(*v)).collect();
+        at(0.0, &mut trial, (&held, &held), projector);
+        let straight = projector.values().to_vec();
+        let tolerance = f64::from(Projector::TOLERANCE_CM);
+        let above = |i: usize| first[i] - goal[i] > tolerance / 2.0;
+        let served: Vec<bool> = (0..goal.len()).map(|i| above(i) && straight[i] <= 0.5 * (first[i] + goal[i])).collect();
+        let aims: Vec<f64> = (0..goal.len()).map(|i| if served[i] { goal[i].max(straight[i] + tolerance) } else { held[i] }).collect();
+        let bounds: Vec<f64> = (0..goal.len()).map(|i| if !served[i] && above(i) { f64::INFINITY } else { aims[i] }).collect();
+        if !served.contains(&true) || !at(0.0, &mut trial, (&aims, &bounds), projector) {
+            w.assign(&start);
+            return 1.0;
         }
         let (mut lo, mut hi) = (0.0f32, 1.0f32);
-        let mut trial = start.clone();
         for _ in 0..6 {
             let mid = 0.5 * (lo + hi);
-            if closes(mid, &mut trial) { lo = mid } else { hi = mid }
+            if at(mid, &mut trial, (&aims, &bounds), projector) { lo = mid } else { hi = mid }
         }
-        closes(lo, w);
+        at(lo, w, (&aims, &bounds), projector);
         lo
     }
 
-    /// Writes region `r`'s conditioning columns of `delta` from the per-frame `scales` of a
-    /// cluster over caller frames `influence`: each frame takes the strongest ease within half a
-    /// blink of it, fading linearly with the distance, so the gaze eases in and out over the
-    /// blink's ramp instead of jumping where the lids first need it.
-    fn ease_conditioning(&self, r: usize, delta: &mut Array2<f32>, scales: &[f32], influence: (usize, usize)) {
-        let plan = &self.engine.regions()[r];
-        let reach = self.engine.rig().half_blink_frames(self.input.fps);
-        for row in 0..scales.len() {
-            let near = row.saturating_sub(reach)..(row + reach + 1).min(scales.len());
-            let scale = near.map(|u| 1.0 - (1.0 - scales[u]) * (1.0 - row.abs_diff(u) as f32 / (reach + 1) as f32)).fold(1.0f32, f32::min);
-            for (i, &c) in plan.conditioning.iter().enumerate() {
-                let ease = match self.prep.map.canonical_to_column[c] {
-                    Some(col) if scale < 1.0 => (scale - 1.0) * self.input.frames[[influence.0 + row, col]],
-                    _ => 0.0,
-                };
-                delta[[row, plan.outputs.len() + i]] = ease;
-            }
+    /// The factor each influence frame's gaze columns are composed with, from the per-frame
+    /// `scales`: each target frame takes the strongest ease among the target frames within half
+    /// a blink of it, fading linearly with the distance, so the gaze eases in and out over the
+    /// edit's ramp instead of jumping where the lids first need it. Frames that are not
+    /// targets, or where the gaze is locked, keep it (1).
+    fn gaze_factors(&self, r: usize, scales: &[f32], influence: (usize, usize), targets: &[(usize, usize)]) -> Vec<f32> {
+        if scales.iter().all(|s| *s == 1.0) {
+            return vec![1.0; scales.len()];
         }
+        let reach = self.engine.rig().half_blink_frames(self.input.fps);
+        let mut eligible = vec![false; scales.len()];
+        targets.iter().for_each(|(t, _)| eligible[t - influence.0] = self.easeable(r, *t));
+        (0..scales.len())
+            .map(|row| {
+                let near = row.saturating_sub(reach)..(row + reach + 1).min(scales.len());
+                let spread = near.filter(|u| eligible[*u]).map(|u| 1.0 - (1.0 - scales[u]) * (1.0 - row.abs_diff(u) as f32 / (reach + 1) as f32));
+                if eligible[row] { spread.fold(1.0f32, f32::min) } else { 1.0 }
+            })
+            .collect()
     }
 
     /// f(original) on a window, cached: a session edits the same stretch again and again. A
@@ -915,15 +941,14 @@ impl EditState {
         curves
     }
 
-    /// The output value of region `r`'s adjustable channel `j` (caller column `col`) at frame
-    /// `t`. A conditioning channel is the input plus what the projection eased, in either mode.
+    /// The output value of region `r`'s output `j` (caller column `col`) at frame `t`.
     fn compose_value(&self, r: usize, t: usize, j: usize, col: usize, delta: f32) -> f32 {
         let input = self.input.frames[[t, col]];
         if is_locked(&self.locks, t, col) {
             return input;
         }
         match (&self.mode, &self.regen_base[r]) {
-            (Mode::Regenerate, Some(base)) if j < base.ncols() => (base[[t, j]] + delta).clamp(0.0, 1.0),
+            (Mode::Regenerate, Some(base)) => (base[[t, j]] + delta).clamp(0.0, 1.0),
             _ if delta == 0.0 => input,
             _ => (input + delta).clamp(0.0, 1.0),
         }
@@ -932,17 +957,28 @@ impl EditState {
     /// Recomposes region `r`'s output columns on caller frames `a..b`, marking changed frames.
     #[allow(clippy::needless_range_loop)] // `t` indexes the input, the output and `changed_out`
     fn compose_rows(&mut self, r: usize, a: usize, b: usize, changed_out: &mut [bool]) {
-        let channels: Vec<usize> = self.engine.regions()[r].adjustable().collect();
+        let outputs = self.engine.regions()[r].outputs.clone();
         let edited = !self.clusters[r].is_empty();
         for t in a..b.min(self.input.len()) {
             let cluster = self.clusters[r].iter().find(|c| t >= c.influence.0 && t < c.influence.1);
-            for (j, &c) in channels.iter().enumerate() {
+            let mut cells: Vec<(usize, f32)> = Vec::with_capacity(outputs.len() + self.gaze[r].len());
+            for (j, &c) in outputs.iter().enumerate() {
                 let Some(col) = self.prep.map.canonical_to_column[c] else { continue };
                 let v = match (edited, cluster) {
                     (false, _) => self.input.frames[[t, col]],
                     (true, Some(cl)) => self.compose_value(r, t, j, col, cl.delta[[t - cl.influence.0, j]]),
                     (true, None) => self.compose_value(r, t, j, col, 0.0),
                 };
+                cells.push((col, v));
+            }
+            // The gaze, scaled toward straight ahead where a closure needed it (×1 elsewhere:
+            // the input bit for bit); a locked cell keeps its input.
+            let factor = cluster.map_or(1.0, |cl| cl.factors[t - cl.influence.0]);
+            for &col in &self.gaze[r] {
+                let input = self.input.frames[[t, col]];
+                cells.push((col, if is_locked(&self.locks, t, col) { input } else { input * factor }));
+            }
+            for (col, v) in cells {
                 let cell = &mut self.output.frames[[t, col]];
                 if cell.to_bits() != v.to_bits() {
                     *cell = v;
@@ -951,16 +987,6 @@ impl EditState {
             }
         }
     }
-}
-
-/// `delta` with `extra` zero columns after its own.
-fn with_columns(delta: Array2<f32>, extra: usize) -> Array2<f32> {
-    if extra == 0 {
-        return delta;
-    }
-    let mut out = Array2::zeros((delta.nrows(), delta.ncols() + extra));
-    out.slice_mut(s![.., ..delta.ncols()]).assign(&delta);
-    out
 }
 
 /// The smallest span holding both spans.

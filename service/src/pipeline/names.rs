@@ -1,6 +1,7 @@
 //! Channel names: Live Link Face spells ARKit channels in PascalCase (`EyeBlinkLeft`), ARKit in
 //! camelCase (`eyeBlinkLeft`). Both map to the bundle's canonical index; any other column (head
-//! and eye rotations, custom channels) is kept as pass-through and never changed.
+//! and eye rotations, custom channels) is kept as pass-through and never changed, but for the eye
+//! rotations, which the eyelids' gaze easing scales along with `eyeLook*` (see `engine`).
 
 use std::collections::HashMap;
 

@@ -88,6 +88,9 @@ impl Projector {
 }
 
 impl Projector {
+    /// Within half this of a goal, a control has reached it (cm).
+    pub const TOLERANCE_CM: f32 = TOLERANCE_CM;
+
     /// The controls of the last projected frame's weights, in the order of its `ks`.
     pub fn values(&self) -> &[f64] {
         &self.values

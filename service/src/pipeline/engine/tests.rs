@@ -89,7 +89,8 @@ fn preserve_mode_is_local_and_leaves_other_channels_alone() {
     for t in (0..100 - 3 - rf - 2).chain(120 + 3 + rf + 2..300) {
         assert_eq!(bits(&out.frames.slice(s![t..t + 1, ..]).to_owned()), bits(&a.frames.slice(s![t..t + 1, ..]).to_owned()), "frame {t}");
     }
-    // Channels of other regions, pass-through channels and rotations never change.
+    // Channels of other regions, pass-through channels and rotations never change (a mouth
+    // edit eases no gaze).
     let lower = &e.bundle().region("lower_face").unwrap().outputs;
     for (c, name) in a.names.iter().enumerate() {
         let is_lower = lower.iter().any(|o| o.eq_ignore_ascii_case(name));
@@ -316,6 +317,23 @@ fn edit_fidelity_on_a_real_take() {
     }
 }
 
+/// `a`'s columns that gaze easing scales: `eyeLook*` and the eye rotations.
+fn gaze_and_eye_columns(a: &Animation) -> Vec<usize> {
+    let eye = |n: &str| n.starts_with("LeftEye") || n.starts_with("RightEye");
+    gaze_columns(a).into_iter().chain((0..a.names.len()).filter(|c| eye(&a.names[*c]))).collect()
+}
+
+/// The one factor every gaze and eye column of frame `t` was scaled by (1 when unchanged);
+/// panics when the columns moved by different factors.
+fn gaze_factor(input: &Animation, out: &Animation, t: usize) -> f32 {
+    let cols = gaze_and_eye_columns(input);
+    let factors: Vec<f32> = cols.iter().filter(|&&c| input.frames[[t, c]].abs() > 0.02).map(|&c| out.frames[[t, c]] / input.frames[[t, c]]).collect();
+    let (lo, hi) = factors.iter().fold((f32::MAX, f32::MIN), |(lo, hi), f| (lo.min(*f), hi.max(*f)));
+    let unchanged = cols.iter().all(|&c| out.frames[[t, c]] == input.frames[[t, c]]);
+    assert!(unchanged || (hi <= 1.0 && hi - lo < 1e-3), "frame {t}: gaze and eyes scaled by {factors:?}");
+    if unchanged { 1.0 } else { lo }
+}
+
 #[test]
 fn an_inserted_blink_eases_a_raised_gaze_and_nothing_else() {
     let Some(e) = default_engine() else { return };
@@ -324,27 +342,23 @@ fn an_inserted_blink_eases_a_raised_gaze_and_nothing_else() {
     // The take looks up about 0.6 here: eyeBlink = 1 alone leaves both lids 0.18 cm apart.
     let apex = FrameRange { start: 1275, end: 1279 };
     let edits = Preset::InsertBlink.expand(apex, 0, e.rig(), take.fps);
-    let ramp = edits[0].ramp;
-    let reach = e.rig().half_blink_frames(take.fps);
-    let gaze = gaze_columns(&take);
-    for mode in [Mode::Preserve, Mode::Regenerate] {
-        let out = e.edit(&take, &req(edits.clone(), mode)).unwrap();
-        for lid in ["eyelid_left", "eyelid_right"] {
-            let frac = closed_fraction(&e, &out, lid, (apex.start, apex.end), threshold);
-            assert!(frac >= 1.0, "{mode:?}: {lid} closed on {:.0}% of the apex", frac * 100.0);
+    let (from, to) = (apex.start - edits[0].ramp, apex.end + edits[0].ramp);
+    let partly = Lock { channels: vec!["eyeLookUpLeft".into()], range: Some(FrameRange { start: 1277, end: 1300 }) };
+    for (mode, locks) in [(Mode::Preserve, vec![]), (Mode::Regenerate, vec![]), (Mode::Preserve, vec![partly])] {
+        let out = e.edit(&take, &EditRequest { edits: edits.clone(), locks: locks.clone(), mode }).unwrap();
+        let factors: Vec<f32> = (0..take.len()).map(|t| gaze_factor(&take, &out, t)).collect();
+        let moved: Vec<usize> = (0..take.len()).filter(|t| factors[*t] != 1.0).collect();
+        assert!(moved.iter().all(|t| (from..to).contains(t)), "{mode:?} {locks:?}: gaze moved at frames {moved:?}");
+        if locks.is_empty() {
+            for lid in ["eyelid_left", "eyelid_right"] {
+                let frac = closed_fraction(&e, &out, lid, (apex.start, apex.end), threshold);
+                assert!(frac >= 1.0, "{mode:?}: {lid} closed on {:.0}% of the apex", frac * 100.0);
+            }
+            assert!(factors[apex.start] < 0.9, "{mode:?}: the gaze was not eased at the apex ({})", factors[apex.start]);
+        } else {
+            // Where one gaze channel is locked, neither eye moves.
+            assert!(factors[1277..1300].iter().all(|f| *f == 1.0), "eased under the lock: {:?}", &factors[1275..1282]);
         }
-        let (from, to) = (apex.start - ramp - reach, apex.end + ramp + reach);
-        for t in (0..take.len()).filter(|t| !(from..to).contains(t)) {
-            assert!(gaze.iter().all(|&c| out.frames[[t, c]] == take.frames[[t, c]]), "{mode:?}: gaze moved at frame {t}");
-        }
-        for t in from..to {
-            // Both eyes by one factor toward straight ahead, never away from it.
-            let factors: Vec<f32> = gaze.iter().filter(|&&c| take.frames[[t, c]] > 0.05).map(|&c| out.frames[[t, c]] / take.frames[[t, c]]).collect();
-            let (lo, hi) = factors.iter().fold((f32::MAX, f32::MIN), |(lo, hi), f| (lo.min(*f), hi.max(*f)));
-            assert!(hi <= 1.0 && hi - lo < 1e-3, "{mode:?}: frame {t} gaze scaled by {factors:?}");
-        }
-        let eased = gaze.iter().map(|&c| out.frames[[apex.start, c]] - take.frames[[apex.start, c]]).fold(0.0f32, |m, d| m.max(d.abs()));
-        assert!(eased > 0.1, "{mode:?}: the gaze was not eased at the apex ({eased})");
     }
 }
 
@@ -352,7 +366,7 @@ fn an_inserted_blink_eases_a_raised_gaze_and_nothing_else() {
 fn the_gaze_is_never_moved_to_open_a_lid_nor_where_locked() {
     let Some(e) = default_engine() else { return };
     let Some(take) = testutil::real_take("alexdjulin/apfel.csv") else { return };
-    let gaze = gaze_columns(&take);
+    let gaze = gaze_and_eye_columns(&take);
     let apex = FrameRange { start: 1275, end: 1279 };
     let unchanged = |out: &Animation| gaze.iter().all(|&c| out.frames.column(c) == take.frames.column(c));
     // Wider than the rig can open: the lids' channels saturate, and the gaze stays.
@@ -363,6 +377,54 @@ fn the_gaze_is_never_moved_to_open_a_lid_nor_where_locked() {
         let lock = Lock { channels: channels.clone(), range: None };
         let request = EditRequest { edits: Preset::InsertBlink.expand(apex, 0, e.rig(), take.fps), locks: vec![lock], mode: Mode::Preserve };
         assert!(unchanged(&e.edit(&take, &request).unwrap()), "gaze moved under a lock of {channels:?}");
+    }
+    // Looking down, a lid closed with eyeBlink = 1 passes the lower lid on the rig; easing the
+    // gaze would part them again, so no lid ends more open than with the gaze kept.
+    let down: Vec<usize> = (0..take.names.len()).filter(|c| take.names[*c].starts_with("EyeLookDown")).collect();
+    let t = (0..take.len() - 8).max_by(|a, b| down.iter().map(|&c| take.frames[[*a, c]]).sum::<f32>().total_cmp(&down.iter().map(|&c| take.frames[[*b, c]]).sum())).unwrap();
+    let shut = vec![set("eyelid_left", t, t + 4, 0.0, 2), set("eyelid_right", t, t + 4, 0.0, 2)];
+    let keep = Lock { channels: vec!["eyeLookDownLeft".into()], range: None };
+    let eased = e.controls(&e.edit(&take, &req(shut.clone(), Mode::Preserve)).unwrap()).unwrap();
+    let kept = e.controls(&e.edit(&take, &EditRequest { edits: shut, locks: vec![keep], mode: Mode::Preserve }).unwrap()).unwrap();
+    for k in ["eyelid_left", "eyelid_right"].map(|c| e.rig().index(c).unwrap()) {
+        for u in t..t + 4 {
+            assert!(eased.frames[[u, k]] <= kept.frames[[u, k]] + 0.005, "frame {u}: lid {} eased vs {} kept", eased.frames[[u, k]], kept.frames[[u, k]]);
+        }
+    }
+}
+
+#[test]
+fn an_unreachable_closure_or_a_locked_lid_does_not_zero_the_gaze() {
+    let Some(e) = default_engine() else { return };
+    let Some(take) = testutil::real_take("alexdjulin/apfel.csv") else { return };
+    // 0 cm is below what the rig's lids reach (about 0.04): the gaze eases as far as helps.
+    let out = e.edit(&take, &req(vec![set("eyelid_left", 500, 800, 0.0, 0), set("eyelid_right", 500, 800, 0.0, 0)], Mode::Preserve)).unwrap();
+    let zeroed = (500..800).filter(|&t| gaze_columns(&take).iter().any(|&c| take.frames[[t, c]] > 0.05 && out.frames[[t, c]] == 0.0)).count();
+    assert_eq!(zeroed, 0, "the gaze was zeroed on {zeroed} of 300 frames");
+    // A lid whose blink is locked cannot close: the gaze serves only the other lid.
+    let apex = FrameRange { start: 1275, end: 1279 };
+    let blink = Preset::InsertBlink.expand(apex, 0, e.rig(), take.fps);
+    let right_only = e.edit(&take, &req(blink[1..].to_vec(), Mode::Preserve)).unwrap();
+    let lock = Lock { channels: vec!["eyeBlinkLeft".into()], range: None };
+    let locked = e.edit(&take, &EditRequest { edits: blink, locks: vec![lock], mode: Mode::Preserve }).unwrap();
+    for t in apex.start..apex.end {
+        let (alone, with_lock) = (gaze_factor(&take, &right_only, t), gaze_factor(&take, &locked, t));
+        assert!((alone - with_lock).abs() <= 1.0 / 32.0, "frame {t}: gaze ×{with_lock} with the left blink locked, ×{alone} for the right lid alone");
+    }
+    assert!(closed_fraction(&e, &locked, "eyelid_right", (apex.start, apex.end), e.bundle().closure.eyelid_threshold_cm) >= 1.0);
+}
+
+#[test]
+fn a_take_with_part_of_the_gaze_eases_what_it_has() {
+    let Some(e) = default_engine() else { return };
+    let Some(take) = testutil::real_take("alexdjulin/apfel.csv") else { return };
+    let keep: Vec<usize> = (0..take.names.len()).filter(|c| !take.names[*c].starts_with("EyeLook") || take.names[*c].starts_with("EyeLookUp")).collect();
+    let names = keep.iter().map(|&c| take.names[c].clone()).collect();
+    let part = Animation { names, frames: take.frames.select(ndarray::Axis(1), &keep), ..take.clone() };
+    let apex = FrameRange { start: 1275, end: 1279 };
+    let out = e.edit(&part, &req(Preset::InsertBlink.expand(apex, 0, e.rig(), part.fps), Mode::Preserve)).unwrap();
+    for lid in ["eyelid_left", "eyelid_right"] {
+        assert!(closed_fraction(&e, &out, lid, (apex.start, apex.end), e.bundle().closure.eyelid_threshold_cm) >= 1.0, "{lid} left open");
     }
 }
 
