@@ -961,7 +961,6 @@ impl EditState {
         let edited = !self.clusters[r].is_empty();
         for t in a..b.min(self.input.len()) {
             let cluster = self.clusters[r].iter().find(|c| t >= c.influence.0 && t < c.influence.1);
-            let mut cells: Vec<(usize, f32)> = Vec::with_capacity(outputs.len() + self.gaze[r].len());
             for (j, &c) in outputs.iter().enumerate() {
                 let Some(col) = self.prep.map.canonical_to_column[c] else { continue };
                 let v = match (edited, cluster) {
@@ -969,24 +968,26 @@ impl EditState {
                     (true, Some(cl)) => self.compose_value(r, t, j, col, cl.delta[[t - cl.influence.0, j]]),
                     (true, None) => self.compose_value(r, t, j, col, 0.0),
                 };
-                cells.push((col, v));
+                changed_out[t] |= write_cell(&mut self.output.frames, t, col, v);
             }
             // The gaze, scaled toward straight ahead where a closure needed it (×1 elsewhere:
             // the input bit for bit); a locked cell keeps its input.
             let factor = cluster.map_or(1.0, |cl| cl.factors[t - cl.influence.0]);
             for &col in &self.gaze[r] {
                 let input = self.input.frames[[t, col]];
-                cells.push((col, if is_locked(&self.locks, t, col) { input } else { input * factor }));
-            }
-            for (col, v) in cells {
-                let cell = &mut self.output.frames[[t, col]];
-                if cell.to_bits() != v.to_bits() {
-                    *cell = v;
-                    changed_out[t] = true;
-                }
+                let v = if is_locked(&self.locks, t, col) { input } else { input * factor };
+                changed_out[t] |= write_cell(&mut self.output.frames, t, col, v);
             }
         }
     }
+}
+
+/// Writes `v` into `frames[t][col]`; true when that changed its bits.
+fn write_cell(frames: &mut Array2<f32>, t: usize, col: usize, v: f32) -> bool {
+    let cell = &mut frames[[t, col]];
+    let changed = cell.to_bits() != v.to_bits();
+    *cell = v;
+    changed
 }
 
 /// The smallest span holding both spans.
