@@ -12,11 +12,14 @@ import path from 'node:path';
 import { ARTIFACTS, ROOT, Service, check, freePort, launch, newPage, runTests, sleep } from './harness.mjs';
 import { controlCurve, differingFrames, loadBundle, readCSV } from './checks.mjs';
 import { generateDemo, DEMOS } from '../../service/static/demo/generate.js';
+import { toCSV } from '../../service/static/js/anim.js';
 import { unitTests } from './unit.mjs';
 
 const BUNDLE_DIR = process.env.FACEDIT_BUNDLE ?? path.join(ROOT, 'models/default');
 const DATA = process.env.FACEDIT_DATA ?? path.join(ROOT, '../shared/data');
 const REAL_TAKE = process.env.REAL_TAKE ?? path.join(DATA, 'takes/neurosync-trainer/testset.csv');
+// Real takes with rows where tracking was lost (`timecode,0`): S88-001 has 277, apfel 35.
+const LOST_TAKES = ['S88-001.csv', 'apfel.csv'].map((f) => path.join(DATA, 'takes/alexdjulin', f));
 // The reference rig for the 3-D face (read by the service at start, never copied).
 const RIG_DIR = path.join(DATA, 'rig/arkit');
 const RIG_SKIP = fs.existsSync(path.join(RIG_DIR, 'Neutral.obj')) ? null : `no rig at ${RIG_DIR} (set FACEDIT_DATA): the service runs without --rig-dir`;
@@ -60,6 +63,9 @@ async function waitOpen(page, timeout = 60000) {
 async function loadDemo(page, id) {
   await page.selectOption('#demo-select', id);
   await page.click('#demo-load');
+  // The take open before stays until the demo's session is open.
+  const name = `demo: ${DEMOS.find((d) => d.id === id).label}`;
+  await page.waitForFunction((n) => window.facedit.name === n && !window.facedit.pendingOpen && window.facedit.doc?.anim === window.facedit.anim, name, { timeout: 60000 });
   await waitOpen(page);
 }
 
@@ -115,6 +121,45 @@ async function exportCSV(page, name) {
   await dl.saveAs(file);
   return readCSV(fs.readFileSync(file, 'utf8'));
 }
+
+/** Clicks Export CSV and returns the downloaded file's text, byte for byte. */
+async function exportText(page, name) {
+  const [dl] = await Promise.all([page.waitForEvent('download', { timeout: 60000 }), page.click('#export-csv')]);
+  const file = path.join(ARTIFACTS, name);
+  await dl.saveAs(file);
+  return fs.readFileSync(file, 'utf8');
+}
+
+/** Opens a file (a path, or `{name, mimeType, buffer}`) and waits for its session. */
+async function openTake(page, file, timeout = 60000) {
+  await page.evaluate(() => document.querySelectorAll('.msg.error').forEach((m) => m.remove()));
+  await page.setInputFiles('#file-input', file);
+  const name = typeof file === 'string' ? path.basename(file) : file.name;
+  const got = await page.waitForFunction((n) => {
+    const { facedit: app } = window;
+    if (app.name === n && app.doc?.anim === app.anim && app.session?.state === 'open' && !app.pendingOpen) return 'open';
+    return document.querySelector('.msg.error')?.textContent ?? false;
+  }, name, { timeout });
+  const outcome = await got.jsonValue();
+  check(outcome === 'open', `${name} did not open: ${outcome}`);
+}
+
+/** What the user sees of the take being edited, and whether its edits can be exported. */
+const takeState = (page) => page.evaluate(() => {
+  const { name, doc, session, anim } = window.facedit;
+  return { name, title: document.getElementById('take-name').textContent, session: session?.state, conn: document.getElementById('conn').dataset.state,
+    exportDisabled: document.getElementById('export-csv').disabled, undo: doc?.undoStack.length, T: doc?.T, docIsAnim: doc?.anim === anim };
+});
+
+/** Waits for an error message matching `re`. */
+const errorShown = (page, re, timeout = 20000) => page.waitForFunction((src) => [...document.querySelectorAll('.msg.error')]
+  .some((m) => new RegExp(src).test(m.textContent)), re.source, { timeout });
+
+/** A Live Link Face timecode `HH:MM:SS:FF.mmm` in seconds at timecode rate `rate` (the test's own reader). */
+const tcSeconds = (tc, rate) => {
+  const [h, m, sec, ff] = tc.split(':').map(Number);
+  return h * 3600 + m * 60 + sec + ff / rate;
+};
 
 /** A window of `len` frames inside [lo, hi) where the mouth is open the most (mean opening). */
 function openestWindow(lips, len, lo, hi) {
@@ -181,6 +226,13 @@ const tests = [
     fn: async (ctx) => {
       const page = await newPage(ctx.context, ctx.base);
       ctx.page = page;
+      // Questions before unexported edits are thrown away: accepted unless a test says otherwise.
+      ctx.dialogs = [];
+      ctx.onDialog = 'accept';
+      page.on('dialog', async (d) => {
+        ctx.dialogs.push({ type: d.type(), message: d.message() });
+        await (ctx.onDialog === 'accept' ? d.accept() : d.dismiss());
+      });
       await page.waitForFunction(() => window.facedit?.model, null, { timeout: 20000 });
       const info = await page.evaluate(() => ({
         controls: window.facedit.model.controls.length, geometry: !!window.facedit.model.geometry,
@@ -364,6 +416,49 @@ const tests = [
     },
   },
   {
+    name: 'A/B outline: visible over the skin and over the open mouth (drawing and 3-D face)',
+    fn: async ({ page, sel }) => {
+      const lips = (await curve(page, 'lips_inner_vertical', 'original')).slice(sel.start, sel.end);
+      const f = sel.start + lips.indexOf(Math.max(...lips));
+      await page.evaluate((f) => window.facedit.timeline.setCursor(f), f);
+      await page.click('#ab-a'); // the open mouth, outlined by the edited (closed) one
+      const views = RIG_SKIP ? ['landmarks'] : ['landmarks', 'mesh'];
+      for (const view of views) {
+        await page.selectOption('#face-view', view).catch(() => {}); // no picker without a rig
+        // Pixels the outline turns far from what was under it (RGB distance ≥ 100), over the dark
+        // of the mouth and over the light skin; a near-black outline vanished over the mouth.
+        const px = await page.evaluate((view) => {
+          const { face3d } = window.facedit;
+          const box = document.getElementById('ghost');
+          const read = (on) => {
+            box.checked = on;
+            box.dispatchEvent(new Event('change'));
+            if (view === 'mesh') return face3d.pixels();
+            const c = document.getElementById('face');
+            return c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+          };
+          const base = read(false), over = read(true);
+          read(false);
+          let dark = 0, light = 0;
+          for (let i = 0; i < base.length; i += 4) {
+            if (base[i + 3] < 255) continue; // outside the 2-D face
+            if (Math.hypot(over[i] - base[i], over[i + 1] - base[i + 1], over[i + 2] - base[i + 2]) < 100) continue;
+            if (base[i] + base[i + 1] + base[i + 2] < 200) dark++;
+            else light++;
+          }
+          return { dark, light };
+        }, view);
+        console.log(`    ${view}: the outline stands out on ${px.dark} dark (mouth) and ${px.light} light pixels`);
+        check(px.dark >= 15 && px.light >= 50, `${view}: the outline is hard to see (${JSON.stringify(px)})`);
+        await page.check('#ghost');
+        await page.locator('.face-wrap').screenshot({ path: path.join(ARTIFACTS, `ab-outline-${view}.png`) });
+        await page.uncheck('#ghost');
+      }
+      if (!RIG_SKIP) await page.selectOption('#face-view', 'mesh');
+      await page.click('#ab-b');
+    },
+  },
+  {
     name: 'undo and redo (ctrl+z, ctrl+shift+z)',
     fn: async (ctx) => {
       const { page, sel } = ctx;
@@ -383,6 +478,71 @@ const tests = [
       check(target.slice(sel.start, sel.end).every((v) => Math.abs(v - closure.mouth_closed_cm) < 1e-6), 'redo did not re-apply');
       const closed = measured.slice(sel.start, sel.end).filter((v) => v < closure.mouth_threshold_cm).length;
       fidelity(closed >= 0.95 * (sel.end - sel.start), `after redo closed on ${closed} frames`);
+    },
+  },
+  {
+    name: 'a file the service refuses leaves the open take, its session and its edits',
+    fn: async (ctx) => {
+      const { page } = ctx;
+      const before = await takeState(page);
+      check(before.undo > 0 && before.session === 'open' && !before.exportDisabled, `before: ${JSON.stringify(before)}`);
+      const lines = toCSV(generateDemo(DEMOS.find((d) => d.id === 'talk-8s'))).split('\n');
+      // No Timecode column: the page reads it (at 60 fps), the service refuses it.
+      const noTimecode = lines.map((l) => l.slice(l.indexOf(',') + 1)).join('\n');
+      // An empty cell (Number('') is 0): the page refuses it itself, naming the line and the column.
+      const cells = lines[4].split(',');
+      cells[5] = '';
+      const emptyCell = [...lines.slice(0, 4), cells.join(','), ...lines.slice(5)].join('\n');
+      const column = lines[0].split(',')[5];
+      for (const [name, text, re] of [
+        ['no-timecode.csv', noTimecode, /The service refused no-timecode\.csv: .*Timecode.* stays open/],
+        ['empty-cell.csv', emptyCell, new RegExp(`Cannot open empty-cell\\.csv: CSV line 5, column ${column}: empty cell`)],
+      ]) {
+        await page.evaluate(() => document.querySelectorAll('.msg').forEach((m) => m.remove()));
+        await page.setInputFiles('#file-input', { name, mimeType: 'text/csv', buffer: Buffer.from(text) });
+        await page.waitForSelector('.msg.error', { timeout: 20000 });
+        await page.waitForFunction(() => !window.facedit.pendingOpen, null, { timeout: 5000 }).catch(() => {});
+        const after = await takeState(page);
+        check(JSON.stringify(after) === JSON.stringify(before), `after ${name}: ${JSON.stringify(after)}, before ${JSON.stringify(before)}`);
+        await errorShown(page, re, 1000);
+      }
+      await shot(page, 'refused-file-keeps-take.png', { keepMessages: true });
+      // The edits are still the service's: the export test after this one finds them in the CSV.
+    },
+  },
+  {
+    name: 'unexported edits: Load demo and Open file ask first, and so does leaving the page',
+    fn: async (ctx) => {
+      const { page } = ctx;
+      const name = await page.evaluate(() => window.facedit.name);
+      const n0 = ctx.dialogs.length;
+      ctx.onDialog = 'dismiss';
+      try {
+        await page.click('#demo-load');
+        await page.setInputFiles('#file-input', { name: 'other.csv', mimeType: 'text/csv', buffer: Buffer.from(toCSV(generateDemo(DEMOS[0]))) });
+        await sleep(500);
+      } finally {
+        ctx.onDialog = 'accept';
+      }
+      const asked = ctx.dialogs.slice(n0);
+      check(asked.length === 2 && asked.every((d) => d.type === 'confirm' && /not exported/.test(d.message)), `questions: ${JSON.stringify(asked)}`);
+      const st = await takeState(page);
+      check(st.name === name && st.session === 'open' && st.docIsAnim, `declined, yet: ${JSON.stringify(st)}`);
+      // Leaving the page: the browser asks (beforeunload), on a page of its own with one edit.
+      const other = await newPage(ctx.context, ctx.base);
+      try {
+        await other.waitForFunction(() => window.facedit?.model, null, { timeout: 20000 });
+        await loadDemo(other, 'talk-8s');
+        await other.focus('#curves');
+        await other.keyboard.press('ArrowUp');
+        const asks = [];
+        other.on('dialog', async (d) => { asks.push(d.type()); await d.dismiss(); });
+        await other.close({ runBeforeUnload: true });
+        for (let i = 0; i < 50 && asks.length === 0; i++) await sleep(100);
+        check(asks.join() === 'beforeunload' && !other.isClosed(), `closing with an edit: dialogs ${asks}, closed ${other.isClosed()}`);
+      } finally {
+        await other.close();
+      }
     },
   },
   {
@@ -413,6 +573,7 @@ const tests = [
       check(json.frames.length === out.rows.length && json.names.length === out.names.length, 'JSON export has another shape');
       const jd = differingFrames(out.names, out.rows, json.names, json.frames, 1e-6);
       check(jd.length === 0, `JSON and CSV exports differ on ${jd.length} frames`);
+      check(!(await page.evaluate(() => window.facedit.doc.unsaved())), 'edits still count as unexported after the export');
     },
   },
   {
@@ -462,6 +623,41 @@ const tests = [
       const names = await page.$$eval('#channels li span:nth-child(2)', (els) => els.map((e) => e.textContent));
       check(names.length > 0, 'the blendshape list shows no changed channel');
       check(names.some((n) => /jaw|mouth/i.test(n)), `changed channels: ${names}`);
+    },
+  },
+  {
+    name: 'Space and the arrows reach the editor after a click on a button or with a select focused',
+    fn: async ({ page, sel }) => {
+      const st = () => page.evaluate(() => ({ undo: window.facedit.doc.undoStack.length, playing: window.facedit.playing,
+        cursor: window.facedit.timeline.cursor, mode: document.getElementById('mode').value, sameSocket: window.facedit.session.ws === window.__ws }));
+      await page.evaluate((s) => { window.facedit.timeline.setSelection(s); window.__ws = window.facedit.session.ws; }, sel);
+      const u0 = (await st()).undo;
+      await page.click('button[data-preset="smile"]');
+      await idle(page);
+      check((await st()).undo === u0 + 1, 'Smile did not apply');
+      await page.keyboard.press(' ');
+      let s = await st();
+      check(s.playing && s.undo === u0 + 1, `Space after a click on Smile: ${JSON.stringify(s)} (it applied Smile again)`);
+      await page.keyboard.press(' ');
+      check(!(await st()).playing, 'Space did not pause');
+      // A button focused from the keyboard: Space plays there too (Enter activates the button).
+      await page.focus('#undo');
+      await page.keyboard.press(' ');
+      s = await st();
+      check(s.playing && s.undo === u0 + 1, `Space on the focused Undo button: ${JSON.stringify(s)}`);
+      await page.keyboard.press(' ');
+      // The Mode select focused: ← → move the cursor, ↑ nudges; the mode stays and the session too.
+      await page.evaluate(() => window.facedit.timeline.setCursor(100));
+      await page.focus('#mode');
+      await page.keyboard.press('ArrowRight');
+      await page.keyboard.press('ArrowDown');
+      await sleep(300);
+      s = await st();
+      check(s.cursor === 101 && s.mode === 'preserve' && s.sameSocket && s.undo === u0 + 2, `arrows on the Mode select: ${JSON.stringify(s)}`);
+      await page.keyboard.press('Control+z');
+      await page.keyboard.press('Control+z');
+      await idle(page);
+      check((await st()).undo === u0, 'ctrl+z did not take the nudge and the smile back');
     },
   },
   {
@@ -611,6 +807,50 @@ const tests = [
     },
   },
   {
+    name: "lost tracking rows (S88-001, apfel): the export keeps them, without edits it is the file; the take's timing is kept",
+    skip: LOST_TAKES.every((f) => fs.existsSync(f)) ? null : `${LOST_TAKES.join(', ')} not found`,
+    fn: async ({ page }) => {
+      for (const file of LOST_TAKES) {
+        await openTake(page, file);
+        const text = fs.readFileSync(file, 'utf8');
+        const out = await exportText(page, `noedit-${path.basename(file)}`);
+        check(out === text, `${path.basename(file)}: the export without edits is not the file (${out.split('\n').length} lines, the file ${text.split('\n').length})`);
+      }
+      // S88-001 with an edit: every row, the lost ones where they were and as they were.
+      const file = LOST_TAKES[0];
+      await openTake(page, file);
+      await selectRange(page, 200, 230);
+      await page.click('button[data-preset="close_mouth"]');
+      await idle(page);
+      const inLines = fs.readFileSync(file, 'utf8').split('\n');
+      const outLines = (await exportText(page, 'edited-S88-001.csv')).split('\n');
+      const lost = inLines.map((l, i) => [l, i]).filter(([l]) => /^[^,]+,0\r?$/.test(l));
+      check(outLines.length === inLines.length, `exported ${outLines.length} lines, the file has ${inLines.length}`);
+      check(lost.length === 277 && lost.every(([l, i]) => outLines[i] === l), 'lost rows not kept where they were');
+      check(outLines.some((l, i) => l !== inLines[i]), 'the edit is not in the export');
+      // Timing: the title's duration is the timecodes' span, the timeline shows the gaps.
+      const tcs = inLines.slice(1).filter((l) => l.trim()).map((l) => l.split(',')[0]);
+      const rate = Math.max(...tcs.map((t) => Math.floor(Number(t.split(':')[3])))) + 1;
+      const st = await page.evaluate(() => ({ title: document.getElementById('take-name').textContent, fps: window.facedit.doc.anim.fps,
+        gaps: window.facedit.timeline.gaps, ticks: window.facedit.timeline.rulerTicks() }));
+      const span = tcSeconds(tcs.at(-1), rate) - tcSeconds(tcs[0], rate) + 1 / st.fps;
+      check(st.title.includes(`(${span.toFixed(1)} s)`), `title ${st.title}, the take lasts ${span.toFixed(1)} s`);
+      const gapSecs = st.gaps.reduce((a, g) => a + g.seconds - 1 / st.fps, 0);
+      // At least the lost rows' time (the take drops a few more frames without writing rows for them).
+      check(gapSecs > 277 / st.fps - 0.05 && gapSecs < 277 / st.fps + 0.5, `the timeline's gaps add up to ${gapSecs.toFixed(2)} s, the lost rows to ${(277 / st.fps).toFixed(2)} s`);
+      // The ruler reads the take's clock: each label is the time its frame has by the timecodes.
+      const secs = (label) => (label.endsWith(' s') ? Number(label.slice(0, -2)) : label.split(':').reduce((a, x) => 60 * a + Number(x), 0));
+      const rows = inLines.slice(1).filter((l) => l.trim() && !/^[^,]+,0\r?$/.test(l)).map((l) => tcSeconds(l.split(',')[0], rate));
+      const clock = (f) => {
+        const i = Math.min(rows.length - 2, Math.floor(f));
+        return rows[i] - rows[0] + (f - i) * (rows[i + 1] - rows[i]);
+      };
+      const off = st.ticks.filter(({ f, label }) => Math.abs(clock(f) - secs(label)) > 0.05);
+      check(st.ticks.length >= 4 && st.ticks.at(-1).f > 1000 && off.length === 0, `ruler labels off the take's clock: ${JSON.stringify(off)}`);
+      await shot(page, 'lost-rows-S88-001.png');
+    },
+  },
+  {
     name: '10-minute 60 fps take stays responsive',
     fn: async (ctx) => {
       const { page } = ctx;
@@ -664,6 +904,18 @@ const tests = [
         console.log(`    3-D face on the long take: ${meshMs.toFixed(2)} ms per new frame (blend + normals + draw)`);
         check(meshMs < 30, `a new frame of the 3-D face costs ${meshMs.toFixed(1)} ms`);
       }
+    },
+  },
+  {
+    name: "a take over 12 M characters goes as its CSV text (the service's body limit): its export without edits is the file",
+    fn: async ({ page }) => {
+      const text = toCSV(generateDemo(DEMOS.find((d) => d.id === 'long-10min')));
+      const limits = await page.evaluate(async () => (await (await fetch('/v1/version')).json()).limits);
+      check(text.length > 12e6 && text.length + 1e6 < limits.max_body_bytes, `${text.length} characters for a limit of ${limits.max_body_bytes} bytes`);
+      await openTake(page, { name: 'long-take.csv', mimeType: 'text/csv', buffer: Buffer.from(text) }, 120000);
+      check(await page.evaluate(() => typeof window.facedit.session.openMsg.animation_csv === 'string'), 'sent as JSON');
+      const out = await exportText(page, 'long-take-noedit.csv');
+      check(out === text, `the export without edits is not the file (${out.length} characters, the file ${text.length})`);
     },
   },
 ];
@@ -787,6 +1039,13 @@ tests.push({
       if (display && !RIG_SKIP) check(st.view === 'mesh', `Firefox on ${display} did not show the 3-D face: ${JSON.stringify(st)}`);
       await page.screenshot({ path: path.join(ARTIFACTS, 'firefox-after-drag.png') });
       check(st.undo === 1 && st.sent >= 2 && st.frames > 0, `Firefox: ${JSON.stringify(st)}`);
+      // Space on a focused button is play/pause here too (Firefox activates buttons on keyup).
+      await page.focus('#undo');
+      await page.keyboard.press(' ');
+      await sleep(100);
+      const sp = await page.evaluate(() => ({ playing: window.facedit.playing, undo: window.facedit.doc.undoStack.length }));
+      await page.keyboard.press(' ');
+      check(sp.playing && sp.undo === 1, `Firefox, Space on the focused Undo button: ${JSON.stringify(sp)}`);
       check(errors.length === 0, `Firefox page errors: ${errors}`);
     } finally {
       await browser.close();

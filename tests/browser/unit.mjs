@@ -1,8 +1,10 @@
 // Tests of the page's pure modules in Node (no browser, no service): file parsing, the demo
 // generator, and the edit tools against the service's semantics (service/src/pipeline/edit.rs).
 
-import { check } from './harness.mjs';
-import { BadFile, fpsFromTimecodes, parseCSV, parseFile, shortF32 } from '../../service/static/js/anim.js';
+import { pathToFileURL } from 'node:url';
+import { check, runTests } from './harness.mjs';
+import { BadFile, duration, fpsFromTimecodes, frameAtTime, openBody, parseCSV, parseFile, shortF32, timeAt, timingGaps, toCSV } from '../../service/static/js/anim.js';
+import { clockLabel, rulerTicks } from '../../service/static/js/timeline.js';
 import { DEMOS, generateDemo } from '../../service/static/demo/generate.js';
 import { Doc } from '../../service/static/js/state.js';
 import { Brush, preset, rangeOp } from '../../service/static/js/tools.js';
@@ -45,9 +47,11 @@ export const unitTests = [
       check(a.fps === 30, `fps ${a.fps}`);
       check(a.names.join() === 'EyeBlinkLeft,JawOpen,HeadYaw', a.names.join());
       check(Math.abs(a.frames[5 * 3 + 1] - 0.05) < 1e-7, 'JawOpen value');
-      // Live Link Face writes `timecode,0` for frames the tracker lost: left out, text kept verbatim.
-      const lost = parseCSV([head, rows[0], '00:00:00:01.000,0', ...rows.slice(2)].join('\n'));
-      check(lost.dropped === 1 && lost.frames.length === 89 * 3 && !lost.csv.includes(',0\n'), 'lost frame not dropped');
+      // Live Link Face writes `timecode,0` for frames the tracker lost: no frame of the page, but the
+      // file goes to the service as it is (its CSV answers write those rows back).
+      const lostText = [head, rows[0], '00:00:00:01.000,0', ...rows.slice(2)].join('\n');
+      const lost = parseCSV(lostText);
+      check(lost.dropped === 1 && lost.frames.length === 89 * 3 && lost.csv === lostText, 'lost frame not dropped, or the text not kept');
       throws(() => parseCSV('a,b\n1,2\n3,4\n'), /Live Link Face/);
       throws(() => parseCSV([head, rows[0], '00:00:00:01.000,3,0.1'].join('\n') + '\n' + rows[2]), /line 3 has 3 cells/);
       throws(() => parseFile(''), /empty/);
@@ -57,6 +61,13 @@ export const unitTests = [
       throws(() => parseFile('{"fps": 0.5, "names": ["jawOpen"], "frames": [[0.1], [0.2]]}'), /1 to 1000 frames per second/);
       throws(() => parseFile('{"fps": 30, "names": ["jawOpen", " "], "frames": [[0.1, 0], [0.2, 0]]}'), /channel 2 has no name/);
       check(fpsFromTimecodes(['00:00:00:00.000', '00:00:00:01.000', '00:00:00:02.000', '00:00:01:00.000']) !== null, 'fps');
+      // The page's own CSV (demo download, export fallback): whole milliseconds, never `FF.1000`.
+      for (const fps of [60, 30, 29.97]) {
+        const text = toCSV({ fps, names: ['jawOpen'], frames: new Float32Array(600), timecodes: null });
+        const tcs = text.trim().split('\n').slice(1).map((l) => l.split(',')[0]);
+        check(tcs.every((t) => /^\d\d:\d\d:\d\d:\d\d\.\d{3}$/.test(t)), `${fps} fps: timecodes ${tcs.filter((t) => !/\.\d{3}$/.test(t)).slice(0, 3)}`);
+        check(parseCSV(text).fps === fps, `${fps} fps read back as ${parseCSV(text).fps}`);
+      }
     },
   },
   {
@@ -210,4 +221,96 @@ export const unitTests = [
       }
     },
   },
+  {
+    name: 'unit: cells and files the service refuses are refused with where and why',
+    fn: () => {
+      const head = 'Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen';
+      const row = (i, jaw = '0.2') => `00:00:00:${String(i).padStart(2, '0')}.000,2,0.1,${jaw}`;
+      // Number('') is 0: an empty cell would have opened as a closed jaw.
+      throws(() => parseCSV([head, row(0), row(1, ''), row(2)].join('\n')), /CSV line 3, column JawOpen: empty cell/);
+      throws(() => parseCSV([head, row(0), row(1, ' '), row(2)].join('\n')), /line 3, column JawOpen: empty cell/);
+      throws(() => parseCSV([head, row(0), row(1, 'abc'), row(2)].join('\n')), /line 3, column JawOpen: not a number \(abc\)/);
+      throws(() => parseFile('{"fps": 30, "names": ["jawOpen"], "frames": [[0.1], [null]]}'), /frame 1, channel jawOpen: not a number/);
+      throws(() => parseFile('{"fps": 30, "names": ["jawOpen"], "frames": [[0.1], [""]]}'), /not a number/);
+      // Messages that say what is wrong: a JSON array, another separator.
+      throws(() => parseFile('[[0.1,0.2],[0.3,0.4]]'), /JSON is an array/);
+      const semi = [head, row(0), row(1), row(2)].join('\n').replace(/,/g, ';');
+      throws(() => parseFile(semi), /separates its cells with semicolons; Live Link Face CSV uses commas/);
+      throws(() => parseFile(semi.replace(/;/g, '\t')), /with tabs/);
+      throws(() => parseFile('hello,world\n1,2\n3,4\n'), /does not look like a Live Link Face export/);
+    },
+  },
+  {
+    name: "unit: a take's timing from its timecodes: lost rows leave a gap, the ruler reads m:ss(.f)",
+    fn: () => {
+      // 30 fps with a 2 s gap after frame 2 (two rows where tracking was lost).
+      const head = 'Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen';
+      const tcs = ['00:01:59:27.000', '00:01:59:28.000', '00:01:59:29.000', '00:02:01:29.000', '00:02:02:00.000', '00:02:02:01.000'];
+      const text = [head, ...tcs.slice(0, 3).map((t) => `${t},2,0.1,0.2`), '00:02:00:00.000,0', '00:02:01:00.000,0', ...tcs.slice(3).map((t) => `${t},2,0.1,0.2`)].join('\n');
+      const a = parseCSV(text);
+      check(a.fps === 30 && a.frames.length === 6 * 2 && a.csv === text && a.dropped === 2, `fps ${a.fps}, ${a.frames.length / 2} frames`);
+      const near = (x, y) => Math.abs(x - y) < 1e-9;
+      check(near(timeAt(a, 3), 2 + 2 / 30) && near(timeAt(a, 2.5), (2 / 30 + 2 + 2 / 30) / 2), `times ${Array.from(a.times)}`);
+      check(near(frameAtTime(a, timeAt(a, 3.25)), 3.25) && near(frameAtTime(a, 0.05), 1.5), 'frameAtTime is not the inverse');
+      check(near(duration(a), 2 + 5 / 30), `duration ${duration(a)}`);
+      const gaps = timingGaps(a);
+      check(gaps.length === 1 && gaps[0].frame === 3 && near(gaps[0].seconds, 2), `gaps ${JSON.stringify(gaps)}`);
+      // No tick inside the gap: the labels there would sit on one another at one frame's width.
+      const ticks = rulerTicks(a, { start: 0, end: 6 }, 1000);
+      check(ticks.every(({ f }) => f <= 2.2 || f >= 2.8), `ticks in the gap: ${JSON.stringify(ticks)}`);
+      // Labels past a minute, zoomed in: 119.5 s read "1:60" once (the seconds were rounded).
+      check(clockLabel(119.5, 0.5) === '1:59.5' && clockLabel(60) === '1:00' && clockLabel(59.96, 0.1) === '1:00', 'clock labels');
+      check(clockLabel(12.5, 0.5) === '12.5 s' && clockLabel(125.2, 0.1) === '2:05.2' && clockLabel(3725) === '62:05', 'clock labels');
+      const plain = { fps: 30, names: ['jawOpen'], frames: new Float32Array(5400), times: null };
+      for (const view of [{ start: 3570, end: 3615 }, { start: 3580, end: 3590 }, { start: 1790, end: 1900 }]) {
+        for (const { f, label } of rulerTicks(plain, view, 900)) {
+          const s = f / 30;
+          const m = Math.floor(Math.round(s * 10) / 600);
+          const want = s < 59.95 ? `${Math.round(s * 10) / 10} s` : `${m}:${(s - 60 * m).toFixed(1).padStart(4, '0').replace(/\.0$/, '')}`;
+          check(label === want, `at ${s.toFixed(3)} s the ruler says ${label}, not ${want}`);
+        }
+      }
+    },
+  },
+  {
+    name: "unit: the open message is sized against the service's limits (GET /v1/version)",
+    fn: () => {
+      // Zeros are `0.0000000000` in the CSV and `0` in JSON: JSON is the smaller message here.
+      const head = 'Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen,MouthClose,MouthFunnel,MouthPucker,MouthLeft';
+      const text = [head, ...Array.from({ length: 40 }, (_, i) => `00:00:0${1 + Math.floor(i / 30)}:${String(i % 30).padStart(2, '0')}.000,6,0.1234567890,0.2345678901${',0.0000000000'.repeat(4)}`)].join('\n');
+      const a = parseCSV(text); // CSV message about 4.5 kB, JSON about 2.6 kB
+      check(openBody(a, text, null).csv === text, 'without limits the CSV goes');
+      // The CSV text goes whenever it fits, however long (a fixed 12e6 cut sent long takes as JSON).
+      check(openBody(a, text, { max_body_bytes: 5000, max_frames: 100 }).csv === text, 'a CSV that fits did not go as CSV');
+      const json = openBody(a, text, { max_body_bytes: 3000, max_frames: 100 });
+      check(json.animation && json.viaJSON && json.animation.frames.length === 40 && json.animation.timecodes.length === 40, 'no JSON fallback');
+      throws(() => openBody(a, text, { max_body_bytes: 2000, max_frames: 100 }), /needs a 0\.0 MiB message; this service takes at most 0\.0 MiB/);
+      throws(() => openBody(a, text, { max_body_bytes: 1e6, max_frames: 39 }), /40 frames; this service takes at most 39/);
+    },
+  },
+  {
+    name: 'unit: unexported edits (the page asks before throwing them away)',
+    fn: () => {
+      const doc = docOf(new Array(20).fill(1));
+      check(!doc.unsaved(), 'a fresh take is unsaved');
+      doc.commit([rangeOp(doc, 0, { start: 8, end: 12 }, 'set', 0, 3)], 'set');
+      check(doc.unsaved(), 'an edit is not unsaved');
+      doc.exported = doc.revision;
+      check(!doc.unsaved(), 'still unsaved after the export');
+      doc.changeLocks();
+      check(doc.unsaved(), 'a lock changes the result: unsaved');
+      doc.exported = doc.revision;
+      doc.undo();
+      check(!doc.unsaved(), 'every edit undone: the take is the file again');
+      doc.redo();
+      check(doc.unsaved(), 'redo after the export is unsaved');
+    },
+  },
 ];
+
+// `node tests/browser/unit.mjs` runs these alone (e2e.mjs runs them first).
+if (process.argv[1] && import.meta.url === pathToFileURL(process.argv[1]).href) {
+  const { passed, failed } = await runTests(unitTests);
+  console.log(`${passed} passed, ${failed} failed`);
+  process.exit(failed === 0 ? 0 : 1);
+}

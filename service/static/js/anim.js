@@ -22,12 +22,23 @@ export function fromRows(fps, names, rows, timecodes = null) {
       throw new BadFile(`frame ${t} has ${row?.length ?? 0} values, expected ${C} (one per channel)`);
     }
     for (let c = 0; c < C; c++) {
-      const v = Number(row[c]);
-      if (!Number.isFinite(v)) throw new BadFile(`frame ${t}, channel ${names[c]}: not a number (${row[c]})`);
+      const v = cellValue(row[c]);
+      if (v === null) throw new BadFile(`frame ${t}, channel ${names[c]}: not a number (${JSON.stringify(row[c]) ?? row[c]})`);
       frames[t * C + c] = v;
     }
   });
-  return { fps, names: names.map(String), frames, timecodes };
+  return { fps, names: names.map(String), frames, timecodes, times: frameTimes(timecodes) };
+}
+
+/**
+ * A JSON number, or a CSV cell's text, as a finite number; null otherwise. `Number` alone would
+ * read '' and null as 0, a value the service refuses.
+ */
+function cellValue(x) {
+  if (typeof x === 'number') return Number.isFinite(x) ? x : null;
+  if (typeof x !== 'string' || x.trim() === '') return null;
+  const v = Number(x);
+  return Number.isFinite(v) ? v : null;
 }
 
 /** Number of frames. */
@@ -41,6 +52,7 @@ export function parseJSON(text) {
   } catch (e) {
     throw new BadFile(`not valid JSON: ${e.message}`);
   }
+  if (Array.isArray(doc)) throw new BadFile('this JSON is an array: the editor takes an object {"fps", "names", "frames": [[...], ...]}');
   if (!doc || typeof doc !== 'object' || !('frames' in doc) || !('names' in doc)) {
     throw new BadFile('JSON must be an object with "fps", "names" and "frames"');
   }
@@ -55,16 +67,77 @@ function parseTimecode(tc) {
 }
 
 /**
- * Frame rate from Live Link Face timecodes: the timecode rate is one more than the largest frame
- * number seen, each row's time is seconds + frame / rate, and the fps is the median step (robust to
- * dropped frames). Falls back to 60 when the timecodes say nothing usable.
+ * Seconds of each timecode: the timecode rate is one more than the largest frame number seen, and a
+ * row's time is seconds + frame / rate. Null when a timecode does not parse or the rate says nothing.
+ */
+function timecodeSeconds(timecodes) {
+  const parsed = timecodes.map(parseTimecode);
+  if (parsed.length === 0 || parsed.some((p) => p === null)) return null;
+  const rate = Math.round(parsed.reduce((m, p) => Math.max(m, Math.floor(p[1])), 0)) + 1;
+  if (rate < 2) return null;
+  return parsed.map(([s, f]) => s + f / rate);
+}
+
+/**
+ * Each frame's time in seconds from the first, from the timecodes (so the editor shows a take's
+ * own timing: tracking-lost rows leave a gap between the frames around them). Null without
+ * usable timecodes, or when they do not increase (the frame index is the time then).
+ */
+export function frameTimes(timecodes) {
+  if (!Array.isArray(timecodes) || timecodes.length < 2) return null;
+  const secs = timecodeSeconds(timecodes.map(String));
+  if (!secs || secs.some((s, i) => i > 0 && !(s > secs[i - 1]))) return null;
+  return Float64Array.from(secs, (s) => s - secs[0]);
+}
+
+/** Time in seconds of (fractional) frame f of `anim`, from its first frame. */
+export function timeAt(anim, f) {
+  const { times } = anim;
+  if (!times) return f / anim.fps;
+  if (f <= 0) return f / anim.fps;
+  const last = times.length - 1;
+  if (f >= last) return times[last] + (f - last) / anim.fps;
+  const i = Math.floor(f);
+  return times[i] + (f - i) * (times[i + 1] - times[i]);
+}
+
+/** The (fractional) frame of `anim` at time s (seconds from its first frame): `timeAt`'s inverse. */
+export function frameAtTime(anim, s) {
+  const { times } = anim;
+  if (!times) return s * anim.fps;
+  if (s <= 0) return s * anim.fps;
+  const last = times.length - 1;
+  if (s >= times[last]) return last + (s - times[last]) * anim.fps;
+  let lo = 0, hi = last; // times[lo] <= s < times[hi]
+  while (hi - lo > 1) {
+    const mid = (lo + hi) >> 1;
+    if (times[mid] <= s) lo = mid;
+    else hi = mid;
+  }
+  return lo + (s - times[lo]) / (times[hi] - times[lo]);
+}
+
+/** Duration of the take in seconds (first frame to one frame past the last). */
+export const duration = (anim) => timeAt(anim, frameCount(anim) - 1) + 1 / anim.fps;
+
+/** Gaps in the take's timing: `{frame, seconds}` where frame `frame` comes `seconds` after the one before, more than 1.5 frames. */
+export function timingGaps(anim) {
+  const { times } = anim;
+  if (!times) return [];
+  const gaps = [];
+  for (let i = 1; i < times.length; i++) {
+    if (times[i] - times[i - 1] > 1.5 / anim.fps) gaps.push({ frame: i, seconds: times[i] - times[i - 1] });
+  }
+  return gaps;
+}
+
+/**
+ * Frame rate from Live Link Face timecodes: the median step between rows' times (robust to
+ * dropped frames). Null when the timecodes say nothing usable (the caller falls back to 60).
  */
 export function fpsFromTimecodes(timecodes) {
-  const parsed = timecodes.map(parseTimecode);
-  if (parsed.some((p) => p === null)) return null;
-  const rate = Math.round(Math.max(...parsed.map((p) => Math.floor(p[1])))) + 1;
-  if (rate < 2) return null;
-  const times = parsed.map(([s, f]) => s + f / rate);
+  const times = timecodeSeconds(timecodes);
+  if (!times) return null;
   const steps = [];
   for (let i = 1; i < times.length; i++) if (times[i] > times[i - 1]) steps.push(times[i] - times[i - 1]);
   if (steps.length === 0) return null;
@@ -77,49 +150,98 @@ export function fpsFromTimecodes(timecodes) {
 
 /** Parses a Live Link Face CSV export (columns read by name; Timecode and BlendShapeCount dropped). */
 export function parseCSV(text) {
-  const lines = text.split(/\r?\n/).filter((l) => l.trim() !== '');
-  if (lines.length < 3) throw new BadFile('CSV has no data rows (need a header and at least two frames)');
-  const header = lines[0].split(',').map((h) => h.trim());
+  const lines = text.split(/\r?\n/);
+  const first = lines.findIndex((l) => l.trim() !== '');
+  if (first < 0 || lines.filter((l) => l.trim() !== '').length < 3) {
+    throw new BadFile('CSV has no data rows (need a header and at least two frames)');
+  }
+  const header = lines[first].split(',').map((h) => h.trim());
   const tcCol = header.findIndex((h) => h.toLowerCase() === 'timecode');
   const skip = new Set(header.map((h, i) => (/^blendshapecount$/i.test(h) || i === tcCol ? i : -1)));
   const keep = header.map((_, i) => i).filter((i) => !skip.has(i));
-  if (keep.length === 0) throw new BadFile('CSV header has no blendshape columns');
-  if (!header.some((h) => /^(eyeblinkleft|jawopen)$/i.test(h))) {
-    throw new BadFile('this CSV does not look like a Live Link Face export (no JawOpen / EyeBlinkLeft column)');
-  }
+  if (!header.some((h) => /^(eyeblinkleft|jawopen)$/i.test(h))) throw new BadFile(notLiveLinkFace(lines[first]));
   const rows = [];
   const timecodes = tcCol >= 0 ? [] : null;
-  const kept = [lines[0]];
   let dropped = 0;
   const countCol = header.findIndex((h) => /^blendshapecount$/i.test(h));
-  for (let i = 1; i < lines.length; i++) {
+  for (let i = first + 1; i < lines.length; i++) {
+    if (lines[i].trim() === '') continue;
     const cells = lines[i].split(',');
     if (cells.length !== header.length) {
-      // Live Link Face writes `timecode,0` for frames the tracker lost: no values to edit.
+      // Live Link Face writes `timecode,0` for frames the tracker lost: no values to edit. The
+      // service reads them the same way (frame indices skip them) and writes them back on export.
       if (countCol >= 0 && cells.length <= countCol + 1 && Number(cells[countCol]) === 0) {
         dropped++;
         continue;
       }
       throw new BadFile(`CSV line ${i + 1} has ${cells.length} cells, the header has ${header.length}`);
     }
-    rows.push(keep.map((k) => cells[k]));
-    kept.push(lines[i]);
+    rows.push(keep.map((k) => csvCell(cells[k], i + 1, header[k])));
     if (timecodes) timecodes.push(cells[tcCol].trim());
   }
   const fps = (timecodes && fpsFromTimecodes(timecodes)) || 60;
   const anim = fromRows(fps, keep.map((k) => header[k]), rows, timecodes);
-  // The text to send: the file itself, or without the lost frames (the service resamples by time).
-  anim.csv = dropped ? kept.join('\n') + '\n' : text;
+  // The file itself goes to the service: its CSV answers keep the text, lost rows included.
+  anim.csv = text;
   anim.dropped = dropped;
   return anim;
+}
+
+/** A CSV cell as a number; refused with its line and column, as the service would refuse it. */
+function csvCell(cell, line, column) {
+  const v = cellValue(cell);
+  if (v === null) {
+    throw new BadFile(cell.trim() === '' ? `CSV line ${line}, column ${column}: empty cell (a number is needed)`
+      : `CSV line ${line}, column ${column}: not a number (${cell.trim()})`);
+  }
+  return v;
+}
+
+/** Why a header is not Live Link Face's, with a hint when another separator is the likely cause. */
+function notLiveLinkFace(headerLine) {
+  const sep = [[';', 'semicolons'], ['\t', 'tabs']].find(([c]) => headerLine.split(c).some((h) => /^\s*(eyeblinkleft|jawopen)\s*$/i.test(h)));
+  if (sep) return `this CSV separates its cells with ${sep[1]}; Live Link Face CSV uses commas (export it again with commas, or replace the separators)`;
+  return 'this CSV does not look like a Live Link Face export (no JawOpen / EyeBlinkLeft column)';
 }
 
 /** Parses a file by content (CSV or JSON), whatever its extension says. */
 export function parseFile(text) {
   const head = text.trimStart();
-  if (head.startsWith('{')) return parseJSON(text);
+  if (head.startsWith('{') || head.startsWith('[')) return parseJSON(text);
   if (head.length === 0) throw new BadFile('the file is empty');
   return parseCSV(text);
+}
+
+/** The animation as the service's JSON body, timecodes included when it has them. */
+export function toJSON(anim) {
+  return { fps: anim.fps, names: anim.names, frames: toRows(anim), ...(anim.timecodes ? { timecodes: anim.timecodes } : {}) };
+}
+
+// Bytes of an `open` message besides its animation (type, options), with room to spare.
+const OPEN_ENVELOPE = 512;
+
+/** UTF-8 bytes of `value` as JSON (what it weighs inside a WebSocket message). */
+const jsonBytes = (value) => new Blob([JSON.stringify(value)]).size;
+
+/**
+ * The animation of a session's `open` message, `{csv}` or `{animation}`, sized against the
+ * service's limits (`limits` of GET /v1/version). The file's CSV text goes whenever the message
+ * fits `max_body_bytes`: the service's CSV answers then keep the file's text and its lost rows.
+ * A CSV too large for that goes as JSON when JSON fits (`viaJSON`: its CSV exports rewrite every
+ * cell). A take over `max_frames`, or too large either way, is refused here with the numbers.
+ * Without limits (a service older than them) the CSV goes, and the service says if it is too much.
+ */
+export function openBody(anim, csv, limits) {
+  const T = frameCount(anim);
+  const maxFrames = limits?.max_frames, maxBytes = limits?.max_body_bytes;
+  if (maxFrames && T > maxFrames) throw new BadFile(`the take has ${T} frames; this service takes at most ${maxFrames} in one animation`);
+  if (csv !== null && (!maxBytes || jsonBytes(csv) + OPEN_ENVELOPE <= maxBytes)) return { csv };
+  const animation = toJSON(anim);
+  if (!maxBytes) return { animation };
+  const bytes = jsonBytes(animation) + OPEN_ENVELOPE;
+  if (bytes <= maxBytes) return { animation, viaJSON: csv !== null };
+  const mb = (n) => (n / 2 ** 20).toFixed(1);
+  throw new BadFile(`the take needs a ${mb(bytes)} MiB message; this service takes at most ${mb(maxBytes)} MiB (its --max-body-bytes)`);
 }
 
 /** Row arrays for the wire (JSON): each value the shortest decimal that reads back as the same f32. */
@@ -157,11 +279,11 @@ export function toCSV(anim) {
 
 function synthTimecode(t, fps) {
   const rate = Math.round(fps);
-  const secs = t / fps;
-  const s = Math.floor(secs);
-  const f = (secs - s) * rate;
+  // In thousandths of a timecode frame, rounded once: rounding the fraction alone wrote `FF.1000`.
+  const milli = Math.round((t / fps) * rate * 1000);
+  const frames = Math.floor(milli / 1000);
+  const s = Math.floor(frames / rate);
   const p2 = (n) => String(n).padStart(2, '0');
-  const ff = Math.floor(f);
-  const ms = String(Math.round((f - ff) * 1000)).padStart(3, '0');
-  return `${p2(Math.floor(s / 3600))}:${p2(Math.floor(s / 60) % 60)}:${p2(s % 60)}:${p2(ff)}.${ms}`;
+  const ms = String(milli % 1000).padStart(3, '0');
+  return `${p2(Math.floor(s / 3600))}:${p2(Math.floor(s / 60) % 60)}:${p2(s % 60)}:${p2(frames % rate)}.${ms}`;
 }

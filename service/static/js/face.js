@@ -6,6 +6,10 @@
 // 68-point landmarks are not all in the table are completed from the ones that are: the jaw line
 // is anchored at the eye corners and follows the chin, the brows are extended outwards.
 
+// The other version's dashed outline: a dark cyan, far in hue from the skin and the lips and light
+// enough to show over the mouth's dark inside (a near-black one vanished there).
+const GHOST = '#1098ad';
+
 const FEATURES = {
   jaw: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16],
   browR: [17, 18, 19, 20, 21],
@@ -163,8 +167,8 @@ export class FacePreview {
     const pts = this.geom.points(frames, C, t, binding, new Float64Array(this.pts.length));
     const G = this.collect(pts);
     ctx.save();
-    ctx.strokeStyle = 'rgba(33, 37, 41, 0.55)';
-    ctx.lineWidth = 1.3;
+    ctx.strokeStyle = GHOST;
+    ctx.lineWidth = 1.5;
     ctx.setLineDash([4, 3]);
     for (const ids of [FEATURES.eyeR, FEATURES.eyeL]) {
       const p = ids.map((id) => G.get(id)).filter(Boolean);

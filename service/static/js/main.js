@@ -1,7 +1,7 @@
 // The editor page: wires the model, the session, the document, the timeline, the tools and the
 // face preview together. Everything the end-to-end tests inspect is reachable as `window.facedit`.
 
-import { BadFile, frameCount, parseFile, toRows } from './anim.js';
+import { BadFile, duration, frameAtTime, frameCount, openBody, parseFile, timeAt } from './anim.js';
 import { loadModel } from './model.js';
 import { Session } from './session.js';
 import { Doc } from './state.js';
@@ -60,7 +60,7 @@ function setConn(state, text) {
 async function ensureModel() {
   if (app.model) return app.model;
   try {
-    app.model = await loadModel();
+    [app.model, app.limits] = await Promise.all([loadModel(), loadLimits()]);
   } catch (e) {
     if (e instanceof AuthError) {
       showAuth(e);
@@ -72,38 +72,78 @@ async function ensureModel() {
   return app.model;
 }
 
-/** Opens an animation in a new session. `csv` is the file's text when it came from a CSV. */
+/** What this service accepts (`limits` of GET /v1/version), or null from a service without them. */
+async function loadLimits() {
+  const res = await apiFetch('/v1/version');
+  if (!res.ok) return null;
+  return (await res.json().catch(() => null))?.limits ?? null;
+}
+
+/**
+ * Opens an animation in a new session. `csv` is the file's text when it came from a CSV. The take
+ * open now, and its session, stay as they are until the new session reports `opened`: a file the
+ * service refuses leaves them usable (and its edits exportable).
+ */
 async function openAnimation(anim, name, csv = null) {
   const model = await ensureModel();
-  if (app.session) app.session.close();
-  stop();
-  app.anim = anim;
-  app.name = name;
-  app.pendingOpen = true;
-  $('take-name').textContent = `${name} — ${frameCount(anim)} frames at ${+anim.fps.toFixed(3)} fps`;
+  const { viaJSON, ...body } = openBody(anim, csv, app.limits);
+  if (viaJSON) say(`${name} is larger than the service takes as CSV text: it goes as JSON, so a CSV export rewrites every cell and leaves out lost-tracking rows.`, 'warn', 10000);
+  app.pending?.session.close(); // a newer choice replaces one still opening
   // A function: a key entered later is used by the next (re)connection.
   const session = new Session(() => wsUrl('/v1/session'), {
-    pending: () => (app.doc ? app.doc.takePending() : null),
-    restore: () => app.doc.replay(),
-    requeue: () => app.doc?.requeue(),
+    pending: () => (session === app.session && app.doc ? app.doc.takePending() : null),
+    restore: () => { if (session === app.session) app.doc.replay(); },
+    requeue: () => { if (session === app.session) app.doc?.requeue(); },
   });
-  app.session = session;
-  session.addEventListener('state', (e) => onState(e.detail));
-  session.addEventListener('opened', (e) => onOpened(e.detail, model));
-  session.addEventListener('frames', (e) => onFrames(e.detail));
-  session.addEventListener('done', (e) => onDone(e.detail));
-  session.addEventListener('error', (e) => onServerError(e.detail));
+  app.pending = { session, anim, name };
+  app.pendingOpen = true;
+  if (app.doc) say(`Opening ${name}…`, 'info', 2500);
+  else $('take-name').textContent = `${name} — ${frameCount(anim)} frames at ${+anim.fps.toFixed(3)} fps`;
+  const current = () => session === app.session;
+  session.addEventListener('state', (e) => {
+    // The pill follows the take being edited; a take being opened only while there is none.
+    if (current() || (!app.doc && session === app.pending?.session)) onState(e.detail);
+  });
+  session.addEventListener('opened', (e) => onOpened(e.detail, model, session));
+  session.addEventListener('frames', (e) => { if (current()) onFrames(e.detail); });
+  session.addEventListener('done', (e) => { if (current()) onDone(e.detail); });
+  session.addEventListener('error', (e) => onServerError(e.detail, session));
   session.addEventListener('busy', () => { app.stats.busy = (app.stats.busy ?? 0) + 1; });
   session.addEventListener('sent', () => {
     app.stats.sent++;
     app.sentAt = performance.now();
     if (session.state === 'open') setConn('open', 'connected · updating…');
   });
-  // CSV goes as text (the service reads timecodes and rates itself) unless it is larger than the
-  // service's body limit is likely to allow; JSON with timecodes is about half the size.
-  const json = () => ({ fps: anim.fps, names: anim.names, frames: toRows(anim), ...(anim.timecodes ? { timecodes: anim.timecodes } : {}) });
-  const mode = $('mode').value;
-  session.open(csv !== null && csv.length < 12e6 ? { csv, mode } : { animation: json(), mode });
+  session.open({ ...body, mode: $('mode').value });
+}
+
+/** The take being opened failed (`why`, for the user): the open take, if any, stays as it was. */
+function abandonPending(why) {
+  const { session, name } = app.pending;
+  app.pending = null;
+  app.pendingOpen = false;
+  session.close();
+  say(app.doc ? `${why} ${app.name} stays open.` : why, 'error');
+  if (app.session) onState({ state: app.session.state, retryIn: 0 });
+  else {
+    setConn('idle', 'not connected');
+    $('take-name').textContent = 'No animation open';
+  }
+  console.warn('facedit: not opened:', name);
+}
+
+/** The new session is open: it replaces the take being edited (whose session closes now). */
+function promotePending() {
+  const { session, anim, name } = app.pending;
+  const old = app.session;
+  app.pending = null;
+  app.pendingOpen = false;
+  app.session = session;
+  app.anim = anim;
+  app.name = name;
+  stop();
+  old?.close();
+  onState({ state: session.state });
 }
 
 function onState({ state, retryIn, code }) {
@@ -122,7 +162,9 @@ function onState({ state, retryIn, code }) {
   updateButtons();
 }
 
-function onOpened(msg, model) {
+function onOpened(msg, model, session) {
+  if (session === app.pending?.session) return openedPending(msg, model);
+  if (session !== app.session) return;
   if (msg.replay && app.doc) {
     if (msg.max_ops) app.doc.maxOps = msg.max_ops;
     app.doc.resetWeights();
@@ -136,22 +178,24 @@ function onOpened(msg, model) {
         : 'Reconnected: session re-opened and edits re-applied.', 'info');
     }
     app.modeChange = false;
-    return;
   }
-  app.pendingOpen = false;
-  for (const m of document.querySelectorAll('.msg.error')) m.remove(); // stale now
-  const anim = app.anim;
+}
+
+/** The session of a take being opened is open: check how the service read it, then edit it. */
+function openedPending(msg, model) {
+  const { anim, name } = app.pending;
   // The service keeps the caller's names, order and length; its fps is authoritative (timecodes).
   // Should it ever read a file differently, the page maps its columns or refuses clearly.
   const colMap = (msg.names ?? anim.names).map((n) => anim.names.indexOf(n));
   if (colMap.some((c) => c < 0) || (msg.frames ?? frameCount(anim)) !== frameCount(anim)) {
-    say(`The service read ${app.name} differently (${msg.frames} frames, ${msg.names?.length} channels; the page read ${frameCount(anim)} and ${anim.names.length}): cannot edit it here.`, 'error');
-    app.session.close();
+    abandonPending(`The service read ${name} differently (${msg.frames} frames, ${msg.names?.length} channels; the page read ${frameCount(anim)} and ${anim.names.length}): cannot edit it here.`);
     return;
   }
+  promotePending();
+  for (const m of document.querySelectorAll('.msg.error')) m.remove(); // stale now
   app.colMap = colMap.every((c, i) => c === i) && colMap.length === anim.names.length ? null : colMap;
   anim.fps = msg.fps ?? anim.fps;
-  $('take-name').textContent = `${app.name} — ${frameCount(anim)} frames at ${+anim.fps.toFixed(3)} fps (${(frameCount(anim) / anim.fps).toFixed(1)} s)`;
+  $('take-name').textContent = `${name} — ${frameCount(anim)} frames at ${+anim.fps.toFixed(3)} fps (${duration(anim).toFixed(1)} s)`;
   const c = msg.controls;
   const T = frameCount(anim);
   const K = c.names.length;
@@ -208,21 +252,34 @@ function onDone(msg) {
   channelsDirty = true;
 }
 
-function onServerError({ seq, error }) {
+function onServerError({ seq, error }, session) {
   const where = error?.field ? ` (${error.field})` : '';
-  if (app.pendingOpen) {
-    say(`The service refused this animation: ${error?.message ?? 'unknown error'}${where}`, 'error');
-    setConn('idle', 'not connected');
+  if (session === app.pending?.session) {
+    abandonPending(`The service refused ${app.pending.name}: ${error?.message ?? 'unknown error'}${where}.`);
     return;
   }
+  if (session !== app.session) return;
   say(`The service refused edit ${seq ?? ''}: ${error?.message ?? 'unknown error'}${where}`, 'error');
 }
 
+/** True when opening another take loses nothing unexported, or the user agrees to lose it. */
+function confirmDiscard(what) {
+  if (!app.doc?.unsaved()) return true;
+  return window.confirm(`${app.name} has edits that were not exported since the last change. ${what} and discard them?`);
+}
+// Reload or close with unexported edits: the browser asks (it shows its own text).
+window.addEventListener('beforeunload', (e) => {
+  if (!app.doc?.unsaved()) return;
+  e.preventDefault();
+  e.returnValue = '';
+});
+
 async function loadFile(file) {
+  if (!confirmDiscard(`Open ${file.name}`)) return;
   try {
     const text = await file.text();
     const anim = parseFile(text);
-    if (anim.dropped) say(`${file.name}: ${anim.dropped} frame(s) without values (tracking lost) were left out.`, 'warn', 8000);
+    if (anim.dropped) say(`${file.name}: ${anim.dropped} row(s) where tracking was lost (no values): shown as gaps, not editable, exported as they are.`, 'info', 8000);
     await openAnimation(anim, file.name, anim.csv ?? null);
   } catch (e) {
     if (e instanceof BadFile) say(`Cannot open ${file.name}: ${e.message}`, 'error');
@@ -232,6 +289,7 @@ async function loadFile(file) {
 
 async function loadDemo(id) {
   const demo = DEMOS.find((d) => d.id === id) ?? DEMOS[0];
+  if (!confirmDiscard(`Load the demo "${demo.label}"`)) return;
   try {
     await openAnimation(generateDemo(demo), `demo: ${demo.label}`);
   } catch (e) {
@@ -303,9 +361,9 @@ function needSelection() {
 }
 
 function updateSelection(sel) {
-  const fps = app.doc.anim.fps;
+  const anim = app.doc.anim;
   $('selection-info').textContent = sel
-    ? `Frames ${sel.start}–${sel.end - 1} (${((sel.end - sel.start) / fps).toFixed(2)} s)`
+    ? `Frames ${sel.start}–${sel.end - 1} (${(timeAt(anim, sel.end) - timeAt(anim, sel.start)).toFixed(2)} s)`
     : 'No selection (shift+drag on the curves)';
 }
 
@@ -352,7 +410,7 @@ $('lock-range').addEventListener('click', () => {
   const sel = needSelection();
   if (!sel) return;
   app.doc.lockedRanges.push({ start: sel.start, end: sel.end });
-  app.doc.locksDirty = true;
+  app.doc.changeLocks();
   say(`Locked frames ${sel.start}–${sel.end - 1}: they keep their original weights.`, 'info', 2500);
   lockInfo();
   scheduleSend();
@@ -363,7 +421,7 @@ $('clear-locks').addEventListener('click', () => {
   d.lockedRanges = [];
   d.lockedControls.clear();
   d.lockedChannels.clear();
-  d.locksDirty = true;
+  d.changeLocks();
   lockInfo();
   timeline.refreshLabels();
   refreshChannels();
@@ -394,6 +452,7 @@ async function exportAs(format) {
   if (!app.session || app.session.state !== 'open') return say('Not connected to the service: cannot export now.', 'error');
   try {
     await waitIdle();
+    const doc = app.doc, revision = doc.revision;
     const msg = await app.session.export(format);
     const base = app.name.replace(/^demo: /, 'demo-').replace(/[^\w.-]+/g, '_').replace(/\.(csv|json)$/i, '');
     const text = format === 'csv' ? msg.csv : JSON.stringify(msg.animation);
@@ -405,6 +464,7 @@ async function exportAs(format) {
     a.click();
     a.remove();
     setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+    doc.exported = revision;
     say(`Exported ${a.download}`, 'info', 2500);
   } catch (e) {
     say(`Export failed: ${e.message}`, 'error');
@@ -453,7 +513,8 @@ function tick(now) {
     const dt = (now - lastTick) / 1000;
     const sel = $('loop-sel').checked ? timeline.selection : null;
     const [a, b] = sel ? [sel.start, sel.end] : [0, app.doc.T];
-    let f = timeline.cursor + dt * app.doc.anim.fps;
+    // By the take's clock: a gap of lost tracking lasts as long as it did in the capture.
+    let f = frameAtTime(app.doc.anim, timeAt(app.doc.anim, timeline.cursor) + dt);
     if (f >= b || f < a) f = a;
     timeline.cursor = f;
     timeline.follow(f);
@@ -493,11 +554,16 @@ function render() {
     app.face3d.draw(src, doc.C, t, doc.anim.names, ghost);
     $('face-label').textContent = label;
   } else face.draw(src, doc.C, t, doc.binding, label, ghost);
-  const fps = doc.anim.fps;
-  const s = t / fps;
-  $('time').textContent = `frame ${t} / ${doc.T - 1} · ${Math.floor(s / 60)}:${(s % 60).toFixed(2).padStart(5, '0')}`;
+  $('time').textContent = `frame ${t} / ${doc.T - 1} · ${clock(timeAt(doc.anim, t))}`;
   timeline.refreshLabels();
   channelsDirty = true;
+}
+
+/** m:ss.ss of s seconds (rounded once, so 59.999 s reads 1:00.00, never 0:60.00). */
+function clock(s) {
+  const n = Math.round(s * 100);
+  const m = Math.floor(n / 6000);
+  return `${m}:${((n - m * 6000) / 100).toFixed(2).padStart(5, '0')}`;
 }
 
 let channelsDirty = false;
@@ -531,7 +597,7 @@ function channelRow(r) {
   box.addEventListener('change', () => {
     if (box.checked) app.doc.lockedChannels.add(r.name);
     else app.doc.lockedChannels.delete(r.name);
-    app.doc.locksDirty = true;
+    app.doc.changeLocks();
     lockInfo();
     scheduleSend();
   });
@@ -596,9 +662,14 @@ function updateButtons() {
 }
 
 // Keyboard ---------------------------------------------------------------------------------------
+// The shortcuts work wherever the focus is except in a text field: a button or a select that keeps
+// the focus after a click would otherwise take Space (clicking the button again) and the arrows
+// (changing the select, e.g. re-opening the session in another mode).
+const isTextField = (el) => (el.tagName === 'INPUT' && !['checkbox', 'radio', 'range', 'file', 'button', 'submit', 'reset'].includes(el.type))
+  || el.tagName === 'TEXTAREA' || el.isContentEditable;
+
 document.addEventListener('keydown', (e) => {
-  const tag = e.target.tagName;
-  const typing = tag === 'INPUT' && !['checkbox', 'radio', 'range', 'file'].includes(e.target.type) || tag === 'SELECT' || tag === 'TEXTAREA';
+  const typing = isTextField(e.target);
   const mod = e.ctrlKey || e.metaKey;
   if (mod && e.key.toLowerCase() === 'z') {
     if (typing) return;
@@ -609,55 +680,68 @@ document.addEventListener('keydown', (e) => {
   }
   if (mod && e.key.toLowerCase() === 'y' && !typing) { e.preventDefault(); redo(); return; }
   if (typing || mod || e.altKey || !app.doc) return;
+  if (shortcut(e)) e.preventDefault();
+});
+// A button activates on Space's keyup (Firefox even when keydown was cancelled): Space is play/pause.
+document.addEventListener('keyup', (e) => {
+  if (e.key === ' ' && app.doc && !isTextField(e.target) && e.target.closest?.('button')) e.preventDefault();
+});
+// Pointer clicks leave no focus on buttons and selects, so the next key goes to the editor.
+document.addEventListener('click', (e) => {
+  const b = e.target.closest?.('button');
+  if (b && e.detail > 0) b.blur();
+});
+document.addEventListener('change', (e) => { if (e.target.tagName === 'SELECT') e.target.blur(); });
+
+/** Runs the shortcut of `e` (no modifier but shift); false when the key is not one. */
+function shortcut(e) {
   switch (e.key) {
     case ' ':
-      if (tag === 'BUTTON') return; // space activates the focused button
-      e.preventDefault();
       app.playing ? stop() : play();
-      break;
+      return true;
     case 'ArrowLeft':
     case 'ArrowRight': {
-      e.preventDefault();
       const step = (e.shiftKey ? 10 : 1) * (e.key === 'ArrowLeft' ? -1 : 1);
       stop();
       timeline.setCursor(Math.max(0, Math.min(app.doc.T - 1, Math.round(timeline.cursor) + step)));
       timeline.follow(timeline.cursor);
-      break;
+      return true;
     }
     case 'ArrowUp':
-    case 'ArrowDown': {
-      // Keyboard editing: nudge the active control at the cursor with the brush.
-      e.preventDefault();
-      const doc = app.doc, k = timeline.active, f = Math.round(timeline.cursor);
-      if (doc.lockedControls.has(doc.ids[k])) { say(`${doc.ids[k]} is locked.`, 'warn', 2000); break; }
-      stop();
-      const step = (e.shiftKey ? 0.2 : 0.05) * (e.key === 'ArrowUp' ? 1 : -1);
-      const v0 = doc.target[f * doc.K + k];
-      const brush = new Brush(doc, k, f, v0, Number($('brush-width').value));
-      brush.move(v0 + step);
-      brush.finish();
-      timeline.refit();
-      scheduleSend();
-      break;
-    }
+    case 'ArrowDown':
+      nudge(e.key === 'ArrowUp' ? 1 : -1, e.shiftKey);
+      return true;
     case '[':
     case ']': {
       const el = $('brush-width');
       el.value = String(Number(el.value) + (e.key === ']' ? 4 : -4));
       el.dispatchEvent(new Event('input'));
       timeline.invalidate();
-      break;
+      return true;
     }
-    case 'Home': timeline.setCursor(0); timeline.follow(0); break;
-    case 'End': timeline.setCursor(app.doc.T - 1); timeline.follow(app.doc.T - 1); break;
-    case '+': case '=': timeline.zoom(0.5, timeline.cursor); break;
-    case '-': timeline.zoom(2, timeline.cursor); break;
-    case '0': timeline.zoom(Infinity); break;
-    case 'b': case 'B': setAB(app.ab === 'A' ? 'B' : 'A'); break;
-    case 'Escape': timeline.setSelection(null); updateSelection(null); break;
-    default: break;
+    case 'Home': timeline.setCursor(0); timeline.follow(0); return true;
+    case 'End': timeline.setCursor(app.doc.T - 1); timeline.follow(app.doc.T - 1); return true;
+    case '+': case '=': timeline.zoom(0.5, timeline.cursor); return true;
+    case '-': timeline.zoom(2, timeline.cursor); return true;
+    case '0': timeline.zoom(Infinity); return true;
+    case 'b': case 'B': setAB(app.ab === 'A' ? 'B' : 'A'); return true;
+    case 'Escape': timeline.setSelection(null); updateSelection(null); return true;
+    default: return false;
   }
-});
+}
+
+/** Keyboard editing: nudges the active control at the cursor with the brush (`big`: shift). */
+function nudge(sign, big) {
+  const doc = app.doc, k = timeline.active, f = Math.round(timeline.cursor);
+  if (doc.lockedControls.has(doc.ids[k])) return say(`${doc.ids[k]} is locked.`, 'warn', 2000);
+  stop();
+  const v0 = doc.target[f * doc.K + k];
+  const brush = new Brush(doc, k, f, v0, Number($('brush-width').value));
+  brush.move(v0 + (big ? 0.2 : 0.05) * sign);
+  brush.finish();
+  timeline.refit();
+  scheduleSend();
+}
 
 // Files: picker and drag-and-drop anywhere on the page ------------------------------------------
 $('file-input').addEventListener('change', (e) => {
@@ -765,6 +849,7 @@ $('key-form').addEventListener('submit', (e) => {
   // Start over with the key: the model, the rig, and a session that was refused.
   startup();
   if (app.session && app.session.state !== 'open' && app.session.openMsg) app.session.connect();
+  if (app.pending && app.pending.session.state !== 'open' && app.pending.session.openMsg) app.pending.session.connect();
 });
 if (apiKey()) {
   $('key-form').hidden = false;

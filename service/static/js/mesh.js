@@ -62,7 +62,8 @@ void main() {
 }`;
 
 const SKIN = [0.93, 0.76, 0.65, 1];
-const GHOST = [0.13, 0.15, 0.16, 0.75];
+// The other version's outline: a cyan that stands out on the skin and on the mouth cavity alike.
+const GHOST = [0.06, 0.6, 0.68, 1];
 const BACKGROUND = [0.988, 0.988, 0.992, 1];
 const SCLERA = [0.93, 0.91, 0.88, 1];
 const CAVITY = [0.23, 0.08, 0.09, 1];

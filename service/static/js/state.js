@@ -30,6 +30,9 @@ export class Doc {
     this.hadLocks = false;
     this.undoStack = [];
     this.redoStack = [];
+    // Bumped by every change of what the service returns; `exported` is its value at the last export.
+    this.revision = 0;
+    this.exported = 0;
     this.dirty = new Map(); // control index → [start, end) not yet sent
     this.replayQueue = []; // [k, start, end) stretches a fresh session still has to be sent
     this.maxOps = DEFAULT_MAX_OPS; // most ops per edit message (the session's `max_ops`)
@@ -104,7 +107,22 @@ export class Doc {
     this.undoStack.push({ label, entry });
     if (this.undoStack.length > 200) this.undoStack.shift();
     this.redoStack = [];
+    this.revision++;
     return true;
+  }
+
+  /** The locks changed: send them, and count it as a change. */
+  changeLocks() {
+    this.locksDirty = true;
+    this.revision++;
+  }
+
+  /**
+   * Are there edits that were not exported since the last change? (Nothing to lose once every edit
+   * is undone: the take is the file again.)
+   */
+  unsaved() {
+    return this.undoStack.length > 0 && this.revision !== this.exported;
   }
 
   restoreValues(entry, which) {
@@ -120,6 +138,7 @@ export class Doc {
     if (!e) return null;
     this.restoreValues(e.entry, 'before');
     this.redoStack.push(e);
+    this.revision++;
     return e.label;
   }
 
@@ -128,6 +147,7 @@ export class Doc {
     if (!e) return null;
     this.restoreValues(e.entry, 'after');
     this.undoStack.push(e);
+    this.revision++;
     return e.label;
   }
 

@@ -7,6 +7,7 @@
 
 import { REGIONS } from './model.js';
 import { ICONS } from './icons.js';
+import { frameAtTime, timeAt, timingGaps } from './anim.js';
 
 export const RULER = 26; // px
 export const HEADER = 20; // region header row
@@ -58,6 +59,7 @@ export class Timeline extends EventTarget {
     this.doc = doc;
     this.laneH = LANE;
     this.view = { start: 0, end: doc.T };
+    this.gaps = timingGaps(doc.anim);
     this.cursor = 0;
     this.selection = null;
     this.layout();
@@ -416,26 +418,52 @@ export class Timeline extends EventTarget {
   }
 
   drawRuler(ctx, fg, muted, grid) {
-    const fps = this.doc.anim.fps;
-    const secs = (this.view.end - this.view.start) / fps;
-    const steps = [0.1, 0.2, 0.5, 1, 2, 5, 10, 15, 30, 60, 120, 300];
-    const step = steps.find((s) => (s / secs) * this.width >= 70) ?? 600;
     ctx.fillStyle = grid;
     ctx.fillRect(0, 0, this.width, RULER);
     ctx.fillStyle = muted;
     ctx.font = '11px system-ui, sans-serif';
     ctx.strokeStyle = muted;
     ctx.lineWidth = 1;
-    const first = Math.ceil(this.view.start / fps / step) * step;
-    for (let s = first; s * fps <= this.view.end; s += step) {
-      const x = Math.round(this.xOf(s * fps)) + 0.5;
+    for (const { f, label } of this.rulerTicks()) {
+      const x = Math.round(this.xOf(f)) + 0.5;
       ctx.beginPath();
       ctx.moveTo(x, RULER - 8);
       ctx.lineTo(x, RULER);
       ctx.stroke();
-      const label = s >= 60 ? `${Math.floor(s / 60)}:${String(Math.round(s % 60)).padStart(2, '0')}` : `${+s.toFixed(1)} s`;
       ctx.fillText(label, x + 3, 12);
     }
+    this.drawGaps(ctx, grid);
+  }
+
+  /** The ruler's ticks in the current view (`rulerTicks` below). */
+  rulerTicks() {
+    return rulerTicks(this.doc.anim, this.view, this.width);
+  }
+
+  /** Where the take's timing jumps (tracking lost): a dashed line, labelled with the time it skips where there is room. */
+  drawGaps(ctx, grid) {
+    ctx.save();
+    ctx.font = '10px system-ui, sans-serif';
+    let free = -Infinity; // first x a label may use
+    for (const g of this.gaps ?? []) {
+      if (g.frame < this.view.start || g.frame > this.view.end) continue;
+      const x = Math.round(this.xOf(g.frame - 0.5)) + 0.5;
+      ctx.strokeStyle = 'rgba(134, 142, 150, 0.8)';
+      ctx.setLineDash([2, 2]);
+      ctx.beginPath();
+      ctx.moveTo(x, RULER - 10);
+      ctx.lineTo(x, this.height);
+      ctx.stroke();
+      const text = `gap ${g.seconds.toFixed(1)} s`;
+      const w = ctx.measureText(text).width;
+      if (x + 2 < free) continue;
+      ctx.fillStyle = grid; // over the ruler's ticks
+      ctx.fillRect(x + 1, RULER - 11, w + 4, 11);
+      ctx.fillStyle = 'rgb(134, 142, 150)';
+      ctx.fillText(text, x + 3, RULER - 2);
+      free = x + w + 8;
+    }
+    ctx.restore();
   }
 
   drawLane(lane, fg, muted, grid) {
@@ -552,4 +580,42 @@ export class Timeline extends EventTarget {
     ctx.stroke();
     ctx.setLineDash([]);
   }
+}
+
+/**
+ * The ruler's ticks over `view` (frames) of `anim`, `width` pixels wide: `{f, label}` at round times
+ * of the take's own clock (its timecodes), none inside a gap of the timing (lost tracking).
+ */
+export function rulerTicks(anim, view, width) {
+  const t0 = timeAt(anim, view.start), t1 = timeAt(anim, view.end);
+  const steps = [0.1, 0.2, 0.5, 1, 2, 5, 10, 15, 30, 60, 120, 300, 600, 1800];
+  const step = steps.find((s) => (s / (t1 - t0)) * width >= 70) ?? 3600;
+  const ticks = [];
+  // Whole multiples of the step, so that no sum of steps drifts off the label it gets.
+  for (let i = Math.ceil(t0 / step - 1e-9); i * step <= t1 + 1e-9; i++) {
+    const s = i * step;
+    const f = frameAtTime(anim, s);
+    if (!inGap(anim, f, s)) ticks.push({ f, label: clockLabel(s, step) });
+  }
+  return ticks;
+}
+
+/** Does time s (at fractional frame f) fall inside a jump of the timing, away from both its frames? */
+function inGap(anim, f, s) {
+  const { times, fps } = anim;
+  const i = Math.floor(f);
+  if (!times || i < 0 || i + 1 >= times.length || times[i + 1] - times[i] <= 1.5 / fps) return false;
+  return s > times[i] + 0.5 / fps && s < times[i + 1] - 0.5 / fps;
+}
+
+/** A ruler label for s seconds: `12.5 s` under a minute, `m:ss` or `m:ss.f` from there (tenths when the step is under 1 s). */
+export function clockLabel(s, step = 1) {
+  const scale = step < 1 ? 10 : 1;
+  const n = Math.round(s * scale); // in units of the label's last digit
+  if (n < 60 * scale) return `${n / scale} s`;
+  const m = Math.floor(n / (60 * scale));
+  const rest = n - m * 60 * scale;
+  const ss = String(Math.floor(rest / scale)).padStart(2, '0');
+  const frac = rest % scale;
+  return frac ? `${m}:${ss}.${frac}` : `${m}:${ss}`;
 }
