@@ -42,7 +42,7 @@ use ndarray::{s, Array2, ArrayView2, Axis};
 use super::anim::{validate_fps, Animation, ControlCurves};
 use super::controls::ControlRig;
 use super::edit::{self, EditRequest, Lock, Mode};
-use super::project::Projector;
+use super::project::{Projector, TOLERANCE_CM};
 use super::names::{canonical_index, ChannelMap};
 use super::resample::{Timeline, MAX_EXTRA_MODEL_FRAMES, MAX_UPSAMPLING, MODEL_FRAMES_PER_LOST_ROW};
 use crate::bundle::Bundle;
@@ -834,7 +834,7 @@ impl EditState {
         let held: Vec<f64> = goal.iter().zip(&first).map(|(g, v)| g.min(*v)).collect();
         at(0.0, &mut trial, (&held, &held), projector);
         let straight = projector.values().to_vec();
-        let tolerance = f64::from(Projector::TOLERANCE_CM);
+        let tolerance = f64::from(TOLERANCE_CM);
         let above = |i: usize| first[i] - goal[i] > tolerance / 2.0;
         let served: Vec<bool> = (0..goal.len()).map(|i| above(i) && straight[i] <= 0.5 * (first[i] + goal[i])).collect();
         let aims: Vec<f64> = (0..goal.len()).map(|i| if served[i] { goal[i].max(straight[i] + tolerance) } else { held[i] }).collect();

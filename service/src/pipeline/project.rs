@@ -14,7 +14,7 @@ use super::controls::{ControlRig, Linearisation};
 /// Gauss-Newton steps per frame.
 const ITERATIONS: usize = 12;
 /// Stop once every control is within half this distance of its goal (cm).
-const TOLERANCE_CM: f32 = 0.01;
+pub(crate) const TOLERANCE_CM: f32 = 0.01;
 /// Step lengths the line search tries, in order.
 const ALPHAS: [f64; 4] = [1.0, 0.5, 0.25, 0.125];
 
@@ -85,11 +85,6 @@ impl Projector {
         }
         moved
     }
-}
-
-impl Projector {
-    /// Within half this of a goal, a control has reached it (cm).
-    pub const TOLERANCE_CM: f32 = TOLERANCE_CM;
 
     /// The controls of the last projected frame's weights, in the order of its `ks`.
     pub fn values(&self) -> &[f64] {
