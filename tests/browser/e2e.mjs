@@ -153,7 +153,8 @@ const takeState = (page) => page.evaluate(() => {
 
 /** Waits for an error message matching `re`. */
 const errorShown = (page, re, timeout = 20000) => page.waitForFunction((src) => [...document.querySelectorAll('.msg.error')]
-  .some((m) => new RegExp(src).test(m.textContent)), re.source, { timeout });
+  .some((m) => new RegExp(src).test(m.textContent)), re.source, { timeout })
+  .catch(async (e) => { throw new Error(`${e.message}; messages: ${JSON.stringify(await page.$$eval('.msg', (ms) => ms.map((m) => m.textContent)))}`); });
 
 /** A Live Link Face timecode `HH:MM:SS:FF.mmm` in seconds at timecode rate `rate` (the test's own reader). */
 const tcSeconds = (tc, rate) => {
@@ -189,6 +190,33 @@ async function selectRange(page, start, end) {
   const b = await lanePoint(page, 'lips_inner_vertical', end - 1);
   await drag(page, a, { x: b.x, y: a.y }, { shift: true });
   return page.evaluate(() => window.facedit.timeline.selection);
+}
+
+/**
+ * Routes the page's session sockets through the test, so that a take opens as slowly as the test
+ * wants: an `open` message for which `gate.holdOpen(msg)` is true waits until `gate.release('open')`,
+ * a message from the service for which `gate.holdAnswer(text)` is true until `gate.release('answer')`.
+ */
+async function wsGate(page) {
+  const gate = { holdOpen: () => false, holdAnswer: () => false, held: { open: [], answer: [] } };
+  gate.release = (kind) => { for (const send of gate.held[kind].splice(0)) send(); };
+  await page.routeWebSocket(/\/v1\/session/, (ws) => {
+    const server = ws.connectToServer();
+    // A held message whose socket the page has closed meanwhile goes nowhere.
+    let closed = false;
+    const later = (kind, send) => gate.held[kind].push(() => { if (!closed) send(); });
+    ws.onClose((code, reason) => { closed = true; server.close({ code, reason }); });
+    server.onClose((code, reason) => { closed = true; ws.close({ code, reason }); });
+    ws.onMessage((m) => {
+      if (typeof m === 'string' && m.startsWith('{"type":"open"') && gate.holdOpen(JSON.parse(m))) later('open', () => server.send(m));
+      else server.send(m);
+    });
+    server.onMessage((m) => {
+      if (typeof m === 'string' && gate.holdAnswer(m)) later('answer', () => ws.send(m));
+      else ws.send(m);
+    });
+  });
+  return gate;
 }
 
 /** `v` lines of an OBJ file, flat x y z (the test's own reader, independent of the service's). */
@@ -765,6 +793,121 @@ const tests = [
       const far = new Set(farFrames(T, edits, reachAt(fps)));
       const changed = (await pageChangedFrames(page)).filter((t) => far.has(t));
       check(changed.length === 0, `after the mode round trip ${changed.length} far frames differ, first ${changed.slice(0, 8)}`);
+    },
+  },
+  {
+    name: 'a take opening while the open one is edited: shown until it opens, asks again, can be cancelled; exports and the mode stay right',
+    fn: async (ctx) => {
+      const page = await newPage(ctx.context, ctx.base);
+      const asked = [];
+      let answer = 'accept';
+      page.on('dialog', async (d) => { asked.push(d.message()); await (answer === 'accept' ? d.accept() : d.dismiss()); });
+      const downloads = [];
+      page.on('download', (d) => downloads.push(d.suggestedFilename()));
+      try {
+        await page.waitForFunction(() => window.facedit?.model, null, { timeout: 20000 });
+        const gate = await wsGate(page);
+        const [A, B] = ['talk-8s', 'talk-30s'].map((id) => DEMOS.find((d) => d.id === id));
+        const TA = A.seconds * A.fps;
+        const st = () => page.evaluate(() => {
+          const { facedit: a } = window, note = document.getElementById('pending-open');
+          return { name: a.name, pending: a.pending?.name ?? null, undo: a.doc?.undoStack.length, unsaved: a.doc?.unsaved(), session: a.session?.state,
+            mode: a.session?.openMsg?.options.mode, select: document.getElementById('mode').value, note: note.hidden ? null : note.textContent.trim() };
+        });
+        const choose = async (demo) => {
+          await page.selectOption('#demo-select', demo.id);
+          await page.click('#demo-load');
+          await page.waitForFunction((n) => window.facedit.pending?.name === n, `demo: ${demo.label}`, { timeout: 5000 });
+        };
+        const settled = () => page.waitForFunction(() => !window.facedit.pending && window.facedit.session?.state === 'open', null, { timeout: 30000 });
+        const nudge = async (f) => {
+          await page.evaluate((f) => window.facedit.timeline.setCursor(f), f);
+          await page.focus('#curves');
+          await page.keyboard.press('ArrowUp');
+        };
+        // With no take open, the mode changed while the first one opens: it runs that mode.
+        gate.holdOpen = () => true;
+        await choose(A);
+        await page.selectOption('#mode', 'regenerate');
+        gate.holdOpen = () => false;
+        gate.release('open');
+        await settled();
+        let s = await st();
+        check(s.name === `demo: ${A.label}` && s.mode === 'regenerate' && s.select === 'regenerate', `first take, mode changed while it opened: ${JSON.stringify(s)}`);
+        // A exported, B chosen (nothing to ask), A edited while B opens: B is shown opening until
+        // it opens, then the user is asked again; declined, A stays with its edit.
+        await nudge(100);
+        await idle(page);
+        await Promise.all([page.waitForEvent('download', { timeout: 30000 }), page.click('#export-csv')]);
+        gate.holdOpen = (m) => m.animation.frames.length !== TA;
+        await choose(B);
+        await sleep(3000); // longer than any toast of "Opening …" would stay
+        await nudge(200);
+        await idle(page);
+        // The mode changed while B opens: A re-opens in it, and so does B.
+        await page.selectOption('#mode', 'preserve');
+        await page.waitForFunction(() => window.facedit.session.openMsg.options.mode === 'preserve' && window.facedit.session.state === 'open', null, { timeout: 30000 });
+        await idle(page);
+        s = await st();
+        check(asked.length === 0 && s.pending === `demo: ${B.label}` && s.note?.includes(`Opening demo: ${B.label}`) && s.unsaved, `while B opens: ${JSON.stringify(s)}, asked ${asked}`);
+        const pendingMode = await page.evaluate(() => window.facedit.pending.session.openMsg.options.mode);
+        check(pendingMode === 'preserve', `the take opening keeps mode ${pendingMode} after the change to preserve`);
+        answer = 'dismiss';
+        gate.release('open');
+        await page.waitForFunction(() => !window.facedit.pending, null, { timeout: 30000 });
+        answer = 'accept';
+        s = await st();
+        check(asked.length === 1 && /not exported, made while/.test(asked[0]), `questions when B was ready: ${JSON.stringify(asked)}`);
+        check(s.name === `demo: ${A.label}` && s.undo === 2 && s.unsaved && s.session === 'open' && s.note === null, `declined, yet: ${JSON.stringify(s)}`);
+        // B chosen again (asked, accepted), Export of A clicked while B opens and answered after it
+        // opened: the export fails with a message, it does not vanish nor export B as A.
+        await choose(B);
+        check(asked.length === 2, `choosing B with A unexported: ${asked.length - 1} questions`);
+        gate.holdAnswer = (text) => text.includes('"type":"exported"');
+        await page.click('#export-csv');
+        await page.waitForFunction(() => window.facedit.session.exports.size === 1, null, { timeout: 10000 });
+        gate.release('open');
+        await settled();
+        await errorShown(page, new RegExp(`Export of demo: ${A.label} failed: cancelled, demo: ${B.label} opened in its place`), 5000);
+        gate.holdAnswer = () => false;
+        gate.release('answer');
+        s = await st();
+        check(asked.length === 2 && s.name === `demo: ${B.label}` && s.mode === 'preserve', `after B opened: ${JSON.stringify(s)}, asked ${asked.length}`);
+        // B edited and exported; A chosen; B edited, its edit unanswered when Export is clicked and
+        // A opens (asked, accepted): the export fails rather than export A under B's name.
+        await nudge(300);
+        await idle(page);
+        await Promise.all([page.waitForEvent('download', { timeout: 30000 }), page.click('#export-csv')]);
+        const n0 = downloads.length;
+        gate.holdOpen = (m) => m.animation.frames.length === TA;
+        await choose(A);
+        gate.holdAnswer = (text) => text.includes('"type":"done"');
+        await nudge(400);
+        await page.waitForFunction(() => window.facedit.session.inFlight !== null, null, { timeout: 10000 });
+        await page.click('#export-csv');
+        await sleep(200);
+        gate.holdOpen = () => false;
+        gate.release('open'); // A's open (B's done stays held)
+        await settled();
+        await errorShown(page, new RegExp(`Export of demo: ${B.label} failed: cancelled, demo: ${A.label} opened in its place`), 5000);
+        gate.holdAnswer = () => false;
+        gate.release('answer');
+        await sleep(500);
+        check(asked.length === 3 && downloads.length === n0, `edits while A opened: ${asked.length - 2} questions, downloads ${downloads.slice(n0)}`);
+        // Cancel: the take being opened goes, the open one stays.
+        gate.holdOpen = () => true;
+        await choose(B);
+        await page.click('#pending-cancel');
+        s = await st();
+        check(s.pending === null && s.note === null && s.name === `demo: ${A.label}` && s.session === 'open', `after Cancel: ${JSON.stringify(s)}`);
+        gate.holdOpen = () => false;
+        gate.release('open');
+        await sleep(300);
+        check((await st()).name === `demo: ${A.label}`, 'a cancelled take opened anyway');
+        check(page.errors.length === 0, `page errors: ${page.errors}`);
+      } finally {
+        await page.close();
+      }
     },
   },
   {

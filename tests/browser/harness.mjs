@@ -20,17 +20,39 @@ export const CHROMIUM = process.env.CHROMIUM ?? '/usr/bin/chromium';
 const CHROMIUM_FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--enable-unsafe-swiftshader', '--disable-quic',
   '--no-first-run', '--disable-background-networking', '--disable-component-update', '--disable-sync'];
 
-/** A free TCP port on 127.0.0.1. */
-export function freePort() {
-  return new Promise((resolve, reject) => {
+/** Port `port` on 127.0.0.1 if it is free (0: any free one), else null. */
+function tryPort(port) {
+  return new Promise((resolve) => {
     const srv = net.createServer();
-    srv.once('error', reject);
-    srv.listen(0, '127.0.0.1', () => {
-      const { port } = srv.address();
-      srv.close(() => resolve(port));
+    srv.once('error', () => resolve(null));
+    srv.listen(port, '127.0.0.1', () => {
+      const got = srv.address().port;
+      srv.close(() => resolve(got));
     });
   });
 }
+
+/**
+ * A free TCP port on 127.0.0.1; with FACEDIT_PORTS=LO-HI one in that range (machines where the
+ * tests may only use some ports).
+ */
+export async function freePort() {
+  const range = process.env.FACEDIT_PORTS?.match(/^(\d+)-(\d+)$/);
+  if (!range) {
+    const port = await tryPort(0);
+    if (port === null) throw new Error('no free port');
+    return port;
+  }
+  for (let p = Number(range[1]); p <= Number(range[2]); p++) {
+    if (freePort.taken.has(p)) continue;
+    if (await tryPort(p) !== null) {
+      freePort.taken.add(p); // a service given this port may not listen yet when the next is asked
+      return p;
+    }
+  }
+  throw new Error(`no free port in FACEDIT_PORTS=${process.env.FACEDIT_PORTS}`);
+}
+freePort.taken = new Set();
 
 /**
  * The service process: `cargo run --release -p facedit-service --bin facedit-service -- --bind … --bundle …

@@ -3,7 +3,8 @@
 
 import { pathToFileURL } from 'node:url';
 import { check, runTests } from './harness.mjs';
-import { BadFile, duration, fpsFromTimecodes, frameAtTime, openBody, parseCSV, parseFile, shortF32, timeAt, timingGaps, toCSV } from '../../service/static/js/anim.js';
+import { BadFile, duration, fpsFromTimecodes, frameAtTime, openBody, openNote, parseCSV, parseFile, selectionSeconds, shortF32, timeAt, timingGaps, toCSV } from '../../service/static/js/anim.js';
+import { Session } from '../../service/static/js/session.js';
 import { clockLabel, rulerTicks } from '../../service/static/js/timeline.js';
 import { DEMOS, generateDemo } from '../../service/static/demo/generate.js';
 import { Doc } from '../../service/static/js/state.js';
@@ -253,6 +254,9 @@ export const unitTests = [
       check(near(timeAt(a, 3), 2 + 2 / 30) && near(timeAt(a, 2.5), (2 / 30 + 2 + 2 / 30) / 2), `times ${Array.from(a.times)}`);
       check(near(frameAtTime(a, timeAt(a, 3.25)), 3.25) && near(frameAtTime(a, 0.05), 1.5), 'frameAtTime is not the inverse');
       check(near(duration(a), 2 + 5 / 30), `duration ${duration(a)}`);
+      // A selection of the three frames before the gap lasts three frames, not the gap as well.
+      check(near(selectionSeconds(a, { start: 0, end: 3 }), 3 / 30), `frames 0-2 last ${selectionSeconds(a, { start: 0, end: 3 })} s`);
+      check(near(selectionSeconds(a, { start: 2, end: 4 }), 2 + 1 / 30), `frames 2-3 last ${selectionSeconds(a, { start: 2, end: 4 })} s`);
       const gaps = timingGaps(a);
       check(gaps.length === 1 && gaps[0].frame === 3 && near(gaps[0].seconds, 2), `gaps ${JSON.stringify(gaps)}`);
       // No tick inside the gap: the labels there would sit on one another at one frame's width.
@@ -284,8 +288,17 @@ export const unitTests = [
       check(openBody(a, text, { max_body_bytes: 5000, max_frames: 100 }).csv === text, 'a CSV that fits did not go as CSV');
       const json = openBody(a, text, { max_body_bytes: 3000, max_frames: 100 });
       check(json.animation && json.viaJSON && json.animation.frames.length === 40 && json.animation.timecodes.length === 40, 'no JSON fallback');
-      throws(() => openBody(a, text, { max_body_bytes: 2000, max_frames: 100 }), /needs a 0\.0 MiB message; this service takes at most 0\.0 MiB/);
+      // Sizes that read the same in MiB to one decimal are given in bytes.
+      throws(() => openBody(a, text, { max_body_bytes: 2000, max_frames: 100 }), /needs a \d{4} bytes message; this service takes at most 2000 bytes/);
+      const big = { fps: 30, names: ['jawOpen'], frames: new Float32Array(3e5).fill(0.123456), timecodes: null };
+      throws(() => openBody(big, null, { max_body_bytes: 2 ** 20, max_frames: 1e6 }), /needs a [2-9]\.\d MiB message; this service takes at most 1\.0 MiB/);
       throws(() => openBody(a, text, { max_body_bytes: 1e6, max_frames: 39 }), /40 frames; this service takes at most 39/);
+      // What the page says about lost rows agrees with how the take goes.
+      const viaJSON = openNote('S88.csv', 277, true), asText = openNote('S88.csv', 277, false);
+      check(viaJSON.kind === 'warn' && /goes as JSON/.test(viaJSON.text) && /277 row\(s\) where tracking was lost.*left out of the export/.test(viaJSON.text)
+        && !/exported as they are/.test(viaJSON.text), `as JSON: ${viaJSON.text}`);
+      check(/277 row\(s\).*exported as they are/.test(asText.text) && !/JSON/.test(asText.text), `as CSV: ${asText.text}`);
+      check(openNote('a.csv', 0, false) === null && !/tracking/.test(openNote('a.csv', 0, true).text), 'notes without lost rows');
     },
   },
   {
@@ -304,6 +317,54 @@ export const unitTests = [
       check(!doc.unsaved(), 'every edit undone: the take is the file again');
       doc.redo();
       check(doc.unsaved(), 'redo after the export is unsaved');
+      // Locks alone (no edit) count too, and clearing them again leaves nothing to lose.
+      const locks = docOf(new Array(20).fill(1));
+      locks.lockedRanges.push({ start: 2, end: 5 });
+      locks.changeLocks();
+      check(locks.unsaved(), 'a locked range alone is not unsaved');
+      locks.lockedRanges = [];
+      locks.lockedChannels.add('jawOpen');
+      locks.changeLocks();
+      check(locks.unsaved(), 'a locked blendshape alone is not unsaved');
+      locks.lockedChannels.clear();
+      locks.changeLocks();
+      check(!locks.unsaved(), 'every lock cleared, no edit: still unsaved');
+    },
+  },
+  {
+    name: 'unit: exports waiting on a session fail when it is closed or re-opened, rather than never arriving',
+    fn: async () => {
+      // A socket that opens at once and answers nothing but `open`.
+      class FakeSocket {
+        constructor() {
+          this.sent = [];
+          setTimeout(() => this.onopen?.(), 0);
+        }
+        send(text) {
+          this.sent.push(JSON.parse(text));
+          if (this.sent.at(-1).type === 'open') setTimeout(() => this.onmessage?.({ data: JSON.stringify({ type: 'opened', session: 's' }) }), 0);
+        }
+        close() {}
+      }
+      const saved = globalThis.WebSocket;
+      globalThis.WebSocket = FakeSocket;
+      try {
+        const s = new Session('ws://x/v1/session', { pending: () => null, restore() {}, requeue() {} });
+        const opened = () => new Promise((r) => s.addEventListener('state', (e) => e.detail.state === 'open' && r(), { once: false }));
+        s.open({ animation: { fps: 30, names: [], frames: [] } });
+        await opened();
+        const outcome = (p) => Promise.race([p.then(() => 'resolved', (e) => `rejected: ${e.message}`), new Promise((r) => setTimeout(() => r('pending'), 50))]);
+        const onModeChange = s.export('csv');
+        s.setMode('regenerate');
+        check(/rejected: .*re-opened/.test(await outcome(onModeChange)), `export across a re-open: ${await outcome(onModeChange)}`);
+        await opened();
+        const onClose = s.export('csv');
+        s.close('cancelled, other.csv opened in its place');
+        const got = await outcome(onClose);
+        check(got === 'rejected: cancelled, other.csv opened in its place' && s.exports.size === 0 && s.closedWhy, `export across close(): ${got}`);
+      } finally {
+        globalThis.WebSocket = saved;
+      }
     },
   },
 ];

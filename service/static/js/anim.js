@@ -117,6 +117,12 @@ export function frameAtTime(anim, s) {
   return lo + (s - times[lo]) / (times[hi] - times[lo]);
 }
 
+/**
+ * Seconds a selection [start, end) of frames lasts: from its first frame to one frame period past
+ * its last (a tracking gap after the last selected frame is not part of it).
+ */
+export const selectionSeconds = (anim, { start, end }) => timeAt(anim, end - 1) - timeAt(anim, start) + 1 / anim.fps;
+
 /** Duration of the take in seconds (first frame to one frame past the last). */
 export const duration = (anim) => timeAt(anim, frameCount(anim) - 1) + 1 / anim.fps;
 
@@ -240,8 +246,28 @@ export function openBody(anim, csv, limits) {
   if (!maxBytes) return { animation };
   const bytes = jsonBytes(animation) + OPEN_ENVELOPE;
   if (bytes <= maxBytes) return { animation, viaJSON: csv !== null };
-  const mb = (n) => (n / 2 ** 20).toFixed(1);
-  throw new BadFile(`the take needs a ${mb(bytes)} MiB message; this service takes at most ${mb(maxBytes)} MiB (its --max-body-bytes)`);
+  const [need, most] = sizes(bytes, maxBytes);
+  throw new BadFile(`the take needs a ${need} message; this service takes at most ${most} (its --max-body-bytes)`);
+}
+
+/** Two sizes in MiB, or in bytes where MiB to one decimal would show them the same. */
+function sizes(a, b) {
+  const mib = (n) => `${(n / 2 ** 20).toFixed(1)} MiB`;
+  return mib(a) === mib(b) ? [`${a} bytes`, `${b} bytes`] : [mib(a), mib(b)];
+}
+
+/**
+ * What the user is told when opening a take (`{text, kind}`, or null): its rows where tracking was
+ * lost (`dropped`, see `parseCSV`), and whether the take goes as JSON (`viaJSON` of `openBody`).
+ * One note for both, since the JSON path is what leaves the lost rows out of a CSV export.
+ */
+export function openNote(name, dropped, viaJSON) {
+  const lost = `${dropped} row(s) where tracking was lost (no values): shown as gaps, not editable`;
+  if (viaJSON) {
+    return { kind: 'warn', text: `${name} is larger than the service takes as CSV text: it goes as JSON, so a CSV export rewrites every cell`
+      + (dropped ? `; its ${lost}, are left out of the export.` : '.') };
+  }
+  return dropped ? { kind: 'info', text: `${name}: ${lost}, exported as they are.` } : null;
 }
 
 /** Row arrays for the wire (JSON): each value the shortest decimal that reads back as the same f32. */

@@ -1,7 +1,7 @@
 // The editor page: wires the model, the session, the document, the timeline, the tools and the
 // face preview together. Everything the end-to-end tests inspect is reachable as `window.facedit`.
 
-import { BadFile, duration, frameAtTime, frameCount, openBody, parseFile, timeAt } from './anim.js';
+import { BadFile, duration, frameAtTime, frameCount, openBody, openNote, parseFile, selectionSeconds, timeAt } from './anim.js';
 import { loadModel } from './model.js';
 import { Session } from './session.js';
 import { Doc } from './state.js';
@@ -80,14 +80,16 @@ async function loadLimits() {
 }
 
 /**
- * Opens an animation in a new session. `csv` is the file's text when it came from a CSV. The take
+ * Opens an animation in a new session. `csv` is the file's text when it came from a CSV; `agreed`
+ * is what `confirmDiscard` answered (the state of the open take the user agreed to lose). The take
  * open now, and its session, stay as they are until the new session reports `opened`: a file the
  * service refuses leaves them usable (and its edits exportable).
  */
-async function openAnimation(anim, name, csv = null) {
+async function openAnimation(anim, name, csv = null, agreed = discardable()) {
   const model = await ensureModel();
   const { viaJSON, ...body } = openBody(anim, csv, app.limits);
-  if (viaJSON) say(`${name} is larger than the service takes as CSV text: it goes as JSON, so a CSV export rewrites every cell and leaves out lost-tracking rows.`, 'warn', 10000);
+  const note = openNote(name, anim.dropped ?? 0, viaJSON);
+  if (note) say(note.text, note.kind, 10000);
   app.pending?.session.close(); // a newer choice replaces one still opening
   // A function: a key entered later is used by the next (re)connection.
   const session = new Session(() => wsUrl('/v1/session'), {
@@ -95,14 +97,14 @@ async function openAnimation(anim, name, csv = null) {
     restore: () => { if (session === app.session) app.doc.replay(); },
     requeue: () => { if (session === app.session) app.doc?.requeue(); },
   });
-  app.pending = { session, anim, name };
+  app.pending = { session, anim, name, agreed };
   app.pendingOpen = true;
-  if (app.doc) say(`Opening ${name}…`, 'info', 2500);
-  else $('take-name').textContent = `${name} — ${frameCount(anim)} frames at ${+anim.fps.toFixed(3)} fps`;
+  if (!app.doc) $('take-name').textContent = `${name} — ${frameCount(anim)} frames at ${+anim.fps.toFixed(3)} fps`;
   const current = () => session === app.session;
   session.addEventListener('state', (e) => {
     // The pill follows the take being edited; a take being opened only while there is none.
     if (current() || (!app.doc && session === app.pending?.session)) onState(e.detail);
+    if (session === app.pending?.session) showPending();
   });
   session.addEventListener('opened', (e) => onOpened(e.detail, model, session));
   session.addEventListener('frames', (e) => { if (current()) onFrames(e.detail); });
@@ -117,20 +119,47 @@ async function openAnimation(anim, name, csv = null) {
   session.open({ ...body, mode: $('mode').value });
 }
 
-/** The take being opened failed (`why`, for the user): the open take, if any, stays as it was. */
-function abandonPending(why) {
-  const { session, name } = app.pending;
+/**
+ * The take being opened, shown until it opens or fails (a toast would go while a slow or
+ * unreachable service keeps it opening, and the user would keep editing a take about to go).
+ */
+function showPending() {
+  const p = app.pending;
+  $('pending-open').hidden = !p;
+  if (!p) return;
+  $('pending-open-text').textContent = p.session.state === 'lost'
+    ? `Opening ${p.name}: the service does not answer, retrying…`
+    : `Opening ${p.name}…`;
+}
+
+/** Forgets the take being opened (its session closes): the open take, if any, stays as it was. */
+function dropPending() {
+  const { session } = app.pending;
   app.pending = null;
   app.pendingOpen = false;
   session.close();
-  say(app.doc ? `${why} ${app.name} stays open.` : why, 'error');
+  showPending();
   if (app.session) onState({ state: app.session.state, retryIn: 0 });
   else {
     setConn('idle', 'not connected');
     $('take-name').textContent = 'No animation open';
   }
+}
+
+/** The take being opened failed (`why`, for the user). */
+function abandonPending(why) {
+  const { name } = app.pending;
+  dropPending();
+  say(app.doc ? `${why} ${app.name} stays open.` : why, 'error');
   console.warn('facedit: not opened:', name);
 }
+
+$('pending-cancel').addEventListener('click', () => {
+  if (!app.pending) return;
+  const { name } = app.pending;
+  dropPending();
+  say(app.doc ? `Stopped opening ${name}: ${app.name} stays open.` : `Stopped opening ${name}.`, 'info', 4000);
+});
 
 /** The new session is open: it replaces the take being edited (whose session closes now). */
 function promotePending() {
@@ -142,8 +171,21 @@ function promotePending() {
   app.anim = anim;
   app.name = name;
   stop();
-  old?.close();
+  // An export still waiting on the old session fails with this, rather than never arriving.
+  old?.close(`cancelled, ${name} opened in its place`);
+  showPending();
   onState({ state: session.state });
+}
+
+/**
+ * May the take opening now replace the one being edited? Yes when nothing unexported was added
+ * since the user chose it (`agreed`); edits made while it was opening (or, unasked, after an
+ * export) are only thrown away if the user says so now.
+ */
+function mayReplace({ name, agreed }) {
+  const doc = app.doc;
+  if (!doc?.unsaved() || (agreed?.doc === doc && agreed.revision === doc.revision)) return true;
+  return window.confirm(`${name} is ready to open, but ${app.name} has edits that were not exported, made while ${name} was opening. Open ${name} and discard them?`);
 }
 
 function onState({ state, retryIn, code }) {
@@ -189,6 +231,11 @@ function openedPending(msg, model) {
   const colMap = (msg.names ?? anim.names).map((n) => anim.names.indexOf(n));
   if (colMap.some((c) => c < 0) || (msg.frames ?? frameCount(anim)) !== frameCount(anim)) {
     abandonPending(`The service read ${name} differently (${msg.frames} frames, ${msg.names?.length} channels; the page read ${frameCount(anim)} and ${anim.names.length}): cannot edit it here.`);
+    return;
+  }
+  if (!mayReplace(app.pending)) {
+    dropPending();
+    say(`${name} was not opened: ${app.name} stays open with its edits.`, 'info', 6000);
     return;
   }
   promotePending();
@@ -262,10 +309,16 @@ function onServerError({ seq, error }, session) {
   say(`The service refused edit ${seq ?? ''}: ${error?.message ?? 'unknown error'}${where}`, 'error');
 }
 
-/** True when opening another take loses nothing unexported, or the user agrees to lose it. */
+/** The open take as it is now: what opening another one would throw away (see `mayReplace`). */
+const discardable = () => ({ doc: app.doc, revision: app.doc?.revision });
+
+/**
+ * `discardable()` when opening another take loses nothing unexported, or the user agrees to lose
+ * it; null when the user declines.
+ */
 function confirmDiscard(what) {
-  if (!app.doc?.unsaved()) return true;
-  return window.confirm(`${app.name} has edits that were not exported since the last change. ${what} and discard them?`);
+  if (!app.doc?.unsaved()) return discardable();
+  return window.confirm(`${app.name} has edits that were not exported since the last change. ${what} and discard them?`) ? discardable() : null;
 }
 // Reload or close with unexported edits: the browser asks (it shows its own text).
 window.addEventListener('beforeunload', (e) => {
@@ -275,12 +328,12 @@ window.addEventListener('beforeunload', (e) => {
 });
 
 async function loadFile(file) {
-  if (!confirmDiscard(`Open ${file.name}`)) return;
+  const agreed = confirmDiscard(`Open ${file.name}`);
+  if (!agreed) return;
   try {
     const text = await file.text();
     const anim = parseFile(text);
-    if (anim.dropped) say(`${file.name}: ${anim.dropped} row(s) where tracking was lost (no values): shown as gaps, not editable, exported as they are.`, 'info', 8000);
-    await openAnimation(anim, file.name, anim.csv ?? null);
+    await openAnimation(anim, file.name, anim.csv ?? null, agreed);
   } catch (e) {
     if (e instanceof BadFile) say(`Cannot open ${file.name}: ${e.message}`, 'error');
     else say(e.message, 'error');
@@ -289,9 +342,10 @@ async function loadFile(file) {
 
 async function loadDemo(id) {
   const demo = DEMOS.find((d) => d.id === id) ?? DEMOS[0];
-  if (!confirmDiscard(`Load the demo "${demo.label}"`)) return;
+  const agreed = confirmDiscard(`Load the demo "${demo.label}"`);
+  if (!agreed) return;
   try {
-    await openAnimation(generateDemo(demo), `demo: ${demo.label}`);
+    await openAnimation(generateDemo(demo), `demo: ${demo.label}`, null, agreed);
   } catch (e) {
     say(e.message, 'error');
   }
@@ -363,7 +417,7 @@ function needSelection() {
 function updateSelection(sel) {
   const anim = app.doc.anim;
   $('selection-info').textContent = sel
-    ? `Frames ${sel.start}–${sel.end - 1} (${(timeAt(anim, sel.end) - timeAt(anim, sel.start)).toFixed(2)} s)`
+    ? `Frames ${sel.start}–${sel.end - 1} (${selectionSeconds(anim, sel).toFixed(2)} s)`
     : 'No selection (shift+drag on the curves)';
 }
 
@@ -449,12 +503,14 @@ $('redo').addEventListener('click', redo);
 
 // Export -----------------------------------------------------------------------------------------
 async function exportAs(format) {
-  if (!app.session || app.session.state !== 'open') return say('Not connected to the service: cannot export now.', 'error');
+  // The take as it is at the click: another one opening meanwhile does not change what goes out.
+  const { session, doc, name } = app;
+  if (!session || session.state !== 'open') return say('Not connected to the service: cannot export now.', 'error');
   try {
-    await waitIdle();
-    const doc = app.doc, revision = doc.revision;
-    const msg = await app.session.export(format);
-    const base = app.name.replace(/^demo: /, 'demo-').replace(/[^\w.-]+/g, '_').replace(/\.(csv|json)$/i, '');
+    await waitIdle(session, doc);
+    const revision = doc.revision;
+    const msg = await session.export(format);
+    const base = name.replace(/^demo: /, 'demo-').replace(/[^\w.-]+/g, '_').replace(/\.(csv|json)$/i, '');
     const text = format === 'csv' ? msg.csv : JSON.stringify(msg.animation);
     const blob = new Blob([text], { type: format === 'csv' ? 'text/csv' : 'application/json' });
     const a = document.createElement('a');
@@ -467,16 +523,21 @@ async function exportAs(format) {
     doc.exported = revision;
     say(`Exported ${a.download}`, 'info', 2500);
   } catch (e) {
-    say(`Export failed: ${e.message}`, 'error');
+    say(`Export of ${name} failed: ${e.message}.`, 'error');
   }
 }
-/** Resolves once every edit has been sent and answered (so an export includes them). */
-function waitIdle(timeoutMs = 20000) {
+/**
+ * Resolves once every edit of `doc` has been sent on `session` and answered (so an export includes
+ * them); fails when the session is closed meanwhile (another take opened in its place).
+ */
+function waitIdle(session = app.session, doc = app.doc, timeoutMs = 20000) {
   const t0 = performance.now();
   return new Promise((resolve, reject) => {
     const check = () => {
-      const s = app.session;
-      if (s.state === 'open' && s.inFlight === null && app.doc.dirty.size === 0 && !app.doc.locksDirty && !sendTimer) resolve();
+      const s = session;
+      const unsent = s === app.session && sendTimer; // the send timer flushes the current session only
+      if (s.closedWhy) reject(new Error(s.closedWhy));
+      else if (s.state === 'open' && s.inFlight === null && doc.dirty.size === 0 && !doc.locksDirty && !unsent) resolve();
       else if (performance.now() - t0 > timeoutMs) reject(new Error('the service did not finish the last edit'));
       else {
         s.flush();
@@ -617,9 +678,13 @@ function channelRow(r) {
 }
 $('changed-only').addEventListener('change', refreshChannels);
 $('mode').addEventListener('change', () => {
+  const mode = $('mode').value;
+  // A take still opening was asked for with the mode shown then: it re-opens with this one, so the
+  // session the user ends up editing runs the mode the select shows (with or without a take open).
+  app.pending?.session.setMode(mode);
   if (!app.session || !app.doc) return;
   app.modeChange = true;
-  app.session.setMode($('mode').value);
+  app.session.setMode(mode);
 });
 
 // View controls ----------------------------------------------------------------------------------

@@ -27,6 +27,7 @@ export class Session extends EventTarget {
     this.inFlight = null; // seq of the edit being computed
     this.exports = new Map(); // seq → {resolve, reject}
     this.openMsg = null;
+    this.closedWhy = null; // why close() ended the session (an export waiting on it says so)
     this.state = 'idle'; // idle | connecting | open | lost
     this.retries = 0;
     this.retryTimer = null;
@@ -50,8 +51,11 @@ export class Session extends EventTarget {
     this.connect();
   }
 
-  close() {
+  /** Ends the session for good; exports still waiting fail with `why`. */
+  close(why = 'the session was closed') {
     this.openMsg = null;
+    this.closedWhy = why;
+    this.rejectExports(why);
     clearTimeout(this.retryTimer);
     if (this.ws) {
       // Nothing more from this socket reaches the page (a new session may already be opening).
@@ -61,6 +65,12 @@ export class Session extends EventTarget {
     }
     this.ws = null;
     this.setState('idle');
+  }
+
+  /** Exports asked on a socket that will not answer them (closed, lost or replaced) fail now. */
+  rejectExports(why) {
+    for (const { reject } of this.exports.values()) reject(new Error(why));
+    this.exports.clear();
   }
 
   setState(state, detail = {}) {
@@ -75,6 +85,7 @@ export class Session extends EventTarget {
       this.ws.onclose = null;
       this.ws.onmessage = null;
       this.ws.close();
+      this.rejectExports('the session re-opened before the service answered');
     }
     this.inFlight = null;
     this.setState('connecting');
@@ -90,8 +101,7 @@ export class Session extends EventTarget {
   onClose(ev) {
     if (this.ws === null || !this.openMsg) return;
     this.ws = null;
-    for (const { reject } of this.exports.values()) reject(new Error('connection lost'));
-    this.exports.clear();
+    this.rejectExports('connection lost');
     const delay = Math.min(8000, 500 * 2 ** Math.min(this.retries, 4));
     this.retries++;
     this.setState('lost', { code: ev.code, reason: ev.reason, retryIn: delay });

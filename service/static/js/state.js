@@ -118,11 +118,17 @@ export class Doc {
   }
 
   /**
-   * Are there edits that were not exported since the last change? (Nothing to lose once every edit
-   * is undone: the take is the file again.)
+   * Are there edits or locks that were not exported since the last change? (Nothing to lose once
+   * every edit is undone and every lock cleared: the take is the file again.) Locks count alone:
+   * they change what the service returns, and setting them up is work too.
    */
   unsaved() {
-    return this.undoStack.length > 0 && this.revision !== this.exported;
+    return (this.undoStack.length > 0 || this.hasLocks()) && this.revision !== this.exported;
+  }
+
+  /** Locks the service applies (blendshapes, frame ranges); a control's padlock is the page's own. */
+  hasLocks() {
+    return this.lockedChannels.size > 0 || this.lockedRanges.length > 0;
   }
 
   restoreValues(entry, which) {
