@@ -37,7 +37,7 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-use ndarray::{s, Array2, ArrayView2, Axis};
+use ndarray::{s, Array2, ArrayView1, ArrayView2, Axis};
 
 use super::anim::{validate_fps, Animation, ControlCurves};
 use super::controls::ControlRig;
@@ -695,12 +695,16 @@ impl EditState {
             None => delta_first,
         };
         let mut scales = vec![1.0; delta.nrows()];
+        let network = (!self.gaze[r].is_empty()).then(|| delta.clone());
         if !targets.is_empty() {
             let project_span = edited_span.map(|e| union(e, tl.model_to_caller_span(reach.0, reach.1)));
             let carry = project_span.zip(prev).map(|(span, p)| Carry { span, prev: p });
             self.project(r, &win, &mut delta, &mut scales, &targets, carry);
         }
         let factors = self.gaze_factors(r, &scales, win.influence, &targets);
+        if let Some(network) = network {
+            self.reproject(r, &win, &mut delta, &network, (&scales, &factors), &targets);
+        }
         let passes = Passes { window: win.clone(), baseline: fo, first, targets, misses, second };
         Ok(Cluster { changed, influence: win.influence, delta, scales, factors, passes })
     }
@@ -746,53 +750,90 @@ impl EditState {
     /// Where that leaves a control above its target, the conditioning channels are eased too
     /// ([`Self::gaze_scale`], per frame into `scales`). Given a span of caller frames and the
     /// previous cluster, target frames outside the span take their rows of its projected delta
-    /// and its scales instead (their inputs are unchanged).
+    /// and its scales instead (their inputs are unchanged), unless [`Self::reproject`] rewrote
+    /// that row there.
     fn project(&self, r: usize, win: &Window, delta: &mut Array2<f32>, scales: &mut [f32], targets: &[(usize, usize)], carry: Option<Carry<&Cluster>>) {
-        let plan = &self.engine.regions()[r];
-        let mut projector = Projector::default();
-        // Per-frame lists, reused: a drag re-projects every edited frame of its cluster.
-        let (mut ks, mut free, mut goal, mut chans) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        let mut w = ndarray::Array1::zeros(self.prep.weights.ncols());
-        let mut i = 0;
-        while i < targets.len() {
-            let t = targets[i].0;
-            ks.clear();
-            ks.extend(targets[i..].iter().take_while(|(u, _)| *u == t).map(|(_, k)| *k));
-            i += ks.len();
+        let mut scratch = FrameScratch::new(self.prep.weights.ncols());
+        for (t, cells) in frame_groups(targets) {
             let row = t - win.influence.0;
-            if let Some(prev) = carry.filter(|c| c.keeps(t)).map(|c| c.prev).filter(|p| (p.influence.0..p.influence.1).contains(&t)) {
+            let prev = carry.filter(|c| c.keeps(t)).map(|c| c.prev).filter(|p| (p.influence.0..p.influence.1).contains(&t));
+            if let Some(prev) = prev.filter(|p| p.factors[t - p.influence.0].to_bits() == p.scales[t - p.influence.0].to_bits()) {
                 delta.row_mut(row).assign(&prev.delta.row(t - prev.influence.0));
                 scales[row] = prev.scales[t - prev.influence.0];
                 continue;
             }
-            free.clear();
-            free.extend(
-                plan.outputs
-                    .iter()
-                    .enumerate()
-                    .filter_map(|(j, &c)| self.prep.map.canonical_to_column[c].map(|col| (j, c, col)))
-                    .filter(|&(_, _, col)| !is_locked(&self.locks, t, col)),
-            );
-            w.assign(&self.prep.weights.row(t));
-            for &(j, c, col) in &free {
-                w[c] = self.compose_value(r, t, j, col, delta[[row, j]]);
+            let (moved, scale) = self.project_frame(r, t, &targets[cells], delta.row(row), None, &mut scratch);
+            scales[row] = scale;
+            if moved || scale != 1.0 {
+                self.write_projected(r, t, delta.row_mut(row), &scratch);
             }
-            goal.clear();
-            goal.extend(ks.iter().map(|&k| f64::from(self.edited[[t, k]])));
-            chans.clear();
-            chans.extend(free.iter().map(|f| f.1));
-            let moved = projector.project(self.engine.rig(), &mut w, &ks, &chans, &goal);
-            scales[row] = if self.easeable(r, t) { self.gaze_scale(r, &mut projector, &mut w, &ks, &chans, &goal) } else { 1.0 };
-            if !moved && scales[row] == 1.0 {
+        }
+    }
+
+    /// Re-projects the target frames whose gaze is composed with another factor than their own
+    /// projection assumed (the ease spread onto them from a neighbour, [`Self::gaze_factors`]):
+    /// from the networks' delta `network`, with the gaze at that factor, so their lids meet
+    /// their targets with the gaze they will have (a met lid is not left opened by the spread).
+    fn reproject(&self, r: usize, win: &Window, delta: &mut Array2<f32>, network: &Array2<f32>, (scales, factors): (&[f32], &[f32]), targets: &[(usize, usize)]) {
+        let mut scratch = FrameScratch::new(self.prep.weights.ncols());
+        for (t, cells) in frame_groups(targets) {
+            let row = t - win.influence.0;
+            if factors[row].to_bits() == scales[row].to_bits() {
                 continue;
             }
-            for &(j, c, col) in &free {
-                let base = match (&self.mode, &self.regen_base[r]) {
-                    (Mode::Regenerate, Some(b)) => b[[t, j]],
-                    _ => self.input.frames[[t, col]],
-                };
-                delta[[row, j]] = w[c] - base;
+            let (moved, _) = self.project_frame(r, t, &targets[cells], network.row(row), Some(factors[row]), &mut scratch);
+            if moved {
+                self.write_projected(r, t, delta.row_mut(row), &scratch);
+            } else {
+                delta.row_mut(row).assign(&network.row(row));
             }
+        }
+    }
+
+    /// Projects frame `t` (its target cells `cells`, its network delta row `net`) into
+    /// `s.w`: the region's own channels toward the edited controls, the gaze scaled by `factor`
+    /// when given, else searched for ([`Self::gaze_scale`]). Returns whether the own channels
+    /// moved, and the gaze factor.
+    fn project_frame(&self, r: usize, t: usize, cells: &[(usize, usize)], net: ArrayView1<f32>, factor: Option<f32>, s: &mut FrameScratch) -> (bool, f32) {
+        let plan = &self.engine.regions()[r];
+        s.ks.clear();
+        s.ks.extend(cells.iter().map(|(_, k)| *k));
+        s.free.clear();
+        s.free.extend(
+            plan.outputs
+                .iter()
+                .enumerate()
+                .filter_map(|(j, &c)| self.prep.map.canonical_to_column[c].map(|col| (j, c, col)))
+                .filter(|&(_, _, col)| !is_locked(&self.locks, t, col)),
+        );
+        s.w.assign(&self.prep.weights.row(t));
+        for &(j, c, col) in &s.free {
+            s.w[c] = self.compose_value(r, t, j, col, net[j]);
+        }
+        if let Some(f) = factor {
+            plan.conditioning.iter().for_each(|&c| s.w[c] *= f);
+        }
+        s.goal.clear();
+        s.goal.extend(s.ks.iter().map(|&k| f64::from(self.edited[[t, k]])));
+        s.chans.clear();
+        s.chans.extend(s.free.iter().map(|f| f.1));
+        let moved = s.projector.project(self.engine.rig(), &mut s.w, &s.ks, &s.chans, &s.goal);
+        let scale = match factor {
+            Some(f) => f,
+            None if self.easeable(r, t) => self.gaze_scale(r, &mut s.projector, &mut s.w, &s.ks, &s.chans, &s.goal),
+            None => 1.0,
+        };
+        (moved, scale)
+    }
+
+    /// Writes the own channels of the frame `s` projected into frame `t`'s delta row.
+    fn write_projected(&self, r: usize, t: usize, mut row: ndarray::ArrayViewMut1<f32>, s: &FrameScratch) {
+        for &(j, c, col) in &s.free {
+            let base = match (&self.mode, &self.regen_base[r]) {
+                (Mode::Regenerate, Some(b)) => b[[t, j]],
+                _ => self.input.frames[[t, col]],
+            };
+            row[j] = s.w[c] - base;
         }
     }
 
@@ -980,6 +1021,36 @@ impl EditState {
             }
         }
     }
+}
+
+/// Per-frame buffers of [`EditState::project_frame`], reused: a drag re-projects every edited
+/// frame of its cluster.
+#[derive(Debug)]
+struct FrameScratch {
+    projector: Projector,
+    ks: Vec<usize>,
+    /// The region's unlocked outputs at the frame: (output index, channel, caller column).
+    free: Vec<(usize, usize, usize)>,
+    goal: Vec<f64>,
+    chans: Vec<usize>,
+    w: ndarray::Array1<f32>,
+}
+
+impl FrameScratch {
+    fn new(channels: usize) -> FrameScratch {
+        FrameScratch { projector: Projector::default(), ks: Vec::new(), free: Vec::new(), goal: Vec::new(), chans: Vec::new(), w: ndarray::Array1::zeros(channels) }
+    }
+}
+
+/// Each frame of `targets` (in frame order) with the range of its cells.
+fn frame_groups(targets: &[(usize, usize)]) -> impl Iterator<Item = (usize, std::ops::Range<usize>)> + '_ {
+    let mut i = 0;
+    std::iter::from_fn(move || {
+        let t = targets.get(i)?.0;
+        let start = i;
+        i += targets[i..].iter().take_while(|(u, _)| *u == t).count();
+        Some((t, start..i))
+    })
 }
 
 /// Writes `v` into `frames[t][col]`; true when that changed its bits.

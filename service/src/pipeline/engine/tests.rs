@@ -394,6 +394,35 @@ fn the_gaze_is_never_moved_to_open_a_lid_nor_where_locked() {
 }
 
 #[test]
+fn a_sharp_gaze_change_inside_a_closure_opens_no_met_lid() {
+    let Some(e) = default_engine() else { return };
+    let Some(take) = testutil::real_take("alexdjulin/apfel.csv") else { return };
+    // Up at full for 17 frames, then down at full: the ease the raised frames need spreads onto
+    // the lowered ones, whose lids were met with the gaze as it was.
+    let mut sharp = head(&take, 300);
+    for c in gaze_columns(&sharp) {
+        let n = sharp.names[c].to_ascii_lowercase();
+        for t in 60..95 {
+            sharp.frames[[t, c]] = match (n.contains("up"), n.contains("down")) {
+                (true, _) if t < 77 => 1.0,
+                (_, true) if t >= 77 => 1.0,
+                _ => 0.0,
+            };
+        }
+    }
+    let shut = vec![set("eyelid_left", 70, 84, 0.06, 0), set("eyelid_right", 70, 84, 0.06, 0)];
+    let keep = Lock { channels: vec!["eyeLookDownLeft".into()], range: None };
+    let eased = e.controls(&e.edit(&sharp, &req(shut.clone(), Mode::Preserve)).unwrap()).unwrap();
+    let kept = e.controls(&e.edit(&sharp, &EditRequest { edits: shut, locks: vec![keep], mode: Mode::Preserve }).unwrap()).unwrap();
+    for k in ["eyelid_left", "eyelid_right"].map(|c| e.rig().index(c).unwrap()) {
+        for t in 70..84 {
+            let (with, without) = (eased.frames[[t, k]], kept.frames[[t, k]]);
+            assert!(with <= without.max(0.06) + 0.005, "frame {t}: lid {with} eased vs {without} kept");
+        }
+    }
+}
+
+#[test]
 fn an_unreachable_closure_or_a_locked_lid_does_not_zero_the_gaze() {
     let Some(e) = default_engine() else { return };
     let Some(take) = testutil::real_take("alexdjulin/apfel.csv") else { return };
