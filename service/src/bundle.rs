@@ -280,7 +280,8 @@ fn sha256_hex(path: &Path) -> Result<String, BundleError> {
     Ok(hex(&Sha256::digest(&bytes)))
 }
 
-fn hex(digest: &[u8]) -> String {
+/// Lower-case hex of `digest`'s bytes.
+pub fn hex(digest: &[u8]) -> String {
     digest.iter().map(|b| format!("{b:02x}")).collect()
 }
 

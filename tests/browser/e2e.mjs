@@ -65,7 +65,7 @@ async function loadDemo(page, id) {
   await page.click('#demo-load');
   // The take open before stays until the demo's session is open.
   const name = `demo: ${DEMOS.find((d) => d.id === id).label}`;
-  await page.waitForFunction((n) => window.facedit.name === n && !window.facedit.pendingOpen && window.facedit.doc?.anim === window.facedit.anim, name, { timeout: 60000 });
+  await page.waitForFunction((n) => window.facedit.name === n && !window.facedit.pending && window.facedit.doc?.anim === window.facedit.anim, name, { timeout: 60000 });
   await waitOpen(page);
 }
 
@@ -116,10 +116,7 @@ function pageChangedFrames(page) {
 }
 
 async function exportCSV(page, name) {
-  const [dl] = await Promise.all([page.waitForEvent('download', { timeout: 30000 }), page.click('#export-csv')]);
-  const file = path.join(ARTIFACTS, name);
-  await dl.saveAs(file);
-  return readCSV(fs.readFileSync(file, 'utf8'));
+  return readCSV(await exportText(page, name));
 }
 
 /** Clicks Export CSV and returns the downloaded file's text, byte for byte. */
@@ -137,7 +134,7 @@ async function openTake(page, file, timeout = 60000) {
   const name = typeof file === 'string' ? path.basename(file) : file.name;
   const got = await page.waitForFunction((n) => {
     const { facedit: app } = window;
-    if (app.name === n && app.doc?.anim === app.anim && app.session?.state === 'open' && !app.pendingOpen) return 'open';
+    if (app.name === n && app.doc?.anim === app.anim && app.session?.state === 'open' && !app.pending) return 'open';
     return document.querySelector('.msg.error')?.textContent ?? false;
   }, name, { timeout });
   const outcome = await got.jsonValue();
@@ -529,7 +526,7 @@ const tests = [
         await page.evaluate(() => document.querySelectorAll('.msg').forEach((m) => m.remove()));
         await page.setInputFiles('#file-input', { name, mimeType: 'text/csv', buffer: Buffer.from(text) });
         await page.waitForSelector('.msg.error', { timeout: 20000 });
-        await page.waitForFunction(() => !window.facedit.pendingOpen, null, { timeout: 5000 }).catch(() => {});
+        await page.waitForFunction(() => !window.facedit.pending, null, { timeout: 5000 }).catch(() => {});
         const after = await takeState(page);
         check(JSON.stringify(after) === JSON.stringify(before), `after ${name}: ${JSON.stringify(after)}, before ${JSON.stringify(before)}`);
         await errorShown(page, re, 1000);
@@ -916,7 +913,7 @@ const tests = [
     fn: async (ctx) => {
       const { page } = ctx;
       await page.setInputFiles('#file-input', REAL_TAKE);
-      await page.waitForFunction((n) => window.facedit.name === n && window.facedit.doc?.anim.names && window.facedit.session?.state === 'open' && !window.facedit.pendingOpen,
+      await page.waitForFunction((n) => window.facedit.name === n && window.facedit.doc?.anim.names && window.facedit.session?.state === 'open' && !window.facedit.pending,
         path.basename(REAL_TAKE), { timeout: 60000 });
       const input = readCSV(fs.readFileSync(REAL_TAKE, 'utf8'));
       const T = await page.evaluate(() => window.facedit.doc.T);

@@ -43,6 +43,7 @@ use super::anim::{validate_fps, Animation, ControlCurves};
 use super::controls::ControlRig;
 use super::edit::{self, EditRequest, Lock, Mode};
 use super::project::{Projector, TOLERANCE_CM};
+use super::livelink::CAPTURE_COLUMNS;
 use super::names::{canonical_index, ChannelMap};
 use super::resample::{Timeline, MAX_EXTRA_MODEL_FRAMES, MAX_UPSAMPLING, MODEL_FRAMES_PER_LOST_ROW};
 use crate::bundle::Bundle;
@@ -396,14 +397,12 @@ fn lock_columns(engine: &Engine, name: &str, anim: &Animation, map: &ChannelMap)
 pub(crate) fn gaze_columns(engine: &Engine, r: usize, anim: &Animation, map: &ChannelMap) -> Vec<usize> {
     let mut cols: Vec<usize> = engine.regions()[r].conditioning.iter().filter_map(|c| map.canonical_to_column[*c]).collect();
     if !cols.is_empty() {
-        let eye = |n: &str| EYE_ROTATIONS.iter().any(|e| n.trim().eq_ignore_ascii_case(e));
+        let eye_rotations = CAPTURE_COLUMNS.iter().filter(|c| c.starts_with("LeftEye") || c.starts_with("RightEye"));
+        let eye = |n: &str| eye_rotations.clone().any(|e| n.trim().eq_ignore_ascii_case(e));
         cols.extend((0..anim.names.len()).filter(|c| eye(&anim.names[*c])));
     }
     cols
 }
-
-/// Live Link Face's eye rotation columns.
-const EYE_ROTATIONS: [&str; 6] = ["LeftEyeYaw", "LeftEyePitch", "LeftEyeRoll", "RightEyeYaw", "RightEyePitch", "RightEyeRoll"];
 
 fn is_locked(locks: &[ResolvedLock], t: usize, col: usize) -> bool {
     locks.iter().any(|l| t >= l.start && t < l.end && l.cols.as_ref().is_none_or(|m| m[col]))
@@ -904,7 +903,7 @@ impl EditState {
         }
         let reach = self.engine.rig().half_blink_frames(self.input.fps);
         let mut eligible = vec![false; scales.len()];
-        targets.iter().for_each(|(t, _)| eligible[t - influence.0] = self.easeable(r, *t));
+        frame_groups(targets).for_each(|(t, _)| eligible[t - influence.0] = self.easeable(r, t));
         (0..scales.len())
             .map(|row| {
                 let near = row.saturating_sub(reach)..(row + reach + 1).min(scales.len());

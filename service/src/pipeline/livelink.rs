@@ -25,8 +25,9 @@ pub struct TimecodeTimes {
     pub rate_measured: bool,
 }
 
-/// Frame rate given to a one-frame take (nothing to derive it from): Live Link Face's timecode rate.
-const SINGLE_FRAME_FPS: f64 = 60.0;
+/// Live Link Face's timecode rate: assumed where a take's timecodes do not tell theirs, given
+/// to a one-frame take (nothing to derive its fps from), and written into synthesized timecodes.
+const LIVE_LINK_TIMECODE_RATE: f64 = 60.0;
 
 /// Standard timecode rates, used to snap the rate measured at second boundaries.
 const TIMECODE_RATES: [f64; 10] = [24.0, 25.0, 30.0, 48.0, 50.0, 60.0, 72.0, 90.0, 100.0, 120.0];
@@ -56,7 +57,7 @@ pub fn timecode_times(timecodes: &[String]) -> Result<TimecodeTimes, PipelineErr
     }
     let (rate, rate_measured) = match timecode_rate(&parsed) {
         Some(rate) => (rate, true),
-        None => (60.0, false),
+        None => (LIVE_LINK_TIMECODE_RATE, false),
     };
     if let Some(i) = parsed.iter().position(|(_, ff)| *ff >= rate) {
         return Err(PipelineError::invalid(format!("timecodes[{i}]"), format!("{:?}: frame {} is past the timecode rate ({rate})", timecodes[i], parsed[i].1)));
@@ -82,7 +83,7 @@ pub fn agrees_with(times: &TimecodeTimes, fps: f64) -> bool {
     // Times were read at 60 when the rate was not measured; at rate r they are 60 / r as long.
     let scales: Vec<f64> = match times.rate_measured {
         true => vec![1.0],
-        false => TIMECODE_RATES.iter().map(|rate| 60.0 / rate).collect(),
+        false => TIMECODE_RATES.iter().map(|rate| LIVE_LINK_TIMECODE_RATE / rate).collect(),
     };
     // A few frames tell no rate when a step is a dropped frame: there, every step must be a
     // whole number of frames at `fps`.
@@ -216,7 +217,7 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
         .map_err(|e| PipelineError::invalid("csv", e.to_string()))?;
     let (fps, timecodes) = match tc_col {
         // One frame has no rate to derive: the fallback, else the timecode rate.
-        Some(_) if timecodes.len() == 1 => (fallback_fps.unwrap_or(SINGLE_FRAME_FPS), Some(timecodes)),
+        Some(_) if timecodes.len() == 1 => (fallback_fps.unwrap_or(LIVE_LINK_TIMECODE_RATE), Some(timecodes)),
         Some(_) => (derived_fps(&timecodes)?, Some(timecodes)),
         None => (fallback_fps.ok_or_else(|| PipelineError::invalid("Timecode", "no Timecode column: a Live Link Face take's timecodes give its frame rate (send the take as JSON with fps otherwise)"))?, None),
     };
@@ -381,7 +382,7 @@ fn push_record(out: &mut String, fields: &[String]) {
 /// `HH:MM:SS:FF.mmm` for `t` seconds at a 60 fps timecode rate.
 fn make_timecode(t: f64) -> String {
     let whole = t.floor();
-    let frames = (t - whole) * 60.0;
+    let frames = (t - whole) * LIVE_LINK_TIMECODE_RATE;
     let (h, m, s) = (whole as u64 / 3600, whole as u64 / 60 % 60, whole as u64 % 60);
     format!("{h:02}:{m:02}:{s:02}:{:06.3}", frames)
 }
@@ -488,7 +489,7 @@ mod tests {
     fn one_frame_round_trips() {
         let text = "Timecode,BlendShapeCount,JawOpen\n00:00:01:02.500,1,0.25\n";
         let a = parse(text, None).unwrap();
-        assert_eq!((a.len(), a.fps), (1, SINGLE_FRAME_FPS));
+        assert_eq!((a.len(), a.fps), (1, LIVE_LINK_TIMECODE_RATE));
         let b = parse(&write(&a).unwrap(), None).unwrap();
         assert_eq!(a, b);
         let mut c = a.clone();

@@ -334,8 +334,8 @@ mod tests {
         steps.push(vec![set("eyelid_right", 1283, 1286, 0.0), set("lips_inner_vertical", 1200, 1210, 0.1)]);
         check_session_equals_full(&engine, &anim, &steps, Mode::Preserve);
         check_session_equals_full(&engine, &anim, &steps, Mode::Regenerate);
-        let gaze = (0..anim.names.len()).filter(|c| anim.names[*c].to_ascii_lowercase().starts_with("eyelook"));
         let out = engine.edit(&anim, &EditRequest { edits: steps.concat(), ..Default::default() }).unwrap();
+        let gaze = crate::pipeline::engine::tests::gaze_columns(&anim);
         assert!(gaze.into_iter().any(|c| out.frames.column(c) != anim.frames.column(c)), "no step eased the gaze");
     }
 }

@@ -98,7 +98,6 @@ async function openAnimation(anim, name, csv = null, agreed = discardable()) {
     requeue: () => { if (session === app.session) app.doc?.requeue(); },
   });
   app.pending = { session, anim, name, agreed };
-  app.pendingOpen = true;
   if (!app.doc) $('take-name').textContent = `${name} — ${frameCount(anim)} frames at ${+anim.fps.toFixed(3)} fps`;
   const current = () => session === app.session;
   session.addEventListener('state', (e) => {
@@ -136,7 +135,6 @@ function showPending() {
 function dropPending() {
   const { session } = app.pending;
   app.pending = null;
-  app.pendingOpen = false;
   session.close();
   showPending();
   if (app.session) onState({ state: app.session.state, retryIn: 0 });
@@ -166,7 +164,6 @@ function promotePending() {
   const { session, anim, name } = app.pending;
   const old = app.session;
   app.pending = null;
-  app.pendingOpen = false;
   app.session = session;
   app.anim = anim;
   app.name = name;

@@ -77,7 +77,7 @@ pub fn fitted_name(prefix: &str, name: &OsStr, suffix: &str) -> OsString {
         return [OsStr::new(prefix), name, OsStr::new(suffix)].into_iter().collect();
     }
     use sha2::{Digest, Sha256};
-    let hash: String = Sha256::digest(bytes).iter().take(8).map(|b| format!("{b:02x}")).collect();
+    let hash = facedit_service::bundle::hex(&Sha256::digest(bytes)[..8]);
     let keep = NAME_MAX - prefix.len() - suffix.len() - hash.len() - 1;
     // Cut at a character boundary where the name is text (the shortened name is never parsed).
     let lossy = name.to_string_lossy();

@@ -313,7 +313,7 @@ fn mtime_ns(meta: &fs::Metadata) -> Option<u128> {
 }
 
 fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+    facedit_service::bundle::hex(&Sha256::digest(bytes))
 }
 
 /// What a job's output path holds, as far as overwriting it goes.

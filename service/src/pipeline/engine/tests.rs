@@ -223,7 +223,7 @@ fn edits_on_both_sides_of_a_long_timecode_gap_both_reach_their_targets() {
 }
 
 /// Columns of `a`'s gaze channels (`eyeLook*`).
-fn gaze_columns(a: &Animation) -> Vec<usize> {
+pub(crate) fn gaze_columns(a: &Animation) -> Vec<usize> {
     (0..a.names.len()).filter(|c| a.names[*c].to_ascii_lowercase().starts_with("eyelook")).collect()
 }
 
