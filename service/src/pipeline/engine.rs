@@ -236,25 +236,25 @@ impl Engine {
     }
 
     /// An animation (the 52 canonical channels, at `controls.fps`, with the curves' timecodes)
-    /// from control curves alone. Controls that are not given are held at their neutral value;
-    /// conditioning channels and pass-through channels are 0.
+    /// from control curves alone: the networks' output for the curves, with the edits' fidelity
+    /// correction (see the module header) wherever a curve leaves its neutral value, so closed
+    /// lids and lips come out closed. Controls that are not given are held at their neutral
+    /// value; a region none of whose curves leaves it gets the networks' output for neutral
+    /// curves; conditioning channels and pass-through channels are 0.
     pub fn synthesize(&self, controls: &ControlCurves) -> Result<Animation, PipelineError> {
         let full = self.full_controls(controls)?;
-        let t = full.nrows();
-        let field = if controls.timecodes.is_some() { "timecodes" } else { "fps" };
-        let timeline = bounded(Timeline::new(controls.times(), controls.fps, self.bundle().fps), (t, 0), field)?;
-        let model_controls = timeline.to_model(full.view());
-        let model_weights = Array2::zeros((timeline.model_len(), self.bundle().channels.len()));
-        let mut frames = Array2::zeros((t, self.bundle().channels.len()));
-        for (r, plan) in self.regions().iter().enumerate() {
-            let x = self.region_inputs(r, model_controls.view(), model_weights.view(), 0, timeline.model_len());
-            let y = self.run_region(r, x.view())?;
-            let y = timeline.to_caller(y.t(), 0, t);
-            for (j, c) in plan.outputs.iter().enumerate() {
-                frames.column_mut(*c).assign(&y.column(j).mapv(|v| v.clamp(0.0, 1.0)));
-            }
-        }
-        Ok(Animation { fps: controls.fps, names: self.bundle().channels.clone(), frames, timecodes: controls.timecodes.clone(), lost: vec![], source: None })
+        let channels = self.bundle().channels.clone();
+        let neutral_face = Animation {
+            fps: controls.fps,
+            frames: Array2::zeros((full.nrows(), channels.len())),
+            names: channels,
+            timecodes: controls.timecodes.clone(),
+            lost: vec![],
+            source: None,
+        };
+        let mut state = EditState::new(self.clone(), &neutral_face)?;
+        state.synthesize(full)?;
+        Ok(state.output)
     }
 
     /// `(T, K)` curves in bundle order from the caller's subset, neutral where absent.
@@ -570,6 +570,25 @@ impl EditState {
             self.update_region(r, frames, &mut changed)?;
         }
         Ok(changed.iter().enumerate().filter(|(_, c)| **c).map(|(t, _)| t).collect())
+    }
+
+    /// The state's output becomes a synthesis of `curves` ([`Engine::synthesize`]): an edit
+    /// of the neutral face, in regenerate mode, from neutral curves (the bundle's neutral
+    /// values, not those measured on the all-zero face, which may differ by a rounding) to
+    /// `curves`, so every cell where a curve leaves neutral is an edit target.
+    pub fn synthesize(&mut self, curves: Array2<f32>) -> Result<(), PipelineError> {
+        let rig = self.engine.rig();
+        self.prep.original = Array2::from_shape_fn(curves.dim(), |(_, k)| rig.neutral(k));
+        self.edited = curves;
+        self.mode = Mode::Regenerate;
+        self.update(None)?;
+        for r in (0..self.engine.regions().len()).filter(|r| self.clusters[*r].is_empty()) {
+            let neutral = self.full_original(r)?;
+            for (j, &c) in self.engine.regions()[r].outputs.iter().enumerate() {
+                self.output.frames.column_mut(c).assign(&neutral.column(j).mapv(|v| v.clamp(0.0, 1.0)));
+            }
+        }
+        Ok(())
     }
 
     /// Caller frames where region `r`'s input controls differ from the original.

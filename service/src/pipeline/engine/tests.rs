@@ -200,8 +200,57 @@ fn control_curves_carry_the_takes_timing_into_a_synthesis() {
         let diff = |t: usize| (synth.frames.row(t - 20).to_owned() - reference.frames.row(t)).fold(0.0f32, |m, v| m.max(v.abs()));
         (280..380).map(diff).fold(0.0f32, f32::max)
     };
-    assert!(worst(&synth) < 1e-6, "with timecodes: off by {}", worst(&synth));
+    // Not bit for bit: the fidelity correction measures each frame on the rig, and an output a
+    // rounding apart can take its projection one more step.
+    assert!(worst(&synth) < 1e-4, "with timecodes: off by {}", worst(&synth));
     assert!(worst(&uniform) > 0.02, "without them the timing is lost: off by {}", worst(&uniform));
+}
+
+#[test]
+fn a_synthesis_reaches_its_curves_closures_included() {
+    // The networks alone left a lid at 0.24 cm for a 0.03 cm curve and a lip gap at 0.29 for
+    // 0.10: closed curves came out open. Measured on the synthesis, curves at the bundle's
+    // closed values come out closed.
+    let Some(e) = default_engine() else { return };
+    let Some(take) = testutil::real_take("alexdjulin/apfel.csv") else { return };
+    let mut curves = e.controls(&head(&take, 400)).unwrap();
+    let cl = e.bundle().closure.clone();
+    let closed = [("eyelid_left", cl.eyelid_closed_cm, cl.eyelid_threshold_cm), ("eyelid_right", cl.eyelid_closed_cm, cl.eyelid_threshold_cm), ("lips_inner_vertical", cl.mouth_closed_cm, cl.mouth_threshold_cm)];
+    for (control, v, _) in closed {
+        let k = e.rig().index(control).unwrap();
+        curves.frames.slice_mut(s![150..170, k]).fill(v);
+    }
+    let measured = e.controls(&e.synthesize(&curves).unwrap()).unwrap();
+    for (control, v, threshold) in closed {
+        let k = e.rig().index(control).unwrap();
+        let worst = (150..170).map(|t| measured.frames[[t, k]]).fold(0.0f32, f32::max);
+        // Not always the value itself: here the take's raised brows (another region, left as
+        // their curves make them) hold the lids at 0.09–0.105 cm; with neutral brows they reach
+        // 0.06.
+        assert!(worst < threshold, "{control} at {v} cm came out open: {worst} cm");
+    }
+    // Elsewhere too, the take's own curves come back (the lids within what the rig's
+    // straight-ahead gaze allows: a synthesis has no gaze).
+    for control in ["lips_inner_vertical", "lip_corner_left", "brow_inner_left"] {
+        let k = e.rig().index(control).unwrap();
+        let worst = (0..400).filter(|t| !(150..170).contains(t)).map(|t| (measured.frames[[t, k]] - curves.frames[[t, k]]).abs()).fold(0.0f32, f32::max);
+        assert!(worst < 0.05, "{control} missed by {worst} cm");
+    }
+}
+
+#[test]
+fn a_region_without_curves_is_synthesized_from_neutral_curves() {
+    let Some(e) = default_engine() else { return };
+    let neutral = |names: Vec<String>| ControlCurves { fps: 30.0, frames: Array2::from_shape_fn((120, names.len()), |(_, i)| e.rig().neutral(e.rig().index(&names[i]).unwrap())), names, timecodes: None };
+    let lips_only = ControlCurves { frames: Array2::from_shape_fn((120, 1), |(t, _)| 0.3 + 0.2 * (t as f32 / 10.0).sin()), ..neutral(vec!["lips_inner_vertical".into()]) };
+    let a = e.synthesize(&lips_only).unwrap();
+    let b = e.synthesize(&neutral(vec!["lips_inner_vertical".into()])).unwrap();
+    let lids = e.bundle().region("eyelids").unwrap().outputs.clone();
+    for name in lids {
+        let c = e.bundle().channels.iter().position(|n| *n == name).unwrap();
+        assert_eq!(a.frames.column(c), b.frames.column(c), "{name}");
+    }
+    assert!(b.frames.iter().any(|v| *v != 0.0), "the networks' neutral face, not zeros");
 }
 
 #[test]
@@ -511,3 +560,4 @@ fn frame_times_that_would_make_millions_of_model_frames_are_refused() {
     a.timecodes = Some(["00:00:00:00.000", "00:00:00:01.000", "00:00:00:02.000", "01:00:00:00.000"].map(String::from).to_vec());
     assert_invalid(e.clean(&a, 1.0), "timecodes");
 }
+
