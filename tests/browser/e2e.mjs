@@ -38,9 +38,9 @@ const closure = bundle.json.closure;
 
 // Page helpers -----------------------------------------------------------------------------------
 /** Screenshot into tests/artifacts; earlier tests' toasts are dismissed first unless `keepMessages`. */
-async function shot(page, name, { fullPage = false, keepMessages = false } = {}) {
+async function shot(page, name, { keepMessages = false } = {}) {
   if (!keepMessages) await page.evaluate(() => document.querySelectorAll('.msg').forEach((m) => m.remove()));
-  await page.screenshot({ path: path.join(ARTIFACTS, name), fullPage });
+  await page.screenshot({ path: path.join(ARTIFACTS, name) });
 }
 /** A copy of the bundle that differs only in `created`: another model's identity, the same networks. */
 function relabelledBundle() {
@@ -243,6 +243,60 @@ function meshPixels(page) {
   });
 }
 
+/**
+ * In the page: how far the document scrolls vertically, and what of the editor is out of reach: each
+ * lane (on the canvas and its label), control of the transport and the face preview that is not
+ * wholly inside the viewport, or that a click at its centre would not reach (something covers it).
+ */
+function layoutProblems() {
+  const { timeline: tl, faceView } = window.facedit;
+  const c = tl.canvas.getBoundingClientRect();
+  const parts = tl.lanes.map((l) => [`lane ${tl.doc.ids[l.k]}`, tl.canvas, { left: c.left, right: c.right, top: c.top + l.y, bottom: c.top + l.y + l.h }]);
+  const el = (name, e) => [name, e, e.getBoundingClientRect()];
+  for (const label of document.querySelectorAll('.lane-label')) parts.push(el(`label ${label.dataset.control}`, label));
+  for (const control of document.querySelectorAll('.transport button, .transport input')) parts.push(el(`transport #${control.id}`, control));
+  parts.push(el('face preview', document.getElementById(faceView === 'mesh' ? 'face3d' : 'face')));
+  const problems = [];
+  for (const [name, e, r] of parts) {
+    if (r.top < 0 || r.left < 0 || r.bottom > innerHeight || r.right > innerWidth) problems.push(`${name} at ${Math.round(r.top)}–${Math.round(r.bottom)} px`);
+    else if (!e.contains(document.elementFromPoint((r.left + r.right) / 2, (r.top + r.bottom) / 2))) problems.push(`${name} is covered`);
+  }
+  return { scroll: document.documentElement.scrollHeight - innerHeight, laneH: tl.laneH, problems };
+}
+
+/**
+ * In the page: plays from frame `from` for `seconds` (then pauses) and samples, at each animation
+ * frame, the seconds since play (`s`), the cursor and the frame the face last drew (`face`).
+ */
+async function playFrom({ from, seconds }) {
+  const app = window.facedit;
+  const face = app.faceView === 'mesh' ? app.face3d : app.face;
+  let drawn = null;
+  face.draw = function (frames, C, t, ...rest) {
+    drawn = t;
+    return Object.getPrototypeOf(this).draw.call(this, frames, C, t, ...rest);
+  };
+  app.timeline.setCursor(from);
+  const samples = [];
+  try {
+    document.getElementById('play').click();
+    const t0 = performance.now();
+    await new Promise((resolve) => {
+      const sample = () => {
+        const s = (performance.now() - t0) / 1000;
+        samples.push({ s, cursor: app.timeline.cursor, face: drawn });
+        if (s < seconds) requestAnimationFrame(sample);
+        else resolve();
+      };
+      requestAnimationFrame(sample);
+    });
+  } finally {
+    if (app.playing) document.getElementById('play').click();
+    delete face.draw;
+  }
+  return samples;
+}
+
 // Tests ------------------------------------------------------------------------------------------
 const tests = [
   ...unitTests,
@@ -353,6 +407,28 @@ const tests = [
     },
   },
   {
+    name: 'a 1280×720 laptop screen: every lane, the transport and the preview in view and usable, the page does not scroll',
+    fn: async ({ page }) => {
+      try {
+        for (const [width, height] of [[1280, 720], [1600, 900], [1440, 960]]) {
+          await page.setViewportSize({ width, height });
+          await sleep(300); // the lanes refit to their box
+          const st = await page.evaluate(layoutProblems);
+          check(st.scroll <= 0, `${width}×${height}: the page scrolls by ${st.scroll} px`);
+          check(st.problems.length === 0, `${width}×${height} (lanes of ${st.laneH} px): ${st.problems.join('; ')}`);
+          await shot(page, `layout-${width}x${height}.png`);
+          // The side column scrolled down to the tools and the blendshape list: the rest stays.
+          await page.evaluate(() => { document.querySelector('.side').scrollTop = 1e6; });
+          const down = await page.evaluate(layoutProblems);
+          await page.evaluate(() => { document.querySelector('.side').scrollTop = 0; });
+          check(down.problems.length === 0, `${width}×${height}, the side column scrolled down: ${down.problems.join('; ')}`);
+        }
+      } finally {
+        await page.setViewportSize({ width: 1440, height: 960 });
+      }
+    },
+  },
+  {
     name: 'select a range and close the mouth (page state)',
     fn: async (ctx) => {
       const { page } = ctx;
@@ -377,7 +453,8 @@ const tests = [
       }, sel);
       await sleep(400);
       await shot(page, 'demo-after-close-mouth.png');
-      await shot(page, 'demo-after-close-mouth-full.png', { fullPage: true }); // with the blendshape list
+      // The blendshape list, scrolled to in the side column.
+      await page.locator('section[aria-label="Blendshape channels"]').screenshot({ path: path.join(ARTIFACTS, 'demo-after-close-mouth-channels.png') });
       const target = await curve(page, 'lips_inner_vertical', 'target');
       const measured = await curve(page, 'lips_inner_vertical', 'measured');
       const n = sel.end - sel.start;
@@ -988,6 +1065,51 @@ const tests = [
       const off = st.ticks.filter(({ f, label }) => Math.abs(clock(f) - secs(label)) > 0.05);
       check(st.ticks.length >= 4 && st.ticks.at(-1).f > 1000 && off.length === 0, `ruler labels off the take's clock: ${JSON.stringify(off)}`);
       await shot(page, 'lost-rows-S88-001.png');
+    },
+  },
+  {
+    name: 'a brush stroke next to a tracking gap (S88-001) leaves the frames across the gap as they were',
+    skip: LOST_TAKES.every((f) => fs.existsSync(f)) ? null : `${LOST_TAKES.join(', ')} not found`,
+    fn: async ({ page }) => {
+      // S88-001 is open (the test before): frame 382 comes 4.4 s after frame 381.
+      const gap = await page.evaluate(() => window.facedit.timeline.gaps.find((g) => g.seconds > 4));
+      const f = gap.frame - 2;
+      await page.evaluate((f) => {
+        const tl = window.facedit.timeline;
+        tl.view = { start: f - 50, end: f + 50 };
+        tl.emitView();
+      }, f);
+      const orig = await curve(page, 'lips_inner_vertical', 'original');
+      const from = await lanePoint(page, 'lips_inner_vertical', f);
+      await drag(page, from, { x: from.x, y: from.y - 20 });
+      await idle(page);
+      const target = await curve(page, 'lips_inner_vertical', 'target');
+      const width = await page.evaluate(() => Number(document.getElementById('brush-width').value));
+      const changed = (a, b) => Array.from({ length: b - a }, (_, i) => a + i).filter((t) => target[t] !== orig[t]);
+      check(width > 2 && changed(f - 1, f + 2).length === 3, `the stroke changed ${changed(f - 1, f + 2)} of frames ${f - 1}–${f + 1}`);
+      check(changed(gap.frame, gap.frame + width + 1).length === 0, `the stroke reached across the gap to frames ${changed(gap.frame, gap.frame + width + 1)}`);
+      await page.keyboard.press('Control+z');
+      await idle(page);
+    },
+  },
+  {
+    name: "playback across a tracking gap (S88-001) runs on the take's clock: the frame before the gap stays until the next one is due",
+    skip: LOST_TAKES.every((f) => fs.existsSync(f)) ? null : `${LOST_TAKES.join(', ')} not found`,
+    fn: async ({ page }) => {
+      const { gap, times } = await page.evaluate(() => ({ gap: window.facedit.timeline.gaps.find((g) => g.seconds > 4), times: Array.from(window.facedit.doc.anim.times) }));
+      const from = gap.frame - 6, last = gap.frame - 1;
+      const samples = await page.evaluate(playFrom, { from, seconds: times[gap.frame] - times[from] + 0.6 });
+      // The take's clock (its timecodes) at each sample.
+      const clock = (s) => times[from] + s;
+      const inGap = samples.filter(({ s }) => clock(s) > times[last] + 0.1 && clock(s) < times[gap.frame] - 0.1);
+      const past = samples.filter(({ s }) => clock(s) > times[gap.frame] + 0.1);
+      check(inGap.length > 20 && past.length > 3, `${samples.length} samples, ${inGap.length} in the gap`);
+      const moved = inGap.filter((x) => x.cursor !== last || x.face !== last);
+      check(moved.length === 0, `during the gap the cursor and the face left frame ${last}: ${JSON.stringify(moved.slice(0, 4))}`);
+      check(past.every((x) => x.cursor >= gap.frame), `the cursor did not reach frame ${gap.frame} when it was due: ${JSON.stringify(past.slice(0, 2))}`);
+      // The cursor is drawn where the face is: on a whole frame, the one shown.
+      const apart = samples.filter((x) => x.face !== null && x.cursor !== x.face);
+      check(apart.length === 0, `cursor and face apart: ${JSON.stringify(apart.slice(0, 4))}`);
     },
   },
   {

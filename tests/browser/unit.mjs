@@ -3,7 +3,7 @@
 
 import { pathToFileURL } from 'node:url';
 import { check, runTests } from './harness.mjs';
-import { BadFile, duration, fpsFromTimecodes, frameAtTime, openBody, openNote, parseCSV, parseFile, selectionSeconds, shortF32, timeAt, timingGaps, toCSV } from '../../service/static/js/anim.js';
+import { BadFile, duration, fpsFromTimecodes, frameAtTime, frameShownAt, openBody, openNote, parseCSV, parseFile, selectionSeconds, shortF32, timeAt, timingGaps, toCSV } from '../../service/static/js/anim.js';
 import { Session } from '../../service/static/js/session.js';
 import { clockLabel, rulerTicks } from '../../service/static/js/timeline.js';
 import { DEMOS, generateDemo } from '../../service/static/demo/generate.js';
@@ -23,17 +23,27 @@ const throws = (fn, re) => {
   check(false, 'no error');
 };
 
-/** A document over one control curve `values` (the other controls constant). */
-function docOf(values, neutral = 0.3) {
+/**
+ * A document over one control curve `values` (the other controls constant) of a 30 fps take, timed
+ * by `times` (seconds of each frame, as `frameTimes` reads them from timecodes) when given.
+ */
+function docOf(values, times = null) {
   const ids = ['lips_inner_vertical', 'lip_corner_left'];
-  const model = new Model({ fps: 30, controls: ids.map((id) => ({ id, region: 'lower_face', neutral, typical_range: [0, 3] })) });
+  const model = new Model({ fps: 30, controls: ids.map((id) => ({ id, region: 'lower_face', neutral: 0.3, typical_range: [0, 3] })) });
   const T = values.length;
-  const anim = { fps: 30, names: ['jawOpen'], frames: new Float32Array(T), timecodes: null };
+  const anim = { fps: 30, names: ['jawOpen'], frames: new Float32Array(T), timecodes: null, times };
   const frames = new Float32Array(T * 2);
   values.forEach((v, t) => { frames[t * 2] = v; frames[t * 2 + 1] = 3; });
   return new Doc(anim, model, { names: ids, frames });
 }
 const col = (doc, k = 0) => Array.from({ length: doc.T }, (_, t) => doc.target[t * doc.K + k]);
+
+/** A Live Link Face CSV at 30 fps with a 2 s gap after frame 2 (two rows where tracking was lost). */
+function lostRowsCSV() {
+  const head = 'Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen';
+  const tcs = ['00:01:59:27.000', '00:01:59:28.000', '00:01:59:29.000', '00:02:01:29.000', '00:02:02:00.000', '00:02:02:01.000'];
+  return [head, ...tcs.slice(0, 3).map((t) => `${t},2,0.1,0.2`), '00:02:00:00.000,0', '00:02:01:00.000,0', ...tcs.slice(3).map((t) => `${t},2,0.1,0.2`)].join('\n');
+}
 
 export const unitTests = [
   {
@@ -168,6 +178,38 @@ export const unitTests = [
     },
   },
   {
+    name: 'unit: brush and ease widths are times: next to a tracking gap they stop at it, on a take without gaps nothing changes',
+    fn: () => {
+      const { times } = parseCSV(lostRowsCSV()); // frames 0-2, a 2 s gap, frames 3-5
+      const stroke = (doc, f) => {
+        const b = new Brush(doc, 0, f, 1, 4); // 4 frames at 30 fps: 0.13 s, far less than the gap
+        b.move(2);
+        b.finish();
+        return col(doc);
+      };
+      const before = stroke(docOf(new Array(6).fill(1), times), 2);
+      check(before[2] === 2 && before[1] > 1 && before.slice(3).every((v) => v === 1), `a stroke on frame 2 reached across the gap: ${before}`);
+      const after = stroke(docOf(new Array(6).fill(1), times), 3);
+      check(after[3] === 2 && after[4] > 1 && after.slice(0, 3).every((v) => v === 1), `a stroke on frame 3 reached back across the gap: ${after}`);
+      // A range right after the gap eases in over nothing there; its other side keeps its ramp.
+      const ranged = docOf(new Array(6).fill(1), times);
+      rangeOp(ranged, 0, { start: 3, end: 4 }, 'set', 0, 3);
+      const r = col(ranged);
+      check(r.slice(0, 3).every((v) => v === 1) && r[3] === 0 && r[4] > 0 && r[4] < r[5] && r[5] < 1, `a ramp across the gap: ${r}`);
+      // Without gaps the timecodes change nothing: the same values as by frame counts, bit for bit.
+      const plain = parseCSV(toCSV({ fps: 30, names: ['jawOpen'], frames: new Float32Array(100), timecodes: null }));
+      const curve = Array.from({ length: 100 }, (_, t) => 1 + Math.sin(t / 7));
+      const timed = docOf(curve, plain.times), untimed = docOf(curve);
+      for (const doc of [timed, untimed]) {
+        stroke(doc, 50);
+        rangeOp(doc, 0, { start: 20, end: 30 }, 'offset', 0.3, 6);
+        rangeOp(doc, 0, { start: 70, end: 75 }, 'smooth', 2, 4);
+      }
+      const diff = col(timed).findIndex((v, t) => v !== col(untimed)[t]);
+      check(plain.times && diff < 0, `timecodes without a gap changed frame ${diff}`);
+    },
+  },
+  {
     name: 'unit: rig geometry decoding (layout of proto/src/rig.rs) and its refusals',
     fn: () => {
       // 3 vertices, 1 triangle, 2 shapes: shape 0 moves vertex 2, shape 1 nothing.
@@ -244,16 +286,16 @@ export const unitTests = [
   {
     name: "unit: a take's timing from its timecodes: lost rows leave a gap, the ruler reads m:ss(.f)",
     fn: () => {
-      // 30 fps with a 2 s gap after frame 2 (two rows where tracking was lost).
-      const head = 'Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen';
-      const tcs = ['00:01:59:27.000', '00:01:59:28.000', '00:01:59:29.000', '00:02:01:29.000', '00:02:02:00.000', '00:02:02:01.000'];
-      const text = [head, ...tcs.slice(0, 3).map((t) => `${t},2,0.1,0.2`), '00:02:00:00.000,0', '00:02:01:00.000,0', ...tcs.slice(3).map((t) => `${t},2,0.1,0.2`)].join('\n');
+      const text = lostRowsCSV();
       const a = parseCSV(text);
       check(a.fps === 30 && a.frames.length === 6 * 2 && a.csv === text && a.dropped === 2, `fps ${a.fps}, ${a.frames.length / 2} frames`);
       const near = (x, y) => Math.abs(x - y) < 1e-9;
       check(near(timeAt(a, 3), 2 + 2 / 30) && near(timeAt(a, 2.5), (2 / 30 + 2 + 2 / 30) / 2), `times ${Array.from(a.times)}`);
       check(near(frameAtTime(a, timeAt(a, 3.25)), 3.25) && near(frameAtTime(a, 0.05), 1.5), 'frameAtTime is not the inverse');
       check(near(duration(a), 2 + 5 / 30), `duration ${duration(a)}`);
+      // Playback shows the last frame the take's clock has reached: the gap holds frame 2.
+      const shown = [0, 1 / 30, 0.5, 2 + 2 / 30 - 1e-3, 2 + 2 / 30, 9].map((s) => frameShownAt(a, s));
+      check(shown.join() === '0,1,2,2,3,5' && frameShownAt({ fps: 30, names: ['j'], frames: new Float32Array(90), times: null }, 10 / 30) === 10, `frames shown ${shown}`);
       // A selection of the three frames before the gap lasts three frames, not the gap as well.
       check(near(selectionSeconds(a, { start: 0, end: 3 }), 3 / 30), `frames 0-2 last ${selectionSeconds(a, { start: 0, end: 3 })} s`);
       check(near(selectionSeconds(a, { start: 2, end: 4 }), 2 + 1 / 30), `frames 2-3 last ${selectionSeconds(a, { start: 2, end: 4 })} s`);

@@ -118,6 +118,39 @@ export function frameAtTime(anim, s) {
 }
 
 /**
+ * The frame on screen at time s of the take's clock: the last one whose time has come, so a gap of
+ * lost tracking holds the frame before it until the clock reaches the one after it.
+ */
+export function frameShownAt(anim, s) {
+  // The tolerance keeps a frame's own time on that frame (f / fps · fps may fall an ulp short).
+  const f = Math.floor(frameAtTime(anim, s) + 1e-6);
+  return Math.min(frameCount(anim) - 1, Math.max(0, f));
+}
+
+/**
+ * Time from frame a to frame b (integers) in frame periods of the take's rate: b − a without a gap
+ * between them. Timecodes are decimal and read in binary: within 1e-6 of a whole number of periods
+ * is that number, so the tools give a gap-free take exactly what frame counts gave it.
+ */
+export function periodsBetween(anim, a, b) {
+  if (!anim.times) return b - a;
+  const p = (anim.times[b] - anim.times[a]) * anim.fps;
+  return Math.abs(p - Math.round(p)) < 1e-6 ? Math.round(p) : p;
+}
+
+/**
+ * How many frames on one side of frame f (`dir` −1 before it, +1 after it) lie within `periods`
+ * frame periods of it on the take's clock, to the nearest period (timecodes rounded to the ms still
+ * count as on time). A gap of lost tracking longer than what is left is never reached across.
+ */
+export function framesWithin(anim, f, periods, dir) {
+  const T = frameCount(anim);
+  let n = 0;
+  for (let t = f + dir; t >= 0 && t < T && Math.abs(periodsBetween(anim, f, t)) <= periods + 0.5; t += dir) n++;
+  return n;
+}
+
+/**
  * Seconds a selection [start, end) of frames lasts: from its first frame to one frame period past
  * its last (a tracking gap after the last selected frame is not part of it).
  */

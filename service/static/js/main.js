@@ -1,7 +1,7 @@
 // The editor page: wires the model, the session, the document, the timeline, the tools and the
 // face preview together. Everything the end-to-end tests inspect is reachable as `window.facedit`.
 
-import { BadFile, duration, frameAtTime, frameCount, openBody, openNote, parseFile, selectionSeconds, timeAt } from './anim.js';
+import { BadFile, duration, frameCount, frameShownAt, openBody, openNote, parseFile, selectionSeconds, timeAt } from './anim.js';
 import { loadModel } from './model.js';
 import { Session } from './session.js';
 import { Doc } from './state.js';
@@ -54,6 +54,7 @@ function setConn(state, text) {
   const el = $('conn');
   el.dataset.state = state;
   el.textContent = text;
+  el.title = text; // the pill may be too narrow for it
 }
 
 // Loading ----------------------------------------------------------------------------------------
@@ -256,6 +257,7 @@ function openedPending(msg, model) {
   timeline.relayout();
   updateSelection(null);
   lockInfo();
+  showBrushWidth();
   timeline.setActive(Math.max(0, app.doc.ids.indexOf('lips_inner_vertical')));
   face.setGeometry(model.geometry);
   if (!model.geometry) say('The service does not expose the rig geometry: the face preview is off.', 'warn');
@@ -549,11 +551,17 @@ $('export-csv').addEventListener('click', () => exportAs('csv'));
 $('export-json').addEventListener('click', () => exportAs('json'));
 
 // Playback ---------------------------------------------------------------------------------------
+// Playback runs on the take's clock (`clock`, seconds from its first frame) and shows the last frame
+// that clock has reached (`frame`, the cursor): across a gap of lost tracking the frame before it
+// stays for as long as the capture lost it.
 let lastTick = 0;
+const playback = { clock: 0, frame: 0 };
 function play() {
   if (!app.doc || app.playing) return;
   app.playing = true;
   lastTick = performance.now();
+  playback.frame = timeline.cursor;
+  playback.clock = timeAt(app.doc.anim, playback.frame);
   $('play').innerHTML = ICONS.pause;
   $('play').setAttribute('aria-label', 'Pause');
 }
@@ -566,18 +574,29 @@ function stop() {
 }
 $('play').addEventListener('click', () => (app.playing ? stop() : play()));
 
+/** Moves the playback clock on by dt seconds, looping over the selection or the take. */
+function advancePlayback(dt) {
+  const anim = app.doc.anim;
+  const sel = $('loop-sel').checked ? timeline.selection : null;
+  const [a, b] = sel ? [sel.start, sel.end] : [0, app.doc.T];
+  // The user moved the cursor (a scrub on the ruler) since the last tick: play on from there.
+  if (timeline.cursor !== playback.frame) playback.clock = timeAt(anim, timeline.cursor);
+  playback.clock += dt;
+  // The range ends one frame period after its last frame: a gap after it is not part of it.
+  const start = timeAt(anim, a), end = timeAt(anim, b - 1) + 1 / anim.fps;
+  if (playback.clock < start || playback.clock >= end) playback.clock = start;
+  playback.frame = frameShownAt(anim, playback.clock);
+}
+
 function tick(now) {
   if (app.playing && app.doc) {
-    const dt = (now - lastTick) / 1000;
-    const sel = $('loop-sel').checked ? timeline.selection : null;
-    const [a, b] = sel ? [sel.start, sel.end] : [0, app.doc.T];
-    // By the take's clock: a gap of lost tracking lasts as long as it did in the capture.
-    let f = frameAtTime(app.doc.anim, timeAt(app.doc.anim, timeline.cursor) + dt);
-    if (f >= b || f < a) f = a;
-    timeline.cursor = f;
-    timeline.follow(f);
-    timeline.invalidate();
-    render();
+    advancePlayback((now - lastTick) / 1000);
+    if (playback.frame !== timeline.cursor) {
+      timeline.cursor = playback.frame;
+      timeline.follow(playback.frame);
+      timeline.invalidate();
+      render();
+    }
   }
   lastTick = now;
   if (faceDirty) {
@@ -705,11 +724,14 @@ for (const r of document.querySelectorAll('input[name="tool"]')) {
   r.addEventListener('change', () => { timeline.tool = document.querySelector('input[name="tool"]:checked').value; });
 }
 timeline.tool = 'brush';
-$('brush-width').addEventListener('input', () => {
-  $('brush-width-out').textContent = `${$('brush-width').value} frames`;
-  timeline.brushWidth = Number($('brush-width').value);
-});
-timeline.brushWidth = Number($('brush-width').value);
+/** The brush width, in frames at the open take's rate and as the time it stands for there. */
+function showBrushWidth() {
+  const frames = Number($('brush-width').value), fps = app.doc?.anim.fps;
+  $('brush-width-out').textContent = fps ? `${frames} frames · ${(frames / fps).toFixed(2)} s` : `${frames} frames`;
+  timeline.brushWidth = frames;
+}
+$('brush-width').addEventListener('input', showBrushWidth);
+showBrushWidth();
 
 function updateButtons() {
   const open = !!app.doc;

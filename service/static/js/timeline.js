@@ -11,7 +11,10 @@ import { frameAtTime, timeAt, timingGaps } from './anim.js';
 
 export const RULER = 26; // px
 export const HEADER = 20; // region header row
-export const LANE = 50; // one control: the smallest height; lanes grow to fill the window
+const BELOW = 4; // canvas below the last lane
+// One control's lane: LANE until the lanes are fitted to their box, then its height shared among
+// them, at least LANE_MIN (a label's two lines) and at most LANE_MAX.
+export const LANE = 50, LANE_MIN = 34, LANE_MAX = 90;
 
 const TARGET = '#7048e8'; // the requested curve: distinct from every region colour
 
@@ -26,6 +29,7 @@ export class Timeline extends EventTarget {
     super();
     this.canvas = canvas;
     this.labels = labels;
+    this.box = labels.parentElement; // the lanes' box (#timeline): the page's layout gives it its height
     this.ctx = canvas.getContext('2d');
     this.doc = null;
     this.view = { start: 0, end: 1 }; // frames, end exclusive (fractional)
@@ -43,16 +47,14 @@ export class Timeline extends EventTarget {
     canvas.addEventListener('pointerleave', () => { this.hover = null; this.invalidate(); });
     canvas.addEventListener('wheel', (e) => this.onWheel(e), { passive: false });
     new ResizeObserver(() => this.resize()).observe(canvas.parentElement);
-    window.addEventListener('resize', () => this.relayout());
+    new ResizeObserver(() => this.relayout()).observe(this.box);
   }
 
-  /** Lane height that fits every lane in the window (between LANE and 1.8 × LANE). */
+  /** Lane height that fits every lane in the lanes' box (below the ruler and the region headers). */
   fitLaneHeight() {
-    if (!this.doc) return LANE;
-    const top = this.canvas.parentElement.getBoundingClientRect().top + window.scrollY;
     const regions = new Set(this.doc.ids.map((_, k) => this.doc.control(k).region)).size;
-    const room = window.innerHeight - top - 110 - RULER - regions * HEADER;
-    return Math.max(LANE, Math.min(Math.round(LANE * 1.8), Math.floor(room / this.doc.K)));
+    const room = this.box.clientHeight - BELOW - RULER - regions * HEADER;
+    return Math.max(LANE_MIN, Math.min(LANE_MAX, Math.floor(room / this.doc.K)));
   }
 
   setDoc(doc) {
@@ -67,8 +69,9 @@ export class Timeline extends EventTarget {
     this.resize();
   }
 
-  /** Window resized: lanes may grow or shrink. */
+  /** The lanes' box resized (the window, a bar above it): lanes may grow or shrink. */
   relayout() {
+    if (!this.doc) return;
     const h = this.fitLaneHeight();
     if (h === this.laneH) return;
     this.laneH = h;
@@ -106,7 +109,7 @@ export class Timeline extends EventTarget {
         y += this.laneH;
       }
     }
-    this.height = y + 4;
+    this.height = y + BELOW;
   }
 
   laneLabel(k) {
@@ -224,6 +227,10 @@ export class Timeline extends EventTarget {
   frameAt(x) {
     return this.view.start + (x / this.width) * (this.view.end - this.view.start);
   }
+  /** The frame a click at x acts on. */
+  frameUnder(x) {
+    return Math.max(0, Math.min(this.doc.T - 1, Math.round(this.frameAt(x))));
+  }
   yOf(lane, v) {
     const [lo, hi] = this.ranges[lane.k];
     return lane.y + lane.h - 4 - ((v - lo) / (hi - lo)) * (lane.h - 8);
@@ -274,7 +281,7 @@ export class Timeline extends EventTarget {
   onDown(e) {
     if (!this.doc || e.button !== 0) return;
     const { x, y } = this.pos(e);
-    const f = Math.max(0, Math.min(this.doc.T - 1, Math.round(this.frameAt(x))));
+    const f = this.frameUnder(x);
     this.canvas.setPointerCapture(e.pointerId);
     const lane = this.laneAt(y);
     if (y < RULER || !lane) {
@@ -311,7 +318,7 @@ export class Timeline extends EventTarget {
       return;
     }
     const { x, y } = this.pos(e);
-    const f = Math.max(0, Math.min(this.doc.T - 1, Math.round(this.frameAt(x))));
+    const f = this.frameUnder(x);
     if (this.drag.kind === 'scrub') this.setCursor(f);
     else if (this.drag.kind === 'select') {
       const a = Math.min(this.drag.f0, f), b = Math.max(this.drag.f0, f) + 1;
@@ -394,24 +401,28 @@ export class Timeline extends EventTarget {
     ctx.stroke();
   }
 
-  /** Where the brush would act: its falloff over ±width frames under the pointer. */
+  /**
+   * Where the brush would act: its falloff over ±width (a time: width frames at the take's rate)
+   * around the frame under the pointer, drawn on the take's clock, so it stops at a gap as the stroke does.
+   */
   drawBrushFootprint() {
     const h = this.drag?.kind === 'brush' ? this.drag.footprint : this.hover;
     if (!h || this.tool !== 'brush' || (this.drag && this.drag.kind !== 'brush')) return;
     const lane = this.drag?.lane ?? this.laneAt(h.y);
     if (!lane) return;
     const { ctx } = this;
-    const f = this.frameAt(h.x), w = this.brushWidth ?? 20;
-    const x0 = this.xOf(f - w), x1 = this.xOf(f + w);
+    const anim = this.doc.anim;
+    const s = timeAt(anim, this.frameUnder(h.x)), w = (this.brushWidth ?? 20) / anim.fps;
+    const xAt = (u) => this.xOf(frameAtTime(anim, s + u * w));
     ctx.save();
     ctx.fillStyle = 'rgba(112, 72, 232, 0.10)';
     ctx.beginPath();
-    ctx.moveTo(x0, lane.y + lane.h);
+    ctx.moveTo(xAt(-1), lane.y + lane.h);
     for (let i = 0; i <= 40; i++) {
       const u = -1 + i / 20;
-      ctx.lineTo(this.xOf(f + u * w), lane.y + lane.h - (lane.h - 6) * 0.5 * (1 + Math.cos(Math.PI * u)));
+      ctx.lineTo(xAt(u), lane.y + lane.h - (lane.h - 6) * 0.5 * (1 + Math.cos(Math.PI * u)));
     }
-    ctx.lineTo(x1, lane.y + lane.h);
+    ctx.lineTo(xAt(1), lane.y + lane.h);
     ctx.closePath();
     ctx.fill();
     ctx.restore();

@@ -5,8 +5,13 @@
 // Range operations follow the service's semantics (service/src/pipeline/edit.rs): set / offset /
 // scale (of the excursion from the control's neutral value) / smooth (box filter of `radius` frames
 // each side), with a smoothstep ease-in/out over `ramp` frames outside the range.
+// Widths are times on the take's clock, given in frames at its rate (width / fps seconds): on a take
+// with tracking gaps (timecodes that jump) a brush or a ramp never reaches across a gap longer than
+// it, and on a take without gaps they are the frame counts they always were.
 // The presets are expanded here on the same controls and targets as the service's presets (the
 // closure targets come from the bundle through GET /v1/model when it lists them).
+
+import { frameCount, framesWithin, periodsBetween } from './anim.js';
 
 const ease = (x) => (x <= 0 ? 0 : x >= 1 ? 1 : x * x * (3 - 2 * x));
 
@@ -20,9 +25,9 @@ export class Brush {
     this.k = k;
     this.f0 = f0;
     this.v0 = v0;
-    this.w = Math.max(1, Math.round(width));
-    this.start = Math.max(0, f0 - this.w);
-    this.end = Math.min(doc.T, f0 + this.w + 1);
+    this.w = Math.max(1, Math.round(width)); // frame periods: the falloff reaches w / fps seconds each side
+    this.start = f0 - framesWithin(doc.anim, f0, this.w, -1);
+    this.end = f0 + framesWithin(doc.anim, f0, this.w, 1) + 1;
     this.before = doc.snapshot(k, this.start, this.end);
   }
 
@@ -32,7 +37,7 @@ export class Brush {
     const out = new Float32Array(this.before.length);
     for (let i = 0; i < out.length; i++) {
       const t = this.start + i;
-      out[i] = Math.max(0, this.before[i] + dv * falloff((t - this.f0) / this.w));
+      out[i] = Math.max(0, this.before[i] + dv * falloff(periodsBetween(this.doc.anim, this.f0, t) / this.w));
     }
     this.doc.write(this.k, this.start, out);
   }
@@ -44,18 +49,19 @@ export class Brush {
 }
 
 /**
- * Applies `fn(old, t)` to control k on [start, end) with a ramp of `ramp` frames each side that
- * blends from the old curve to the new one. Returns the change record for `commit`.
+ * Applies `fn(old, t)` to control k on [start, end) with a ramp of `ramp` frame periods each side
+ * that blends from the old curve to the new one. Returns the change record for `commit`.
  */
 export function applyRange(doc, k, start, end, ramp, fn) {
-  const a = Math.max(0, start - ramp), b = Math.min(doc.T, end + ramp);
+  const rampIn = rampFrames(doc.anim, start, ramp, -1), rampOut = rampFrames(doc.anim, end - 1, ramp, 1);
+  const a = Math.max(0, start - rampIn), b = Math.min(doc.T, end + rampOut);
   const before = doc.snapshot(k, a, b);
   const out = new Float32Array(b - a);
   for (let t = a; t < b; t++) {
     const old = before[t - a];
     let w = 1;
-    if (t < start) w = ease((t - (start - ramp) + 1) / (ramp + 1));
-    else if (t >= end) w = ease((end + ramp - t) / (ramp + 1));
+    if (t < start) w = ease((t - (start - rampIn) + 1) / (rampIn + 1));
+    else if (t >= end) w = ease((end + rampOut - t) / (rampOut + 1));
     // Distances stay non-negative: the target is clamped (not the eased value, so a ramp towards
     // a target below 0 still eases over all its frames), and written as it is inside the range.
     const edited = Math.max(0, fn(old, Math.min(Math.max(t, start), end - 1), t));
@@ -63,6 +69,20 @@ export function applyRange(doc, k, start, end, ramp, fn) {
   }
   doc.write(k, a, out);
   return { k, start: a, before };
+}
+
+/**
+ * The ramp beyond `edge` on side `dir` (−1 before, +1 after), in frames: the service's ease ramps
+ * count frames, so the time `ramp / fps` is converted once per side, at its edge, to the frames that
+ * lie within it on the take's clock. A gap there shortens that side's ramp (to nothing when the
+ * gap comes first), and the service's smoothstep then eases over the frames left: the edit never
+ * reaches across the gap, and the other side keeps its whole ramp. The take's own end cuts a ramp
+ * without shortening it, as the service does.
+ */
+function rampFrames(anim, edge, ramp, dir) {
+  const n = framesWithin(anim, edge, ramp, dir);
+  const next = edge + dir * (n + 1);
+  return next < 0 || next >= frameCount(anim) ? ramp : n;
 }
 
 /** Moving average of radius r (frames each side), reading the curve outside the range as context. */
