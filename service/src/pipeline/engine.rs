@@ -208,8 +208,8 @@ impl Engine {
     }
 
     /// Cleans a noisy animation through controls → regressor → autoencoder: every region
-    /// channel becomes `input + strength · (f(controls(input)) − input)`; strength 0 returns the
-    /// input, 1 the networks' output.
+    /// channel becomes `input + strength · (f(controls(input)) − input)`, f clamped to [0, 1];
+    /// strength 0 returns the input, 1 the networks' output.
     pub fn clean(&self, anim: &Animation, strength: f32) -> Result<Animation, PipelineError> {
         if !(strength.is_finite() && (0.0..=1.0).contains(&strength)) {
             return Err(PipelineError::invalid("strength", format!("{strength} is not in [0, 1]")));
@@ -228,7 +228,10 @@ impl Engine {
                 let Some(col) = prep.map.canonical_to_column[*c] else { continue };
                 for t in 0..anim.len() {
                     let w = anim.frames[[t, col]];
-                    out.frames[[t, col]] = (w + strength * (y[[t, j]] - w)).clamp(0.0, 1.0);
+                    // The networks' weight clamped first, so a strength blends between the
+                    // input and the strength-1 answer (an output below 0 used to pull a
+                    // half-strength clean all the way to it).
+                    out.frames[[t, col]] = (w + strength * (y[[t, j]].clamp(0.0, 1.0) - w)).clamp(0.0, 1.0);
                 }
             }
         }

@@ -169,6 +169,19 @@ fn clean_and_synthesize() {
     assert!(matches!(e.synthesize(&bad), Err(PipelineError::Invalid { field, .. }) if field == "names[0]"));
 }
 
+#[test]
+fn a_partial_clean_blends_the_input_with_the_full_one() {
+    let Some(e) = default_engine() else { return };
+    let Some(take) = testutil::real_take("alexdjulin/apfel.csv") else { return };
+    let a = head(&take, 300);
+    let full = e.clean(&a, 1.0).unwrap();
+    for s in [0.25f32, 0.5, 0.75] {
+        let part = e.clean(&a, s).unwrap();
+        let worst = ndarray::Zip::from(&part.frames).and(&a.frames).and(&full.frames).fold(0.0f32, |m, p, x, f| m.max((p - (x + s * (f - x))).abs()));
+        assert!(worst < 1e-6, "strength {s}: {worst} off the blend");
+    }
+}
+
 /// `anim` (30 fps) without frames `a..b`, its timecodes showing the drop.
 fn with_dropped_frames(anim: &Animation, a: usize, b: usize) -> Animation {
     let kept: Vec<usize> = (0..anim.len()).filter(|t| !(a..b).contains(t)).collect();
