@@ -195,8 +195,11 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
             }
             continue;
         }
+        // The file's own line in every message: frame indices skip tracking-lost rows and value
+        // indices skip the Timecode and count columns, so neither finds the line in an editor.
+        let line = record.position().map_or(0, csv::Position::line);
         if record.len() != headers.len() {
-            return Err(PipelineError::invalid(format!("frames[{t}]"), format!("{} fields, header has {}", record.len(), headers.len())));
+            return Err(PipelineError::invalid(format!("frames[{t}]"), format!("line {line}: {} fields, header has {}", record.len(), headers.len())));
         }
         if let Some(c) = tc_col {
             timecodes.push(record.get(c).unwrap_or_default().to_owned());
@@ -204,7 +207,7 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
         for (k, &c) in cols.iter().enumerate() {
             let v = record.get(c).unwrap_or_default();
             let v: f32 = v.parse().map_err(|_| {
-                PipelineError::invalid(format!("frames[{t}][{k}]"), format!("{v:?} ({}) is not a number", names[k]))
+                PipelineError::invalid(format!("frames[{t}][{k}]"), format!("line {line}, column {}: {v:?} is not a number", names[k]))
             })?;
             values.push(v);
         }
@@ -507,6 +510,17 @@ mod tests {
         let text = "Timecode,JawOpen\n00:00:00:00.000,0.1\n00:00:00:01.000,x\n";
         let err = parse(text, None).unwrap_err();
         assert!(matches!(err, PipelineError::Invalid { ref field, .. } if field == "frames[1][0]"), "{err:?}");
+    }
+
+    #[test]
+    fn a_bad_row_is_told_by_its_line_in_the_file() {
+        // A tracking-lost row before it: frame 1 is the file's line 4.
+        let head = "Timecode,BlendShapeCount,JawOpen,MouthClose\n00:00:00:00.000,2,0.1,0\n00:00:00:01.000,0\n";
+        let err = parse(&format!("{head}00:00:00:02.000,2,0.2,x\n"), None).unwrap_err();
+        let PipelineError::Invalid { field, message } = err else { panic!("{err:?}") };
+        assert_eq!((field.as_str(), message.as_str()), ("frames[1][1]", "line 4, column MouthClose: \"x\" is not a number"));
+        let err = parse(&format!("{head}00:00:00:02.000,2,0.2\n"), None).unwrap_err();
+        assert!(err.to_string().contains("line 4: 3 fields, header has 4"), "{err}");
     }
 
     #[test]
