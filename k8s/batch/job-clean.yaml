@@ -1,6 +1,6 @@
 # `facedit clean` over a take library, split across N pods: pod i runs --shard i/N (the takes
 # whose path hashes to i). Outputs are written atomically and a re-run skips the ones
-# already complete and newer than their take, so a retried pod (or a re-applied Job) resumes
+# already complete and made from their take as it is, so a retried pod (or a re-applied Job) resumes
 # without losing or duplicating work. N = completions = parallelism = FACEDIT_SHARDS.
 apiVersion: batch/v1
 kind: Job
@@ -14,7 +14,8 @@ spec:
   completions: 4
   parallelism: 4
   # Each shard may be retried twice (facedit exits 1 when a take failed; the retry redoes only
-  # the failed takes). A usage error (exit 2) will not fix itself: that shard fails at once.
+  # the failed takes; 3 when it stopped because the service was down, and the retry resumes).
+  # A usage error or a refused API key (exit 2) will not fix itself: that shard fails at once.
   backoffLimitPerIndex: 2
   podFailurePolicy:
     rules:

@@ -81,7 +81,7 @@ fn session_messages_snapshot() {
             amount: 0.25,
             ramp: 2,
         }],
-        locks: vec![],
+        locks: None,
     };
     snapshot(
         &edit,

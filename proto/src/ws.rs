@@ -26,14 +26,15 @@ pub enum ClientMessage {
         #[serde(default)]
         options: SessionOptions,
     },
-    /// Applies `ops` on top of the current state; `locks`, when non-empty, replace the session's.
-    /// `seq` must be greater than that of the last edit the session accepted (an edit refused,
-    /// or answered `busy`, may be sent again with its own).
+    /// Applies `ops` on top of the current state. `locks`, when present, replace the session's
+    /// (`[]` clears them); an edit without `locks` keeps them. `seq` must be greater than that
+    /// of the last edit the session accepted (an edit refused, or answered `busy`, may be sent
+    /// again with its own).
     Edit {
         seq: u64,
         ops: Vec<EditOp>,
-        #[serde(default, skip_serializing_if = "Vec::is_empty")]
-        locks: Vec<Lock>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        locks: Option<Vec<Lock>>,
     },
     /// Asks for the whole current animation.
     Export {

@@ -8,7 +8,7 @@ use facedit_proto as wire;
 
 use crate::pipeline::controls::ControlRig;
 use crate::pipeline::edit::{Edit, EditOp, EditRequest, FrameRange, Lock, Mode, Preset, SetValue, MAX_CM, MAX_RAMP};
-use crate::pipeline::{Animation, PipelineError};
+use crate::pipeline::{Animation, Engine, PipelineError};
 
 /// Presets accepted as edit `op`s, as listed by `GET /v1/model`.
 pub const PRESETS: [&str; 5] = ["close_mouth", "open_mouth", "insert_blink", "smile", "raise_brows"];
@@ -16,7 +16,8 @@ pub const PRESETS: [&str; 5] = ["close_mouth", "open_mouth", "insert_blink", "sm
 /// Largest accepted `scale` factor magnitude.
 pub const MAX_FACTOR: f32 = 100.0;
 
-/// What edits are checked against: the rig's control ids and the animation's length and rate.
+/// What edits are checked against: the rig's control ids, the animation's length and rate, and
+/// which regions it carries channels of.
 pub struct EditTarget<'a> {
     pub rig: &'a ControlRig,
     /// Frames of the animation being edited.
@@ -25,12 +26,26 @@ pub struct EditTarget<'a> {
     pub fps: f64,
     /// Most edits (and most locks) in one request.
     pub max_edits: usize,
+    /// Per control, the region it drives when the animation has none of its channels.
+    unwritten: Vec<Option<&'a str>>,
 }
 
 impl<'a> EditTarget<'a> {
-    /// Edits of `anim`, with the controls of `rig`, at most `max_edits` of them.
-    pub fn of(rig: &'a ControlRig, anim: &Animation, max_edits: usize) -> Self {
-        EditTarget { rig, frames: anim.len(), fps: anim.fps, max_edits }
+    /// Edits of `anim` on `engine`'s controls, at most `max_edits` of them. Refused on `names`
+    /// when none of the animation's names is a channel of the model.
+    pub fn of(engine: &'a Engine, anim: &Animation, max_edits: usize) -> Result<Self, PipelineError> {
+        let unwritten = engine.unwritten_regions(&anim.names)?;
+        Ok(EditTarget { rig: engine.rig(), frames: anim.len(), fps: anim.fps, max_edits, unwritten })
+    }
+
+    /// Refuses `edits` (one op's) when one drives a region the animation has no channel of:
+    /// it could change nothing, and an unchanged answer would read as an edit that worked.
+    fn writes(&self, edits: &[Edit]) -> Result<(), PipelineError> {
+        let unwritten = edits.iter().find_map(|e| self.rig.index(&e.control).and_then(|k| self.unwritten[k]));
+        match unwritten {
+            Some(region) => Err(PipelineError::invalid("op", format!("the animation has none of the {region} channels this edit moves (are its names ARKit blendshapes?): it would change nothing"))),
+            None => Ok(()),
+        }
     }
 
     /// Checks `start..end` (end exclusive) against the animation and the ramp against its length.
@@ -82,7 +97,8 @@ pub fn edit_request(
     }
     let mut edits = Vec::with_capacity(ops.len());
     for (i, op) in ops.iter().enumerate() {
-        edits.extend(edit_op(op, target).map_err(|e| e.within(&format!("{ops_field}[{i}]")))?);
+        let op_edits = edit_op(op, target).and_then(|e| target.writes(&e).map(|()| e));
+        edits.extend(op_edits.map_err(|e| e.within(&format!("{ops_field}[{i}]")))?);
     }
     let locks = locks
         .iter()

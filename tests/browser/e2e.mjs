@@ -816,6 +816,16 @@ const tests = [
       check(res.lockedMoved === 0, `${res.lockedMoved} locked frames changed weights`);
       check(res.freeMoved > 10, 'the smile did not apply outside the lock');
       await page.click('#clear-locks');
+      await idle(page);
+      // Cleared in the service too (the page sends `locks: []`): the smile's reach moves the
+      // frames that were locked.
+      const freed = await page.evaluate(({ lock }) => {
+        const { doc } = window.facedit;
+        let moved = 0;
+        for (let t = lock.start; t < lock.end; t++) if (doc.weights.subarray(t * doc.C, (t + 1) * doc.C).some((w, c) => w !== doc.anim.frames[t * doc.C + c])) moved++;
+        return moved;
+      }, { lock });
+      check(freed > 0, 'the cleared lock still holds its frames');
       // Insert a blink where the eyes are open.
       const lids = await curve(page, 'eyelid_left', 'original');
       const T = lids.length;

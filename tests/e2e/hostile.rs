@@ -1,9 +1,10 @@
 //! Hostile input, table-driven: malformed CSV and JSON bodies, absurd numbers, bad ranges, deep
 //! nesting, wrong content types and oversize bodies. Every case must get a 4xx whose body is the
 //! project's JSON error (`{"error": {"code", "message", "field"}}`), and the server must keep
-//! serving: `/healthz` after each case and one valid edit at the end.
+//! serving: `/healthz` after each case and one valid edit at the end. Malformed WebSocket
+//! messages get an `error` naming their field (and `seq` when valid), the session open.
 
-use facedit_proto::{self as wire, EditOp, EditRequest, ErrorBody};
+use facedit_proto::{self as wire, ClientMessage, EditOp, EditRequest, ErrorBody, ErrorCode, ExportFormat, ServerMessage, SessionOptions};
 use facedit_service::config::Config;
 use facedit_tests::{animation, model, Server};
 
@@ -265,6 +266,13 @@ fn animation_cases(anim: &wire::Animation) -> Vec<Case> {
             BAD,
         ),
         json("json not an object", "/v1/controls", "[1,2,3]", BAD),
+        json("json empty array as an edit request", "/v1/edit", "[]", &[400]),
+        json(
+            "json animation as an array of its fields",
+            "/v1/controls",
+            format!("[60, {:?}, [[0.1]]]", anim.names[..1].to_vec()),
+            &[400],
+        ),
         json("json empty body", "/v1/controls", "", BAD),
         json("json deep array nesting", "/v1/controls", deep, BAD),
         json(
@@ -495,6 +503,14 @@ fn edit_cases(anim: &wire::Animation, control: &str) -> Vec<Case> {
             "/v1/edit",
             serde_json::to_vec(&lock_range).expect("serialise"),
             BAD,
+        ),
+        json(
+            "edit lock as an empty array",
+            "/v1/edit",
+            serde_json::to_string(&EditRequest { animation: Some(anim.clone()), ..Default::default() })
+                .expect("serialise")
+                .replacen("\"locks\":[]", "\"locks\":[[]]", 1),
+            &[400],
         ),
         json(
             "edit animation and animation_csv",
@@ -752,5 +768,91 @@ async fn strangers_get_nothing_on_a_real_port() {
     let url = format!("ws://{}/v1/session?api_key={key}", server.addr);
     assert!(tokio_tungstenite::connect_async(url).await.is_ok(), "the upgrade with the key");
     assert_eq!(server.get("/healthz").await.status, 200, "probes stay open");
+    server.stop(std::time::Duration::from_secs(10)).await.expect("stop");
+}
+
+/// `msg` as JSON text with the field at `pointer` (`/animation/fps`) set to the raw JSON `token`
+/// (which may be no JSON at all: `NaN`), or removed when `None`.
+fn message_with(msg: &ClientMessage, pointer: &str, token: Option<&str>) -> String {
+    const MARK: &str = "\u{1}token\u{1}";
+    let mut json = serde_json::to_value(msg).expect("serialise");
+    let (parent, key) = pointer.rsplit_once('/').expect("a JSON pointer");
+    match (json.pointer_mut(parent).expect("the field's parent"), token) {
+        (serde_json::Value::Object(fields), Some(_)) => {
+            fields.insert(key.into(), MARK.into());
+        }
+        (serde_json::Value::Object(fields), None) => {
+            fields.remove(key);
+        }
+        (serde_json::Value::Array(items), Some(_)) => items[key.parse::<usize>().expect("an index")] = MARK.into(),
+        (other, _) => panic!("{pointer}: no field in {other}"),
+    }
+    json.to_string().replacen(&serde_json::to_string(MARK).expect("serialise"), token.unwrap_or(""), 1)
+}
+
+/// A malformed message: a valid one, the field changed (a JSON pointer) and its raw value (or
+/// None: removed); then the `seq` its error carries, the field it names, words of its message.
+type MessageCase<'a> = (&'a ClientMessage, &'a str, Option<&'a str>, Option<u64>, Option<&'a str>, &'a str);
+
+#[tokio::test]
+async fn malformed_messages_get_an_error_naming_their_field_and_the_session_keeps_serving() {
+    let server = Server::start().await;
+    let info = model(&server).await;
+    let anim = animation(&info.channels, 32, info.fps);
+    let open = ClientMessage::Open { animation: Some(anim.clone()), animation_csv: None, options: SessionOptions::default() };
+    let lock = wire::Lock { channels: vec![anim.names[0].clone()], start: Some(0), end: Some(4) };
+    let edit = ClientMessage::Edit { seq: 7, ops: vec![EditOp::CloseMouth { start: 0, end: 4, ramp: 0 }], locks: Some(vec![lock]) };
+    let export = ClientMessage::Export { seq: 8, format: ExportFormat::Json };
+    let cases: &[MessageCase] = &[
+        (&open, "/animation/fps", Some("\"30\""), None, Some("animation.fps"), "expected f64"),
+        (&open, "/animation/fps", None, None, Some("animation.fps"), "missing field `fps`"),
+        (&open, "/options/mode", Some("\"fast\""), None, Some("options.mode"), "unknown mode \"fast\"; expected preserve or regenerate"),
+        (&open, "/options/binary", Some("\"yes\""), None, Some("options.binary"), "expected a boolean"),
+        (&open, "/options/colour", Some("1"), None, Some("options.colour"), "unknown field `colour`"),
+        (&open, "/options", Some("[]"), None, Some("options"), "expected a JSON object, got an array"),
+        (&open, "/animation/frames/0", Some("[NaN]"), None, Some("animation.frames[0][0]"), "JSON has no NaN or Infinity"),
+        (&edit, "/locks/0/channels", Some("\"jawOpen\""), Some(7), Some("locks[0].channels"), "expected an array"),
+        (&edit, "/locks/0/start", Some("-1"), Some(7), Some("locks[0].start"), "invalid value: integer `-1`"),
+        (&edit, "/ops", Some("\"close_mouth\""), Some(7), Some("ops"), "expected an array"),
+        (&edit, "/ops/0/op", Some("\"wiggle\""), Some(7), Some("ops[0].op"), "unknown op \"wiggle\"; expected one of set, offset,"),
+        // Broken before its `seq` (keys in alphabetical order), the message has none.
+        (&edit, "/ops/0/end", Some("Infinity"), None, Some("ops[0].end"), "JSON has no NaN or Infinity"),
+        (&edit, "/seq", Some("-1"), None, Some("seq"), "invalid value: integer `-1`"),
+        (&edit, "/seq", Some("1.5"), None, Some("seq"), "1.5"),
+        (&edit, "/seq", Some("\"20\""), None, Some("seq"), "invalid type: string \"20\""),
+        (&edit, "/type", Some("\"wiggle\""), Some(7), Some("type"), "unknown type \"wiggle\"; expected one of open, edit, export"),
+        (&export, "/format", Some("\"xml\""), Some(8), Some("format"), "unknown format \"xml\"; expected json or csv"),
+    ];
+    let mut client = server.session().await.expect("session");
+    let mut failures = Vec::new();
+    let raw = [("not json", "the message is not valid JSON"), ("[]", "expected a JSON object, got an array"), ("", "the message is empty")];
+    let sent = cases
+        .iter()
+        .map(|&(msg, pointer, token, seq, field, says)| (message_with(msg, pointer, token), seq, field, says))
+        .chain(raw.iter().map(|&(text, says)| (text.to_owned(), None, None, says)));
+    for (text, seq, field, says) in sent {
+        client.send_raw(&text).await.expect("send");
+        match client.recv_json().await.expect("an answer") {
+            ServerMessage::Error { seq: got, error }
+                if (got, error.code, error.field.as_deref()) == (seq, ErrorCode::BadRequest, field) && error.message.contains(says) => {}
+            other => {
+                let text: String = text.chars().take(160).collect();
+                failures.push(format!("{text}\n  expected seq {seq:?}, field {field:?}, {says:?}; got {other:?}"))
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{} of {} messages:\n{}", failures.len(), cases.len() + raw.len(), failures.join("\n"));
+    // None of them opened or changed the session: it opens and edits as usual.
+    client.send(&open).await.expect("send");
+    assert!(matches!(client.recv_json().await.expect("opened"), ServerMessage::Opened { .. }));
+    client.send(&edit).await.expect("send");
+    loop {
+        match client.recv_json().await.expect("an answer") {
+            ServerMessage::Frames { .. } => continue,
+            ServerMessage::Done { seq, .. } => break assert_eq!(seq, 7),
+            other => panic!("expected the edit's frames and done, got {other:?}"),
+        }
+    }
+    client.close().await.expect("close");
     server.stop(std::time::Duration::from_secs(10)).await.expect("stop");
 }

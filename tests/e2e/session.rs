@@ -138,7 +138,7 @@ fn edit(seq: u64, op: EditOp) -> ClientMessage {
     ClientMessage::Edit {
         seq,
         ops: vec![op],
-        locks: vec![],
+        locks: None,
     }
 }
 
@@ -844,6 +844,30 @@ async fn a_client_slow_to_read_a_long_export_is_not_taken_for_silent() -> Result
     let quiet = tokio::time::timeout(Duration::from_millis(2500), client.recv()).await;
     assert!(quiet.is_err(), "the server sent something other than pings: {quiet:?}");
     export(&mut client, 2).await?;
+    server.stop(Duration::from_secs(10)).await?;
+    Ok(())
+}
+
+#[tokio::test]
+async fn locks_stay_until_an_edit_sends_others_and_an_empty_list_clears_them() -> Result<(), Error> {
+    let server = Server::start().await;
+    let info = model(&server).await;
+    let anim = animation(&info.channels, 240, info.fps);
+    let jaw = anim.names.iter().position(|n| n == "jawOpen").ok_or("no jawOpen")?;
+    let jaw_at = |a: &wire::Animation| a.frames[20..60].iter().map(|row| row[jaw]).collect::<Vec<_>>();
+    let mut client = server.session().await?;
+    let (_, window) = open(&mut client, &anim, SessionOptions::default()).await?;
+    let lock = wire::Lock { channels: vec!["jawOpen".into()], start: Some(20), end: Some(60) };
+    let mut local = anim.frames.clone();
+    // Sent with locks, then without (kept), then with none (cleared).
+    for (seq, locks, locked) in [(1, Some(vec![lock])), (2, None), (3, Some(vec![]))].into_iter().zip([true, true, false]).map(|((s, l), k)| (s, l, k)) {
+        let op = offset("lips_inner_vertical", 20, 60, 0.2 * seq as f32);
+        client.send(&ClientMessage::Edit { seq, ops: vec![op], locks }).await?;
+        computed(&mut client, &mut local, window).await?;
+        let now = export(&mut client, 100 + seq).await?;
+        assert_eq!(jaw_at(&now) == jaw_at(&anim), locked, "edit {seq}: jawOpen locked: {locked}");
+    }
+    client.close().await?;
     server.stop(Duration::from_secs(10)).await?;
     Ok(())
 }

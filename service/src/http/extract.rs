@@ -1,6 +1,8 @@
 //! Request extractors and response bodies whose failures are our error shape.
 //!
 //! - [`Json`]: a JSON body; a rejection names the offending field (`edits[0].op`).
+//! - [`parse_json_document`]: the one JSON reader of REST bodies and WebSocket messages: an
+//!   error names the field and says what to fix in JSON's words; an array is no object.
 //! - [`AnimationBody`]: an animation sent as JSON or as Live Link Face CSV (`text/csv`).
 //! - [`Query`]: a query string, rejected with the field's name.
 //! - [`AnimationReply`]: an animation answered as JSON or CSV, after the request's `Accept`.
@@ -157,23 +159,124 @@ async fn body_bytes(req: Request, state: &AppState) -> Result<Bytes, AppError> {
     })
 }
 
-/// Parses JSON, naming the field where it failed.
+/// Parses a JSON body, naming the field where it failed (see [`parse_json_document`]).
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, AppError> {
+    parse_json_document(bytes, "the body")
+}
+
+/// Parses one JSON document of type `T`, REST body or WebSocket message alike: an error names
+/// the field where it failed and says what to fix in JSON's words (`client_message`); `what`
+/// names the document in them (`the body`, `the message`). A JSON array is refused where `T`
+/// has an object (`strict`).
+pub fn parse_json_document<T: DeserializeOwned>(bytes: &[u8], what: &str) -> Result<T, AppError> {
     // A UTF-8 byte-order mark (some Windows editors write one) is no part of the document.
     let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
     let de = &mut serde_json::Deserializer::from_slice(bytes);
-    let value = serde_path_to_error::deserialize(&mut *de).map_err(|err| {
-        let (path, message) = (err.path().clone(), err.into_inner().to_string());
-        AppError::BadRequest { field: error_field(bytes, &path, &message), message }
+    let value = serde_path_to_error::deserialize(strict::Objects(&mut *de)).map_err(|err| {
+        let path = err.path().clone();
+        let err = err.into_inner();
+        let field = error_field(bytes, &path, &err.to_string());
+        AppError::BadRequest { message: client_message(bytes, what, &err, field.as_deref()), field }
     })?;
     // One document per body: `{..} xx` or `{..}{..}` is not what the client meant to send.
     de.end().map_err(|err| AppError::BadRequest { field: None, message: format!("after the JSON document: {err}") })?;
     Ok(value)
 }
 
+/// serde_json's error in words a client who sent JSON knows: no Rust type names (`struct
+/// EditRequest` is `a JSON object`), an empty document or one that is not JSON said so, a
+/// NaN or Infinity literal explained, an unknown name listed with the names `field` takes.
+/// The one place that words JSON errors, for REST bodies and WebSocket messages alike.
+fn client_message(bytes: &[u8], what: &str, err: &serde_json::Error, field: Option<&str>) -> String {
+    let said = err.to_string();
+    // serde_json ends a message with its position; the rewording keeps it at the end.
+    let position = (err.line() > 0).then(|| said.rfind(" at line ")).flatten();
+    let (said, at) = position.map_or((said.as_str(), ""), |i| said.split_at(i));
+    if bytes.trim_ascii().is_empty() {
+        return format!("{what} is empty: send a JSON object");
+    }
+    if (err.is_syntax() || err.is_eof()) && serde_json::from_slice::<serde::de::IgnoredAny>(bytes).is_err() {
+        if is_non_finite(token_at(bytes, err.line(), err.column())) {
+            return format!("JSON has no NaN or Infinity: values must be finite numbers{at}");
+        }
+        return format!("{what} is not valid JSON: {}{at}", reworded(said, SYNTAX_WORDS));
+    }
+    // Valid JSON, yet a syntax error: serde_json's answer to a name (an enum) given as a
+    // number, null, a boolean or an array.
+    if err.is_syntax() && said == "expected value" {
+        return format!("expected a string{at}");
+    }
+    if let Some(message) = unknown_name(said, field) {
+        return format!("{message}{at}");
+    }
+    format!("{}{at}", without_type_names(&reworded(said, DATA_WORDS)))
+}
+
+/// serde_json's words for a document that is not JSON, and the client's.
+const SYNTAX_WORDS: &[(&str, &str)] = &[
+    ("expected ident", "expected a JSON value"),
+    ("expected value", "expected a JSON value"),
+    ("EOF while parsing a list", "it ends inside an array"),
+    ("EOF while parsing an object", "it ends inside an object"),
+    ("EOF while parsing a string", "it ends inside a string"),
+    ("EOF while parsing a value", "it ends where a value should be"),
+    ("recursion limit exceeded", "it nests arrays or objects more than 128 deep"),
+];
+
+/// serde's words for JSON values of the wrong kind, and JSON's.
+const DATA_WORDS: &[(&str, &str)] = &[
+    ("variant identifier", "a string"),
+    ("a sequence", "an array"),
+    ("invalid type: sequence", "invalid type: array"),
+    ("invalid type: map", "invalid type: object"),
+];
+
+fn reworded(message: &str, words: &[(&str, &str)]) -> String {
+    words.iter().fold(message.to_owned(), |m, (serde, client)| m.replace(serde, client))
+}
+
+/// `expected struct Animation` (or an internally tagged enum, an op) is `expected a JSON object`.
+fn without_type_names(message: &str) -> String {
+    let mut out = message.to_owned();
+    for kind in ["expected internally tagged enum ", "expected struct "] {
+        while let Some(start) = out.find(kind) {
+            let name = &out[start + kind.len()..];
+            let len = name.find(|c: char| !(c.is_alphanumeric() || c == '_' || c == ':')).unwrap_or(name.len());
+            out.replace_range(start..start + kind.len() + len, "expected a JSON object");
+        }
+    }
+    out
+}
+
+/// serde's `unknown variant `xml`, expected `json` or `csv`` as `unknown format "xml";
+/// expected json or csv`, named after the field (`op`, `mode`, `type`).
+fn unknown_name(message: &str, field: Option<&str>) -> Option<String> {
+    let (given, expected) = message.strip_prefix("unknown variant `")?.split_once("`, expected ")?;
+    let noun = field.and_then(|f| f.rsplit('.').next()).and_then(|f| f.split('[').next()).filter(|n| !n.is_empty());
+    Some(format!("unknown {} {given:?}; expected {}", noun.unwrap_or("name"), expected.replace('`', "")))
+}
+
+/// The word of `bytes` at serde_json's error position (1-based line, byte column, pointing
+/// at or just past it): the run of letters, digits, signs and dots there.
+fn token_at(bytes: &[u8], line: usize, column: usize) -> &[u8] {
+    let line_start: usize = bytes.split(|&b| b == b'\n').take(line.saturating_sub(1)).map(|l| l.len() + 1).sum();
+    let at = (line_start + column.saturating_sub(1)).min(bytes.len());
+    let in_word = |b: &u8| b.is_ascii_alphanumeric() || matches!(b, b'-' | b'+' | b'.');
+    let start = bytes[..at].iter().rposition(|b| !in_word(b)).map_or(0, |i| i + 1);
+    let end = bytes[at..].iter().position(|b| !in_word(b)).map_or(bytes.len(), |i| at + i);
+    &bytes[start..end]
+}
+
+/// `NaN`, `Infinity`, `-Infinity` (Python's, JavaScript's) or `nan`, `inf` (C's): numbers JSON
+/// does not have.
+fn is_non_finite(token: &[u8]) -> bool {
+    let unsigned = token.strip_prefix(b"-").or_else(|| token.strip_prefix(b"+")).unwrap_or(token);
+    [&b"nan"[..], b"inf", b"infinity"].iter().any(|word| unsigned.eq_ignore_ascii_case(word))
+}
+
 /// The field a JSON parse error is about: its path without the segments serde could not name
 /// (`?`, e.g. in a syntax error), the field a missing, unknown or duplicate field error names
-/// appended, and inside an edit op the op's own field. None at the document's root.
+/// appended, else inside an edit op the op's own field. None at the document's root.
 fn error_field(bytes: &[u8], path: &serde_path_to_error::Path, message: &str) -> Option<String> {
     let mut field = path.to_string().split('.').filter(|s| !s.is_empty() && *s != "?").collect::<Vec<_>>().join(".");
     let named = ["missing field `", "unknown field `", "duplicate field `"]
@@ -181,7 +284,8 @@ fn error_field(bytes: &[u8], path: &serde_path_to_error::Path, message: &str) ->
         .find_map(|p| message.strip_prefix(p).and_then(|rest| rest.split('`').next()));
     // An unknown field's path already ends at it; a missing one's at its parent.
     let named = named.filter(|name| field.rsplit('.').next() != Some(*name));
-    if let Some(inner) = inside_edit_op(bytes, path).or(named.map(str::to_owned)) {
+    // The name first: the op read again as a JSON value has lost a duplicate field.
+    if let Some(inner) = named.map(str::to_owned).or_else(|| inside_edit_op(bytes, path)) {
         field = join_field(&field, &inner);
     }
     (!field.is_empty()).then_some(field)
@@ -348,6 +452,236 @@ impl IntoResponse for AnimationReply {
                 }
                 Err(err) => AppError::from(err).into_response(),
             },
+        }
+    }
+}
+
+/// A deserializer that refuses a JSON array where an object is expected. serde reads a struct
+/// from a sequence too, its fields by position, so `[]` would pass as an object whose fields
+/// all have defaults (an edit request, a lock on everything). [`Objects`] wraps a deserializer
+/// and everything it hands on (the values inside maps, arrays and options), and only changes
+/// what a struct, or an internally tagged enum (an edit op), does with a sequence.
+mod strict {
+    use serde::de::{self, DeserializeSeed, Deserializer, EnumAccess, MapAccess, SeqAccess, VariantAccess, Visitor};
+    use std::fmt;
+
+    /// `D`, refusing arrays where an object is expected.
+    pub struct Objects<D>(pub D);
+
+    /// A visitor, or the map, sequence or enum it is given, whose inner values are read through
+    /// [`Objects`]; `objects_only` when a sequence is refused.
+    struct Wrap<V> {
+        inner: V,
+        objects_only: bool,
+    }
+
+    fn wrap<V>(inner: V) -> Wrap<V> {
+        Wrap { inner, objects_only: false }
+    }
+
+    macro_rules! deserialize {
+        ($($method:ident)*) => {$(
+            fn $method<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, D::Error> {
+                self.0.$method(wrap(visitor))
+            }
+        )*};
+    }
+
+    impl<'de, D: Deserializer<'de>> Deserializer<'de> for Objects<D> {
+        type Error = D::Error;
+
+        deserialize! {
+            deserialize_bool deserialize_i8 deserialize_i16 deserialize_i32 deserialize_i64
+            deserialize_i128 deserialize_u8 deserialize_u16 deserialize_u32 deserialize_u64
+            deserialize_u128 deserialize_f32 deserialize_f64 deserialize_char deserialize_str
+            deserialize_string deserialize_bytes deserialize_byte_buf deserialize_option
+            deserialize_unit deserialize_seq deserialize_map deserialize_identifier
+            deserialize_ignored_any
+        }
+
+        fn deserialize_any<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, D::Error> {
+            // An internally tagged enum reads any value and takes its tag from the first
+            // element of a sequence; on the wire it is an object. serde names no other way to
+            // tell it apart than the visitor's description.
+            let objects_only = Expecting(&visitor).to_string().starts_with("internally tagged enum");
+            self.0.deserialize_any(Wrap { inner: visitor, objects_only })
+        }
+
+        fn deserialize_struct<V: Visitor<'de>>(
+            self,
+            name: &'static str,
+            fields: &'static [&'static str],
+            visitor: V,
+        ) -> Result<V::Value, D::Error> {
+            self.0.deserialize_struct(name, fields, Wrap { inner: visitor, objects_only: true })
+        }
+
+        fn deserialize_unit_struct<V: Visitor<'de>>(self, name: &'static str, visitor: V) -> Result<V::Value, D::Error> {
+            self.0.deserialize_unit_struct(name, wrap(visitor))
+        }
+
+        fn deserialize_newtype_struct<V: Visitor<'de>>(self, name: &'static str, visitor: V) -> Result<V::Value, D::Error> {
+            self.0.deserialize_newtype_struct(name, wrap(visitor))
+        }
+
+        fn deserialize_tuple<V: Visitor<'de>>(self, len: usize, visitor: V) -> Result<V::Value, D::Error> {
+            self.0.deserialize_tuple(len, wrap(visitor))
+        }
+
+        fn deserialize_tuple_struct<V: Visitor<'de>>(
+            self,
+            name: &'static str,
+            len: usize,
+            visitor: V,
+        ) -> Result<V::Value, D::Error> {
+            self.0.deserialize_tuple_struct(name, len, wrap(visitor))
+        }
+
+        fn deserialize_enum<V: Visitor<'de>>(
+            self,
+            name: &'static str,
+            variants: &'static [&'static str],
+            visitor: V,
+        ) -> Result<V::Value, D::Error> {
+            self.0.deserialize_enum(name, variants, wrap(visitor))
+        }
+
+        fn is_human_readable(&self) -> bool {
+            self.0.is_human_readable()
+        }
+    }
+
+    /// A visitor's description of what it expects, as text.
+    struct Expecting<'a, V>(&'a V);
+
+    impl<'de, V: Visitor<'de>> fmt::Display for Expecting<'_, V> {
+        fn fmt(&self, f: &mut fmt::Formatter) -> fmt::Result {
+            self.0.expecting(f)
+        }
+    }
+
+    macro_rules! visit {
+        ($($method:ident: $ty:ty),*) => {$(
+            fn $method<E: de::Error>(self, v: $ty) -> Result<V::Value, E> {
+                self.inner.$method(v)
+            }
+        )*};
+    }
+
+    impl<'de, V: Visitor<'de>> Visitor<'de> for Wrap<V> {
+        type Value = V::Value;
+
+        fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+            self.inner.expecting(f)
+        }
+
+        visit! {
+            visit_bool: bool, visit_i8: i8, visit_i16: i16, visit_i32: i32, visit_i64: i64,
+            visit_i128: i128, visit_u8: u8, visit_u16: u16, visit_u32: u32, visit_u64: u64,
+            visit_u128: u128, visit_f32: f32, visit_f64: f64, visit_char: char,
+            visit_str: &str, visit_borrowed_str: &'de str, visit_string: String,
+            visit_bytes: &[u8], visit_borrowed_bytes: &'de [u8], visit_byte_buf: Vec<u8>
+        }
+
+        fn visit_none<E: de::Error>(self) -> Result<V::Value, E> {
+            self.inner.visit_none()
+        }
+
+        fn visit_unit<E: de::Error>(self) -> Result<V::Value, E> {
+            self.inner.visit_unit()
+        }
+
+        fn visit_some<D: Deserializer<'de>>(self, deserializer: D) -> Result<V::Value, D::Error> {
+            self.inner.visit_some(Objects(deserializer))
+        }
+
+        fn visit_newtype_struct<D: Deserializer<'de>>(self, deserializer: D) -> Result<V::Value, D::Error> {
+            self.inner.visit_newtype_struct(Objects(deserializer))
+        }
+
+        fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> Result<V::Value, A::Error> {
+            if self.objects_only {
+                return Err(de::Error::custom("expected a JSON object, got an array"));
+            }
+            self.inner.visit_seq(wrap(seq))
+        }
+
+        fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<V::Value, A::Error> {
+            self.inner.visit_map(wrap(map))
+        }
+
+        fn visit_enum<A: EnumAccess<'de>>(self, data: A) -> Result<V::Value, A::Error> {
+            self.inner.visit_enum(wrap(data))
+        }
+    }
+
+    impl<'de, A: SeqAccess<'de>> SeqAccess<'de> for Wrap<A> {
+        type Error = A::Error;
+
+        fn next_element_seed<T: DeserializeSeed<'de>>(&mut self, seed: T) -> Result<Option<T::Value>, A::Error> {
+            self.inner.next_element_seed(wrap(seed))
+        }
+
+        fn size_hint(&self) -> Option<usize> {
+            self.inner.size_hint()
+        }
+    }
+
+    impl<'de, A: MapAccess<'de>> MapAccess<'de> for Wrap<A> {
+        type Error = A::Error;
+
+        fn next_key_seed<K: DeserializeSeed<'de>>(&mut self, seed: K) -> Result<Option<K::Value>, A::Error> {
+            self.inner.next_key_seed(wrap(seed))
+        }
+
+        fn next_value_seed<T: DeserializeSeed<'de>>(&mut self, seed: T) -> Result<T::Value, A::Error> {
+            self.inner.next_value_seed(wrap(seed))
+        }
+
+        fn size_hint(&self) -> Option<usize> {
+            self.inner.size_hint()
+        }
+    }
+
+    impl<'de, A: EnumAccess<'de>> EnumAccess<'de> for Wrap<A> {
+        type Error = A::Error;
+        type Variant = Wrap<A::Variant>;
+
+        fn variant_seed<T: DeserializeSeed<'de>>(self, seed: T) -> Result<(T::Value, Self::Variant), A::Error> {
+            let (value, variant) = self.inner.variant_seed(wrap(seed))?;
+            Ok((value, wrap(variant)))
+        }
+    }
+
+    impl<'de, A: VariantAccess<'de>> VariantAccess<'de> for Wrap<A> {
+        type Error = A::Error;
+
+        fn unit_variant(self) -> Result<(), A::Error> {
+            self.inner.unit_variant()
+        }
+
+        fn newtype_variant_seed<T: DeserializeSeed<'de>>(self, seed: T) -> Result<T::Value, A::Error> {
+            self.inner.newtype_variant_seed(wrap(seed))
+        }
+
+        fn tuple_variant<V: Visitor<'de>>(self, len: usize, visitor: V) -> Result<V::Value, A::Error> {
+            self.inner.tuple_variant(len, wrap(visitor))
+        }
+
+        fn struct_variant<V: Visitor<'de>>(
+            self,
+            fields: &'static [&'static str],
+            visitor: V,
+        ) -> Result<V::Value, A::Error> {
+            self.inner.struct_variant(fields, Wrap { inner: visitor, objects_only: true })
+        }
+    }
+
+    impl<'de, T: DeserializeSeed<'de>> DeserializeSeed<'de> for Wrap<T> {
+        type Value = T::Value;
+
+        fn deserialize<D: Deserializer<'de>>(self, deserializer: D) -> Result<T::Value, D::Error> {
+            self.inner.deserialize(Objects(deserializer))
         }
     }
 }

@@ -40,7 +40,7 @@ pub async fn edit_animation(
     let (anim, format) =
         animation_source(req.animation, req.animation_csv, state.config.max_frames)?;
     let reply = Format::accepted(&headers, format)?;
-    let target = script::EditTarget::of(engine.rig(), &anim, state.config.max_edits);
+    let target = script::EditTarget::of(&engine, &anim, state.config.max_edits).map_err(|e| in_edit_request(e, format))?;
     let edit = script::edit_request(&req.edits, &req.locks, script::mode(req.mode), &target, "edits")?;
     let frames = anim.len();
     let out = state

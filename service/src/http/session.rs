@@ -21,7 +21,7 @@ use tracing::{info, warn, Instrument};
 
 use super::convert;
 use super::error::AppError;
-use super::extract::{animation_source, parse_json};
+use super::extract::{animation_source, parse_json_document};
 use crate::pipeline::edit::Mode;
 use crate::pipeline::engine::Engine;
 use crate::pipeline::livelink;
@@ -109,7 +109,8 @@ enum Incoming {
 struct EditMsg {
     seq: u64,
     ops: Vec<wire::EditOp>,
-    locks: Vec<wire::Lock>,
+    /// None: keep the session's locks.
+    locks: Option<Vec<wire::Lock>>,
 }
 
 /// The state of an opened session.
@@ -341,12 +342,9 @@ impl Session {
         if let Some(err) = self.rate_limited() {
             return Incoming::Bad { seq: seq_of(text), err };
         }
-        match parse_json::<ClientMessage>(text.as_bytes()) {
+        match parse_message(text) {
             Ok(msg) => Incoming::Msg(msg),
-            Err(err) => Incoming::Bad {
-                seq: seq_of(text),
-                err: with_op_field(text, err),
-            },
+            Err(err) => Incoming::Bad { seq: seq_of(text), err },
         }
     }
 
@@ -496,16 +494,14 @@ impl Session {
             .opened
             .as_mut()
             .ok_or_else(|| AppError::invalid("type", "send open first"))?;
-        let target = script::EditTarget {
-            rig: self.engine.rig(),
-            frames: opened.frames,
-            fps: opened.edit.animation().fps,
-            max_edits: self.state.config.max_edits,
-        };
+        let target = script::EditTarget::of(&self.engine, opened.edit.animation(), self.state.config.max_edits)?;
         if let Some(last) = opened.last_seq.filter(|last| e.seq <= *last) {
             return Err(AppError::invalid("seq", format!("seq {} must be greater than that of the last edit accepted ({last})", e.seq)));
         }
-        let req = script::edit_request(&e.ops, &e.locks, opened.mode, &target, "ops")?;
+        let mut req = script::edit_request(&e.ops, e.locks.as_deref().unwrap_or_default(), opened.mode, &target, "ops")?;
+        if e.locks.is_none() {
+            req.locks = opened.edit.locks().to_vec();
+        }
         opened.edit.stage(&req)?;
         opened.last_seq = Some(e.seq);
         Ok(())
@@ -664,23 +660,140 @@ impl Session {
     }
 }
 
-/// A message that did not parse names no field (serde buffers a tagged enum, losing the
-/// path): when it is an `edit`, the first op that does not parse on its own names it, with its
-/// field where one can be named (`ops[i].amount`).
-fn with_op_field(text: &str, err: AppError) -> AppError {
-    let AppError::BadRequest { field: None, message } = err else { return err };
-    let value: serde_json::Value = serde_json::from_str(text).unwrap_or_default();
-    let field = (value["type"] == "edit").then(|| wire::bad_op_path(&value["ops"])).flatten().map(|p| format!("ops{p}"));
-    AppError::BadRequest { field, message }
+/// Parses a client message in two steps, so that an error names its whole path as a REST
+/// body's does (`animation.fps`, `locks[0].start`, `ops[1].amount`): first its `type`, then
+/// the fields of that type as a struct of their own. (Read as the internally tagged
+/// [`ClientMessage`], serde buffers the message and loses the path of any error inside it.)
+fn parse_message(text: &str) -> Result<ClientMessage, AppError> {
+    fn parse<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, AppError> {
+        parse_json_document(text.as_bytes(), "the message")
+    }
+    // The type is read only as far as it: an error further on (a NaN in an op) is the
+    // fields' to report, with its whole path.
+    let kind = match first_field::<Kind>(text, "type") {
+        Some(kind) => kind,
+        None => {
+            // Broken before its type, the text read as any JSON value names where; else `Head`
+            // says what is wrong with the type.
+            parse::<serde_json::Value>(text)?;
+            parse::<Head>(text)?.kind
+        }
+    };
+    Ok(match kind {
+        Kind::Open => parse::<OpenFields>(text)?.into(),
+        Kind::Edit => parse::<EditFields>(text)?.into(),
+        Kind::Export => parse::<ExportFields>(text)?.into(),
+    })
 }
 
-/// The `seq` of a message that failed to parse, when it has a readable one.
-fn seq_of(text: &str) -> Option<u64> {
-    #[derive(serde::Deserialize)]
-    struct Seq {
-        seq: Option<u64>,
+/// A client message read for its `type` alone, every other field skipped.
+#[derive(serde::Deserialize)]
+struct Head {
+    #[serde(rename = "type")]
+    kind: Kind,
+}
+
+/// The `type` of a client message.
+#[derive(serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum Kind {
+    Open,
+    Edit,
+    Export,
+}
+
+// The fields of each `ClientMessage` variant, with its serde attributes, plus the `type`
+// already read. The conversions below name every field of the variant, so a field added to
+// `ClientMessage` fails to compile here until it is added too; a test checks that both read
+// the same messages alike.
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OpenFields {
+    #[serde(rename = "type")]
+    _type: serde::de::IgnoredAny,
+    #[serde(default)]
+    animation: Option<wire::Animation>,
+    #[serde(default)]
+    animation_csv: Option<String>,
+    #[serde(default)]
+    options: wire::SessionOptions,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EditFields {
+    #[serde(rename = "type")]
+    _type: serde::de::IgnoredAny,
+    seq: u64,
+    ops: Vec<wire::EditOp>,
+    #[serde(default)]
+    locks: Option<Vec<wire::Lock>>,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ExportFields {
+    #[serde(rename = "type")]
+    _type: serde::de::IgnoredAny,
+    seq: u64,
+    #[serde(default)]
+    format: wire::ExportFormat,
+}
+
+impl From<OpenFields> for ClientMessage {
+    fn from(OpenFields { _type, animation, animation_csv, options }: OpenFields) -> Self {
+        ClientMessage::Open { animation, animation_csv, options }
     }
-    serde_json::from_str::<Seq>(text).ok().and_then(|s| s.seq)
+}
+
+impl From<EditFields> for ClientMessage {
+    fn from(EditFields { _type, seq, ops, locks }: EditFields) -> Self {
+        ClientMessage::Edit { seq, ops, locks }
+    }
+}
+
+impl From<ExportFields> for ClientMessage {
+    fn from(ExportFields { _type, seq, format }: ExportFields) -> Self {
+        ClientMessage::Export { seq, format }
+    }
+}
+
+/// The `seq` of a message that failed to parse, when it has a valid one (a `u64`).
+fn seq_of(text: &str) -> Option<u64> {
+    first_field(text, "seq")
+}
+
+/// The first top-level `key` of a JSON object, when its value reads as a `T`. The text is read
+/// only as far as that value, so that a message broken further on (a NaN in an op, a field of
+/// the wrong type) still gives its `type` and `seq`.
+fn first_field<T: serde::de::DeserializeOwned>(text: &str, key: &str) -> Option<T> {
+    use serde::de::{Deserializer, IgnoredAny, MapAccess, Visitor};
+    struct Field<'a, T> {
+        key: &'a str,
+        found: &'a mut Option<T>,
+    }
+    impl<'de, T: serde::de::DeserializeOwned> Visitor<'de> for Field<'_, T> {
+        type Value = ();
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a JSON object")
+        }
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<(), A::Error> {
+            while let Some(key) = map.next_key::<String>()? {
+                if key == self.key {
+                    *self.found = map.next_value().ok();
+                    return Ok(());
+                }
+                map.next_value::<IgnoredAny>()?;
+            }
+            Ok(())
+        }
+    }
+    let mut found = None;
+    // Only what the visitor found matters: the rest of the text may not parse, and the
+    // deserializer complains of the map left unfinished.
+    let _ = serde_json::Deserializer::from_str(text).deserialize_map(Field { key, found: &mut found });
+    found
 }
 
 fn frames_msg(seq: u64, w: FrameWindow) -> ServerMessage {
@@ -711,5 +824,110 @@ mod tests {
     fn seq_is_read_from_bad_messages() {
         assert_eq!(seq_of(r#"{"type":"edit","seq":7,"ops":"nope"}"#), Some(7));
         assert_eq!(seq_of("not json"), None);
+        // Broken after its seq, the message keeps it; a seq that is no u64 is none.
+        assert_eq!(seq_of(r#"{"type":"edit","seq":10,"ops":[{"op":"set","value":NaN}]}"#), Some(10));
+        assert_eq!(seq_of(r#"{"type":"edit","ops":[{"op":"set","seq":3}],"seq":4}"#), Some(4));
+        for seq in ["-1", "1.5", "\"20\"", "18446744073709551616"] {
+            assert_eq!(seq_of(&format!(r#"{{"type":"edit","seq":{seq},"ops":[]}}"#)), None, "{seq}");
+        }
+    }
+
+    /// The error `text` gets: its `seq`, field and message (none but a note when it is read).
+    fn refusal(text: &str) -> (Option<u64>, Option<String>, String) {
+        match parse_message(text) {
+            Ok(msg) => (None, None, format!("read as {msg:?}")),
+            Err(err) => {
+                let detail = err.detail();
+                (seq_of(text), detail.field, detail.message)
+            }
+        }
+    }
+
+    #[test]
+    fn message_errors_name_the_whole_path() {
+        let anim = r#""animation":{"fps":30,"names":["jawOpen"],"frames":[[0.1]]}"#;
+        let cases = [
+            (r#"{"type":"open","animation":{"fps":"30","names":["jawOpen"],"frames":[[0.1]]}}"#.to_owned(), None, "animation.fps"),
+            (r#"{"type":"open","animation":{"names":["jawOpen"],"frames":[[0.1]]}}"#.to_owned(), None, "animation.fps"),
+            (format!(r#"{{"type":"open",{anim},"options":{{"mode":"fast"}}}}"#), None, "options.mode"),
+            (format!(r#"{{"type":"open",{anim},"options":{{"binary":"yes"}}}}"#), None, "options.binary"),
+            (format!(r#"{{"type":"open",{anim},"options":{{"colour":1}}}}"#), None, "options.colour"),
+            (format!(r#"{{"type":"open",{anim},"options":[]}}"#), None, "options"),
+            (r#"{"type":"edit","seq":1,"ops":[],"locks":[{"channels":"jawOpen"}]}"#.to_owned(), Some(1), "locks[0].channels"),
+            (r#"{"type":"edit","seq":1,"ops":[],"locks":[{"start":-1,"end":2}]}"#.to_owned(), Some(1), "locks[0].start"),
+            (r#"{"type":"edit","seq":1,"ops":[],"locks":[[]]}"#.to_owned(), Some(1), "locks[0]"),
+            (r#"{"type":"edit","seq":1,"ops":"close_mouth"}"#.to_owned(), Some(1), "ops"),
+            (r#"{"type":"edit","seq":1,"ops":[["close_mouth",0,4,0]]}"#.to_owned(), Some(1), "ops[0]"),
+            (r#"{"type":"edit","seq":2,"ops":[{"op":"set","control":"x","start":0,"end":3,"value":"1"}]}"#.to_owned(), Some(2), "ops[0].value"),
+            (r#"{"type":"edit","seq":2,"ops":[{"op":"set","control":"x","start":0,"end":3,"value":NaN}]}"#.to_owned(), Some(2), "ops[0].value"),
+            // Broken before its type and seq, still named in full.
+            (r#"{"ops":[{"op":"set","control":"x","start":0,"end":3,"value":NaN}],"seq":2,"type":"edit"}"#.to_owned(), None, "ops[0].value"),
+            (r#"{"type":"export","seq":2,"format":"xml"}"#.to_owned(), Some(2), "format"),
+            (r#"{"type":"edit","seq":-1,"ops":[]}"#.to_owned(), None, "seq"),
+            (r#"{"type":"edit","seq":1.5,"ops":[]}"#.to_owned(), None, "seq"),
+            (r#"{"type":"edit","seq":"20","ops":[]}"#.to_owned(), None, "seq"),
+            (r#"{"type":"edit","ops":[]}"#.to_owned(), None, "seq"),
+            (r#"{"type":"wiggle","seq":5}"#.to_owned(), Some(5), "type"),
+            (r#"{"seq":5,"ops":[]}"#.to_owned(), Some(5), "type"),
+            (r#"{"type":3,"seq":5}"#.to_owned(), Some(5), "type"),
+        ];
+        let wrong: Vec<String> = cases
+            .iter()
+            .filter_map(|(text, seq, field)| {
+                let (got_seq, got_field, message) = refusal(text);
+                ((got_seq, got_field.as_deref()) != (*seq, Some(*field)))
+                    .then(|| format!("{text}: seq {got_seq:?}, field {got_field:?}: {message}"))
+            })
+            .collect();
+        assert!(wrong.is_empty(), "{} of {}:\n{}", wrong.len(), cases.len(), wrong.join("\n"));
+    }
+
+    #[test]
+    fn message_errors_say_what_to_fix() {
+        let cases = [
+            ("not json", "the message is not valid JSON"),
+            ("", "the message is empty"),
+            ("[]", "expected a JSON object, got an array"),
+            ("null", "expected a JSON object"),
+            (r#"{"type":"edit","seq":1,"ops":[{"op":"set","control":"x","start":0,"end":3,"value":-Infinity}]}"#, "JSON has no NaN or Infinity"),
+            (r#"{"type":"wiggle"}"#, r#"unknown type "wiggle"; expected one of open, edit, export"#),
+            (r#"{"type":"edit","seq":1,"ops":[{"op":"wiggle","start":0,"end":1}]}"#, r#"unknown op "wiggle"; expected one of set, offset,"#),
+            (r#"{"type":"export","seq":1,"format":"xml"}"#, r#"unknown format "xml"; expected json or csv"#),
+            (r#"{"type":"edit","seq":1,"ops":[5]}"#, "expected a JSON object"),
+        ];
+        let wrong: Vec<String> = cases
+            .iter()
+            .filter_map(|(text, says)| {
+                let (_, field, message) = refusal(text);
+                (!message.contains(says)).then(|| format!("{text}: {message} ({field:?})"))
+            })
+            .collect();
+        assert!(wrong.is_empty(), "{} of {}:\n{}", wrong.len(), cases.len(), wrong.join("\n"));
+    }
+
+    #[test]
+    fn messages_read_as_client_message_reads_them() {
+        let anim = wire::Animation { fps: 30.0, names: vec!["jawOpen".into()], frames: vec![vec![0.1]], timecodes: None };
+        let lock = wire::Lock { channels: vec!["jawOpen".into()], start: Some(0), end: Some(1) };
+        let messages = [
+            ClientMessage::Open { animation: Some(anim), animation_csv: None, options: Default::default() },
+            ClientMessage::Open {
+                animation: None,
+                animation_csv: Some("Timecode,JawOpen\n".into()),
+                options: wire::SessionOptions { mode: wire::Mode::Regenerate, binary: true, window_frames: Some(8) },
+            },
+            ClientMessage::Edit { seq: 3, ops: vec![wire::EditOp::InsertBlink { start: 0, end: 4, ramp: 1 }], locks: Some(vec![lock]) },
+            ClientMessage::Edit { seq: 4, ops: vec![], locks: None },
+            ClientMessage::Export { seq: 5, format: wire::ExportFormat::Csv },
+        ];
+        for msg in messages {
+            let text = serde_json::to_string(&msg).expect("serialise");
+            assert_eq!(parse_message(&text).ok().as_ref(), Some(&msg), "{text}");
+        }
+        // Defaults are the same as the enum's, field by field.
+        for text in [r#"{"type":"open"}"#, r#"{"type":"edit","seq":1,"ops":[]}"#, r#"{"type":"edit","seq":1,"ops":[],"locks":null}"#, r#"{"type":"export","seq":1}"#] {
+            let enum_reads = serde_json::from_str::<ClientMessage>(text).expect("the enum reads it");
+            assert_eq!(parse_message(text).ok(), Some(enum_reads), "{text}");
+        }
     }
 }

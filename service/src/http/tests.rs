@@ -683,6 +683,8 @@ async fn errors_name_the_field_the_client_sent() {
         ("/v1/controls", json, r#"{"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("fps")),
         ("/v1/controls", json, r#"{"fps":30,"fps":30,"names":["jawOpen"],"frames":[[0.1]]}"#, bad, b, Some("fps")),
         ("/v1/controls", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1]],"speed":2}"#, bad, b, Some("speed")),
+        ("/v1/edit", json, r#"{"edits":[{"op":"close_mouth","start":0,"end":1,"start":2}]}"#, bad, b, Some("edits[0].start")),
+        ("/v1/edit", json, r#"{"edits":[{"op":"close_mouth","op":"set","start":0,"end":1}]}"#, bad, b, Some("edits[0].op")),
         // JSON timecodes are held to what a CSV's are: they must increase.
         ("/v1/clean", json, r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1],[0.2]],"timecodes":["00:00:00:05.000","00:00:00:01.000"]}"#, invalid, i, Some("timecodes[1]")),
         ("/v1/controls", CSV, "Timecode,JawOpen\n00:00:00:01.000,0.1\n00:99:00:02.000,0.2\n", invalid, i, Some("timecodes[1]")),
@@ -724,4 +726,57 @@ async fn errors_name_the_field_the_client_sent() {
         let err: wire::ErrorBody = body(res).await;
         assert_eq!((err.error.code, err.error.field.as_deref()), (code, field), "{text}: {}", err.error.message);
     }
+}
+
+#[tokio::test]
+async fn error_messages_say_what_to_fix_in_json_words() {
+    let anim = r#""animation":{"fps":30,"names":["jawOpen"],"frames":[[0.1],[0.2]]}"#;
+    let edit = |rest: &str| format!("{{{anim},{rest}}}");
+    let cases = [
+        ("/v1/edit", String::new(), None, "the body is empty: send a JSON object"),
+        ("/v1/controls", " \n".into(), None, "the body is empty"),
+        ("/v1/edit", "null".into(), None, "invalid type: null, expected a JSON object"),
+        ("/v1/synthesize", "null".into(), None, "expected a JSON object"),
+        ("/v1/controls", r#""x""#.into(), None, "expected a JSON object"),
+        // An array is no object, whatever defaults its fields have.
+        ("/v1/edit", "[]".into(), None, "expected a JSON object, got an array"),
+        ("/v1/controls", "[30, [\"jawOpen\"], [[0.1]]]".into(), None, "expected a JSON object, got an array"),
+        ("/v1/edit", r#"{"animation":[]}"#.into(), Some("animation"), "expected a JSON object, got an array"),
+        ("/v1/edit", edit(r#""locks":[[]]"#), Some("locks[0]"), "expected a JSON object, got an array"),
+        ("/v1/edit", edit(r#""edits":[["close_mouth",0,1,0]]"#), Some("edits[0]"), "expected a JSON object, got an array"),
+        ("/v1/edit", edit(r#""edits":[5]"#), Some("edits[0]"), "invalid type: integer `5`, expected a JSON object"),
+        // NaN and Infinity are no JSON: say so, at the field.
+        ("/v1/controls", r#"{"fps":30,"names":["jawOpen"],"frames":[[0.1],[NaN]]}"#.into(), Some("frames[1][0]"), "JSON has no NaN or Infinity: values must be finite numbers"),
+        ("/v1/controls", r#"{"fps":30,"names":["jawOpen"],"frames":[[-Infinity]]}"#.into(), Some("frames[0][0]"), "JSON has no NaN or Infinity"),
+        ("/v1/controls", r#"{"fps":Infinity,"names":["jawOpen"],"frames":[[0.1]]}"#.into(), Some("fps"), "JSON has no NaN or Infinity"),
+        ("/v1/controls", "{\n  \"fps\": 30,\n  \"names\": [\"jawOpen\"],\n  \"frames\": [[nan]]\n}".into(), Some("frames[0][0]"), "finite numbers at line 4 column"),
+        ("/v1/edit", "xyz".into(), None, "the body is not valid JSON: expected a JSON value at line 1 column 1"),
+        ("/v1/controls", r#"{"fps":30,"names":["jawOpen""#.into(), Some("names"), "the body is not valid JSON: it ends inside an array"),
+        // Names the client can send, not serde's.
+        ("/v1/edit", edit(r#""mode":"fast""#), Some("mode"), r#"unknown mode "fast"; expected preserve or regenerate"#),
+        ("/v1/edit", edit(r#""mode":5"#), Some("mode"), "expected a string"),
+        ("/v1/edit", edit(r#""edits":[{"op":"foo","start":0,"end":1}]"#), Some("edits[0].op"), r#"unknown op "foo"; expected one of set, offset, scale"#),
+        ("/v1/edit", edit(r#""edits":[{"op":5,"start":0,"end":1}]"#), Some("edits[0].op"), "invalid type: integer `5`, expected a string"),
+        ("/v1/edit", edit(r#""locks":{}"#), Some("locks"), "invalid type: object, expected an array"),
+    ];
+    let mut wrong = Vec::new();
+    for (uri, text, field, says) in &cases {
+        let res = send(app(), raw(uri, wire::JSON, text)).await;
+        let status = res.status();
+        let bytes = to_bytes(res.into_body(), usize::MAX).await.expect("body");
+        let Ok(err) = serde_json::from_slice::<wire::ErrorBody>(&bytes) else {
+            wrong.push(format!("{uri} {text}: {status}, no error"));
+            continue;
+        };
+        let message = err.error.message;
+        let serde_words = ["struct", "variant", "internally tagged", "EOF", "ident", "sequence", "map,"];
+        if status != StatusCode::BAD_REQUEST
+            || err.error.field.as_deref() != *field
+            || !message.contains(says)
+            || serde_words.iter().any(|w| message.contains(w))
+        {
+            wrong.push(format!("{uri} {text}: {status}, field {:?}: {message}", err.error.field));
+        }
+    }
+    assert!(wrong.is_empty(), "{} of {}:\n{}", wrong.len(), cases.len(), wrong.join("\n"));
 }

@@ -192,7 +192,7 @@ impl Engine {
     /// The control curves of `anim`, at `anim.fps`.
     pub fn controls(&self, anim: &Animation) -> Result<ControlCurves, PipelineError> {
         anim.validate()?;
-        let map = ChannelMap::new(&self.bundle().channels, &anim.names)?;
+        let map = self.channel_map(&anim.names)?;
         let weights = canonical_weights(&map, anim.frames.view())?;
         let frames = self.rig().measure(weights.view());
         Ok(ControlCurves { fps: anim.fps, names: self.rig().ids().to_vec(), frames, timecodes: anim.timecodes.clone() })
@@ -277,11 +277,36 @@ impl Engine {
         Ok(full)
     }
 
+    /// Per control, the name of the region it drives when an animation named `names` carries
+    /// none of that region's channels (None otherwise): an edit of that control could change
+    /// nothing in it, so callers refuse the edit instead of answering it unchanged.
+    pub fn unwritten_regions(&self, names: &[String]) -> Result<Vec<Option<&str>>, PipelineError> {
+        let map = self.channel_map(names)?;
+        let mut out = vec![None; self.rig().ids().len()];
+        for plan in self.regions().iter().filter(|p| p.outputs.iter().all(|&c| map.canonical_to_column[c].is_none())) {
+            plan.controls.iter().for_each(|&k| out[k] = Some(plan.name.as_str()));
+        }
+        Ok(out)
+    }
+
+    /// Maps `names` onto the bundle's channels; refused on `names` when none of them is one: a
+    /// take named in another convention (`jaw_open`) would be measured as a neutral face and
+    /// come back unedited, as if the edit had worked.
+    fn channel_map(&self, names: &[String]) -> Result<ChannelMap, PipelineError> {
+        let map = ChannelMap::new(&self.bundle().channels, names)?;
+        if map.mapped() == 0 {
+            let shown: Vec<&str> = names.iter().take(3).map(String::as_str).collect();
+            let more = if names.len() > 3 { ", …" } else { "" };
+            return Err(PipelineError::invalid("names", format!("none of the names ({}{more}) is an ARKit blendshape such as jawOpen or JawOpen (see GET /v1/model): there is nothing to measure or edit", shown.join(", "))));
+        }
+        Ok(map)
+    }
+
     /// Validates and maps an animation, measures its controls, resamples it to the model rate.
     pub(crate) fn prepare(&self, anim: &Animation) -> Result<Prepared, PipelineError> {
         anim.validate()?;
         validate_fps(anim.fps)?;
-        let map = ChannelMap::new(&self.bundle().channels, &anim.names)?;
+        let map = self.channel_map(&anim.names)?;
         let weights = canonical_weights(&map, anim.frames.view())?;
         let field = if anim.timecodes.is_some() { "timecodes" } else { "fps" };
         let timeline = bounded(Timeline::new(anim.times(), anim.fps, self.bundle().fps), (anim.len(), anim.lost.len()), field)?;
@@ -552,7 +577,7 @@ impl EditState {
             let frames = (0..len).map(|t| plan.controls.iter().any(|&k| curves[[t, k]].to_bits() != self.edited[[t, k]].to_bits())).collect();
             dirty.frames.push(frames);
         }
-        if !req.locks.is_empty() && locks != self.locks {
+        if locks != self.locks {
             self.locks = locks;
             dirty.all = true;
         }

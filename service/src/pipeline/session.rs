@@ -10,7 +10,7 @@
 use ndarray::{s, Array2};
 
 use super::anim::{Animation, ControlCurves};
-use super::edit::EditRequest;
+use super::edit::{EditRequest, Lock};
 use super::engine::{Dirty, EditState, Engine, PipelineError};
 
 /// Changed frames `start..end` (caller frames), their weights in the animation's names order.
@@ -30,6 +30,8 @@ pub struct EditSession {
     edited: ControlCurves,
     /// Changes staged since the last `compute`.
     pending: Option<Dirty>,
+    /// The locks of the last request staged.
+    locks: Vec<Lock>,
 }
 
 impl EditSession {
@@ -37,7 +39,7 @@ impl EditSession {
     pub fn open(engine: Engine, anim: Animation) -> Result<EditSession, PipelineError> {
         let state = EditState::new(engine.clone(), &anim)?;
         let original = ControlCurves { fps: anim.fps, names: engine.rig().ids().to_vec(), frames: state.prep.original.clone(), timecodes: anim.timecodes.clone() };
-        Ok(EditSession { edited: original.clone(), original, state, pending: None })
+        Ok(EditSession { edited: original.clone(), original, state, pending: None, locks: Vec::new() })
     }
 
     /// The engine the session runs on.
@@ -50,6 +52,11 @@ impl EditSession {
         &self.original
     }
 
+    /// The session's locks (those of the last request staged).
+    pub fn locks(&self) -> &[Lock] {
+        &self.locks
+    }
+
     /// Current edited control curves, caller's rate.
     pub fn edited_controls(&self) -> &ControlCurves {
         &self.edited
@@ -57,10 +64,11 @@ impl EditSession {
 
     /// Validates `req` and applies its edits to the session's edited control curves (cheap, no
     /// inference); marks the touched frames dirty. Edits are cumulative: each one acts on the
-    /// current curves. On error nothing changes. A request's locks, when non-empty, replace the
-    /// session's; its mode becomes the session's mode.
+    /// current curves. On error nothing changes. A request's locks become the session's (none
+    /// clears them: a caller keeping them sends [`Self::locks`] again); so does its mode.
     pub fn stage(&mut self, req: &EditRequest) -> Result<(), PipelineError> {
         let dirty = self.state.stage(req)?;
+        self.locks.clone_from(&req.locks);
         self.edited.frames.assign(&self.state.edited);
         self.pending = Some(match self.pending.take() {
             None => dirty,
@@ -157,6 +165,23 @@ mod tests {
                 assert_eq!(*c, changed, "frame {t}");
             }
         }
+    }
+
+    #[test]
+    fn a_request_without_locks_clears_the_sessions() {
+        let engine = synthetic_engine();
+        let anim = wave_animation(200, 30.0);
+        let jaw = anim.names.iter().position(|n| n == "JawOpen").unwrap();
+        let lock = Lock { channels: vec!["jawOpen".into()], range: Some(FrameRange { start: 40, end: 60 }) };
+        let mut session = EditSession::open(engine, anim.clone()).unwrap();
+        session.stage(&EditRequest { edits: vec![set("lips_inner_vertical", 40, 60, 1.5)], locks: vec![lock.clone()], mode: Mode::Preserve }).unwrap();
+        session.compute(0).unwrap();
+        assert_eq!(session.locks(), [lock]);
+        assert_eq!(session.animation().frames.slice(s![40..60, jaw]), anim.frames.slice(s![40..60, jaw]), "locked");
+        session.stage(&req(vec![set("lips_inner_vertical", 40, 60, 0.05)])).unwrap();
+        session.compute(0).unwrap();
+        assert!(session.locks().is_empty());
+        assert_ne!(session.animation().frames.slice(s![40..60, jaw]), anim.frames.slice(s![40..60, jaw]), "free again");
     }
 
     #[test]

@@ -6,7 +6,7 @@ use crate::pipeline::engine::tests::{synthetic_engine, wave_animation};
 fn convert(ops: Vec<wire::EditOp>, locks: Vec<wire::Lock>) -> Result<EditRequest, PipelineError> {
     let e = synthetic_engine();
     let a = wave_animation(40, 60.0);
-    edit_request(&ops, &locks, Mode::Preserve, &EditTarget::of(e.rig(), &a, 16), "edits")
+    edit_request(&ops, &locks, Mode::Preserve, &EditTarget::of(&e, &a, 16).unwrap(), "edits")
 }
 
 fn field(r: Result<EditRequest, PipelineError>) -> String {
@@ -62,8 +62,29 @@ fn presets_expand_at_the_animations_rate() {
     let blink = || vec![wire::EditOp::InsertBlink { start: 10, end: 12, ramp: 0 }];
     let ramp_at = |fps: f64| {
         let a = wave_animation(40, fps);
-        edit_request(&blink(), &[], Mode::Preserve, &EditTarget::of(e.rig(), &a, 16), "edits").unwrap().edits[0].ramp
+        edit_request(&blink(), &[], Mode::Preserve, &EditTarget::of(&e, &a, 16).unwrap(), "edits").unwrap().edits[0].ramp
     };
     assert_eq!(ramp_at(120.0), e.rig().half_blink_frames(120.0));
     assert!(ramp_at(120.0) > ramp_at(30.0));
+}
+
+#[test]
+fn an_edit_of_a_region_the_animation_does_not_carry_is_refused() {
+    // The lids and brows only: a mouth edit (a curve op or a preset) could change nothing.
+    let e = synthetic_engine();
+    let full = wave_animation(40, 60.0);
+    let keep: Vec<usize> = (0..full.names.len()).filter(|&c| full.names[c].starts_with("Eye") || full.names[c].starts_with("Brow")).collect();
+    let a = Animation { names: keep.iter().map(|&c| full.names[c].clone()).collect(), frames: full.frames.select(ndarray::Axis(1), &keep), ..full };
+    let convert = |ops: Vec<wire::EditOp>| edit_request(&ops, &[], Mode::Preserve, &EditTarget::of(&e, &a, 16).unwrap(), "edits");
+    let close = wire::EditOp::CloseMouth { start: 1, end: 3, ramp: 0 };
+    for ops in [vec![set(0.1)], vec![wire::EditOp::InsertBlink { start: 1, end: 2, ramp: 0 }, close]] {
+        let i = ops.len() - 1;
+        let Err(PipelineError::Invalid { field, message }) = convert(ops) else { panic!("accepted") };
+        assert_eq!(field, format!("edits[{i}].op"));
+        assert!(message.contains("none of the lower_face channels"), "{message}");
+    }
+    assert!(convert(vec![wire::EditOp::InsertBlink { start: 1, end: 2, ramp: 0 }]).is_ok(), "the lids are there");
+    // Names none of which is a channel: refused on the names.
+    let odd = Animation { names: vec!["jaw_open".into(), "x".into()], frames: ndarray::Array2::zeros((40, 2)), ..wave_animation(40, 60.0) };
+    assert!(matches!(EditTarget::of(&e, &odd, 16), Err(PipelineError::Invalid { field, .. }) if field == "names"));
 }

@@ -197,7 +197,7 @@ export class Session extends EventTarget {
   sendEdit({ ops, locks }) {
     const seq = ++this.seq;
     const msg = { type: 'edit', seq, ops };
-    if (locks && locks.length) msg.locks = locks;
+    if (locks) msg.locks = locks; // the page's whole list, `[]` included: it replaces the session's
     this.inFlight = seq;
     this.ws.send(JSON.stringify(msg));
     this.emit('sent', { seq, ops: ops.length });

@@ -27,7 +27,6 @@ export class Doc {
     this.lockedChannels = new Set(); // blendshape names the service freezes
     this.lockedRanges = []; // [{start, end}] frozen for every channel
     this.locksDirty = false;
-    this.hadLocks = false;
     this.undoStack = [];
     this.redoStack = [];
     // Bumped by every change of what the service returns; `exported` is its value at the last export.
@@ -157,18 +156,11 @@ export class Doc {
     return e.label;
   }
 
-  /** The service's lock list (see proto Lock); an empty list cannot clear locks, so a no-op lock does. */
+  /** The service's lock list (see proto Lock), sent with every edit: it replaces the session's, `[]` clears them. */
   wireLocks() {
     const locks = [];
     if (this.lockedChannels.size) locks.push({ channels: [...this.lockedChannels] });
     for (const r of this.lockedRanges) locks.push({ channels: [], start: r.start, end: r.end });
-    if (locks.length === 0 && this.hadLocks) {
-      // tongueOut first: a lock on a gaze channel would also stop the gaze easing of frame 0.
-      const passThrough = ['tongueOut', ...(this.model.info.pass_through ?? [])];
-      const camel = (n) => n[0].toLowerCase() + n.slice(1);
-      const noop = passThrough.map((p) => this.anim.names.find((n) => camel(n) === p)).find((n) => n);
-      if (noop) locks.push({ channels: [noop], start: 0, end: 1 });
-    }
     return locks;
   }
 
@@ -195,10 +187,8 @@ export class Doc {
       this.lastSent = { stretches: [], dirty: new Map(this.dirty), locksDirty: this.locksDirty };
       this.dirty.clear();
     }
-    const locks = this.wireLocks();
-    this.hadLocks = locks.length > 0 && (this.lockedChannels.size > 0 || this.lockedRanges.length > 0);
     this.locksDirty = false;
-    return { ops, locks };
+    return { ops, locks: this.wireLocks() };
   }
 
   /** The last sent edit was refused (busy): mark its stretches to be sent again. */
@@ -230,7 +220,6 @@ export class Doc {
     }
     this.dirty.clear();
     this.lastSent = null;
-    this.hadLocks = false;
     this.locksDirty = this.wireLocks().length > 0;
   }
 

@@ -80,7 +80,7 @@ async fn healthy_edit(target: &Target, info: &ModelInfo) -> Result<Duration, Str
     session::open(&mut ws, &load::take(info, 600), Duration::from_secs(10)).await?;
     let drag = Drag { control: info.controls[0].id.clone(), range: info.controls[0].typical_range, frames: 600, per_sec: 1.0 };
     let start = Instant::now();
-    session::send(&mut ws, &ClientMessage::Edit { seq: 1, ops: vec![drag.op(1)], locks: vec![] }).await?;
+    session::send(&mut ws, &ClientMessage::Edit { seq: 1, ops: vec![drag.op(1)], locks: None }).await?;
     let wait = async {
         loop {
             if let facedit_proto::ServerMessage::Done { .. } = session::next_json(&mut ws).await? {
@@ -116,7 +116,7 @@ async fn vanish(opts: &ServerOpts) -> anyhow::Result<bool> {
     let drag = load::drag(&info, &Mix { sessions: 0, rest: 0, edit_rate: 30.0, take_frames: 600, rest_frames: 0, binary: false })?;
     for i in 0..30u64 {
         for ws in socks.iter_mut() {
-            let _ = session::send(ws, &ClientMessage::Edit { seq: i, ops: vec![drag.op(i)], locks: vec![] }).await;
+            let _ = session::send(ws, &ClientMessage::Edit { seq: i, ops: vec![drag.op(i)], locks: None }).await;
         }
         tokio::time::sleep(Duration::from_millis(33)).await;
     }
@@ -264,7 +264,7 @@ async fn slow_reader(ws: Box<Ws>, control: String, deadline: Instant) -> usize {
             seq += 1;
             let op = facedit_proto::EditOp::Offset { control: control.clone(), start: 0, end: 3600,
                 amount: if seq & 1 == 0 { 0.01 } else { -0.01 }, ramp: 0 };
-            let Ok(text) = serde_json::to_string(&ClientMessage::Edit { seq, ops: vec![op], locks: vec![] }) else { break };
+            let Ok(text) = serde_json::to_string(&ClientMessage::Edit { seq, ops: vec![op], locks: None }) else { break };
             match tokio::time::timeout(Duration::from_secs(1), sink.send(Message::text(text))).await {
                 Ok(Ok(())) => tokio::time::sleep(Duration::from_millis(33)).await,
                 _ => break,

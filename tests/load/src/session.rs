@@ -125,7 +125,7 @@ pub async fn drive(mut ws: Box<Ws>, drag: Drag, deadline: Instant, tally: Arc<Mu
             _ = tokio::time::sleep_until(end) => break,
             _ = tick.tick() => {
                 seq += 1;
-                let msg = ClientMessage::Edit { seq, ops: vec![drag.op(seq)], locks: vec![] };
+                let msg = ClientMessage::Edit { seq, ops: vec![drag.op(seq)], locks: None };
                 if send(&mut ws, &msg).await.is_err() { ended.lost = true; break; }
                 pending.insert(seq, Instant::now());
                 lock(&tally).edits_sent += 1;

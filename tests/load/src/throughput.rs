@@ -105,7 +105,7 @@ pub async fn session_memory(opts: &ServerOpts, lengths: &[usize], k: usize) -> a
 /// Scales `control` by 1.2 over the whole take and waits for the edit's `done`.
 async fn edit_end_to_end(ws: &mut session::Ws, control: &str, frames: usize) -> anyhow::Result<()> {
     let op = facedit_proto::EditOp::Scale { control: control.to_owned(), start: 0, end: frames, factor: 1.2, ramp: 0 };
-    let msg = facedit_proto::ClientMessage::Edit { seq: 1, ops: vec![op], locks: vec![] };
+    let msg = facedit_proto::ClientMessage::Edit { seq: 1, ops: vec![op], locks: None };
     session::send(ws, &msg).await.map_err(|e| anyhow::anyhow!(e))?;
     let done = async {
         loop {

@@ -25,6 +25,16 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
     sync_dir(dir)
 }
 
+/// Whether `dir` takes a new file: creates one under a unique temporary name (`create_new`,
+/// so never another writer's file) and removes it. A fixed or pid-based name would not do:
+/// pods starting at once on a shared output folder are all pid 1, and would delete each
+/// other's probe.
+pub fn probe_writable(dir: &Path) -> io::Result<()> {
+    let (file, guard) = create_temp(&dir.join(".facedit-probe"))?;
+    drop((file, guard));
+    Ok(())
+}
+
 /// The directory a file lives in (`.` for a bare file name).
 fn parent_dir(path: &Path) -> &Path {
     match path.parent() {
@@ -144,6 +154,18 @@ mod tests {
             .filter(|e| e.file_name().to_string_lossy().ends_with(TMP_SUFFIX))
             .collect();
         assert!(leftovers.is_empty(), "temporary file removed on failure");
+    }
+
+    #[test]
+    fn probing_a_folder_leaves_other_writers_files_alone() {
+        let dir = TempDir::new("atomic-probe");
+        // Another pod's probe, named as a pid-1 process named it.
+        let theirs = dir.path().join(format!(".facedit-probe-{}", std::process::id()));
+        fs::write(&theirs, b"another pod's").unwrap();
+        probe_writable(dir.path()).unwrap();
+        assert_eq!(fs::read(&theirs).unwrap(), b"another pod's", "not ours: left alone");
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1, "ours removed");
+        assert!(probe_writable(&dir.path().join("missing")).is_err());
     }
 
     #[test]

@@ -107,6 +107,23 @@ pub enum JobError {
     ChangedSince(String),
 }
 
+impl JobError {
+    /// The server's reason, when it refused the API key (401 / 403): every take would be
+    /// refused alike, so the batch stops.
+    pub fn key_refused(&self) -> Option<String> {
+        match self {
+            Self::Remote { status: status @ (401 | 403), message } => Some(format!("{status}: {message}")),
+            _ => None,
+        }
+    }
+
+    /// Whether the take failed because the server could not be reached or was not serving
+    /// (after the retries), rather than on its own content.
+    pub fn is_unreachable(&self) -> bool {
+        matches!(self, Self::Transport(_) | Self::Remote { status: 502..=504, .. })
+    }
+}
+
 /// What a batch checks before its first take: which model runs it and what it can edit.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ModelFacts {
@@ -114,6 +131,10 @@ pub struct ModelFacts {
     pub bundle_sha256: String,
     /// The editable control ids.
     pub controls: Vec<String>,
+    /// The ARKit channels, canonical order (what a lock may name, besides a region).
+    pub channels: Vec<String>,
+    /// The face regions' names (`lower_face`, ...).
+    pub regions: Vec<String>,
 }
 
 /// Processes one take; shared by the worker threads.

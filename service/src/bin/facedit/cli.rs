@@ -11,9 +11,10 @@ use crate::shard::Shard;
 /// Batch facial-animation editing over take files or whole take libraries.
 ///
 /// Reads Live Link Face CSV or JSON takes (a file, or a directory searched recursively), writes a
-/// mirrored tree of outputs, skips outputs that are complete, newer than their input and made
-/// the same way (recorded in .facedit/ beside them), never overwrites a file it did not write, and
-/// exits non-zero naming every take that failed. Runs the pipeline in-process on a bundle by default, or
+/// mirrored tree of outputs, skips outputs that are complete and made the same way from the
+/// input as it is (recorded in .facedit/ beside them), never overwrites a file it did not write,
+/// and exits non-zero naming every take that failed (1), on a setup error (2), when the server
+/// is down (3) or on SIGINT / SIGTERM (130 / 143, after the takes in flight). Runs the pipeline in-process on a bundle by default, or
 /// against a running service with --server.
 #[derive(Debug, Parser)]
 #[command(name = "facedit", version, propagate_version = true)]
@@ -95,6 +96,10 @@ pub struct BatchArgs {
     /// List what would be written or skipped, and exit.
     #[arg(long)]
     pub dry_run: bool,
+    /// Succeed when the input holds no take at all (by default that is a setup error, exit 2:
+    /// a wrong path or mount is the likelier cause).
+    #[arg(long, env = "FACEDIT_ALLOW_EMPTY")]
+    pub allow_empty: bool,
     /// Never draw the progress bar (it is only drawn on a terminal anyway).
     #[arg(long)]
     pub no_progress: bool,
@@ -118,6 +123,10 @@ pub struct EngineArgs {
     /// with jitter, from 200 ms up to 20 s per wait).
     #[arg(long, env = "FACEDIT_RETRIES", default_value_t = 6)]
     pub retries: u32,
+    /// Stop the batch after this many takes in a row failed because the server could not be
+    /// reached (after their retries), and exit 3: a service outage, not bad takes. 0 never stops.
+    #[arg(long, env = "FACEDIT_OUTAGE_TAKES", default_value_t = 3)]
+    pub outage_takes: usize,
     /// Per-request timeout, seconds.
     #[arg(long, env = "FACEDIT_REQUEST_TIMEOUT_S", default_value_t = 300, value_parser = clap::value_parser!(u64).range(1..))]
     pub request_timeout_s: u64,

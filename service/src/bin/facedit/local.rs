@@ -6,7 +6,6 @@ use std::sync::Arc;
 
 use facedit_service::bundle::Bundle;
 use facedit_service::pipeline::{livelink, Animation, ControlCurves, Engine, PipelineError};
-use facedit_service::pipeline::controls::ControlRig;
 use facedit_service::pipeline::edit::EditRequest;
 use facedit_service::runtime::Models;
 use facedit_service::config::DEFAULT_MAX_EDITS;
@@ -54,7 +53,7 @@ impl Local {
             Operation::Clean { strength } => Output::Anim(self.engine.clean(&anim, *strength).map_err(pipeline)?),
             Operation::Controls => Output::Curves(self.engine.controls(&anim).map_err(pipeline)?),
             Operation::Edit(script) => {
-                let req = edit_request(script, self.engine.rig(), &anim).map_err(pipeline)?;
+                let req = edit_request(script, &self.engine, &anim).map_err(pipeline)?;
                 Output::Anim(self.engine.edit(&anim, &req).map_err(pipeline)?)
             }
             Operation::Synthesize => unreachable!("handled above"),
@@ -67,7 +66,8 @@ impl Backend for Local {
     fn model(&self) -> Result<ModelFacts, JobError> {
         let bundle = self.engine.bundle();
         let controls = bundle.controls.iter().map(|c| c.id.clone()).collect();
-        Ok(ModelFacts { bundle_sha256: bundle.digest.clone(), controls })
+        let regions = bundle.regions.iter().map(|r| r.name.clone()).collect();
+        Ok(ModelFacts { bundle_sha256: bundle.digest.clone(), controls, channels: bundle.channels.clone(), regions })
     }
 
     fn process(&self, op: &Operation, job: &Job, input: &[u8]) -> Result<Produced, JobError> {
@@ -89,8 +89,8 @@ enum Output {
 /// Client errors name the field; runtime errors are the pipeline's.
 /// An edit script as a pipeline request for `anim`, checked as the service's HTTP edge checks
 /// it (the same conversion), so that a script edits the same way in-process and with --server.
-fn edit_request(script: &proto::EditRequest, rig: &ControlRig, anim: &Animation) -> Result<EditRequest, PipelineError> {
-    let target = script::EditTarget::of(rig, anim, DEFAULT_MAX_EDITS);
+fn edit_request(script: &proto::EditRequest, engine: &Engine, anim: &Animation) -> Result<EditRequest, PipelineError> {
+    let target = script::EditTarget::of(engine, anim, DEFAULT_MAX_EDITS)?;
     script::edit_request(&script.edits, &script.locks, script::mode(script.mode), &target, "edits")
 }
 

@@ -10,6 +10,7 @@
 //! - [`backend`]: the `Backend` seam and `Operation`; [`local`] (in-process engine, with
 //!   [`convert`] for the JSON files and edit scripts) and [`remote`] (`--server`, with [`retry`]).
 //! - [`progress`]: the progress bar and the end-of-run summary.
+//! - [`signals`]: SIGINT / SIGTERM stop the batch gracefully, a second one at once.
 
 mod atomic;
 mod backend;
@@ -21,6 +22,7 @@ mod remote;
 mod retry;
 mod runner;
 mod shard;
+mod signals;
 #[cfg(test)]
 mod testutil;
 mod tree;
@@ -33,7 +35,7 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 use clap::Parser;
 
-use backend::{Backend, Operation};
+use backend::{Backend, ModelFacts, Operation};
 use cli::{BatchArgs, Cli, Command, EngineArgs, FormatArg};
 use progress::Summary;
 use retry::RetryPolicy;
@@ -47,7 +49,8 @@ fn main() -> ExitCode {
 }
 
 /// The whole command: parse, run, print the summary; returns the exit status (0 ok, 1 some
-/// takes failed, 2 usage or setup error).
+/// takes failed, 2 usage or setup error or a refused API key, 3 the service unreachable,
+/// 130 / 143 stopped by SIGINT / SIGTERM).
 fn run_cli(args: impl IntoIterator<Item = std::ffi::OsString>) -> u8 {
     let cli = match Cli::try_parse_from(args) {
         Ok(cli) => cli,
@@ -65,6 +68,7 @@ fn run_cli(args: impl IntoIterator<Item = std::ffi::OsString>) -> u8 {
         command => match run_batch(command) {
             Ok(Finished::Ran(summary)) => {
                 // The summary is the command's user-facing result: printed deliberately, not logged.
+                summary.log();
                 eprint!("{}", summary.render());
                 summary.exit_code()
             }
@@ -109,6 +113,10 @@ enum Finished {
 
 /// Plans and runs one batch subcommand.
 fn run_batch(command: Command) -> anyhow::Result<Finished> {
+    let script = match &command {
+        Command::Edit { script, .. } => Some(script.clone()),
+        _ => None,
+    };
     let (op, args) = operation(command)?;
     if !args.input.exists() {
         bail!("input {} does not exist", args.input.display());
@@ -129,6 +137,11 @@ fn run_batch(command: Command) -> anyhow::Result<Finished> {
     // fail in whichever shards hold them, and each failure is told by one shard only.
     let (mut jobs, mut failures) = tree::plan(&args.input, &args.output, found.takes, |f| out_format.unwrap_or(op.default_output(f)));
     failures.extend(found.errors);
+    // The whole library, before sharding: a shard of a small library may rightly own none.
+    if jobs.is_empty() && failures.is_empty() && !args.allow_empty {
+        let skipped = skipped.as_deref().map(|s| format!(" ({s})")).unwrap_or_default();
+        bail!("no take found in {}{skipped}; --allow-empty makes that a success", args.input.display());
+    }
     if let Some(shard) = args.shard {
         jobs.retain(|job| shard.owns(&job.rel));
         failures.retain(|f| shard.owns(f.path.strip_prefix(&args.input).unwrap_or(&f.path)));
@@ -137,7 +150,9 @@ fn run_batch(command: Command) -> anyhow::Result<Finished> {
     // model that would remake it.
     let backend = backend(&args.engine)?;
     let model = backend.model().context("asking the backend which model it runs")?;
-    check_script(&op, &model.controls)?;
+    if let (Operation::Edit(edits), Some(path)) = (&op, &script) {
+        check_script(edits, &model).with_context(|| format!("edit script {}", path.display()))?;
+    }
     let recipe = op.recipe(&model.bundle_sha256);
     tracing::info!(op = op.name(), takes = jobs.len(), shard = ?args.shard.map(|s| s.to_string()), bundle_sha256 = %model.bundle_sha256, "planned");
     if args.dry_run {
@@ -149,22 +164,61 @@ fn run_batch(command: Command) -> anyhow::Result<Finished> {
         return Ok(Finished::Planned { failing: failures.len() });
     }
     writable_output_root(&args, &jobs)?;
+    signals::install().context("installing the SIGINT / SIGTERM handlers")?;
     let workers = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let batch = runner::Batch { op: &op, backend: backend.as_ref(), workers, force: args.force, adopt: args.adopt, recipe: &recipe, bundle_sha256: &model.bundle_sha256, progress: !args.no_progress };
+    let batch = runner::Batch {
+        op: &op,
+        backend: backend.as_ref(),
+        workers,
+        force: args.force,
+        adopt: args.adopt,
+        recipe: &recipe,
+        bundle_sha256: &model.bundle_sha256,
+        progress: !args.no_progress,
+        outage_takes: args.engine.outage_takes,
+        signal: &signals::RECEIVED,
+    };
     Ok(Finished::Ran(Summary { skipped, ..runner::run(&batch, jobs, failures) }))
 }
 
-/// What of an edit script does not depend on the take, against the model: an unknown control
-/// or an empty range fails the batch before any take (it would fail every take alike).
-fn check_script(op: &Operation, controls: &[String]) -> anyhow::Result<()> {
-    let Operation::Edit(script) = op else { return Ok(()) };
-    for (i, edit) in script.edits.iter().enumerate() {
+/// What of an edit script does not depend on the take, against the model: an unknown control,
+/// channel or region, or an empty range, fails the batch before any take (it would fail every
+/// take alike). The caller names the script.
+fn check_script(script: &facedit_proto::EditRequest, model: &ModelFacts) -> anyhow::Result<()> {
+    check_edits(&script.edits, &model.controls)?;
+    check_locks(&script.locks, model)
+}
+
+fn check_edits(edits: &[facedit_proto::EditOp], controls: &[String]) -> anyhow::Result<()> {
+    for (i, edit) in edits.iter().enumerate() {
         if let Some(control) = edit.control().filter(|c| !controls.iter().any(|k| k == c)) {
-            bail!("edit script: edits[{i}].control: unknown control id {control:?}; the model's are {}", controls.join(", "));
+            bail!("edits[{i}].control: unknown control id {control:?}; the model's are {}", controls.join(", "));
         }
         let (start, end, _) = edit.span();
         if start >= end {
-            bail!("edit script: edits[{i}].start: start {start} must be before end {end}");
+            bail!("edits[{i}].start: start {start} must be before end {end}");
+        }
+    }
+    Ok(())
+}
+
+/// Each lock names channels the model knows (in either ARKit spelling, or a Live Link Face
+/// rotation column) or regions, and a frame range given whole and not empty.
+fn check_locks(locks: &[facedit_proto::Lock], model: &ModelFacts) -> anyhow::Result<()> {
+    let known = |name: &str| {
+        let name = name.trim();
+        let mut channels = model.channels.iter().map(String::as_str).chain(facedit_service::pipeline::livelink::CAPTURE_COLUMNS);
+        model.regions.iter().any(|r| r == name) || channels.any(|c| c.eq_ignore_ascii_case(name))
+    };
+    for (i, lock) in locks.iter().enumerate() {
+        if let Some((j, name)) = lock.channels.iter().enumerate().find(|(_, name)| !known(name)) {
+            bail!("locks[{i}].channels[{j}]: unknown channel or region {name:?}; the regions are {}", model.regions.join(", "));
+        }
+        match (lock.start, lock.end) {
+            (Some(start), Some(end)) if start >= end => bail!("locks[{i}].start: start {start} must be before end {end}"),
+            (Some(_), None) => bail!("locks[{i}].end: give both start and end, or neither"),
+            (None, Some(_)) => bail!("locks[{i}].start: give both start and end, or neither"),
+            _ => {}
         }
     }
     Ok(())
@@ -180,14 +234,7 @@ fn writable_output_root(args: &BatchArgs, jobs: &[Job]) -> anyhow::Result<()> {
         None => args.output.as_path(),
     };
     std::fs::create_dir_all(root).with_context(|| format!("creating the output folder {}", root.display()))?;
-    tempfile_in(root).with_context(|| format!("the output folder {} takes no file", root.display()))
-}
-
-/// Creates and removes a hidden file in `dir`.
-fn tempfile_in(dir: &Path) -> std::io::Result<()> {
-    let probe = dir.join(format!(".facedit-probe-{}", std::process::id()));
-    std::fs::File::create(&probe)?;
-    std::fs::remove_file(&probe)
+    atomic::probe_writable(root).with_context(|| format!("the output folder {} takes no file", root.display()))
 }
 
 /// True when both paths exist and are the same file or directory.

@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
+use crate::runner::Stop;
 use crate::tree::{Failure, Job};
 
 const TEMPLATE: &str = "{spinner} {elapsed_precise} [{wide_bar}] {binary_bytes}/{binary_total_bytes} \
@@ -76,7 +77,7 @@ pub struct Summary {
     pub takes: usize,
     /// Outputs written.
     pub written: usize,
-    /// Outputs already complete and newer than their input (not redone).
+    /// Outputs already complete and made this way from their input as it is (not redone).
     pub up_to_date: usize,
     /// Takes (or directories) that failed, with the reason.
     pub failures: Vec<Failure>,
@@ -88,19 +89,30 @@ pub struct Summary {
     pub elapsed: Duration,
     /// What the walk for takes passed over, when anything (one line of the report).
     pub skipped: Option<String>,
+    /// Takes never started because the batch stopped early.
+    pub not_started: usize,
+    /// Why the batch stopped early, if it did.
+    pub stop: Option<Stop>,
 }
 
 impl Summary {
     /// Human-readable report: one counts line, one throughput line, then each failed file.
     pub fn render(&self) -> String {
         let mut out = format!(
-            "facedit {}: {} takes: {} written, {} up to date, {} failed\n",
+            "facedit {}: {} takes: {} written, {} up to date, {} failed",
             self.op,
             self.takes,
             self.written,
             self.up_to_date,
             self.failures.len()
         );
+        if self.stop.is_some() {
+            let _ = write!(out, ", {} not started", self.not_started);
+        }
+        out.push('\n');
+        if let Some(stop) = &self.stop {
+            let _ = writeln!(out, "  {}", stop.describe());
+        }
         let secs = self.elapsed.as_secs_f64().max(1e-9);
         let _ = write!(out, "  {:.2} s, {:.2} takes/s, {:.2} MiB/s", secs, self.written as f64 / secs,
             self.bytes as f64 / secs / (1024.0 * 1024.0));
@@ -117,9 +129,25 @@ impl Summary {
         out
     }
 
-    /// The process exit status: 0 when nothing failed, 1 otherwise.
+    /// The process exit status: the stop's when the batch stopped early (see
+    /// [`Stop::exit_code`]), else 0 when nothing failed, 1 otherwise.
     pub fn exit_code(&self) -> u8 {
-        u8::from(!self.failures.is_empty())
+        match &self.stop {
+            Some(stop) => stop.exit_code(),
+            None => u8::from(!self.failures.is_empty()),
+        }
+    }
+
+    /// The counts line as a structured event, for log collectors (`FACEDIT_LOG_JSON=1`); the
+    /// rendered summary stays the operator's report.
+    pub fn log(&self) {
+        let stop = self.stop.as_ref().map(Stop::describe);
+        tracing::info!(
+            op = self.op, takes = self.takes, written = self.written, up_to_date = self.up_to_date,
+            failed = self.failures.len(), not_started = self.not_started, frames = self.frames,
+            elapsed_s = self.elapsed.as_secs_f64(), stop = stop.as_deref(), exit_code = self.exit_code(),
+            "summary"
+        );
     }
 }
 

@@ -68,7 +68,26 @@ impl Remote {
             .post(format!("{}{}", self.base, req.path))
             .header("content-type", req.content_type)
             .header("accept", req.accept);
-        answer(self.authorized(builder).send(&req.body[..]).map_err(classify_transport)?)
+        match self.authorized(builder).send(&req.body[..]) {
+            Ok(response) => answer(response),
+            Err(err @ ureq::Error::Io(_)) if !req.body.is_empty() => self.after_broken_write(classify_transport(err)),
+            Err(err) => Err(classify_transport(err)),
+        }
+    }
+
+    /// What a request whose upload broke off (`failed`) really met. The service refuses a
+    /// revoked key (401) or a key over its rate (429) before reading the body, and closes: the
+    /// write then breaks and its answer is never read, which looks like a network failure. A
+    /// cheap authenticated `GET /v1/version` asks again: a refusal of the key is final, a 429
+    /// is waited out as its `Retry-After` says; anything else leaves `failed` as it was.
+    fn after_broken_write(&self, failed: Attempt<JobError>) -> Result<Answer, Attempt<JobError>> {
+        let builder = self.agent.get(format!("{}/v1/version", self.base)).header("accept", facedit_proto::JSON);
+        let Ok(response) = self.authorized(builder).call() else { return Err(failed) };
+        match answer(response) {
+            Err(refused @ Attempt::Permanent(JobError::Remote { status: 401 | 403, .. })) => Err(refused),
+            Err(limited @ Attempt::Transient(JobError::Remote { status: 429, .. }, _)) => Err(limited),
+            _ => Err(failed),
+        }
     }
 
     /// `builder` with the API key, when there is one.
@@ -131,7 +150,12 @@ impl Backend for Remote {
         let bundle = version.bundle.ok_or_else(|| JobError::Remote { status: 200, message: "the server has no bundle loaded".into() })?;
         let _ = self.max_body_bytes.set(version.limits.max_body_bytes);
         let _ = self.setup_model.set(bundle.sha256.clone());
-        Ok(ModelFacts { bundle_sha256: bundle.sha256, controls: model.controls.into_iter().map(|c| c.id).collect() })
+        Ok(ModelFacts {
+            bundle_sha256: bundle.sha256,
+            controls: model.controls.into_iter().map(|c| c.id).collect(),
+            channels: model.channels,
+            regions: model.regions.into_iter().map(|r| r.name).collect(),
+        })
     }
 
     fn process(&self, op: &Operation, job: &Job, input: &[u8]) -> Result<Produced, JobError> {
@@ -140,6 +164,8 @@ impl Backend for Remote {
         if let Some(&limit) = self.max_body_bytes.get().filter(|limit| req.body.len() > **limit) {
             return Err(JobError::Input(format!("the request is {} bytes, over the server's limit of {limit} (its --max-body-bytes)", req.body.len())));
         }
+        // Retries are logged inside this span, so they name the take.
+        let _take = tracing::warn_span!("take", take = %job.rel.display()).entered();
         let Answer { body: bytes, bundle_sha256 } = self.send(&req)?;
         let frames = checked_answer(op, job, input, &bytes)?;
         self.note_model(job, bundle_sha256.as_deref());
@@ -201,7 +227,8 @@ fn classify_transport(err: ureq::Error) -> Attempt<JobError> {
     }
 }
 
-/// The service's JSON error body as a message (`code: message (field)`), or the raw text.
+/// The service's JSON error body as a message (`code: message (field)`), or the raw text; a
+/// refusal of the API key (401 / 403) says where the key comes from.
 fn remote_error(status: u16, body: &[u8]) -> JobError {
     let message = match serde_json::from_slice::<ErrorBody>(body) {
         Ok(ErrorBody { error }) => {
@@ -210,6 +237,10 @@ fn remote_error(status: u16, body: &[u8]) -> JobError {
             format!("{}: {}{field}", code.unwrap_or_default(), error.message)
         }
         Err(_) => String::from_utf8_lossy(&body[..body.len().min(300)]).into_owned(),
+    };
+    let message = match status {
+        401 | 403 => format!("{message} (the API key of --api-key / FACEDIT_API_KEY was refused)"),
+        _ => message,
     };
     JobError::Remote { status, message }
 }

@@ -56,7 +56,9 @@ impl RetryPolicy {
                 Err(Attempt::Transient(err, _)) if retry >= self.max_retries => return Err(err),
                 Err(Attempt::Transient(err, after)) => {
                     let wait = self.backoff(retry, rng.unit()).max(after.unwrap_or_default());
-                    tracing::debug!(retry, wait_ms = wait.as_millis() as u64, cause = %err, "retrying");
+                    // At warn: on a farm log, retries are how an outage first shows.
+                    let attempt = retry + 1;
+                    tracing::warn!(attempt, of = self.max_retries + 1, wait_ms = wait.as_millis() as u64, cause = %err, "retrying");
                     sleep(wait.min(self.cap));
                 }
             }

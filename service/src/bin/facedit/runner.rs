@@ -1,11 +1,16 @@
 //! The batch itself: set aside takes whose output is already complete, run the rest on `-j`
 //! worker threads, write each output atomically, and gather the summary. One take failing (bad
 //! input, server error, even a panic in the backend) never stops the others.
+//!
+//! What does stop the batch, as a [`Stop`], is what would fail every take left alike: a signal
+//! (SIGINT / SIGTERM), the server refusing the API key, or the server unreachable for several
+//! takes in a row. Then no new take is started; the takes in flight finish (so no temporary
+//! file is left), and the summary counts the rest as not started.
 
 use std::fs;
 use std::panic::{self, AssertUnwindSafe};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::sync::atomic::{AtomicI32, AtomicUsize, Ordering};
+use std::sync::{Mutex, OnceLock};
 use std::thread;
 use std::time::Instant;
 
@@ -33,7 +38,47 @@ pub struct Batch<'a> {
     pub bundle_sha256: &'a str,
     /// Draw the progress bar (when stderr is a terminal).
     pub progress: bool,
+    /// Stop after this many takes in a row fail because the server cannot be reached (0: never).
+    pub outage_takes: usize,
+    /// The signal received (0 while none): set by [`crate::signals`], read before each take.
+    pub signal: &'a AtomicI32,
 }
+
+/// Why a batch stopped starting takes before it ran out of them.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Stop {
+    /// SIGINT or SIGTERM (its number).
+    Signal(i32),
+    /// The server refused the API key (401 / 403): no take would be accepted.
+    KeyRefused(String),
+    /// This many takes in a row failed on the connection: the service is down.
+    ServiceDown(usize),
+}
+
+impl Stop {
+    /// The exit status: 128 + the signal, as a shell reports it (130 SIGINT, 143 SIGTERM); 2,
+    /// as for any setup error, for a refused key (a retry cannot fix it); [`SERVICE_DOWN`].
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Self::Signal(sig) => u8::try_from(128 + sig).unwrap_or(u8::MAX),
+            Self::KeyRefused(_) => 2,
+            Self::ServiceDown(_) => SERVICE_DOWN,
+        }
+    }
+
+    /// One line for the summary.
+    pub fn describe(&self) -> String {
+        match self {
+            Self::Signal(sig) => format!("stopped by signal {sig}: the takes in flight were finished, no new one started"),
+            Self::KeyRefused(why) => format!("stopped: the server refused the API key, so it would refuse every take ({why})"),
+            Self::ServiceDown(n) => format!("stopped: {n} takes in a row could not reach the server; it looks down (exit {SERVICE_DOWN}, re-run to resume)"),
+        }
+    }
+}
+
+/// Exit status of a batch stopped because the service could not be reached: a Job can tell it
+/// from takes that failed on their own content (1).
+pub const SERVICE_DOWN: u8 = 3;
 
 /// The result of one take: frames processed (if known) or the error.
 type Outcome = Result<Option<usize>, JobError>;
@@ -51,9 +96,9 @@ pub fn run(batch: &Batch<'_>, jobs: Vec<Job>, failures: Vec<Failure>) -> Summary
         }
     }
     let started = Instant::now();
-    let outcomes = execute(batch, &pending, &progress);
+    let (outcomes, stop) = execute(batch, &pending, &progress);
     progress.finish();
-    let mut summary = Summary { op: batch.op.name(), takes, up_to_date: done.len(), failures, ..Default::default() };
+    let mut summary = Summary { op: batch.op.name(), takes, up_to_date: done.len(), failures, stop, ..Default::default() };
     summary.elapsed = started.elapsed();
     for (job, outcome) in pending.iter().zip(outcomes) {
         record(&mut summary, job, outcome);
@@ -61,20 +106,23 @@ pub fn run(batch: &Batch<'_>, jobs: Vec<Job>, failures: Vec<Failure>) -> Summary
     summary
 }
 
-fn record(summary: &mut Summary, job: &Job, outcome: Outcome) {
+/// Counts one take's outcome (`None`: never started, the batch having stopped).
+fn record(summary: &mut Summary, job: &Job, outcome: Option<Outcome>) {
     match outcome {
-        Ok(frames) => {
+        None => summary.not_started += 1,
+        Some(Ok(frames)) => {
             summary.written += 1;
             summary.bytes += job.bytes;
             summary.frames += frames.unwrap_or(0) as u64;
         }
-        Err(err) => summary.failures.push(Failure { path: job.input.clone(), reason: err.to_string() }),
+        Some(Err(err)) => summary.failures.push(Failure { path: job.input.clone(), reason: err.to_string() }),
     }
 }
 
-/// Runs every job on the worker pool; outcomes come back in `jobs` order.
-fn execute(batch: &Batch<'_>, jobs: &[Job], progress: &Progress) -> Vec<Outcome> {
-    let pool = Pool { next: AtomicUsize::new(0), finished: AtomicUsize::new(0), failed: AtomicUsize::new(0) };
+/// Runs the jobs on the worker pool until they run out or the batch stops; outcomes come back
+/// in `jobs` order (`None` for a take never started), with why the batch stopped.
+fn execute(batch: &Batch<'_>, jobs: &[Job], progress: &Progress) -> (Vec<Option<Outcome>>, Option<Stop>) {
+    let pool = Pool { next: AtomicUsize::new(0), finished: AtomicUsize::new(0), failed: AtomicUsize::new(0), unreachable: AtomicUsize::new(0), stop: OnceLock::new() };
     let slots: Vec<Mutex<Option<Outcome>>> = jobs.iter().map(|_| Mutex::new(None)).collect();
     let workers = batch.workers.clamp(1, jobs.len().max(1));
     thread::scope(|scope| {
@@ -82,32 +130,69 @@ fn execute(batch: &Batch<'_>, jobs: &[Job], progress: &Progress) -> Vec<Outcome>
             scope.spawn(|| pool.work(batch, jobs, &slots, progress));
         }
     });
-    slots
-        .into_iter()
-        .map(|slot| {
-            let taken = slot.into_inner().unwrap_or_else(|poisoned| poisoned.into_inner());
-            taken.unwrap_or_else(|| Err(JobError::Pipeline("worker stopped before this take".into())))
-        })
-        .collect()
+    let outcomes = slots.into_iter().map(|slot| slot.into_inner().unwrap_or_else(|poisoned| poisoned.into_inner())).collect();
+    (outcomes, pool.stop.into_inner())
 }
 
-/// Shared counters of the worker threads.
+/// Shared state of the worker threads.
 struct Pool {
     next: AtomicUsize,
     finished: AtomicUsize,
     failed: AtomicUsize,
+    /// Takes in a row (the latest finished) that failed on the connection.
+    unreachable: AtomicUsize,
+    /// Why the batch stopped, once it has (the first reason wins).
+    stop: OnceLock<Stop>,
 }
 
 impl Pool {
-    /// One worker: take the next job until none is left.
+    /// One worker: take the next job until none is left or the batch stops.
     fn work(&self, batch: &Batch<'_>, jobs: &[Job], slots: &[Mutex<Option<Outcome>>], progress: &Progress) {
-        loop {
+        while !self.stopping(batch) {
             let index = self.next.fetch_add(1, Ordering::Relaxed);
             let Some(job) = jobs.get(index) else { return };
             let started = Instant::now();
             let outcome = guarded(batch, job);
             self.report(job, &outcome, started, progress);
+            self.judge(batch, &outcome);
             *slots[index].lock().unwrap_or_else(|poisoned| poisoned.into_inner()) = Some(outcome);
+        }
+    }
+
+    /// Whether to start no new take: a stop was decided, or a signal came since.
+    fn stopping(&self, batch: &Batch<'_>) -> bool {
+        match batch.signal.load(Ordering::Relaxed) {
+            0 => {}
+            sig => self.halt(Stop::Signal(sig)),
+        }
+        self.stop.get().is_some()
+    }
+
+    /// Stops the batch, telling why once.
+    fn halt(&self, stop: Stop) {
+        if self.stop.set(stop.clone()).is_ok() {
+            tracing::error!(reason = %stop.describe(), "batch stopping: no new takes");
+        }
+    }
+
+    /// After a take: a refused key stops the batch at once; so do `outage_takes` takes in a row
+    /// that could not reach the server. A take the server answered (even with an error about
+    /// its content) shows it is up.
+    fn judge(&self, batch: &Batch<'_>, outcome: &Outcome) {
+        let Err(err) = outcome else {
+            self.unreachable.store(0, Ordering::Relaxed);
+            return;
+        };
+        if let Some(why) = err.key_refused() {
+            return self.halt(Stop::KeyRefused(why));
+        }
+        if !err.is_unreachable() {
+            self.unreachable.store(0, Ordering::Relaxed);
+            return;
+        }
+        let in_a_row = self.unreachable.fetch_add(1, Ordering::Relaxed) + 1;
+        if batch.outage_takes > 0 && in_a_row >= batch.outage_takes {
+            self.halt(Stop::ServiceDown(in_a_row));
         }
     }
 
@@ -187,14 +272,15 @@ mod tests {
     use std::path::Path;
     use std::sync::atomic::AtomicUsize;
 
-    /// Upper-cases the input; fails on inputs containing "bad", panics on "boom".
+    /// Upper-cases the input; fails on inputs containing "bad", panics on "boom", cannot reach
+    /// the server on "down", has its key refused on "revoked".
     struct Upper {
         calls: AtomicUsize,
     }
 
     impl Backend for Upper {
         fn model(&self) -> Result<crate::backend::ModelFacts, JobError> {
-            Ok(crate::backend::ModelFacts { bundle_sha256: "upper".into(), controls: Vec::new() })
+            Ok(crate::backend::ModelFacts { bundle_sha256: "upper".into(), controls: Vec::new(), channels: Vec::new(), regions: Vec::new() })
         }
 
         fn process(&self, _: &Operation, _: &Job, input: &[u8]) -> Result<Produced, JobError> {
@@ -204,14 +290,22 @@ mod tests {
             if text.contains("bad") {
                 return Err(JobError::Input("bad take".into()));
             }
+            if text.contains("down") {
+                return Err(JobError::Transport("Connection refused".into()));
+            }
+            if text.contains("revoked") {
+                return Err(JobError::Remote { status: 401, message: "unauthorized: the API key is not valid".into() });
+            }
             // A take naming "new" is answered by another model than setup's.
             let bundle_sha256 = text.contains("new").then(|| "new".to_owned());
             Ok(Produced { bytes: text.to_uppercase().into_bytes(), frames: Some(10), bundle_sha256 })
         }
     }
 
+    static NO_SIGNAL: AtomicI32 = AtomicI32::new(0);
+
     fn batch<'a>(op: &'a Operation, backend: &'a Upper, force: bool) -> Batch<'a> {
-        Batch { op, backend, workers: 3, force, adopt: false, recipe: "test 1", bundle_sha256: "upper", progress: false }
+        Batch { op, backend, workers: 3, force, adopt: false, recipe: "test 1", bundle_sha256: "upper", progress: false, outage_takes: 0, signal: &NO_SIGNAL }
     }
 
     /// Writes `(path under root, text)` files, creating their directories.
@@ -329,6 +423,52 @@ mod tests {
         let forced = run(&batch(&op, &backend, true), planned, early);
         assert_eq!((forced.written, forced.up_to_date), (2, 0));
         assert_eq!(backend.calls.load(Ordering::Relaxed), 4 + 2 + 4);
+    }
+
+    /// `(name, text)` takes under `in/`, one worker (so the order is the walk's), a backend.
+    fn one_by_one(dir: &TempDir, takes: &[(&str, &str)]) -> (Vec<Job>, Vec<Failure>, Upper) {
+        let files: Vec<(String, &str)> = takes.iter().map(|(name, text)| (format!("in/{name}"), *text)).collect();
+        write_files(dir.path(), &files.iter().map(|(n, t)| (n.as_str(), *t)).collect::<Vec<_>>());
+        let (planned, early) = jobs(dir.path());
+        (planned, early, Upper { calls: AtomicUsize::new(0) })
+    }
+
+    #[test]
+    fn takes_in_a_row_that_cannot_reach_the_server_stop_the_batch() {
+        let dir = TempDir::new("outage");
+        let takes = [("a.csv", "down"), ("b.csv", "down"), ("c.csv", "ok"), ("d.csv", "bad"), ("e.csv", "down"), ("f.csv", "down"), ("g.csv", "down"), ("h.csv", "ok")];
+        let (planned, early, backend) = one_by_one(&dir, &takes);
+        let op = Operation::Controls;
+        let outage = Batch { workers: 1, outage_takes: 3, ..batch(&op, &backend, false) };
+        let summary = run(&outage, planned, early);
+        // A written take, or one that failed on its content, shows the server is up.
+        assert_eq!((summary.written, summary.failures.len(), summary.not_started), (1, 6, 1));
+        assert_eq!((summary.stop.clone(), summary.exit_code()), (Some(Stop::ServiceDown(3)), SERVICE_DOWN));
+        assert!(summary.render().contains("8 takes: 1 written, 0 up to date, 6 failed, 1 not started\n  stopped: 3 takes in a row"), "{}", summary.render());
+        let (planned, early) = jobs(dir.path());
+        let never = Batch { workers: 1, ..batch(&op, &backend, false) };
+        assert_eq!(run(&never, planned, early).not_started, 0, "0 never stops");
+    }
+
+    #[test]
+    fn a_refused_key_stops_the_batch_at_once() {
+        let dir = TempDir::new("revoked");
+        let (planned, early, backend) = one_by_one(&dir, &[("a.csv", "ok"), ("b.csv", "revoked"), ("c.csv", "ok"), ("d.csv", "ok")]);
+        let op = Operation::Controls;
+        let summary = run(&Batch { workers: 1, ..batch(&op, &backend, false) }, planned, early);
+        assert_eq!((summary.written, summary.failures.len(), summary.not_started, summary.exit_code()), (1, 1, 2, 2));
+        assert!(summary.render().contains("refused the API key, so it would refuse every take (401: unauthorized"), "{}", summary.render());
+    }
+
+    #[test]
+    fn a_signal_starts_no_new_take() {
+        let dir = TempDir::new("signal");
+        let (planned, early, backend) = one_by_one(&dir, &[("a.csv", "ok"), ("b.csv", "ok")]);
+        let (op, term) = (Operation::Controls, AtomicI32::new(15));
+        let summary = run(&Batch { signal: &term, ..batch(&op, &backend, false) }, planned, early);
+        assert_eq!((summary.written, summary.not_started, summary.exit_code()), (0, 2, 143));
+        assert_eq!(backend.calls.load(Ordering::Relaxed), 0);
+        assert!(summary.render().contains("stopped by signal 15"), "{}", summary.render());
     }
 
     #[test]

@@ -192,6 +192,32 @@ fn edit_then_synthesize_and_script_changes_redo() {
     assert_eq!(header, format!("Timecode,BlendShapeCount,{capture}"));
 }
 
+/// A lock naming no channel or region of the model, or with half a range, fails the batch at
+/// setup (exit 2, the script named) instead of failing every take; good locks still run.
+#[test]
+fn script_mistakes_in_locks_stop_the_batch_at_setup() {
+    let dir = TempDir::new("e2e-locks");
+    let (input, output) = (dir.path().join("in"), dir.path().join("out"));
+    write(&input.join("t.csv"), &livelink_csv(40, 3));
+    let script = dir.path().join("s.json");
+    let script_s = script.to_str().unwrap();
+    let run = || facedit(&["edit", input.to_str().unwrap(), "-o", output.to_str().unwrap(), "-e", script_s]);
+    write(&script, r#"{"edits": [{"op": "insert_blink", "start": 3, "end": 9}], "locks": [{"channels": ["jawOpen", "nose"]}]}"#);
+    let (code, stderr) = run();
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains(&format!("edit script {script_s}: locks[0].channels[1]")) && stderr.contains("\"nose\""), "{stderr}");
+    assert!(!output.join("t.csv").exists(), "no take tried");
+    write(&script, r#"{"edits": [], "locks": [{"channels": [], "start": 4}]}"#);
+    let (code, stderr) = run();
+    assert!(code == 2 && stderr.contains("locks[0].end"), "{stderr}");
+    write(&script, r#"{"edits": [{"op": "set", "control": "nose_length", "start": 0, "end": 9, "value": 1}]}"#);
+    let (code, stderr) = run();
+    assert!(code == 2 && stderr.contains(&format!("edit script {script_s}: edits[0].control")), "the script named: {stderr}");
+    write(&script, r#"{"edits": [{"op": "insert_blink", "start": 3, "end": 9}], "locks": [{"channels": ["JawOpen", "lower_face", "HeadYaw"], "start": 0, "end": 5}]}"#);
+    let (code, stderr) = run();
+    assert_eq!(code, 0, "channels in either spelling, regions, rotation columns: {stderr}");
+}
+
 /// The committed bundle copied to `to`, with `bundle.json` changed by `edit` and its line of
 /// `SHA256SUMS` brought up to date: what a model update on a farm's volume looks like.
 fn copy_bundle(to: &Path, edit: impl Fn(String) -> String) {
@@ -266,6 +292,14 @@ fn usage_errors_exit_2() {
     let (code, stderr) = facedit(&["edit", takes, "-o", "y", "-e", script.to_str().unwrap()]);
     assert!(code == 2 && stderr.contains("edits[0].start"), "an empty range in the script: {stderr}");
     assert_eq!(facedit(&["clean", takes, "-o", "y", "--server", "http://127.0.0.1:9", "--request-timeout-s", "0"]).0, 2);
+    // A library with no take at all: a wrong path or mount, unless allowed.
+    let empty = dir.path().join("empty");
+    write(&empty.join("notes.txt"), "x");
+    let (empty, out) = (empty.to_str().unwrap(), dir.path().join("out-empty"));
+    let (code, stderr) = facedit(&["clean", empty, "-o", out.to_str().unwrap()]);
+    assert!(code == 2 && stderr.contains("no take found") && stderr.contains("1 file this command does not read"), "{stderr}");
+    let (code, stderr) = facedit(&["clean", empty, "-o", out.to_str().unwrap(), "--allow-empty"]);
+    assert!(code == 0 && stderr.contains("0 takes"), "{stderr}");
 }
 
 /// The real Live Link Face takes (skipped when the data directory is absent): every take is
@@ -486,4 +520,43 @@ fn a_take_over_the_servers_body_limit_is_not_sent() {
     assert_eq!(code, 1, "{stderr}");
     assert!(stderr.contains("over the server's limit of 4000"), "{stderr}");
     assert!(started.elapsed() < std::time::Duration::from_secs(5), "no retries: {:?}", started.elapsed());
+}
+
+/// SIGTERM mid-batch (a pod deleted, a node drained): no new take is started, the one in
+/// flight finishes, no temporary file is left, the summary is printed and the exit status is
+/// 143; the re-run writes the rest.
+#[test]
+fn sigterm_finishes_the_take_in_flight_and_prints_the_summary() {
+    let dir = TempDir::new("e2e-term");
+    let (input, output) = (dir.path().join("in"), dir.path().join("out"));
+    let takes = 12usize;
+    for i in 0..takes {
+        write(&input.join(format!("t{i:02}.csv")), &livelink_csv(1500, i as u32));
+    }
+    let args = ["clean", input.to_str().unwrap(), "-o", output.to_str().unwrap(), "-j", "1"];
+    let child = Process::new(std::env::current_exe().unwrap())
+        .args(["tests::cli_child_process", "--exact", "--nocapture", "--test-threads=1"])
+        .env(CHILD_ARGS, args.join("\u{1f}"))
+        .env(SYNTHETIC, "1")
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    while files_under(&output).iter().filter(|f| f.ends_with(".csv")).count() < 1 && std::time::Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    assert!(Process::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(143), "{stderr}");
+    assert!(stderr.contains("not started") && stderr.contains("stopped by signal 15"), "{stderr}");
+    let leftovers: Vec<String> = files_under(&output).into_iter().filter(|f| f.ends_with(crate::atomic::TMP_SUFFIX)).collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+    let written = files_under(&output).len();
+    assert!(written < takes, "stopped early: {stderr}");
+    let (code, stderr) = facedit(&args);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stderr.contains(&format!("{} written, {written} up to date", takes - written)), "{stderr}");
 }

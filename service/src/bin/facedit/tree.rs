@@ -237,6 +237,10 @@ fn output_path(single: bool, output: &Path, rel: &Path, format: TakeFormat) -> P
     if single && !names_dir {
         return output.to_path_buf();
     }
+    // A take written in its own format keeps its name, extension case included (`A.CSV`).
+    if TakeFormat::from_path(rel) == Some(format) {
+        return output.join(rel);
+    }
     output.join(rel).with_extension(format.extension())
 }
 
@@ -270,18 +274,21 @@ pub const RECORD_DIR: &str = ".facedit";
 /// Starts the record of an output being written (not up to date until the record is final).
 pub const PENDING: &str = "pending: ";
 
-/// True when `job`'s output exists, is at least as new as its input, is facedit's as it left it
-/// ([`Holder::Facedit`]), and its record says it was made by this `recipe` (the command, its
-/// options, the edit script's content, the model) from this input as it is, in this format. A re-run with
-/// another script, strength or model redoes it, and so does an output path that another input
-/// (another take, a re-pointed link) wrote. Outputs are only ever renamed into place once
-/// complete, so an existing output is a complete one.
+/// True when `job`'s output exists, is facedit's as it left it ([`Holder::Facedit`]), and its
+/// record says it was made by this `recipe` (the command, its options, the edit script's
+/// content, the model) from this input as it is (its size and modification time), in this
+/// format. A re-run with another script, strength or model redoes it, and so does an output
+/// path that another input (another take, a re-pointed link) wrote. Outputs are only ever
+/// renamed into place once complete, so an existing output is a complete one.
+///
+/// The output need not be newer than its input: the record pins the input's exact time, and
+/// an input stamped ahead of this host's clock (NFS clock skew) would otherwise be redone on
+/// every run. Only unrecorded outputs (`--adopt`) are judged by [`newer_than_input`].
 pub fn up_to_date(job: &Job, recipe: &str) -> bool {
     let Ok(record) = fs::read_to_string(record_path(&job.output)) else { return false };
     let Some((how, output)) = record.trim_end().rsplit_once('\n') else { return false };
     let format = format!("output {} ", job.out_format.extension());
-    newer_than_input(job)
-        && output.starts_with(&format)
+    output.starts_with(&format)
         && made_by(job, recipe).is_some_and(|now| how == now)
         && fs::metadata(&job.output).is_ok_and(|meta| as_recorded(job, &meta, &record))
 }
@@ -427,6 +434,10 @@ mod tests {
         let outs: Vec<_> = jobs.iter().map(|j| j.output.strip_prefix(&out).unwrap().to_path_buf()).collect();
         assert_eq!(outs, [PathBuf::from("a/deep/x.json"), "a/take1.json".into(), "b/take2.json".into()]);
         assert_eq!(jobs[1].input, dir.path().join("a/take1.CSV"));
+        // In its own format, a take keeps its extension as it is spelled.
+        let found = discover(dir.path(), None, |_| true);
+        let (jobs, _) = plan(dir.path(), &out, found.takes, |f| f);
+        assert_eq!(jobs[1].output, out.join("a/take1.CSV"));
     }
 
     #[test]
@@ -523,6 +534,21 @@ mod tests {
         use std::os::unix::ffi::OsStrExt;
         let (a, b) = (std::ffi::OsStr::from_bytes(b"a\xff.csv"), std::ffi::OsStr::from_bytes(b"a\xfe.csv"));
         assert_ne!(record_path(&dir.path().join(a)), record_path(&dir.path().join(b)));
+    }
+
+    /// A take stamped ahead of this host's clock (NFS clock skew), and so newer than the output
+    /// made from it: the record pins its time, so a re-run takes the output as done.
+    #[test]
+    fn an_input_stamped_in_the_future_is_done_once() {
+        let dir = TempDir::new("skew");
+        let (input, output) = (dir.path().join("in.csv"), dir.path().join("out.csv"));
+        touch(&input, "x");
+        set_mtime(&input, SystemTime::now() + Duration::from_secs(3600));
+        let job = Job { input, output: output.clone(), rel: "in.csv".into(), format: TakeFormat::Csv, out_format: TakeFormat::Csv, bytes: 1 };
+        touch(&output, "y");
+        touch(&record_path(&output), &output_record(&job, "clean 1").unwrap());
+        assert!(!newer_than_input(&job));
+        assert!(up_to_date(&job, "clean 1"), "recorded from this input as it is");
     }
 
     fn set_mtime(path: &Path, when: SystemTime) {

@@ -156,6 +156,18 @@ fn bad_requests_name_their_field() {
 }
 
 #[test]
+fn an_animation_without_one_arkit_name_is_refused_not_returned_as_edited() {
+    let e = synthetic_engine();
+    let names = vec!["jaw_open".to_string(), "HeadYaw".to_string()];
+    let a = Animation { fps: 30.0, frames: Array2::from_elem((20, 2), 0.3), names, timecodes: None, lost: vec![], source: None };
+    assert_invalid(e.controls(&a), "names");
+    assert_invalid(e.edit(&a, &req(vec![set("lips_inner_vertical", 0, 10, 0.1, 0)], Mode::Preserve)), "names");
+    assert_invalid(e.clean(&a, 1.0), "names");
+    let PipelineError::Invalid { message, .. } = e.controls(&a).unwrap_err() else { unreachable!() };
+    assert!(message.contains("jaw_open, HeadYaw"), "{message}");
+}
+
+#[test]
 fn clean_and_synthesize() {
     let e = synthetic_engine();
     let a = wave_animation(64, 30.0);

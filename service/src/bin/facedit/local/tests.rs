@@ -62,10 +62,11 @@ fn bad_inputs_are_input_errors_naming_the_place() {
 
 #[test]
 fn scripts_are_checked() {
-    let bundle = synthetic_bundle();
-    let rig = facedit_service::pipeline::ControlRig::from_bundle(&bundle);
-    let anim: Animation = convert::read_animation(JSON_TAKE.as_bytes()).unwrap();
-    let check = |script: &str| super::edit_request(&convert::parse_script(script).unwrap(), &rig, &anim);
+    let backend = local();
+    // The mouth and a lid: a blink needs the lids' channels to change anything.
+    let take = r#"{"fps": 60.0, "names": ["jawOpen", "eyeBlinkLeft"], "frames": [[0.2, 0.1], [0.4, 0.1], [0.3, 0.2], [0.1, 0.3]]}"#;
+    let anim: Animation = convert::read_animation(take.as_bytes()).unwrap();
+    let check = |script: &str| super::edit_request(&convert::parse_script(script).unwrap(), &backend.engine, &anim);
     assert!(convert::parse_script(&format!(r#"{{"animation": {JSON_TAKE}}}"#)).is_err(), "no animation in a script");
     let both = r#"{"edits": [{"op": "set", "control": "jaw", "start": 0, "end": 2, "value": 1.0, "values": [1.0, 2.0]}]}"#;
     let err = check(both).unwrap_err();

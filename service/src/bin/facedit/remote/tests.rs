@@ -132,3 +132,87 @@ fn rejects_non_http_urls_and_probes() {
     assert!(probe(&format!("{base}/readyz"), Duration::from_secs(2)));
     assert!(!probe(&format!("{base}/readyz"), Duration::from_secs(2)));
 }
+
+/// What the service does to a key it refuses: answers before reading the upload, and closes.
+/// Serves connections until the test ends: a `POST` is refused with `refusals`' next answer
+/// (status, extra headers) while there is one, else read and echoed back; a `GET` (the
+/// `/v1/version` check) gets `check`. Each request's first line is sent on the channel.
+fn refusing(mut refusals: Vec<(u16, &'static str)>, check: (u16, &'static str)) -> (String, mpsc::Receiver<String>) {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let base = format!("http://{}", listener.local_addr().unwrap());
+    let (tx, rx) = mpsc::channel();
+    refusals.reverse();
+    thread::spawn(move || {
+        for stream in listener.incoming() {
+            let Ok(stream) = stream else { return };
+            let mut reader = BufReader::new(stream);
+            let (first, length) = read_head(&mut reader);
+            let _ = tx.send(first.clone());
+            let refusal = if first.starts_with("GET") { Some(check) } else { refusals.pop() };
+            let reply = match refusal {
+                Some((status, headers)) => {
+                    let body = r#"{"error":{"code":"unauthorized","message":"the API key is not valid"}}"#;
+                    format!("HTTP/1.1 {status} X\r\ncontent-length: {}\r\nconnection: close\r\n{headers}\r\n{body}", body.len()).into_bytes()
+                }
+                None => {
+                    let mut body = vec![0; length];
+                    reader.read_exact(&mut body).unwrap();
+                    let mut reply = format!("HTTP/1.1 200 OK\r\ncontent-length: {length}\r\nconnection: close\r\n\r\n").into_bytes();
+                    reply.extend(body);
+                    reply
+                }
+            };
+            // Dropped with the upload unread: the client's write breaks (a reset).
+            let _ = reader.get_mut().write_all(&reply);
+        }
+    });
+    (base, rx)
+}
+
+/// A request's first line and its content length, the headers read and the body not.
+fn read_head(reader: &mut BufReader<std::net::TcpStream>) -> (String, usize) {
+    let mut first = String::new();
+    reader.read_line(&mut first).unwrap();
+    let mut length = 0;
+    loop {
+        let mut line = String::new();
+        reader.read_line(&mut line).unwrap();
+        if let Some(v) = line.to_ascii_lowercase().strip_prefix("content-length:") {
+            length = v.trim().parse().unwrap();
+        }
+        if line == "\r\n" || line.is_empty() {
+            return (first.trim().to_string(), length);
+        }
+    }
+}
+
+/// A JSON take of about 24 MB: more than loopback buffers hold, so a refused upload breaks.
+fn big_take() -> String {
+    let frames = "[0.1],".repeat((24 << 20) / 6);
+    format!(r#"{{"fps":30.0,"names":["jawOpen"],"frames":[{}]}}"#, frames.trim_end_matches(','))
+}
+
+#[test]
+fn a_revoked_key_met_mid_upload_is_final_and_named() {
+    let (base, rx) = refusing(vec![(401, "www-authenticate: Bearer\r\n")], (401, "www-authenticate: Bearer\r\n"));
+    let remote = Remote::new(&base, Some("revoked".into()), quick(), Duration::from_secs(10)).unwrap();
+    let take = big_take();
+    let err = remote.process(&Operation::Clean { strength: 1.0 }, &job(TakeFormat::Json, TakeFormat::Json), take.as_bytes()).unwrap_err();
+    assert!(err.key_refused().is_some(), "{err}");
+    assert!(err.to_string().contains("FACEDIT_API_KEY"), "{err}");
+    let asked: Vec<String> = rx.try_iter().collect();
+    assert_eq!(asked, ["POST /v1/clean?strength=1 HTTP/1.1", "GET /v1/version HTTP/1.1"], "not retried");
+}
+
+#[test]
+fn a_rate_limit_met_mid_upload_waits_its_retry_after() {
+    let (base, rx) = refusing(vec![(429, "retry-after: 1\r\n")], (429, "retry-after: 1\r\n"));
+    let policy = RetryPolicy { max_retries: 3, base: Duration::from_millis(1), cap: Duration::from_secs(5) };
+    let remote = Remote::new(&base, Some("busy".into()), policy, Duration::from_secs(10)).unwrap();
+    let (take, started) = (big_take(), std::time::Instant::now());
+    let out = remote.process(&Operation::Clean { strength: 1.0 }, &job(TakeFormat::Json, TakeFormat::Json), take.as_bytes()).unwrap();
+    assert_eq!(out.bytes.len(), take.len());
+    assert!(started.elapsed() >= Duration::from_secs(1), "Retry-After waited: {:?}", started.elapsed());
+    let asked: Vec<String> = rx.try_iter().map(|line| line.split(' ').next().unwrap_or_default().to_owned()).collect();
+    assert_eq!(asked, ["POST", "GET", "POST"]);
+}
