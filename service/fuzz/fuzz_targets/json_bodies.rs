@@ -6,35 +6,35 @@
 use std::sync::OnceLock;
 
 use facedit_proto as wire;
-use facedit_service::bundle::Bundle;
+use std::sync::Arc;
+
 use facedit_service::http::convert;
 use facedit_service::http::extract::parse_json;
-use facedit_service::pipeline::controls::ControlRig;
-use facedit_service::pipeline::testutil;
+use facedit_service::pipeline::{testutil, Engine};
 use facedit_service::script::{self, EditTarget};
 use libfuzzer_sys::fuzz_target;
 
-/// The synthetic bundle and its rig, built once.
-fn rig() -> &'static (Bundle, ControlRig) {
-    static RIG: OnceLock<(Bundle, ControlRig)> = OnceLock::new();
-    RIG.get_or_init(|| {
+/// An engine on the synthetic bundle, built once.
+fn engine() -> &'static Engine {
+    static ENGINE: OnceLock<Engine> = OnceLock::new();
+    ENGINE.get_or_init(|| {
         let bundle = testutil::synthetic_bundle();
-        let rig = ControlRig::from_bundle(&bundle);
-        (bundle, rig)
+        let models = testutil::synthetic_models(&bundle);
+        Engine::new(Arc::new(bundle), Arc::new(models)).expect("engine")
     })
 }
 
 fuzz_target!(|data: &[u8]| {
-    let (_, rig) = rig();
+    let engine = engine();
     if let Ok(anim) = parse_json::<wire::Animation>(data) {
         let _ = convert::animation_in(anim, 36_000);
     }
     if let Ok(curves) = parse_json::<wire::ControlCurves>(data) {
-        let _ = convert::curves_in(curves, rig, 36_000);
+        let _ = convert::curves_in(curves, engine.rig(), 36_000);
     }
     let _ = parse_json::<wire::CleanQuery>(data);
     let Ok(req) = parse_json::<wire::EditRequest>(data) else { return };
     let Some(anim) = req.animation.and_then(|a| convert::animation_in(a, 36_000).ok()) else { return };
-    let target = EditTarget::of(rig, &anim, 1000);
+    let Ok(target) = EditTarget::of(engine, &anim, 1000) else { return };
     let _ = script::edit_request(&req.edits, &req.locks, script::mode(req.mode), &target, "edits");
 });

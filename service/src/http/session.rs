@@ -664,7 +664,9 @@ impl Session {
 /// body's does (`animation.fps`, `locks[0].start`, `ops[1].amount`): first its `type`, then
 /// the fields of that type as a struct of their own. (Read as the internally tagged
 /// [`ClientMessage`], serde buffers the message and loses the path of any error inside it.)
-fn parse_message(text: &str) -> Result<ClientMessage, AppError> {
+/// Public for the fuzz targets.
+#[doc(hidden)]
+pub fn parse_message(text: &str) -> Result<ClientMessage, AppError> {
     fn parse<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, AppError> {
         parse_json_document(text.as_bytes(), "the message")
     }
