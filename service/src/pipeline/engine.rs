@@ -280,13 +280,19 @@ impl Engine {
     /// Per control, the name of the region it drives when an animation named `names` carries
     /// none of that region's channels (None otherwise): an edit of that control could change
     /// nothing in it, so callers refuse the edit instead of answering it unchanged.
-    pub fn unwritten_regions(&self, names: &[String]) -> Result<Vec<Option<&str>>, PipelineError> {
+    pub(crate) fn unwritten_regions(&self, names: &[String]) -> Result<Vec<Option<&str>>, PipelineError> {
         let map = self.channel_map(names)?;
-        let mut out = vec![None; self.rig().ids().len()];
-        for plan in self.regions().iter().filter(|p| p.outputs.iter().all(|&c| map.canonical_to_column[c].is_none())) {
-            plan.controls.iter().for_each(|&k| out[k] = Some(plan.name.as_str()));
+        let n = self.rig().ids().len();
+        // A control two regions read is written when either of them is.
+        let (mut written, mut region) = (vec![false; n], vec![None; n]);
+        for plan in self.regions() {
+            let carried = plan.outputs.iter().any(|&c| map.canonical_to_column[c].is_some());
+            for &k in &plan.controls {
+                written[k] |= carried;
+                region[k].get_or_insert(plan.name.as_str());
+            }
         }
-        Ok(out)
+        Ok((0..n).map(|k| region[k].filter(|_| !written[k])).collect())
     }
 
     /// Maps `names` onto the bundle's channels; refused on `names` when none of them is one: a
@@ -411,7 +417,7 @@ fn lock_columns(engine: &Engine, name: &str, anim: &Animation, map: &ChannelMap)
     if let Some(col) = anim.names.iter().position(|n| n.eq_ignore_ascii_case(name.trim())) {
         return Some(vec![col]);
     }
-    if let Some(r) = engine.regions().iter().position(|r| r.name == name) {
+    if let Some(r) = engine.regions().iter().position(|r| r.name == name.trim()) {
         let outputs = engine.regions()[r].outputs.iter().filter_map(|c| map.canonical_to_column[*c]);
         return Some(outputs.chain(gaze_columns(engine, r, anim, map)).collect());
     }
@@ -609,14 +615,27 @@ impl EditState {
         self.prep.original = Array2::from_shape_fn(curves.dim(), |(_, k)| rig.neutral(k));
         self.edited = curves;
         self.mode = Mode::Regenerate;
+        // A synthesis has no gaze to ease: it is straight ahead.
+        self.gaze.iter_mut().for_each(Vec::clear);
+        // Each region is corrected on a face whose other regions are at zero. The brows move
+        // the lids' landmarks too, but a second pass on the face the first one made closed
+        // raised-brow lids only from 0.105 to 0.099 cm (0.06 asked), for twice the work.
+        let regions = 0..self.engine.regions().len();
         self.update(None)?;
-        for r in (0..self.engine.regions().len()).filter(|r| self.clusters[*r].is_empty()) {
-            let neutral = self.full_original(r)?;
-            for (j, &c) in self.engine.regions()[r].outputs.iter().enumerate() {
-                self.output.frames.column_mut(c).assign(&neutral.column(j).mapv(|v| v.clamp(0.0, 1.0)));
-            }
+        for r in regions.filter(|r| self.clusters[*r].is_empty()) {
+            let mut out = std::mem::take(&mut self.output.frames);
+            self.write_region(&mut out, r, &self.full_original(r)?);
+            self.output.frames = out;
         }
         Ok(())
+    }
+
+    /// Region `r`'s outputs (`(T, n_out)`, caller rate) clamped to [0, 1] into their canonical
+    /// columns of `frames`.
+    fn write_region(&self, frames: &mut Array2<f32>, r: usize, outputs: &Array2<f32>) {
+        for (j, &c) in self.engine.regions()[r].outputs.iter().enumerate() {
+            frames.column_mut(c).assign(&outputs.column(j).mapv(|v| v.clamp(0.0, 1.0)));
+        }
     }
 
     /// Caller frames where region `r`'s input controls differ from the original.
@@ -687,9 +706,15 @@ impl EditState {
 
     /// f(original) over the whole sequence at the caller's frames, `(T, n_out)`.
     fn full_original(&self, r: usize) -> Result<Array2<f32>, PipelineError> {
+        self.networks_on(r, self.prep.original.view())
+    }
+
+    /// Region `r`'s network on `curves` (caller rate) over the whole sequence, at the caller's
+    /// frames, `(T, n_out)`.
+    fn networks_on(&self, r: usize, curves: ArrayView2<f32>) -> Result<Array2<f32>, PipelineError> {
         let tl = &self.prep.timeline;
-        let om = tl.to_model(self.prep.original.view());
-        let x = self.engine.region_inputs(r, om.view(), self.prep.model_weights.view(), 0, tl.model_len());
+        let model_curves = tl.to_model(curves);
+        let x = self.engine.region_inputs(r, model_curves.view(), self.prep.model_weights.view(), 0, tl.model_len());
         let y = self.engine.run_region(r, x.view())?;
         Ok(tl.to_caller(y.t(), 0, self.input.len()))
     }
@@ -869,7 +894,38 @@ impl EditState {
             None if self.easeable(r, t) => self.gaze_scale(r, &mut s.projector, &mut s.w, &s.ks, &s.chans, &s.goal),
             None => 1.0,
         };
-        (moved, scale)
+        let held = self.hold_the_others(r, t, s);
+        (moved || held, scale)
+    }
+
+    /// After the edited controls are met, moves the region's other controls back to their
+    /// values too, where that leaves every edited control as close to its goal (within half
+    /// the tolerance): the networks couple a region's controls, so a wink closed both lids
+    /// and a lip-corner offset opened the mouth. Where holding them would cost the edit (a
+    /// closed mouth with its corners held), the edit wins. True when `s.w` changed.
+    fn hold_the_others(&self, r: usize, t: usize, s: &mut FrameScratch) -> bool {
+        let rig = self.engine.rig();
+        s.all_ks.clear();
+        s.all_ks.extend_from_slice(&s.ks);
+        s.all_ks.extend(self.engine.regions()[r].controls.iter().filter(|k| !s.ks.contains(k)));
+        if s.all_ks.len() == s.ks.len() {
+            return false;
+        }
+        s.all_goal.clear();
+        s.all_goal.extend_from_slice(&s.goal);
+        s.all_goal.extend(s.all_ks[s.ks.len()..].iter().map(|&k| f64::from(self.edited[[t, k]])));
+        s.before.resize(s.ks.len(), 0.0);
+        rig.values_into(s.w.view(), &s.ks, &mut s.before);
+        s.held.assign(&s.w);
+        if !s.projector.project(rig, &mut s.held, &s.all_ks, &s.chans, &s.all_goal) {
+            return false;
+        }
+        let slack = f64::from(TOLERANCE_CM) / 2.0;
+        let kept = (0..s.ks.len()).all(|i| (s.projector.values()[i] - s.goal[i]).abs() <= (s.before[i] - s.goal[i]).abs() + slack);
+        if kept {
+            std::mem::swap(&mut s.w, &mut s.held);
+        }
+        kept
     }
 
     /// Writes the own channels of the frame `s` projected into frame `t`'s delta row.
@@ -1080,11 +1136,18 @@ struct FrameScratch {
     goal: Vec<f64>,
     chans: Vec<usize>,
     w: ndarray::Array1<f32>,
+    /// [`EditState::hold_the_others`]: the edited controls, then the region's others; their
+    /// goals; the edited controls' values before; the weights it tries.
+    all_ks: Vec<usize>,
+    all_goal: Vec<f64>,
+    before: Vec<f64>,
+    held: ndarray::Array1<f32>,
 }
 
 impl FrameScratch {
     fn new(channels: usize) -> FrameScratch {
-        FrameScratch { projector: Projector::default(), ks: Vec::new(), free: Vec::new(), goal: Vec::new(), chans: Vec::new(), w: ndarray::Array1::zeros(channels) }
+        let w = ndarray::Array1::zeros(channels);
+        FrameScratch { projector: Projector::default(), ks: Vec::new(), free: Vec::new(), goal: Vec::new(), chans: Vec::new(), held: w.clone(), w, all_ks: Vec::new(), all_goal: Vec::new(), before: Vec::new() }
     }
 }
 

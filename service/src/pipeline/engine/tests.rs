@@ -232,6 +232,31 @@ fn control_curves_carry_the_takes_timing_into_a_synthesis() {
 }
 
 #[test]
+fn an_edit_holds_the_regions_other_controls() {
+    // The networks couple a region's controls: a wink closed the other eye too (S07-001: the
+    // right lid from 1.02 to 0.40 cm), a lip-corner offset opened the mouth (1.20 to 2.09).
+    let Some(e) = default_engine() else { return };
+    let Some(take) = testutil::real_take("alexdjulin/S07-001.csv") else { return };
+    let a = head(&take, 600);
+    let before = e.controls(&a).unwrap();
+    let closed = e.bundle().closure.eyelid_closed_cm;
+    let cases = [
+        (set("eyelid_left", 300, 320, closed, 3), "eyelid_right"),
+        (Edit { op: EditOp::Offset(0.8), ..set("lip_corner_left", 300, 320, 0.0, 3) }, "lips_inner_vertical"),
+    ];
+    for (edit, other) in cases {
+        let edited = edit.control.clone();
+        for mode in [Mode::Preserve, Mode::Regenerate] {
+            let after = e.controls(&e.edit(&a, &req(vec![edit.clone()], mode)).unwrap()).unwrap();
+            let (k, o) = (e.rig().index(&edited).unwrap(), e.rig().index(other).unwrap());
+            let drift = (300..320).map(|t| (after.frames[[t, o]] - before.frames[[t, o]]).abs()).fold(0.0f32, f32::max);
+            eprintln!("{edited} {mode:?}: {other} drifts {drift}, edited {:?}", (300..320).map(|t| after.frames[[t, k]]).collect::<Vec<_>>());
+            assert!(drift < 0.02, "{edited} {mode:?}: {other} moved {drift} cm");
+        }
+    }
+}
+
+#[test]
 fn a_synthesis_reaches_its_curves_closures_included() {
     // The networks alone left a lid at 0.24 cm for a 0.03 cm curve and a lip gap at 0.29 for
     // 0.10: closed curves came out open. Measured on the synthesis, curves at the bundle's
@@ -250,8 +275,8 @@ fn a_synthesis_reaches_its_curves_closures_included() {
         let k = e.rig().index(control).unwrap();
         let worst = (150..170).map(|t| measured.frames[[t, k]]).fold(0.0f32, f32::max);
         // Not always the value itself: here the take's raised brows (another region, left as
-        // their curves make them) hold the lids at 0.09–0.105 cm; with neutral brows they reach
-        // 0.06.
+        // their curves make them) hold the lids at up to about 0.1 cm; with neutral brows they
+        // reach 0.06.
         assert!(worst < threshold, "{control} at {v} cm came out open: {worst} cm");
     }
     // Elsewhere too, the take's own curves come back (the lids within what the rig's
