@@ -461,28 +461,39 @@ impl IntoResponse for AnimationReply {
 /// all have defaults (an edit request, a lock on everything). [`Objects`] wraps a deserializer
 /// and everything it hands on (the values inside maps, arrays and options), and only changes
 /// what a struct, or an internally tagged enum (an edit op), does with a sequence.
+///
+/// Not reached: the values serde buffers and replays itself (the fields of an internally tagged
+/// enum: an op's have no struct inside) and an externally tagged enum's payload (every such
+/// enum in `proto` is unit-only). The WebSocket's messages are read as plain structs
+/// (`session::parse_message`), so their fields are reached.
 mod strict {
-    use serde::de::{self, DeserializeSeed, Deserializer, EnumAccess, MapAccess, SeqAccess, VariantAccess, Visitor};
-    use std::fmt;
+    use serde::de::{self, DeserializeSeed, Deserializer, EnumAccess, MapAccess, SeqAccess, Visitor};
+    use std::fmt::{self, Write};
 
     /// `D`, refusing arrays where an object is expected.
     pub struct Objects<D>(pub D);
 
-    /// A visitor, or the map, sequence or enum it is given, whose inner values are read through
-    /// [`Objects`]; `objects_only` when a sequence is refused.
-    struct Wrap<V> {
-        inner: V,
-        objects_only: bool,
+    /// What a visitor was asked to read, so what it may do with an array.
+    #[derive(Clone, Copy)]
+    enum Asked {
+        Struct,
+        /// Any value: an internally tagged enum (refuses arrays), a buffer or a `Value` (takes them).
+        Any,
+        Other,
     }
 
+    /// A visitor, or the map, sequence or seed it is given, whose inner values are read through
+    /// [`Objects`].
+    struct Wrap<V>(V, Asked);
+
     fn wrap<V>(inner: V) -> Wrap<V> {
-        Wrap { inner, objects_only: false }
+        Wrap(inner, Asked::Other)
     }
 
     macro_rules! deserialize {
-        ($($method:ident)*) => {$(
-            fn $method<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, D::Error> {
-                self.0.$method(wrap(visitor))
+        ($($method:ident($($arg:ident: $ty:ty),*) $asked:ident;)*) => {$(
+            fn $method<V: Visitor<'de>>(self, $($arg: $ty,)* visitor: V) -> Result<V::Value, D::Error> {
+                self.0.$method($($arg,)* Wrap(visitor, Asked::$asked))
             }
         )*};
     }
@@ -491,59 +502,21 @@ mod strict {
         type Error = D::Error;
 
         deserialize! {
-            deserialize_bool deserialize_i8 deserialize_i16 deserialize_i32 deserialize_i64
-            deserialize_i128 deserialize_u8 deserialize_u16 deserialize_u32 deserialize_u64
-            deserialize_u128 deserialize_f32 deserialize_f64 deserialize_char deserialize_str
-            deserialize_string deserialize_bytes deserialize_byte_buf deserialize_option
-            deserialize_unit deserialize_seq deserialize_map deserialize_identifier
-            deserialize_ignored_any
-        }
-
-        fn deserialize_any<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, D::Error> {
-            // An internally tagged enum reads any value and takes its tag from the first
-            // element of a sequence; on the wire it is an object. serde names no other way to
-            // tell it apart than the visitor's description.
-            let objects_only = Expecting(&visitor).to_string().starts_with("internally tagged enum");
-            self.0.deserialize_any(Wrap { inner: visitor, objects_only })
-        }
-
-        fn deserialize_struct<V: Visitor<'de>>(
-            self,
-            name: &'static str,
-            fields: &'static [&'static str],
-            visitor: V,
-        ) -> Result<V::Value, D::Error> {
-            self.0.deserialize_struct(name, fields, Wrap { inner: visitor, objects_only: true })
-        }
-
-        fn deserialize_unit_struct<V: Visitor<'de>>(self, name: &'static str, visitor: V) -> Result<V::Value, D::Error> {
-            self.0.deserialize_unit_struct(name, wrap(visitor))
-        }
-
-        fn deserialize_newtype_struct<V: Visitor<'de>>(self, name: &'static str, visitor: V) -> Result<V::Value, D::Error> {
-            self.0.deserialize_newtype_struct(name, wrap(visitor))
-        }
-
-        fn deserialize_tuple<V: Visitor<'de>>(self, len: usize, visitor: V) -> Result<V::Value, D::Error> {
-            self.0.deserialize_tuple(len, wrap(visitor))
-        }
-
-        fn deserialize_tuple_struct<V: Visitor<'de>>(
-            self,
-            name: &'static str,
-            len: usize,
-            visitor: V,
-        ) -> Result<V::Value, D::Error> {
-            self.0.deserialize_tuple_struct(name, len, wrap(visitor))
-        }
-
-        fn deserialize_enum<V: Visitor<'de>>(
-            self,
-            name: &'static str,
-            variants: &'static [&'static str],
-            visitor: V,
-        ) -> Result<V::Value, D::Error> {
-            self.0.deserialize_enum(name, variants, wrap(visitor))
+            deserialize_any() Any;
+            deserialize_struct(name: &'static str, fields: &'static [&'static str]) Struct;
+            deserialize_bool() Other; deserialize_i8() Other; deserialize_i16() Other;
+            deserialize_i32() Other; deserialize_i64() Other; deserialize_i128() Other;
+            deserialize_u8() Other; deserialize_u16() Other; deserialize_u32() Other;
+            deserialize_u64() Other; deserialize_u128() Other; deserialize_f32() Other;
+            deserialize_f64() Other; deserialize_char() Other; deserialize_str() Other;
+            deserialize_string() Other; deserialize_bytes() Other; deserialize_byte_buf() Other;
+            deserialize_option() Other; deserialize_unit() Other; deserialize_seq() Other;
+            deserialize_map() Other; deserialize_identifier() Other; deserialize_ignored_any() Other;
+            deserialize_unit_struct(name: &'static str) Other;
+            deserialize_newtype_struct(name: &'static str) Other;
+            deserialize_tuple(len: usize) Other;
+            deserialize_tuple_struct(name: &'static str, len: usize) Other;
+            deserialize_enum(name: &'static str, variants: &'static [&'static str]) Other;
         }
 
         fn is_human_readable(&self) -> bool {
@@ -551,19 +524,10 @@ mod strict {
         }
     }
 
-    /// A visitor's description of what it expects, as text.
-    struct Expecting<'a, V>(&'a V);
-
-    impl<'de, V: Visitor<'de>> fmt::Display for Expecting<'_, V> {
-        fn fmt(&self, f: &mut fmt::Formatter) -> fmt::Result {
-            self.0.expecting(f)
-        }
-    }
-
     macro_rules! visit {
         ($($method:ident: $ty:ty),*) => {$(
             fn $method<E: de::Error>(self, v: $ty) -> Result<V::Value, E> {
-                self.inner.$method(v)
+                self.0.$method(v)
             }
         )*};
     }
@@ -572,7 +536,7 @@ mod strict {
         type Value = V::Value;
 
         fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-            self.inner.expecting(f)
+            self.0.expecting(f)
         }
 
         visit! {
@@ -584,34 +548,42 @@ mod strict {
         }
 
         fn visit_none<E: de::Error>(self) -> Result<V::Value, E> {
-            self.inner.visit_none()
+            self.0.visit_none()
         }
 
         fn visit_unit<E: de::Error>(self) -> Result<V::Value, E> {
-            self.inner.visit_unit()
+            self.0.visit_unit()
         }
 
         fn visit_some<D: Deserializer<'de>>(self, deserializer: D) -> Result<V::Value, D::Error> {
-            self.inner.visit_some(Objects(deserializer))
+            self.0.visit_some(Objects(deserializer))
         }
 
         fn visit_newtype_struct<D: Deserializer<'de>>(self, deserializer: D) -> Result<V::Value, D::Error> {
-            self.inner.visit_newtype_struct(Objects(deserializer))
+            self.0.visit_newtype_struct(Objects(deserializer))
         }
 
         fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> Result<V::Value, A::Error> {
-            if self.objects_only {
+            // An internally tagged enum reads any value, and a sequence's first element as its
+            // tag; on the wire it is an object. serde tells it apart by nothing but its
+            // description, read only here, when an array comes (the tests on `edits[0]` pin it).
+            let object = match self.1 {
+                Asked::Struct => true,
+                Asked::Any => describes(&self.0, "internally tagged enum"),
+                Asked::Other => false,
+            };
+            if object {
                 return Err(de::Error::custom("expected a JSON object, got an array"));
             }
-            self.inner.visit_seq(wrap(seq))
+            self.0.visit_seq(wrap(seq))
         }
 
         fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<V::Value, A::Error> {
-            self.inner.visit_map(wrap(map))
+            self.0.visit_map(wrap(map))
         }
 
         fn visit_enum<A: EnumAccess<'de>>(self, data: A) -> Result<V::Value, A::Error> {
-            self.inner.visit_enum(wrap(data))
+            self.0.visit_enum(data)
         }
     }
 
@@ -619,11 +591,11 @@ mod strict {
         type Error = A::Error;
 
         fn next_element_seed<T: DeserializeSeed<'de>>(&mut self, seed: T) -> Result<Option<T::Value>, A::Error> {
-            self.inner.next_element_seed(wrap(seed))
+            self.0.next_element_seed(wrap(seed))
         }
 
         fn size_hint(&self) -> Option<usize> {
-            self.inner.size_hint()
+            self.0.size_hint()
         }
     }
 
@@ -631,49 +603,15 @@ mod strict {
         type Error = A::Error;
 
         fn next_key_seed<K: DeserializeSeed<'de>>(&mut self, seed: K) -> Result<Option<K::Value>, A::Error> {
-            self.inner.next_key_seed(wrap(seed))
+            self.0.next_key_seed(wrap(seed))
         }
 
         fn next_value_seed<T: DeserializeSeed<'de>>(&mut self, seed: T) -> Result<T::Value, A::Error> {
-            self.inner.next_value_seed(wrap(seed))
+            self.0.next_value_seed(wrap(seed))
         }
 
         fn size_hint(&self) -> Option<usize> {
-            self.inner.size_hint()
-        }
-    }
-
-    impl<'de, A: EnumAccess<'de>> EnumAccess<'de> for Wrap<A> {
-        type Error = A::Error;
-        type Variant = Wrap<A::Variant>;
-
-        fn variant_seed<T: DeserializeSeed<'de>>(self, seed: T) -> Result<(T::Value, Self::Variant), A::Error> {
-            let (value, variant) = self.inner.variant_seed(wrap(seed))?;
-            Ok((value, wrap(variant)))
-        }
-    }
-
-    impl<'de, A: VariantAccess<'de>> VariantAccess<'de> for Wrap<A> {
-        type Error = A::Error;
-
-        fn unit_variant(self) -> Result<(), A::Error> {
-            self.inner.unit_variant()
-        }
-
-        fn newtype_variant_seed<T: DeserializeSeed<'de>>(self, seed: T) -> Result<T::Value, A::Error> {
-            self.inner.newtype_variant_seed(wrap(seed))
-        }
-
-        fn tuple_variant<V: Visitor<'de>>(self, len: usize, visitor: V) -> Result<V::Value, A::Error> {
-            self.inner.tuple_variant(len, wrap(visitor))
-        }
-
-        fn struct_variant<V: Visitor<'de>>(
-            self,
-            fields: &'static [&'static str],
-            visitor: V,
-        ) -> Result<V::Value, A::Error> {
-            self.inner.struct_variant(fields, Wrap { inner: visitor, objects_only: true })
+            self.0.size_hint()
         }
     }
 
@@ -681,7 +619,34 @@ mod strict {
         type Value = T::Value;
 
         fn deserialize<D: Deserializer<'de>>(self, deserializer: D) -> Result<T::Value, D::Error> {
-            self.inner.deserialize(Objects(deserializer))
+            self.0.deserialize(Objects(deserializer))
         }
+    }
+
+    /// Whether `visitor`'s description starts with `prefix`, read without allocating: the
+    /// writer stops at the first byte that differs, or once the prefix is matched.
+    fn describes<'de, V: Visitor<'de>>(visitor: &V, prefix: &str) -> bool {
+        struct Expecting<'a, V>(&'a V);
+        impl<'de, V: Visitor<'de>> fmt::Display for Expecting<'_, V> {
+            fn fmt(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                self.0.expecting(f)
+            }
+        }
+        /// The part of the prefix not yet matched.
+        struct Rest<'a>(&'a [u8]);
+        impl Write for Rest<'_> {
+            fn write_str(&mut self, s: &str) -> fmt::Result {
+                let n = s.len().min(self.0.len());
+                if s.as_bytes()[..n] != self.0[..n] {
+                    return Err(fmt::Error);
+                }
+                self.0 = &self.0[n..];
+                if self.0.is_empty() { Err(fmt::Error) } else { Ok(()) }
+            }
+        }
+        let mut rest = Rest(prefix.as_bytes());
+        // An error is the writer stopping early; what it matched is the answer.
+        let _ = write!(rest, "{}", Expecting(visitor));
+        rest.0.is_empty()
     }
 }
