@@ -11,7 +11,8 @@
 //! the load generator's synthetic take and on the real take. `blink-fidelity` (only when named)
 //! inserts blinks across every real take and counts those whose lids close, and how far the
 //! gaze was eased; `mouth-fidelity` (only when named) closes the mouth across every real take and
-//! counts the frames that measure closed.
+//! counts the frames that measure closed; `synth-fidelity` (only when named) synthesizes every
+//! real take from its own control curves and counts the closures that survive.
 //! Needs the committed bundle (`models/default`, or `$FACEDIT_BUNDLE`); the real take comes
 //! from `$FACEDIT_DATA` (default `../shared/data`), a synthetic animation otherwise.
 
@@ -393,6 +394,9 @@ fn main() {
     if named("mouth-fidelity") {
         mouth_fidelity(&engine);
     }
+    if named("synth-fidelity") {
+        synth_fidelity(&engine);
+    }
 }
 
 /// The window lengths `inference` times: `$FACEDIT_LENGTHS` (comma-separated), as
@@ -548,6 +552,44 @@ fn gaze_columns(anim: &Animation) -> Vec<usize> {
 /// `anim`'s gaze channels at frame `t`, as `name value` pairs.
 fn gaze_at(anim: &Animation, t: usize) -> String {
     gaze_columns(anim).iter().map(|&c| format!("{} {:.2}", anim.names[c], anim.frames[[t, c]])).collect::<Vec<_>>().join(", ")
+}
+
+/// `controls | synthesize` on every real take: of the frames whose curves are closed (a lid, the
+/// mouth, under the bundle's thresholds), how many the synthesis measures closed, and the mean
+/// and largest distance between each curve and its measure on the synthesis, per control group.
+fn synth_fidelity(engine: &Engine) {
+    let takes = real_takes(&data_dir().join("takes"));
+    let c = &engine.bundle().closure;
+    let idx = |id: &str| engine.rig().index(id).expect("control");
+    let closures = [("lid-frames", vec![idx("eyelid_left"), idx("eyelid_right")], c.eyelid_threshold_cm), ("mouth-frames", vec![idx("lips_inner_vertical")], c.mouth_threshold_cm)];
+    let ids = engine.rig().ids().to_vec();
+    println!("## controls | synthesize on {} real takes", takes.len());
+    let (mut kept, mut closed) = ([0usize; 2], [0usize; 2]);
+    let mut error = vec![(0.0f64, 0.0f32, 0usize); ids.len()];
+    for (name, anim) in &takes {
+        let curves = engine.controls(anim).expect("controls");
+        let measured = engine.controls(&engine.synthesize(&curves).expect("synthesize")).expect("controls").frames;
+        let mut line = Vec::new();
+        for (i, (what, ks, threshold)) in closures.iter().enumerate() {
+            let cells: Vec<(usize, usize)> = ks.iter().flat_map(|&k| (0..anim.len()).map(move |t| (t, k))).filter(|&(t, k)| curves.frames[[t, k]] < *threshold).collect();
+            let still = cells.iter().filter(|&&(t, k)| measured[[t, k]] < *threshold).count();
+            line.push(format!("{what} {still} of {} closed", cells.len()));
+            (kept[i], closed[i]) = (kept[i] + still, closed[i] + cells.len());
+        }
+        for (k, e) in error.iter_mut().enumerate() {
+            for t in 0..anim.len() {
+                let d = (measured[[t, k]] - curves.frames[[t, k]]).abs();
+                *e = (e.0 + f64::from(d), e.1.max(d), e.2 + 1);
+            }
+        }
+        println!("synth-fidelity {name}: {}", line.join(", "));
+    }
+    for (i, (what, _, threshold)) in closures.iter().enumerate() {
+        println!("synth-fidelity all real takes: {what} closed (under {threshold} cm) in the curves: {}, in the synthesis: {} of them ({:.1}%)", closed[i], kept[i], 100.0 * kept[i] as f64 / closed[i].max(1) as f64);
+    }
+    for (k, (sum, most, n)) in error.iter().enumerate() {
+        println!("synth-error {:<22} mean {:.4} cm  max {:.3} cm", ids[k], sum / (*n).max(1) as f64, most);
+    }
 }
 
 /// Every Live Link Face CSV under `dir`, by path relative to it, sorted.
