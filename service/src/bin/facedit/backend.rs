@@ -96,8 +96,12 @@ pub enum JobError {
     /// The service answered with an error status.
     #[error("server answered {status}: {message}")]
     Remote { status: u16, message: String },
-    /// The service could not be reached (after the retries).
+    /// The service could not be reached: no connection, a reset, a timeout (after the retries).
     #[error("cannot reach the server: {0}")]
+    Unreachable(String),
+    /// The exchange with the service failed in a way retrying cannot fix (an answer over the
+    /// response limit, a protocol error): not a sign that the service is down.
+    #[error("the exchange with the server failed: {0}")]
     Transport(String),
     /// The output path holds a file with no facedit record, which is left alone.
     #[error("{0} exists with no facedit record: not overwritten (--adopt takes an older facedit's outputs as done, --force overwrites)")]
@@ -117,10 +121,17 @@ impl JobError {
         }
     }
 
-    /// Whether the take failed because the server could not be reached or was not serving
-    /// (after the retries), rather than on its own content.
+    /// Whether the take failed because the server could not be reached, or answered only that
+    /// it is unavailable for now (502 / 503 / 504, load shedding included) until the retries
+    /// were spent: a sign that the service is down or overloaded, not that the take is bad. A
+    /// permanent transport failure, a rate limit (429, this key's pace) or any other answer is
+    /// not.
     pub fn is_unreachable(&self) -> bool {
-        matches!(self, Self::Transport(_) | Self::Remote { status: 502..=504, .. })
+        match self {
+            Self::Unreachable(_) => true,
+            Self::Remote { status, .. } => matches!(status, 502..=504),
+            Self::Transport(_) | Self::Io(_) | Self::Input(_) | Self::Pipeline(_) | Self::Unrecorded(_) | Self::ChangedSince(_) => false,
+        }
     }
 }
 
@@ -141,6 +152,25 @@ pub struct ModelFacts {
 pub trait Backend: Sync {
     /// The model this backend runs (a service is asked once, at setup).
     fn model(&self) -> Result<ModelFacts, JobError>;
-    /// Runs `op` on `input` (the bytes of `job.input`), producing `job.out_format`.
-    fn process(&self, op: &Operation, job: &Job, input: &[u8]) -> Result<Produced, JobError>;
+    /// Runs `op` on `input` (the bytes of `job.input`), producing `job.out_format`. `stopped`
+    /// says whether the batch was asked to stop (a signal, a refused key, an outage): a backend
+    /// that retries retries no more then.
+    fn process(&self, op: &Operation, job: &Job, input: &[u8], stopped: &dyn Fn() -> bool) -> Result<Produced, JobError>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Only a server that cannot be reached, or says it is unavailable until the retries are
+    /// spent, counts towards `--outage-takes`; an answer that cannot be read does not.
+    #[test]
+    fn only_unreachable_or_unavailable_is_an_outage() {
+        let remote = |status| JobError::Remote { status, message: String::new() };
+        assert!(JobError::Unreachable("Connection refused".into()).is_unreachable());
+        assert!([502, 503, 504].into_iter().all(|s| remote(s).is_unreachable()));
+        assert!(![400, 401, 413, 422, 429, 500].into_iter().any(|s| remote(s).is_unreachable()));
+        assert!(!JobError::Transport("the response is larger than the limit".into()).is_unreachable());
+        assert!(!JobError::Input("bad".into()).is_unreachable());
+    }
 }

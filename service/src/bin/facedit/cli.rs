@@ -120,11 +120,13 @@ pub struct EngineArgs {
     #[arg(long, env = "FACEDIT_API_KEY", hide_env_values = true)]
     pub api_key: Option<String>,
     /// Retries per take on connection errors and 429 / 502 / 503 / 504 (exponential backoff
-    /// with jitter, from 200 ms up to 20 s per wait).
-    #[arg(long, env = "FACEDIT_RETRIES", default_value_t = 6)]
+    /// with jitter, from 200 ms up to 20 s per wait), at most 20. A stopping batch (a signal,
+    /// a refused key, an outage) retries no more.
+    #[arg(long, env = "FACEDIT_RETRIES", default_value_t = 6, value_parser = clap::value_parser!(u32).range(0..=i64::from(crate::retry::MAX_RETRIES)))]
     pub retries: u32,
-    /// Stop the batch after this many takes in a row failed because the server could not be
-    /// reached (after their retries), and exit 3: a service outage, not bad takes. 0 never stops.
+    /// Stop the batch after this many takes in a row found the server unreachable or
+    /// overloaded (no connection, or only 502 / 503 / 504 until their retries were spent), and
+    /// exit 3: a service outage, not bad takes. 0 never stops.
     #[arg(long, env = "FACEDIT_OUTAGE_TAKES", default_value_t = 3)]
     pub outage_takes: usize,
     /// Per-request timeout, seconds.
@@ -164,6 +166,17 @@ mod tests {
         assert!(Cli::try_parse_from(["facedit", "clean", "t", "-o", "o", "--shard", "3/3"]).is_err());
         assert!(Cli::try_parse_from(["facedit", "controls", "t"]).is_err());
         assert!(Cli::try_parse_from(["facedit", "edit", "t", "-o", "o"]).is_err(), "script required");
+    }
+
+    /// `--retries` is bounded: 100000 would keep one take retrying for weeks.
+    #[test]
+    fn retries_are_bounded() {
+        let retries = |n: &str| Cli::try_parse_from(["facedit", "clean", "t", "-o", "o", "--retries", n]).map(|cli| match cli.command {
+            Command::Clean { batch, .. } => batch.engine.retries,
+            _ => unreachable!(),
+        });
+        assert_eq!((retries("0").unwrap(), retries("20").unwrap()), (0, 20));
+        assert!(retries("21").is_err() && retries("100000").is_err());
     }
 
     #[test]

@@ -4,6 +4,8 @@
 //! means the same thing in both modes.
 
 use facedit_proto as proto;
+use facedit_service::http::error::AppError;
+use facedit_service::http::extract::parse_json_document;
 use facedit_service::pipeline::anim::frames_from_rows;
 use facedit_service::pipeline::{Animation, ControlCurves};
 use ndarray::Array2;
@@ -12,7 +14,7 @@ use crate::backend::JobError;
 
 /// Reads a JSON animation (`{"fps", "names", "frames", "timecodes"?}`).
 pub fn read_animation(input: &[u8]) -> Result<Animation, JobError> {
-    let wire: proto::Animation = serde_json::from_slice(input).map_err(json_error)?;
+    let wire: proto::Animation = read_json(input, "the take").map_err(JobError::Input)?;
     // Ragged rows fail here (naming the row); validate() then checks fps, NaN/Inf and timecodes.
     let frames = frames_from_rows(&wire.frames, wire.names.len()).map_err(invalid)?;
     let anim = Animation { fps: wire.fps, names: wire.names, frames, timecodes: wire.timecodes, lost: vec![], source: None };
@@ -22,7 +24,7 @@ pub fn read_animation(input: &[u8]) -> Result<Animation, JobError> {
 
 /// Reads JSON control curves (`{"fps", "names": [control ids], "frames"}`).
 pub fn read_curves(input: &[u8]) -> Result<ControlCurves, JobError> {
-    let wire: proto::ControlCurves = serde_json::from_slice(input).map_err(json_error)?;
+    let wire: proto::ControlCurves = read_json(input, "the curves").map_err(JobError::Input)?;
     let frames = frames_from_rows(&wire.frames, wire.names.len()).map_err(invalid)?;
     let curves = ControlCurves { fps: wire.fps, names: wire.names, frames, timecodes: wire.timecodes };
     curves.validate().map_err(invalid)?;
@@ -52,22 +54,21 @@ fn rows(frames: &Array2<f32>) -> Vec<Vec<f32>> {
 
 /// Reads an edit script file's content: the `POST /v1/edit` body without an animation.
 pub fn parse_script(text: &str) -> Result<proto::EditRequest, String> {
-    let script: proto::EditRequest = serde_json::from_str(text).map_err(|e| {
-        // serde loses the path inside an op (a tagged enum): the op names its bad field.
-        let value: serde_json::Value = serde_json::from_str(text).unwrap_or_default();
-        match proto::bad_op_path(&value["edits"]) {
-            Some(path) => format!("edits{path}: {e}"),
-            None => e.to_string(),
-        }
-    })?;
+    let script: proto::EditRequest = read_json(text.as_bytes(), "the script")?;
     if script.animation.is_some() || script.animation_csv.is_some() {
         return Err("an edit script must not carry an animation: the takes are the animations".into());
     }
     Ok(script)
 }
 
-fn json_error(err: serde_json::Error) -> JobError {
-    JobError::Input(format!("JSON line {} column {}: {err}", err.line(), err.column()))
+/// One JSON document read as the service reads a body (the same field paths and messages, an
+/// array refused where an object belongs), so a file means the same in-process and with
+/// `--server`; the error as `field: message`.
+fn read_json<T: serde::de::DeserializeOwned>(bytes: &[u8], what: &str) -> Result<T, String> {
+    parse_json_document(bytes, what).map_err(|err| match err {
+        AppError::BadRequest { field: Some(field), message } => format!("{field}: {message}"),
+        other => other.to_string(),
+    })
 }
 
 fn invalid(err: facedit_service::pipeline::PipelineError) -> JobError {

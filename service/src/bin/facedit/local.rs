@@ -70,7 +70,7 @@ impl Backend for Local {
         Ok(ModelFacts { bundle_sha256: bundle.digest.clone(), controls, channels: bundle.channels.clone(), regions })
     }
 
-    fn process(&self, op: &Operation, job: &Job, input: &[u8]) -> Result<Produced, JobError> {
+    fn process(&self, op: &Operation, job: &Job, input: &[u8], _stopped: &dyn Fn() -> bool) -> Result<Produced, JobError> {
         let (output, frames) = self.run(op, job, input)?;
         let bytes = match output {
             Output::Anim(anim) => write_animation(&anim, job.out_format)?,

@@ -67,8 +67,9 @@ fn run_cli(args: impl IntoIterator<Item = std::ffi::OsString>) -> u8 {
         }
         command => match run_batch(command) {
             Ok(Finished::Ran(summary)) => {
-                // The summary is the command's user-facing result: printed deliberately, not logged.
-                summary.log();
+                // The summary is the command's user-facing result: printed deliberately; its
+                // structured event is for JSON logs (plain-text logs would tell it twice).
+                summary.log(log_json());
                 eprint!("{}", summary.render());
                 summary.exit_code()
             }
@@ -98,9 +99,13 @@ fn init_tracing() {
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
     let ansi = std::io::stderr().is_terminal();
     let builder = tracing_subscriber::fmt().with_env_filter(filter).with_ansi(ansi).with_writer(std::io::stderr);
-    let json = std::env::var("FACEDIT_LOG_JSON").is_ok_and(|v| v == "1" || v.eq_ignore_ascii_case("true"));
     // try_init: a second initialisation (tests) keeps the first subscriber.
-    let _ = if json { builder.json().try_init() } else { builder.try_init() };
+    let _ = if log_json() { builder.json().try_init() } else { builder.try_init() };
+}
+
+/// Whether logs are JSON lines (`FACEDIT_LOG_JSON=1` or `true`).
+fn log_json() -> bool {
+    std::env::var("FACEDIT_LOG_JSON").is_ok_and(|v| v == "1" || v.eq_ignore_ascii_case("true"))
 }
 
 /// How a batch subcommand ended.
@@ -111,13 +116,45 @@ enum Finished {
     Planned { failing: usize },
 }
 
-/// Plans and runs one batch subcommand.
+/// Plans and runs one batch subcommand: checks its paths, plans the library, asks the backend
+/// which model it runs, then lists the plan (`--dry-run`) or runs it.
 fn run_batch(command: Command) -> anyhow::Result<Finished> {
     let script = match &command {
         Command::Edit { script, .. } => Some(script.clone()),
         _ => None,
     };
     let (op, args) = operation(command)?;
+    check_paths(&args)?;
+    let plan = plan_library(&op, &args)?;
+    // The backend first, even for --dry-run: whether an output is up to date depends on the
+    // model that would remake it.
+    let (backend, model) = backend_for(&args.engine, &op, script.as_deref())?;
+    let recipe = op.recipe(&model.bundle_sha256);
+    tracing::info!(op = op.name(), takes = plan.jobs.len(), shard = ?args.shard.map(|s| s.to_string()), bundle_sha256 = %model.bundle_sha256, "planned");
+    if args.dry_run {
+        return Ok(list_plan(&op, &args, &plan, &recipe));
+    }
+    writable_output_root(&args, &plan.jobs)?;
+    signals::install().context("installing the SIGINT / SIGTERM handlers")?;
+    let workers = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let batch = runner::Batch {
+        op: &op,
+        backend: backend.as_ref(),
+        workers,
+        force: args.force,
+        adopt: args.adopt,
+        recipe: &recipe,
+        bundle_sha256: &model.bundle_sha256,
+        progress: !args.no_progress,
+        outage_takes: args.engine.outage_takes,
+        signal: &signals::RECEIVED,
+    };
+    let Plan { jobs, failures, skipped } = plan;
+    Ok(Finished::Ran(Summary { skipped, ..runner::run(&batch, jobs, failures) }))
+}
+
+/// The input exists and is a file or folder, and the output can take its outputs.
+fn check_paths(args: &BatchArgs) -> anyhow::Result<()> {
     if !args.input.exists() {
         bail!("input {} does not exist", args.input.display());
     }
@@ -130,7 +167,20 @@ fn run_batch(command: Command) -> anyhow::Result<Finished> {
     if args.input.is_dir() && args.output.is_file() {
         bail!("the output {} is a file; a folder of takes needs an output folder", args.output.display());
     }
-    let out_format = output_format(&op, &args)?;
+    Ok(())
+}
+
+/// This shard's part of the library: its jobs, the takes failed while planning, and what the
+/// walk passed over (one line).
+struct Plan {
+    jobs: Vec<Job>,
+    failures: Vec<tree::Failure>,
+    skipped: Option<String>,
+}
+
+/// Finds the takes and plans their outputs: the whole library first, then this shard's part.
+fn plan_library(op: &Operation, args: &BatchArgs) -> anyhow::Result<Plan> {
+    let out_format = output_format(op, args)?;
     let found = tree::discover(&args.input, Some(&args.output), |f| op.accepts(f));
     let skipped = found.skipped.describe();
     // The whole library is planned before it is dealt, so that two takes writing one output
@@ -146,39 +196,27 @@ fn run_batch(command: Command) -> anyhow::Result<Finished> {
         jobs.retain(|job| shard.owns(&job.rel));
         failures.retain(|f| shard.owns(f.path.strip_prefix(&args.input).unwrap_or(&f.path)));
     }
-    // The backend first, even for --dry-run: whether an output is up to date depends on the
-    // model that would remake it.
-    let backend = backend(&args.engine)?;
+    Ok(Plan { jobs, failures, skipped })
+}
+
+/// The backend and the model it runs, with the edit script at `script` (for `edit`) checked
+/// against that model.
+fn backend_for(engine: &EngineArgs, op: &Operation, script: Option<&Path>) -> anyhow::Result<(Box<dyn Backend>, ModelFacts)> {
+    let backend = backend(engine)?;
     let model = backend.model().context("asking the backend which model it runs")?;
-    if let (Operation::Edit(edits), Some(path)) = (&op, &script) {
+    if let (Operation::Edit(edits), Some(path)) = (op, script) {
         check_script(edits, &model).with_context(|| format!("edit script {}", path.display()))?;
     }
-    let recipe = op.recipe(&model.bundle_sha256);
-    tracing::info!(op = op.name(), takes = jobs.len(), shard = ?args.shard.map(|s| s.to_string()), bundle_sha256 = %model.bundle_sha256, "planned");
-    if args.dry_run {
-        print_plan(&jobs, &failures, args.force, args.adopt, &recipe);
-        // Beside the plan, as the summary would tell it.
-        if let Some(line) = &skipped {
-            eprintln!("facedit {}: {line}", op.name());
-        }
-        return Ok(Finished::Planned { failing: failures.len() });
+    Ok((backend, model))
+}
+
+/// `--dry-run`: prints the plan, and beside it the walk's skipped line as the summary would.
+fn list_plan(op: &Operation, args: &BatchArgs, plan: &Plan, recipe: &str) -> Finished {
+    print_plan(&plan.jobs, &plan.failures, args.force, args.adopt, recipe);
+    if let Some(line) = &plan.skipped {
+        eprintln!("facedit {}: {line}", op.name());
     }
-    writable_output_root(&args, &jobs)?;
-    signals::install().context("installing the SIGINT / SIGTERM handlers")?;
-    let workers = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let batch = runner::Batch {
-        op: &op,
-        backend: backend.as_ref(),
-        workers,
-        force: args.force,
-        adopt: args.adopt,
-        recipe: &recipe,
-        bundle_sha256: &model.bundle_sha256,
-        progress: !args.no_progress,
-        outage_takes: args.engine.outage_takes,
-        signal: &signals::RECEIVED,
-    };
-    Ok(Finished::Ran(Summary { skipped, ..runner::run(&batch, jobs, failures) }))
+    Finished::Planned { failing: plan.failures.len() }
 }
 
 /// What of an edit script does not depend on the take, against the model: an unknown control,
@@ -286,7 +324,8 @@ fn print_plan(jobs: &[Job], failures: &[tree::Failure], force: bool, adopt: bool
         println!("fail\t{}\t{}", f.path.display(), f.reason);
     }
     for job in jobs {
-        let state = match (force, tree::up_to_date(job, recipe), tree::holder(job)) {
+        let seen = tree::inspect(job, recipe);
+        let state = match (force, seen.up_to_date, seen.holder) {
             (false, true, _) => "up-to-date",
             (false, false, Holder::Unrecorded) if adopt && tree::newer_than_input(job) => "adopt",
             (false, false, Holder::Unrecorded) => "not-facedit's",

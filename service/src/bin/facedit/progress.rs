@@ -138,16 +138,26 @@ impl Summary {
         }
     }
 
-    /// The counts line as a structured event, for log collectors (`FACEDIT_LOG_JSON=1`); the
-    /// rendered summary stays the operator's report.
-    pub fn log(&self) {
+    /// The counts as one structured `summary` event: at `info` for JSON logs (`json`, for log
+    /// collectors), at `debug` otherwise, where the rendered summary already tells them.
+    pub fn log(&self, json: bool) {
         let stop = self.stop.as_ref().map(Stop::describe);
-        tracing::info!(
-            op = self.op, takes = self.takes, written = self.written, up_to_date = self.up_to_date,
-            failed = self.failures.len(), not_started = self.not_started, frames = self.frames,
-            elapsed_s = self.elapsed.as_secs_f64(), stop = stop.as_deref(), exit_code = self.exit_code(),
-            "summary"
-        );
+        macro_rules! summary {
+            ($level:expr) => {
+                tracing::event!(
+                    $level,
+                    op = self.op, takes = self.takes, written = self.written, up_to_date = self.up_to_date,
+                    failed = self.failures.len(), not_started = self.not_started, frames = self.frames,
+                    elapsed_s = self.elapsed.as_secs_f64(), stop = stop.as_deref(), exit_code = self.exit_code(),
+                    "summary"
+                )
+            };
+        }
+        if json {
+            summary!(tracing::Level::INFO);
+        } else {
+            summary!(tracing::Level::DEBUG);
+        }
     }
 }
 

@@ -27,10 +27,6 @@ pub struct Remote {
     policy: RetryPolicy,
     /// The server's body limit, once [`Backend::model`] has asked it.
     max_body_bytes: std::sync::OnceLock<usize>,
-    /// The model setup saw, once [`Backend::model`] has asked it.
-    setup_model: std::sync::OnceLock<String>,
-    /// Whether a take has been answered by another model than setup's (warned once).
-    model_changed: std::sync::atomic::AtomicBool,
 }
 
 /// A 2xx answer: its body and the model it names ([`facedit_proto::BUNDLE_HEADER`]).
@@ -55,11 +51,12 @@ impl Remote {
         if !base.starts_with("http://") {
             return Err(format!("--server must be an http:// URL (this build has no TLS client), got {base:?}"));
         }
-        Ok(Self { agent: agent(timeout), base, api_key, policy, max_body_bytes: Default::default(), setup_model: Default::default(), model_changed: Default::default() })
+        Ok(Self { agent: agent(timeout), base, api_key, policy, max_body_bytes: Default::default() })
     }
 
-    fn send(&self, req: &Request) -> Result<Answer, JobError> {
-        self.policy.run(|_| self.attempt(req), std::thread::sleep)
+    /// Sends `req`, retrying transient failures until `stopped` says the batch is stopping.
+    fn send(&self, req: &Request, stopped: &dyn Fn() -> bool) -> Result<Answer, JobError> {
+        self.policy.run(|_| self.attempt(req), std::thread::sleep, stopped)
     }
 
     fn attempt(&self, req: &Request) -> Result<Answer, Attempt<JobError>> {
@@ -69,7 +66,7 @@ impl Remote {
             .header("content-type", req.content_type)
             .header("accept", req.accept);
         match self.authorized(builder).send(&req.body[..]) {
-            Ok(response) => answer(response),
+            Ok(response) => self.answer(response),
             Err(err @ ureq::Error::Io(_)) if !req.body.is_empty() => self.after_broken_write(classify_transport(err)),
             Err(err) => Err(classify_transport(err)),
         }
@@ -83,7 +80,7 @@ impl Remote {
     fn after_broken_write(&self, failed: Attempt<JobError>) -> Result<Answer, Attempt<JobError>> {
         let builder = self.agent.get(format!("{}/v1/version", self.base)).header("accept", facedit_proto::JSON);
         let Ok(response) = self.authorized(builder).call() else { return Err(failed) };
-        match answer(response) {
+        match self.answer(response) {
             Err(refused @ Attempt::Permanent(JobError::Remote { status: 401 | 403, .. })) => Err(refused),
             Err(limited @ Attempt::Transient(JobError::Remote { status: 429, .. }, _)) => Err(limited),
             _ => Err(failed),
@@ -98,33 +95,34 @@ impl Remote {
         }
     }
 
-    /// Warns, once, when a take was made by another model than setup saw (a rolling update
-    /// mid-batch): its record names the model that made it, so a re-run redoes the others.
-    fn note_model(&self, job: &Job, answered: Option<&str>) {
-        let Some((setup, answered)) = self.setup_model.get().zip(answered) else { return };
-        if setup != answered && !self.model_changed.swap(true, std::sync::atomic::Ordering::Relaxed) {
-            tracing::warn!(take = %job.rel.display(), setup_model = %setup, model = %answered, "the server's model changed during the batch; each output's record names the model that made it, and a re-run redoes the takes an older model made");
-        }
-    }
-
-    /// `GET path` as JSON of type `T`, with the same retries as the takes.
+    /// `GET path` as JSON of type `T`, with the same retries as the takes. Only asked at setup,
+    /// before the signal handlers are installed (a signal then ends the process at once), so
+    /// nothing stops its retries.
     fn get_json<T: serde::de::DeserializeOwned>(&self, path: &str) -> Result<T, JobError> {
         let body = self.policy.run(
             |_| {
                 let builder = self.agent.get(format!("{}{path}", self.base)).header("accept", "application/json");
-                answer(self.authorized(builder).call().map_err(classify_transport)?)
+                self.answer(self.authorized(builder).call().map_err(classify_transport)?)
             },
             std::thread::sleep,
+            || false,
         )?
         .body;
         serde_json::from_slice(&body).map_err(|e| JobError::Input(format!("GET {path}: unexpected answer ({e}); is the server older than this facedit?")))
     }
 }
 
-/// A 2xx response's body and the model it names, or its status classified. Statuses are
-/// classified here (the agent has http_status_as_error off), so the body of an error answer,
-/// the service's JSON error, is still read.
-fn answer(mut response: ureq::http::Response<ureq::Body>) -> Result<Answer, Attempt<JobError>> {
+impl Remote {
+    /// A 2xx response's body and the model it names, or its status classified. Statuses are
+    /// classified here (the agent has http_status_as_error off), so the body of an error
+    /// answer, the service's JSON error, is still read.
+    fn answer(&self, response: ureq::http::Response<ureq::Body>) -> Result<Answer, Attempt<JobError>> {
+        answer(response, self.api_key.is_some())
+    }
+}
+
+/// [`Remote::answer`]; `keyed`: whether an API key was sent (what a 401 / 403 then means).
+fn answer(mut response: ureq::http::Response<ureq::Body>, keyed: bool) -> Result<Answer, Attempt<JobError>> {
     let status = response.status().as_u16();
     // A model identity is 64 hex digits; anything else (a proxy's header) is no identity.
     let bundle_sha256 = header(&response, facedit_proto::BUNDLE_HEADER).filter(|h| h.len() == 64 && h.bytes().all(|b| b.is_ascii_hexdigit()));
@@ -137,8 +135,8 @@ fn answer(mut response: ureq::http::Response<ureq::Body>) -> Result<Answer, Atte
         .map_err(classify_transport)?;
     match status {
         200..=299 => Ok(Answer { body, bundle_sha256 }),
-        s if is_transient_status(s) => Err(Attempt::Transient(remote_error(s, &body), retry_after)),
-        s => Err(Attempt::Permanent(remote_error(s, &body))),
+        s if is_transient_status(s) => Err(Attempt::Transient(remote_error(s, &body, keyed), retry_after)),
+        s => Err(Attempt::Permanent(remote_error(s, &body, keyed))),
     }
 }
 
@@ -149,7 +147,6 @@ impl Backend for Remote {
         let version: VersionInfo = self.get_json("/v1/version")?;
         let bundle = version.bundle.ok_or_else(|| JobError::Remote { status: 200, message: "the server has no bundle loaded".into() })?;
         let _ = self.max_body_bytes.set(version.limits.max_body_bytes);
-        let _ = self.setup_model.set(bundle.sha256.clone());
         Ok(ModelFacts {
             bundle_sha256: bundle.sha256,
             controls: model.controls.into_iter().map(|c| c.id).collect(),
@@ -158,7 +155,7 @@ impl Backend for Remote {
         })
     }
 
-    fn process(&self, op: &Operation, job: &Job, input: &[u8]) -> Result<Produced, JobError> {
+    fn process(&self, op: &Operation, job: &Job, input: &[u8], stopped: &dyn Fn() -> bool) -> Result<Produced, JobError> {
         let req = request(op, job, input)?;
         // Refused before sending: a 413 met mid-upload reads as a broken connection, retried.
         if let Some(&limit) = self.max_body_bytes.get().filter(|limit| req.body.len() > **limit) {
@@ -166,9 +163,8 @@ impl Backend for Remote {
         }
         // Retries are logged inside this span, so they name the take.
         let _take = tracing::warn_span!("take", take = %job.rel.display()).entered();
-        let Answer { body: bytes, bundle_sha256 } = self.send(&req)?;
+        let Answer { body: bytes, bundle_sha256 } = self.send(&req, stopped)?;
         let frames = checked_answer(op, job, input, &bytes)?;
-        self.note_model(job, bundle_sha256.as_deref());
         Ok(Produced { bytes, frames: Some(frames), bundle_sha256 })
     }
 }
@@ -213,23 +209,24 @@ fn header(response: &ureq::http::Response<ureq::Body>, name: &str) -> Option<Str
     response.headers().get(name).and_then(|v| v.to_str().ok()).map(str::to_owned)
 }
 
-/// Network-level failures: the ones a restarting or briefly unreachable service gives are retried.
+/// Network-level failures. The ones a restarting or briefly unreachable service gives (no
+/// connection, a reset, a timeout) are [`JobError::Unreachable`] and retried; every other one
+/// (an answer over [`MAX_RESPONSE_BYTES`], a protocol error, a bad URL) is a permanent
+/// [`JobError::Transport`]: retrying cannot fix it, and it is no sign of an outage.
 fn classify_transport(err: ureq::Error) -> Attempt<JobError> {
     use ureq::Error as E;
-    // Io covers a connection reset mid-request (a pod stopped by a rollout). Every request is
-    // idempotent (the output is only written on success), so sending it again is safe.
-    let transient = matches!(err, E::ConnectionFailed | E::HostNotFound | E::Io(_) | E::Timeout(_));
-    let err = JobError::Transport(err.to_string());
-    if transient {
-        Attempt::Transient(err, None)
-    } else {
-        Attempt::Permanent(err)
+    match err {
+        // Io covers a connection reset mid-request (a pod stopped by a rollout). Every request
+        // is idempotent (the output is only written on success), so sending it again is safe.
+        E::ConnectionFailed | E::HostNotFound | E::Io(_) | E::Timeout(_) => Attempt::Transient(JobError::Unreachable(err.to_string()), None),
+        permanent => Attempt::Permanent(JobError::Transport(permanent.to_string())),
     }
 }
 
 /// The service's JSON error body as a message (`code: message (field)`), or the raw text; a
-/// refusal of the API key (401 / 403) says where the key comes from.
-fn remote_error(status: u16, body: &[u8]) -> JobError {
+/// refusal (401 / 403) says where the key comes from: the one given (`keyed`) was refused, or
+/// none was given.
+fn remote_error(status: u16, body: &[u8], keyed: bool) -> JobError {
     let message = match serde_json::from_slice::<ErrorBody>(body) {
         Ok(ErrorBody { error }) => {
             let code = serde_json::to_value(error.code).ok().and_then(|v| v.as_str().map(str::to_owned));
@@ -239,7 +236,8 @@ fn remote_error(status: u16, body: &[u8]) -> JobError {
         Err(_) => String::from_utf8_lossy(&body[..body.len().min(300)]).into_owned(),
     };
     let message = match status {
-        401 | 403 => format!("{message} (the API key of --api-key / FACEDIT_API_KEY was refused)"),
+        401 | 403 if keyed => format!("{message} (the API key of --api-key / FACEDIT_API_KEY was refused)"),
+        401 | 403 => format!("{message} (no API key given (--api-key / FACEDIT_API_KEY))"),
         _ => message,
     };
     JobError::Remote { status, message }

@@ -3,6 +3,8 @@
 //! Connection failures and "try again" answers (503 overloaded / not ready, 429, and the 502 / 504
 //! a proxy gives while a replica restarts) are retried; anything else fails the take at once.
 //! Jitter keeps a farm of clients that all saw the same outage from retrying in lock-step.
+//! A batch asked to stop (a signal, a refused key, an outage) retries no more: the waits are
+//! slept in slices so that a stop is seen within [`SLICE`], and the last error is returned.
 
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
@@ -16,6 +18,13 @@ pub struct RetryPolicy {
     /// Upper bound of any single backoff, `Retry-After` included.
     pub cap: Duration,
 }
+
+/// The longest a retry wait sleeps before looking again whether the batch was asked to stop:
+/// a pod's SIGTERM must not wait out a 20 s backoff (Kubernetes' grace is 30 s).
+pub const SLICE: Duration = Duration::from_millis(250);
+
+/// The most `--retries` takes: with waits of up to 20 s, more would keep one take for minutes.
+pub const MAX_RETRIES: u32 = 20;
 
 impl Default for RetryPolicy {
     fn default() -> Self {
@@ -41,30 +50,53 @@ impl RetryPolicy {
         ceiling / 2 + ceiling.mul_f64(unit.clamp(0.0, 1.0) / 2.0)
     }
 
-    /// Runs `attempt` until it succeeds, fails permanently, or the retries are spent; `sleep` is
-    /// called between attempts (a parameter so tests need not wait).
+    /// Runs `attempt` until it succeeds, fails permanently, the retries are spent, or `stopped`
+    /// says the batch was asked to stop (then the last error is returned at once). `sleep` is
+    /// called between attempts, in slices of at most [`SLICE`] with `stopped` asked between
+    /// them (a parameter so tests need not wait).
     pub fn run<T, E: std::fmt::Display>(
         &self,
         mut attempt: impl FnMut(u32) -> Result<T, Attempt<E>>,
         mut sleep: impl FnMut(Duration),
+        stopped: impl Fn() -> bool,
     ) -> Result<T, E> {
         let mut rng = Jitter::seeded();
         for retry in 0.. {
-            match attempt(retry) {
+            let (err, after) = match attempt(retry) {
                 Ok(value) => return Ok(value),
                 Err(Attempt::Permanent(err)) => return Err(err),
                 Err(Attempt::Transient(err, _)) if retry >= self.max_retries => return Err(err),
-                Err(Attempt::Transient(err, after)) => {
-                    let wait = self.backoff(retry, rng.unit()).max(after.unwrap_or_default());
-                    // At warn: on a farm log, retries are how an outage first shows.
-                    let attempt = retry + 1;
-                    tracing::warn!(attempt, of = self.max_retries + 1, wait_ms = wait.as_millis() as u64, cause = %err, "retrying");
-                    sleep(wait.min(self.cap));
-                }
+                Err(Attempt::Transient(err, after)) => (err, after),
+            };
+            if stopped() {
+                tracing::warn!(cause = %err, "not retrying: the batch is stopping");
+                return Err(err);
+            }
+            let wait = self.backoff(retry, rng.unit()).max(after.unwrap_or_default()).min(self.cap);
+            // At warn: on a farm log, retries are how an outage first shows.
+            let attempt = retry + 1;
+            tracing::warn!(attempt, of = self.max_retries + 1, wait_ms = wait.as_millis() as u64, cause = %err, "retrying");
+            if !sleep_unless_stopped(wait, &mut sleep, &stopped) {
+                tracing::warn!(cause = %err, "not retrying: the batch is stopping");
+                return Err(err);
             }
         }
         unreachable!("the retry loop only ends by returning")
     }
+}
+
+/// Sleeps `wait` in slices of at most [`SLICE`]; false as soon as `stopped` says so.
+fn sleep_unless_stopped(wait: Duration, sleep: &mut impl FnMut(Duration), stopped: &impl Fn() -> bool) -> bool {
+    let mut left = wait;
+    while !left.is_zero() {
+        let slice = left.min(SLICE);
+        sleep(slice);
+        left -= slice;
+        if stopped() {
+            return false;
+        }
+    }
+    true
 }
 
 /// True for the HTTP statuses that mean "try again later".
@@ -119,6 +151,7 @@ mod tests {
         let result = POLICY.run(
             |n| if n < 2 { Err(Attempt::Transient("busy", None)) } else { Ok(n) },
             |d| waits.push(d),
+            || false,
         );
         assert_eq!(result, Ok(2));
         assert_eq!(waits.len(), 2);
@@ -129,10 +162,10 @@ mod tests {
     #[test]
     fn gives_up_after_max_retries_and_on_permanent() {
         let mut calls = 0;
-        let result: Result<(), _> = POLICY.run(|_| { calls += 1; Err(Attempt::Transient("down", None)) }, |_| {});
+        let result: Result<(), _> = POLICY.run(|_| { calls += 1; Err(Attempt::Transient("down", None)) }, |_| {}, || false);
         assert_eq!((result, calls), (Err("down"), 4));
         let mut calls = 0;
-        let result: Result<(), _> = POLICY.run(|_| { calls += 1; Err(Attempt::Permanent("bad")) }, |_| {});
+        let result: Result<(), _> = POLICY.run(|_| { calls += 1; Err(Attempt::Permanent("bad")) }, |_| {}, || false);
         assert_eq!((result, calls), (Err("bad"), 1));
     }
 
@@ -142,10 +175,30 @@ mod tests {
         let _ = POLICY.run(
             |n| if n == 0 { Err(Attempt::Transient("busy", Some(Duration::from_secs(30)))) } else { Ok(()) },
             |d| waits.push(d),
+            || false,
         );
-        assert_eq!(waits, [Duration::from_secs(1)]);
+        // Capped at 1 s, slept in slices so that a stop is seen.
+        assert_eq!(waits, [SLICE; 4]);
         assert_eq!(parse_retry_after(" 7 "), Some(Duration::from_secs(7)));
         assert_eq!(parse_retry_after("Wed, 21 Oct 2015 07:28:00 GMT"), None);
+    }
+
+    /// A stop asked (SIGTERM, another worker's refused key) ends the retries: none after it,
+    /// and a wait under way ends within a slice, with the last error.
+    #[test]
+    fn a_stop_ends_the_retries_and_their_waits() {
+        let patient = RetryPolicy { max_retries: 100_000, base: Duration::from_secs(20), cap: Duration::from_secs(20) };
+        let (mut calls, stop) = (0, std::cell::Cell::new(true));
+        let result: Result<(), _> = patient.run(|_| { calls += 1; Err(Attempt::Transient("down", None)) }, |_| panic!("no wait"), || stop.get());
+        assert_eq!((result, calls), (Err("down"), 1), "asked before the first retry");
+        let (mut calls, mut slept) = (0, Duration::ZERO);
+        stop.set(false);
+        let result: Result<(), _> = patient.run(
+            |_| { calls += 1; Err(Attempt::Transient("down", None)) },
+            |d| { slept += d; if slept >= Duration::from_secs(1) { stop.set(true) } },
+            || stop.get(),
+        );
+        assert_eq!((result, calls, slept), (Err("down"), 1, Duration::from_secs(1)), "the 10-20 s wait ends with the stop");
     }
 
     #[test]

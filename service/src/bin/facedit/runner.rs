@@ -9,7 +9,7 @@
 
 use std::fs;
 use std::panic::{self, AssertUnwindSafe};
-use std::sync::atomic::{AtomicI32, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, AtomicUsize, Ordering};
 use std::sync::{Mutex, OnceLock};
 use std::thread;
 use std::time::Instant;
@@ -17,7 +17,7 @@ use std::time::Instant;
 use crate::atomic::write_atomic;
 use crate::backend::{Backend, JobError, Operation};
 use crate::progress::{Progress, Summary};
-use crate::tree::{holder, newer_than_input, output_record, record_of, record_path, up_to_date, Failure, Holder, Job, PENDING};
+use crate::tree::{inspect, newer_than_input, output_record, record_of, record_path, Failure, Holder, Inspection, Job, PENDING};
 
 /// How to run a batch.
 pub struct Batch<'a> {
@@ -51,7 +51,8 @@ pub enum Stop {
     Signal(i32),
     /// The server refused the API key (401 / 403): no take would be accepted.
     KeyRefused(String),
-    /// This many takes in a row failed on the connection: the service is down.
+    /// This many takes in a row found the service unreachable or overloaded (after their
+    /// retries): it is down.
     ServiceDown(usize),
 }
 
@@ -71,7 +72,7 @@ impl Stop {
         match self {
             Self::Signal(sig) => format!("stopped by signal {sig}: the takes in flight were finished, no new one started"),
             Self::KeyRefused(why) => format!("stopped: the server refused the API key, so it would refuse every take ({why})"),
-            Self::ServiceDown(n) => format!("stopped: {n} takes in a row could not reach the server; it looks down (exit {SERVICE_DOWN}, re-run to resume)"),
+            Self::ServiceDown(n) => format!("stopped: {n} takes in a row found the server unreachable or overloaded (exit {SERVICE_DOWN}, re-run to resume)"),
         }
     }
 }
@@ -87,16 +88,24 @@ type Outcome = Result<Option<usize>, JobError>;
 /// output collisions) and are reported with the rest.
 pub fn run(batch: &Batch<'_>, jobs: Vec<Job>, failures: Vec<Failure>) -> Summary {
     let takes = jobs.len() + failures.len();
-    let (pending, done): (Vec<Job>, Vec<Job>) =
-        jobs.into_iter().partition(|job| batch.force || !(up_to_date(job, batch.recipe) || adopted(batch, job)));
+    // Each output is inspected once here (its record and metadata); a take run later only
+    // checks that its output's size and time are still the ones inspected.
+    let (pending, done): (Vec<(Job, Inspection)>, Vec<_>) = jobs
+        .into_iter()
+        .map(|job| {
+            let seen = if batch.force { Inspection::SKIPPED } else { inspect(&job, batch.recipe) };
+            (job, seen)
+        })
+        .partition(|(job, seen)| batch.force || !(seen.up_to_date || adopted(batch, job, seen)));
+    let (pending, inspected): (Vec<Job>, Vec<Inspection>) = pending.into_iter().unzip();
     let progress = Progress::new(&pending, batch.progress);
     if !progress.visible() {
-        for job in &done {
+        for (job, _) in &done {
             tracing::info!(take = %job.rel.display(), "up to date");
         }
     }
     let started = Instant::now();
-    let (outcomes, stop) = execute(batch, &pending, &progress);
+    let (outcomes, stop) = execute(batch, &pending, &inspected, &progress);
     progress.finish();
     let mut summary = Summary { op: batch.op.name(), takes, up_to_date: done.len(), failures, stop, ..Default::default() };
     summary.elapsed = started.elapsed();
@@ -119,15 +128,23 @@ fn record(summary: &mut Summary, job: &Job, outcome: Option<Outcome>) {
     }
 }
 
-/// Runs the jobs on the worker pool until they run out or the batch stops; outcomes come back
-/// in `jobs` order (`None` for a take never started), with why the batch stopped.
-fn execute(batch: &Batch<'_>, jobs: &[Job], progress: &Progress) -> (Vec<Option<Outcome>>, Option<Stop>) {
-    let pool = Pool { next: AtomicUsize::new(0), finished: AtomicUsize::new(0), failed: AtomicUsize::new(0), unreachable: AtomicUsize::new(0), stop: OnceLock::new() };
+/// Runs the jobs (each with its output as [`inspect`]ed) on the worker pool until they run out
+/// or the batch stops; outcomes come back in `jobs` order (`None` for a take never started),
+/// with why the batch stopped.
+fn execute(batch: &Batch<'_>, jobs: &[Job], inspected: &[Inspection], progress: &Progress) -> (Vec<Option<Outcome>>, Option<Stop>) {
+    let pool = Pool {
+        next: AtomicUsize::new(0),
+        finished: AtomicUsize::new(0),
+        failed: AtomicUsize::new(0),
+        unreachable: AtomicUsize::new(0),
+        stop: OnceLock::new(),
+        model_changed: AtomicBool::new(false),
+    };
     let slots: Vec<Mutex<Option<Outcome>>> = jobs.iter().map(|_| Mutex::new(None)).collect();
     let workers = batch.workers.clamp(1, jobs.len().max(1));
     thread::scope(|scope| {
         for _ in 0..workers {
-            scope.spawn(|| pool.work(batch, jobs, &slots, progress));
+            scope.spawn(|| pool.work(batch, jobs, inspected, &slots, progress));
         }
     });
     let outcomes = slots.into_iter().map(|slot| slot.into_inner().unwrap_or_else(|poisoned| poisoned.into_inner())).collect();
@@ -143,23 +160,26 @@ struct Pool {
     unreachable: AtomicUsize,
     /// Why the batch stopped, once it has (the first reason wins).
     stop: OnceLock<Stop>,
+    /// Whether a take was made by another model than setup's (warned once).
+    model_changed: AtomicBool,
 }
 
 impl Pool {
     /// One worker: take the next job until none is left or the batch stops.
-    fn work(&self, batch: &Batch<'_>, jobs: &[Job], slots: &[Mutex<Option<Outcome>>], progress: &Progress) {
+    fn work(&self, batch: &Batch<'_>, jobs: &[Job], inspected: &[Inspection], slots: &[Mutex<Option<Outcome>>], progress: &Progress) {
         while !self.stopping(batch) {
             let index = self.next.fetch_add(1, Ordering::Relaxed);
-            let Some(job) = jobs.get(index) else { return };
+            let (Some(job), Some(seen)) = (jobs.get(index), inspected.get(index)) else { return };
             let started = Instant::now();
-            let outcome = guarded(batch, job);
+            let outcome = self.guarded(batch, job, seen);
             self.report(job, &outcome, started, progress);
             self.judge(batch, &outcome);
             *slots[index].lock().unwrap_or_else(|poisoned| poisoned.into_inner()) = Some(outcome);
         }
     }
 
-    /// Whether to start no new take: a stop was decided, or a signal came since.
+    /// Whether to start no new take, and to retry no more: a stop was decided, or a signal
+    /// came since.
     fn stopping(&self, batch: &Batch<'_>) -> bool {
         match batch.signal.load(Ordering::Relaxed) {
             0 => {}
@@ -176,8 +196,9 @@ impl Pool {
     }
 
     /// After a take: a refused key stops the batch at once; so do `outage_takes` takes in a row
-    /// that could not reach the server. A take the server answered (even with an error about
-    /// its content) shows it is up.
+    /// that could not reach the server, not counting the others that were in flight with the
+    /// first (one blip fails every worker's take at once). A take the server answered (even
+    /// with an error about its content) shows it is up.
     fn judge(&self, batch: &Batch<'_>, outcome: &Outcome) {
         let Err(err) = outcome else {
             self.unreachable.store(0, Ordering::Relaxed);
@@ -191,7 +212,7 @@ impl Pool {
             return;
         }
         let in_a_row = self.unreachable.fetch_add(1, Ordering::Relaxed) + 1;
-        if batch.outage_takes > 0 && in_a_row >= batch.outage_takes {
+        if batch.outage_takes > 0 && in_a_row >= batch.outage_takes + batch.workers - 1 {
             self.halt(Stop::ServiceDown(in_a_row));
         }
     }
@@ -217,45 +238,60 @@ impl Pool {
     }
 }
 
-/// [`process`], with a panic in the backend turned into this take's failure.
-fn guarded(batch: &Batch<'_>, job: &Job) -> Outcome {
-    panic::catch_unwind(AssertUnwindSafe(|| process(batch, job)))
-        .unwrap_or_else(|_| Err(JobError::Pipeline("internal error (panic) on this take".into())))
-}
-
-/// With `--adopt`, an unrecorded output newer than its take is recorded as made by this recipe
-/// (and so is up to date); false otherwise, or when the record cannot be written.
-fn adopted(batch: &Batch<'_>, job: &Job) -> bool {
-    let adopt = batch.adopt && !batch.force && holder(job) == Holder::Unrecorded && newer_than_input(job);
-    adopt && output_record(job, batch.recipe).is_some_and(|r| write_atomic(&record_path(&job.output), r.as_bytes()).is_ok())
-}
-
-/// Read, process, write atomically, recording the recipe. A file at the output path that
-/// facedit did not write (a take kept in the output folder), or an output changed since facedit
-/// wrote it, is left alone unless `--force`.
-fn process(batch: &Batch<'_>, job: &Job) -> Outcome {
-    match holder(job) {
-        _ if batch.force => {}
-        Holder::Unrecorded => return Err(JobError::Unrecorded(job.output.display().to_string())),
-        Holder::ChangedSince => return Err(JobError::ChangedSince(job.output.display().to_string())),
-        Holder::Nothing | Holder::Facedit => {}
+impl Pool {
+    /// [`Pool::process`], with a panic in the backend turned into this take's failure.
+    fn guarded(&self, batch: &Batch<'_>, job: &Job, seen: &Inspection) -> Outcome {
+        panic::catch_unwind(AssertUnwindSafe(|| self.process(batch, job, seen)))
+            .unwrap_or_else(|_| Err(JobError::Pipeline("internal error (panic) on this take".into())))
     }
-    let input = fs::read(&job.input)?;
-    let produced = batch.backend.process(batch.op, job, &input)?;
-    // The record first, marked pending: a batch killed before the output is in place leaves a
-    // file its re-run knows as facedit's (and redoes), never one it takes for the user's.
-    let record = record_path(&job.output);
-    write_atomic(&record, format!("{PENDING}{}", batch.recipe).as_bytes()).map_err(|e| writing(&record, e))?;
-    write_atomic(&job.output, &produced.bytes).map_err(|e| writing(&job.output, e))?;
-    // Made by another model than setup's (a service updated mid-batch): recorded as such.
-    let recipe = match &produced.bundle_sha256 {
-        Some(model) if *model != batch.bundle_sha256 => batch.op.recipe(model),
-        _ => batch.recipe.to_owned(),
-    };
-    // Hashed from the bytes just written, not read back.
-    let made = record_of(job, &recipe, &produced.bytes).ok_or_else(|| std::io::Error::other("the output vanished as it was written"))?;
-    write_atomic(&record, made.as_bytes()).map_err(|e| writing(&record, e))?;
-    Ok(produced.frames)
+
+    /// Read, process, write atomically, recording the recipe. A file at the output path that
+    /// facedit did not write (a take kept in the output folder), or an output changed since
+    /// facedit wrote it, is left alone unless `--force`: as `seen` when the batch was planned,
+    /// judged again if the output's size or time moved since (edited by hand mid-batch).
+    fn process(&self, batch: &Batch<'_>, job: &Job, seen: &Inspection) -> Outcome {
+        if !batch.force {
+            match seen.holder_now(job) {
+                Holder::Unrecorded => return Err(JobError::Unrecorded(job.output.display().to_string())),
+                Holder::ChangedSince => return Err(JobError::ChangedSince(job.output.display().to_string())),
+                Holder::Nothing | Holder::Facedit => {}
+            }
+        }
+        let input = fs::read(&job.input)?;
+        let produced = batch.backend.process(batch.op, job, &input, &|| self.stopping(batch))?;
+        // The record first, marked pending: a batch killed before the output is in place leaves a
+        // file its re-run knows as facedit's (and redoes), never one it takes for the user's.
+        let record = record_path(&job.output);
+        write_atomic(&record, format!("{PENDING}{}", batch.recipe).as_bytes()).map_err(|e| writing(&record, e))?;
+        write_atomic(&job.output, &produced.bytes).map_err(|e| writing(&job.output, e))?;
+        // Made by another model than setup's (a service updated mid-batch): recorded as such.
+        let recipe = match &produced.bundle_sha256 {
+            Some(model) if *model != batch.bundle_sha256 => {
+                self.note_model_change(batch, job, model);
+                batch.op.recipe(model)
+            }
+            _ => batch.recipe.to_owned(),
+        };
+        // Hashed from the bytes just written, not read back.
+        let made = record_of(job, &recipe, &produced.bytes).ok_or_else(|| std::io::Error::other("the output vanished as it was written"))?;
+        write_atomic(&record, made.as_bytes()).map_err(|e| writing(&record, e))?;
+        Ok(produced.frames)
+    }
+
+    /// Warns, once, that a take was made by another model than setup saw (a rolling update
+    /// mid-batch): its record names the model that made it, so a re-run redoes the others.
+    fn note_model_change(&self, batch: &Batch<'_>, job: &Job, model: &str) {
+        if !self.model_changed.swap(true, Ordering::Relaxed) {
+            tracing::warn!(take = %job.rel.display(), setup_model = %batch.bundle_sha256, model = %model, "the server's model changed during the batch; each output's record names the model that made it, and a re-run redoes the takes an older model made");
+        }
+    }
+}
+
+/// With `--adopt`, an unrecorded output (as `seen`) newer than its take is recorded as made by
+/// this recipe (and so is up to date); false otherwise, or when the record cannot be written.
+fn adopted(batch: &Batch<'_>, job: &Job, seen: &Inspection) -> bool {
+    let adopt = batch.adopt && !batch.force && seen.holder == Holder::Unrecorded && newer_than_input(job);
+    adopt && output_record(job, batch.recipe).is_some_and(|r| write_atomic(&record_path(&job.output), r.as_bytes()).is_ok())
 }
 
 /// A write's error, naming the file (a name too long for the file system says only that).
@@ -283,15 +319,29 @@ mod tests {
             Ok(crate::backend::ModelFacts { bundle_sha256: "upper".into(), controls: Vec::new(), channels: Vec::new(), regions: Vec::new() })
         }
 
-        fn process(&self, _: &Operation, _: &Job, input: &[u8]) -> Result<Produced, JobError> {
+        fn process(&self, _: &Operation, job: &Job, input: &[u8], stopped: &dyn Fn() -> bool) -> Result<Produced, JobError> {
             self.calls.fetch_add(1, Ordering::Relaxed);
             let text = String::from_utf8_lossy(input);
             assert!(!text.contains("boom"), "backend bug");
+            if text.contains("retrying") {
+                // A server that keeps failing: retried until the batch stops (at most 10 s).
+                let deadline = Instant::now() + std::time::Duration::from_secs(10);
+                while !stopped() && Instant::now() < deadline {
+                    thread::sleep(std::time::Duration::from_millis(5));
+                }
+                return Err(JobError::Unreachable(format!("Connection refused (stop seen: {})", stopped())));
+            }
+            if let Some(other) = text.strip_prefix("edit by hand ").map(|name| job.output.with_file_name(name)) {
+                // Someone edits another take's output (once there is one) while this take runs.
+                if other.exists() {
+                    fs::write(other, "edited by hand").unwrap();
+                }
+            }
             if text.contains("bad") {
                 return Err(JobError::Input("bad take".into()));
             }
             if text.contains("down") {
-                return Err(JobError::Transport("Connection refused".into()));
+                return Err(JobError::Unreachable("Connection refused".into()));
             }
             if text.contains("revoked") {
                 return Err(JobError::Remote { status: 401, message: "unauthorized: the API key is not valid".into() });
@@ -434,6 +484,19 @@ mod tests {
     }
 
     #[test]
+    fn the_takes_one_blip_fails_together_do_not_stop_the_batch() {
+        // Three workers: up to three takes in flight fail at once; four in a row (in any
+        // order of completion) stay under 3 + 2.
+        let dir = TempDir::new("blip");
+        let takes = [("a.csv", "down"), ("b.csv", "down"), ("c.csv", "down"), ("d.csv", "down"), ("e.csv", "ok")];
+        let (planned, early, backend) = one_by_one(&dir, &takes);
+        let op = Operation::Controls;
+        let three = Batch { workers: 3, outage_takes: 3, ..batch(&op, &backend, false) };
+        let summary = run(&three, planned, early);
+        assert_eq!((summary.written, summary.failures.len(), summary.stop), (1, 4, None));
+    }
+
+    #[test]
     fn takes_in_a_row_that_cannot_reach_the_server_stop_the_batch() {
         let dir = TempDir::new("outage");
         let takes = [("a.csv", "down"), ("b.csv", "down"), ("c.csv", "ok"), ("d.csv", "bad"), ("e.csv", "down"), ("f.csv", "down"), ("g.csv", "down"), ("h.csv", "ok")];
@@ -444,7 +507,7 @@ mod tests {
         // A written take, or one that failed on its content, shows the server is up.
         assert_eq!((summary.written, summary.failures.len(), summary.not_started), (1, 6, 1));
         assert_eq!((summary.stop.clone(), summary.exit_code()), (Some(Stop::ServiceDown(3)), SERVICE_DOWN));
-        assert!(summary.render().contains("8 takes: 1 written, 0 up to date, 6 failed, 1 not started\n  stopped: 3 takes in a row"), "{}", summary.render());
+        assert!(summary.render().contains("8 takes: 1 written, 0 up to date, 6 failed, 1 not started\n  stopped: 3 takes in a row found the server unreachable or overloaded"), "{}", summary.render());
         let (planned, early) = jobs(dir.path());
         let never = Batch { workers: 1, ..batch(&op, &backend, false) };
         assert_eq!(run(&never, planned, early).not_started, 0, "0 never stops");
@@ -458,6 +521,38 @@ mod tests {
         let summary = run(&Batch { workers: 1, ..batch(&op, &backend, false) }, planned, early);
         assert_eq!((summary.written, summary.failures.len(), summary.not_started, summary.exit_code()), (1, 1, 2, 2));
         assert!(summary.render().contains("refused the API key, so it would refuse every take (401: unauthorized"), "{}", summary.render());
+    }
+
+    /// A stop decided on one worker (here a refused key) reaches the retries of a take in
+    /// flight on another: it ends at once instead of retrying on.
+    #[test]
+    fn a_stop_reaches_the_retries_of_a_take_in_flight() {
+        let dir = TempDir::new("stop-retries");
+        // Two workers: a.csv retries on one while b.csv is refused on the other.
+        let (planned, early, backend) = one_by_one(&dir, &[("a.csv", "retrying"), ("b.csv", "revoked"), ("c.csv", "ok")]);
+        let op = Operation::Controls;
+        let started = Instant::now();
+        let summary = run(&Batch { workers: 2, ..batch(&op, &backend, false) }, planned, early);
+        assert!(started.elapsed() < std::time::Duration::from_secs(5), "{:?}", started.elapsed());
+        assert_eq!((summary.failures.len(), summary.not_started, summary.exit_code()), (2, 1, 2));
+        assert!(summary.failures[0].reason.contains("stop seen: true"), "{:?}", summary.failures);
+    }
+
+    /// An output edited by hand after the batch was planned, before its take ran, is still
+    /// left alone.
+    #[test]
+    fn an_output_edited_by_hand_mid_batch_is_kept() {
+        let dir = TempDir::new("edited-mid-batch");
+        let (planned, early, backend) = one_by_one(&dir, &[("a.csv", "edit by hand b.csv"), ("b.csv", "ok b")]);
+        let op = Operation::Controls;
+        assert_eq!(run(&Batch { workers: 1, ..batch(&op, &backend, false) }, planned, early).written, 2);
+        // Another recipe: both are redone, and a's take edits b's output before b's turn.
+        let (planned, early) = jobs(dir.path());
+        let other = Batch { workers: 1, recipe: "test 2", ..batch(&op, &backend, false) };
+        let summary = run(&other, planned, early);
+        assert_eq!((summary.written, summary.failures.len()), (1, 1), "{:?}", summary.failures);
+        assert!(summary.failures[0].reason.contains("changed since facedit wrote it"), "{:?}", summary.failures);
+        assert_eq!(fs::read_to_string(dir.path().join("out/b.csv")).unwrap(), "edited by hand");
     }
 
     #[test]

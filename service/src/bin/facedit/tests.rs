@@ -52,6 +52,39 @@ fn facedit_with_stdout(args: &[&str]) -> (i32, String, String) {
     (output.status.code().unwrap_or(-1), text(&output.stdout), text(&output.stderr))
 }
 
+/// [`facedit`] logging at `info` with `envs` set: its exit status and stderr.
+fn facedit_logging(args: &[&str], envs: &[(&str, &str)]) -> (i32, String) {
+    let exe = std::env::current_exe().expect("test executable");
+    let output = Process::new(exe)
+        .args(["tests::cli_child_process", "--exact", "--nocapture", "--test-threads=1"])
+        .env(CHILD_ARGS, args.join("\u{1f}"))
+        .env(SYNTHETIC, "1")
+        .env("RUST_LOG", "info")
+        .env_remove("FACEDIT_LOG_JSON")
+        .envs(envs.iter().copied())
+        .output()
+        .expect("spawn the CLI");
+    (output.status.code().unwrap_or(-1), String::from_utf8_lossy(&output.stderr).into_owned())
+}
+
+/// The summary is told once on stderr: rendered, with plain-text logs; its structured event
+/// is logged only with JSON logs, for log collectors.
+#[test]
+fn the_summary_is_told_once() {
+    let dir = TempDir::new("e2e-summary");
+    write(&dir.path().join("in/t.csv"), &livelink_csv(30, 1));
+    let (input, output) = (dir.path().join("in"), dir.path().join("out"));
+    let args = ["clean", input.to_str().unwrap(), "-o", output.to_str().unwrap()];
+    let (code, stderr) = facedit_logging(&args, &[]);
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(stderr.matches("1 takes: 1 written").count(), 1, "{stderr}");
+    assert!(!stderr.contains(" summary ") && !stderr.contains("written=1"), "no summary event in plain text: {stderr}");
+    let (code, stderr) = facedit_logging(&args, &[("FACEDIT_LOG_JSON", "1")]);
+    assert_eq!(code, 0, "{stderr}");
+    let event = stderr.lines().find(|l| l.contains(r#""message":"summary""#)).unwrap_or_else(|| panic!("{stderr}"));
+    assert!(event.contains(r#""takes":1"#) && event.contains(r#""up_to_date":1"#), "{event}");
+}
+
 /// Three good CSV takes in a nested tree, one JSON take, one broken CSV.
 fn library(root: &Path) {
     for (rel, frames, seed) in [("s1/a.csv", 90, 1), ("s1/deep/b.csv", 61, 2), ("s2/c.csv", 30, 3)] {

@@ -237,27 +237,39 @@ fn output_path(single: bool, output: &Path, rel: &Path, format: TakeFormat) -> P
     if single && !names_dir {
         return output.to_path_buf();
     }
-    // A take written in its own format keeps its name, extension case included (`A.CSV`).
-    if TakeFormat::from_path(rel) == Some(format) {
-        return output.join(rel);
-    }
+    // The extension as facedit writes it (`A.CSV` → `A.csv`), as every release has: keeping
+    // the take's spelling would leave an upgraded farm's outputs beside new ones, each redone.
     output.join(rel).with_extension(format.extension())
 }
 
+/// Takes two or more of which write one output fail, all of them. Outputs are compared
+/// case-folded: names are kept as spelled (`A.CSV`), but `take.CSV` and `take.csv` are one file
+/// on a case-insensitive volume (SMB, macOS) and would overwrite each other.
 fn split_collisions(jobs: Vec<Job>) -> (Vec<Job>, Vec<Failure>) {
-    let mut count: HashMap<PathBuf, usize> = HashMap::new();
+    let mut count: HashMap<Vec<u8>, usize> = HashMap::new();
     for job in &jobs {
-        *count.entry(job.output.clone()).or_default() += 1;
+        *count.entry(case_folded(&job.output)).or_default() += 1;
     }
-    let (ok, clashing): (Vec<Job>, Vec<Job>) = jobs.into_iter().partition(|j| count[&j.output] == 1);
+    let (ok, clashing): (Vec<Job>, Vec<Job>) = jobs.into_iter().partition(|j| count[&case_folded(&j.output)] == 1);
     let failures = clashing
         .into_iter()
         .map(|job| Failure {
-            reason: format!("another input also writes {}", job.output.display()),
+            reason: format!("another input also writes {} (or a name differing from it only in case: one file on a case-insensitive volume)", job.output.display()),
             path: job.input,
         })
         .collect();
     (ok, failures)
+}
+
+/// `path` as a case-insensitive volume compares it: Unicode lower case when it is UTF-8, else
+/// its bytes with ASCII lower-cased (never lossy, so names differing in bytes that are not
+/// UTF-8 stay apart).
+fn case_folded(path: &Path) -> Vec<u8> {
+    use std::os::unix::ffi::OsStrExt;
+    match path.to_str() {
+        Some(text) => text.to_lowercase().into_bytes(),
+        None => path.as_os_str().as_bytes().to_ascii_lowercase(),
+    }
 }
 
 /// Where the record of how `output` was made lives: `.facedit/<name>.recipe` beside it (a
@@ -274,23 +286,75 @@ pub const RECORD_DIR: &str = ".facedit";
 /// Starts the record of an output being written (not up to date until the record is final).
 pub const PENDING: &str = "pending: ";
 
-/// True when `job`'s output exists, is facedit's as it left it ([`Holder::Facedit`]), and its
-/// record says it was made by this `recipe` (the command, its options, the edit script's
-/// content, the model) from this input as it is (its size and modification time), in this
-/// format. A re-run with another script, strength or model redoes it, and so does an output
-/// path that another input (another take, a re-pointed link) wrote. Outputs are only ever
-/// renamed into place once complete, so an existing output is a complete one.
+/// What a job's output path holds and whether it is done, read once per take (the record and
+/// the output's metadata): see [`inspect`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Inspection {
+    /// Who holds the output path.
+    pub holder: Holder,
+    /// Whether the output is done: see [`inspect`].
+    pub up_to_date: bool,
+    /// The output's size and modification time when inspected (None: no output).
+    seen: Option<Stamp>,
+}
+
+/// A file's size and modification time.
+type Stamp = (u64, Option<std::time::SystemTime>);
+
+fn stamp(meta: &fs::Metadata) -> Stamp {
+    (meta.len(), meta.modified().ok())
+}
+
+impl Inspection {
+    /// Nothing inspected (`--force` needs to know nothing): an output path held by nobody.
+    pub const SKIPPED: Self = Self { holder: Holder::Nothing, up_to_date: false, seen: None };
+
+    /// Who holds the output path now: as inspected while the output's size and modification
+    /// time are the ones seen then (one `stat`), judged again otherwise (an output edited by
+    /// hand, or written by another run, since the batch was planned).
+    pub fn holder_now(&self, job: &Job) -> Holder {
+        let now = fs::metadata(&job.output).ok().map(|meta| stamp(&meta));
+        if now == self.seen {
+            self.holder
+        } else {
+            inspect(job, "").holder
+        }
+    }
+}
+
+/// Who holds `job`'s output path ([`Holder`]), and whether the output is up to date: it
+/// exists, is facedit's as it left it ([`Holder::Facedit`]), and its record says it was made
+/// by this `recipe` (the command, its options, the edit script's content, the model) from this
+/// input as it is (its size and modification time), in this format. A re-run with another
+/// script, strength or model redoes it, and so does an output path that another input
+/// (another take, a re-pointed link) wrote. Outputs are only ever renamed into place once
+/// complete, so an existing output is a complete one.
 ///
 /// The output need not be newer than its input: the record pins the input's exact time, and
 /// an input stamped ahead of this host's clock (NFS clock skew) would otherwise be redone on
 /// every run. Only unrecorded outputs (`--adopt`) are judged by [`newer_than_input`].
-pub fn up_to_date(job: &Job, recipe: &str) -> bool {
-    let Ok(record) = fs::read_to_string(record_path(&job.output)) else { return false };
+///
+/// An output whose size and modification time are the recorded ones is as facedit left it;
+/// one whose time moved (a copy of the tree, a `touch`, another run writing the same output)
+/// is judged by its content's SHA-256. A record of an older facedit, with a size only, is
+/// judged by the size.
+pub fn inspect(job: &Job, recipe: &str) -> Inspection {
+    let Ok(meta) = fs::metadata(&job.output) else { return Inspection::SKIPPED };
+    let seen = Some(stamp(&meta));
+    let judged = |holder, up_to_date| Inspection { holder, up_to_date, seen };
+    let Ok(record) = fs::read_to_string(record_path(&job.output)) else { return judged(Holder::Unrecorded, false) };
+    if !as_recorded(job, &meta, &record) {
+        return judged(Holder::ChangedSince, false);
+    }
+    judged(Holder::Facedit, made_this_way(job, recipe, &record))
+}
+
+/// Whether `record` says its output was made by `recipe` from `job`'s input as it is now, in
+/// `job`'s output format.
+fn made_this_way(job: &Job, recipe: &str, record: &str) -> bool {
     let Some((how, output)) = record.trim_end().rsplit_once('\n') else { return false };
     let format = format!("output {} ", job.out_format.extension());
-    output.starts_with(&format)
-        && made_by(job, recipe).is_some_and(|now| how == now)
-        && fs::metadata(&job.output).is_ok_and(|meta| as_recorded(job, &meta, &record))
+    output.starts_with(&format) && made_by(job, recipe).is_some_and(|now| how == now)
 }
 
 /// The record of `job`'s output as it stands (read back from the file): see [`record_of`].
@@ -337,18 +401,8 @@ pub enum Holder {
     ChangedSince,
 }
 
-/// Who holds `job`'s output path (see [`Holder`]). An output whose size and modification time
-/// are the recorded ones is as facedit left it; one whose time moved (a copy of the tree, a
-/// `touch`, another run writing the same output) is judged by its content's SHA-256. A record
-/// of an older facedit, with a size only, is judged by the size.
-pub fn holder(job: &Job) -> Holder {
-    let Ok(meta) = fs::metadata(&job.output) else { return Holder::Nothing };
-    let Ok(record) = fs::read_to_string(record_path(&job.output)) else { return Holder::Unrecorded };
-    if as_recorded(job, &meta, &record) { Holder::Facedit } else { Holder::ChangedSince }
-}
-
-/// Whether the output (`meta`) is as its `record` left it (see [`holder`]); a pending record's
-/// output is facedit's.
+/// Whether the output (`meta`) is as its `record` left it (see [`inspect`]); a pending
+/// record's output is facedit's.
 fn as_recorded(job: &Job, meta: &fs::Metadata, record: &str) -> bool {
     if record.starts_with(PENDING) {
         return true;
@@ -374,6 +428,14 @@ mod tests {
     use super::*;
     use crate::testutil::TempDir;
     use std::time::{Duration, SystemTime};
+
+    fn up_to_date(job: &Job, recipe: &str) -> bool {
+        inspect(job, recipe).up_to_date
+    }
+
+    fn holder(job: &Job) -> Holder {
+        inspect(job, "").holder
+    }
 
     fn touch(path: &Path, text: &str) {
         fs::create_dir_all(path.parent().unwrap()).unwrap();
@@ -434,10 +496,10 @@ mod tests {
         let outs: Vec<_> = jobs.iter().map(|j| j.output.strip_prefix(&out).unwrap().to_path_buf()).collect();
         assert_eq!(outs, [PathBuf::from("a/deep/x.json"), "a/take1.json".into(), "b/take2.json".into()]);
         assert_eq!(jobs[1].input, dir.path().join("a/take1.CSV"));
-        // In its own format, a take keeps its extension as it is spelled.
+        // In its own format too, the extension is written as facedit spells it.
         let found = discover(dir.path(), None, |_| true);
         let (jobs, _) = plan(dir.path(), &out, found.takes, |f| f);
-        assert_eq!(jobs[1].output, out.join("a/take1.CSV"));
+        assert_eq!(jobs[1].output, out.join("a/take1.csv"));
     }
 
     #[test]
@@ -455,6 +517,28 @@ mod tests {
         let found = discover(&dir.path().join("long"), None, |_| true);
         let (jobs, failures) = plan(&dir.path().join("long"), &dir.path().join("o"), found.takes, |_| TakeFormat::Json);
         assert!(jobs.is_empty() && failures[0].reason.contains("longer than 255 bytes"), "{failures:?}");
+    }
+
+    /// Outputs keep their names' case, and two that differ only in it collide: on a
+    /// case-insensitive volume (SMB, macOS) they are one file.
+    #[test]
+    fn outputs_differing_only_in_case_collide() {
+        let dir = TempDir::new("collide-case");
+        let input = dir.path().join("in");
+        for rel in ["take.CSV", "take.csv", "Ünï.csv", "ünÏ.CSV", "other.csv"] {
+            touch(&input.join(rel), "x");
+        }
+        let found = discover(&input, None, |_| true);
+        let (jobs, failures) = plan(&input, &dir.path().join("o"), found.takes, |f| f);
+        let outs: Vec<_> = jobs.iter().map(|j| j.output.strip_prefix(dir.path()).unwrap().to_path_buf()).collect();
+        assert_eq!(outs, [PathBuf::from("o/other.csv")]);
+        assert_eq!(failures.len(), 4, "{failures:?}");
+        assert!(failures[0].reason.contains("differing from it only in case"), "{failures:?}");
+        // Names differing in bytes that are not UTF-8 stay apart.
+        use std::os::unix::ffi::OsStrExt;
+        let (a, b) = (Path::new(std::ffi::OsStr::from_bytes(b"a\xff.csv")), Path::new(std::ffi::OsStr::from_bytes(b"a\xfe.csv")));
+        assert_ne!(case_folded(a), case_folded(b));
+        assert_eq!(case_folded(Path::new(std::ffi::OsStr::from_bytes(b"A\xff.CSV"))), case_folded(a));
     }
 
     #[test]

@@ -20,7 +20,7 @@ const JSON_TAKE: &str = r#"{"fps": 60.0, "names": ["jawOpen", "HeadYaw"], "frame
 #[test]
 fn clean_keeps_csv_layout_names_and_length() {
     let csv = livelink_csv(45, 4);
-    let out = local().process(&Operation::Clean { strength: 1.0 }, &job(TakeFormat::Csv, TakeFormat::Csv), csv.as_bytes()).unwrap();
+    let out = local().process(&Operation::Clean { strength: 1.0 }, &job(TakeFormat::Csv, TakeFormat::Csv), csv.as_bytes(), &|| false).unwrap();
     let text = String::from_utf8(out.bytes).unwrap();
     assert_eq!(text.lines().next(), csv.lines().next(), "same header");
     assert_eq!(text.lines().count(), 46);
@@ -31,7 +31,7 @@ fn clean_keeps_csv_layout_names_and_length() {
 fn edit_without_operations_returns_the_json_input() {
     let script = crate::convert::parse_script("{}").unwrap();
     let out = local()
-        .process(&Operation::Edit(Box::new(script)), &job(TakeFormat::Json, TakeFormat::Json), JSON_TAKE.as_bytes())
+        .process(&Operation::Edit(Box::new(script)), &job(TakeFormat::Json, TakeFormat::Json), JSON_TAKE.as_bytes(), &|| false)
         .unwrap();
     let back: facedit_proto::Animation = serde_json::from_slice(&out.bytes).unwrap();
     let original: facedit_proto::Animation = serde_json::from_str(JSON_TAKE).unwrap();
@@ -41,10 +41,10 @@ fn edit_without_operations_returns_the_json_input() {
 #[test]
 fn controls_then_synthesize_round_trip_shapes() {
     let backend = local();
-    let curves = backend.process(&Operation::Controls, &job(TakeFormat::Json, TakeFormat::Json), JSON_TAKE.as_bytes()).unwrap();
+    let curves = backend.process(&Operation::Controls, &job(TakeFormat::Json, TakeFormat::Json), JSON_TAKE.as_bytes(), &|| false).unwrap();
     let wire: facedit_proto::ControlCurves = serde_json::from_slice(&curves.bytes).unwrap();
     assert_eq!((wire.names.len(), wire.frames.len()), (12, 4));
-    let anim = backend.process(&Operation::Synthesize, &job(TakeFormat::Json, TakeFormat::Csv), &curves.bytes).unwrap();
+    let anim = backend.process(&Operation::Synthesize, &job(TakeFormat::Json, TakeFormat::Csv), &curves.bytes, &|| false).unwrap();
     assert!(String::from_utf8(anim.bytes).unwrap().starts_with("Timecode,BlendShapeCount,"));
 }
 
@@ -52,12 +52,12 @@ fn controls_then_synthesize_round_trip_shapes() {
 fn bad_inputs_are_input_errors_naming_the_place() {
     let backend = local();
     let ragged = r#"{"fps": 30.0, "names": ["jawOpen"], "frames": [[0.1], [0.1, 0.2]]}"#;
-    let err = backend.process(&Operation::Controls, &job(TakeFormat::Json, TakeFormat::Json), ragged.as_bytes()).unwrap_err();
+    let err = backend.process(&Operation::Controls, &job(TakeFormat::Json, TakeFormat::Json), ragged.as_bytes(), &|| false).unwrap_err();
     assert!(matches!(err, JobError::Input(_)), "{err}");
-    let err = backend.process(&Operation::Controls, &job(TakeFormat::Json, TakeFormat::Json), b"{\"fps\": 1").unwrap_err();
+    let err = backend.process(&Operation::Controls, &job(TakeFormat::Json, TakeFormat::Json), b"{\"fps\": 1", &|| false).unwrap_err();
     assert!(err.to_string().contains("line 1"), "{err}");
     let bad_csv = b"Timecode,BlendShapeCount,JawOpen\n00:00:00:00.000,1,nan?\n";
-    assert!(backend.process(&Operation::Controls, &job(TakeFormat::Csv, TakeFormat::Json), bad_csv).is_err());
+    assert!(backend.process(&Operation::Controls, &job(TakeFormat::Csv, TakeFormat::Json), bad_csv, &|| false).is_err());
 }
 
 #[test]
@@ -80,4 +80,16 @@ fn scripts_are_checked() {
     let blink = r#"{"edits": [{"op": "insert_blink", "start": 1, "end": 2}], "mode": "regenerate"}"#;
     let req = check(blink).unwrap();
     assert_eq!((req.edits.len(), req.mode), (2, facedit_service::pipeline::Mode::Regenerate), "both eyelids");
+}
+
+#[test]
+fn files_are_read_as_the_service_reads_bodies() {
+    // `[[]]` read as a lock with every field defaulted locked everything in-process, while the
+    // service refused it; a take written as an array of its fields likewise.
+    let err = convert::parse_script(r#"{"edits": [], "locks": [[]]}"#).unwrap_err();
+    assert!(err.starts_with("locks[0]: ") && err.contains("array"), "{err}");
+    let err = convert::read_animation(br#"[30, ["jawOpen"], [[0.1]]]"#).unwrap_err();
+    assert!(err.to_string().contains("array"), "{err}");
+    let err = convert::parse_script(r#"{"edits": [{"op": "offset", "control": "jaw", "start": 0, "end": 2}]}"#).unwrap_err();
+    assert!(err.starts_with("edits[0].amount: "), "{err}");
 }

@@ -64,7 +64,7 @@ fn retries_503_then_succeeds_and_sends_csv_with_strength() {
     let (base, rx) = scripted(vec![(503, "retry-after: 0\r\n", "{}"), (200, "x-facedit-bundle-sha256: ab12ab12ab12ab12ab12ab12ab12ab12ab12ab12ab12ab12ab12ab12ab12ab12\r\n", TAKE)]);
     let remote = Remote::new(&base, Some("k".into()), quick(), Duration::from_secs(5)).unwrap();
     let out = remote
-        .process(&Operation::Clean { strength: 0.5 }, &job(TakeFormat::Csv, TakeFormat::Csv), TAKE.as_bytes())
+        .process(&Operation::Clean { strength: 0.5 }, &job(TakeFormat::Csv, TakeFormat::Csv), TAKE.as_bytes(), &|| false)
         .unwrap();
     assert_eq!((out.bytes, out.frames), (TAKE.as_bytes().to_vec(), Some(2)));
     assert_eq!(out.bundle_sha256.as_deref(), Some("ab12".repeat(16).as_str()), "the model the answer names");
@@ -78,7 +78,7 @@ fn retries_503_then_succeeds_and_sends_csv_with_strength() {
 fn a_header_that_is_no_model_identity_is_ignored() {
     let (base, _rx) = scripted(vec![(200, "x-facedit-bundle-sha256: ../../evil value\r\n", TAKE)]);
     let remote = Remote::new(&base, None, quick(), Duration::from_secs(5)).unwrap();
-    let out = remote.process(&Operation::Clean { strength: 1.0 }, &job(TakeFormat::Csv, TakeFormat::Csv), TAKE.as_bytes()).unwrap();
+    let out = remote.process(&Operation::Clean { strength: 1.0 }, &job(TakeFormat::Csv, TakeFormat::Csv), TAKE.as_bytes(), &|| false).unwrap();
     assert_eq!(out.bundle_sha256, None);
 }
 
@@ -88,7 +88,7 @@ fn a_200_that_is_not_the_take_fails_it() {
     for (answer, why) in [("<html>maintenance</html>", "is not"), (short, "1 frames, the take has 2"), ("", "is not")] {
         let (base, _rx) = scripted(vec![(200, "", answer)]);
         let remote = Remote::new(&base, None, quick(), Duration::from_secs(5)).unwrap();
-        let err = remote.process(&Operation::Clean { strength: 1.0 }, &job(TakeFormat::Csv, TakeFormat::Csv), TAKE.as_bytes()).unwrap_err();
+        let err = remote.process(&Operation::Clean { strength: 1.0 }, &job(TakeFormat::Csv, TakeFormat::Csv), TAKE.as_bytes(), &|| false).unwrap_err();
         assert!(err.to_string().contains(why), "{answer:?}: {err}");
     }
 }
@@ -98,7 +98,7 @@ fn client_error_is_not_retried_and_names_the_field() {
     let error = r#"{"error":{"code":"invalid","message":"NaN","field":"frames[3][1]"}}"#;
     let (base, rx) = scripted(vec![(422, "", error), (200, "", "{}")]);
     let remote = Remote::new(&base, None, quick(), Duration::from_secs(5)).unwrap();
-    let err = remote.process(&Operation::Controls, &job(TakeFormat::Json, TakeFormat::Json), b"{}").unwrap_err();
+    let err = remote.process(&Operation::Controls, &job(TakeFormat::Json, TakeFormat::Json), b"{}", &|| false).unwrap_err();
     assert_eq!(err.to_string(), "server answered 422: invalid: NaN (field frames[3][1])");
     assert_eq!(rx.recv().unwrap().0, "POST /v1/controls HTTP/1.1");
     assert!(rx.recv_timeout(Duration::from_millis(200)).is_err(), "no second attempt");
@@ -108,8 +108,55 @@ fn client_error_is_not_retried_and_names_the_field() {
 fn connection_refused_is_retried_then_reported() {
     let port = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port(); // now closed
     let remote = Remote::new(&format!("http://127.0.0.1:{port}"), None, quick(), Duration::from_secs(2)).unwrap();
-    let err = remote.process(&Operation::Controls, &job(TakeFormat::Json, TakeFormat::Json), b"{}").unwrap_err();
-    assert!(matches!(err, JobError::Transport(_)), "{err}");
+    let err = remote.process(&Operation::Controls, &job(TakeFormat::Json, TakeFormat::Json), b"{}", &|| false).unwrap_err();
+    assert!(matches!(err, JobError::Unreachable(_)) && err.is_unreachable(), "{err}");
+}
+
+/// A stop asked while a take waits to retry (SIGTERM in a pod) ends the take within a slice,
+/// with its last error, however many retries and however long the waits.
+#[test]
+fn a_stop_ends_the_retries_of_a_take_in_flight() {
+    let port = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port(); // now closed
+    let patient = RetryPolicy { max_retries: crate::retry::MAX_RETRIES, base: Duration::from_secs(20), cap: Duration::from_secs(20) };
+    let remote = Remote::new(&format!("http://127.0.0.1:{port}"), None, patient, Duration::from_secs(2)).unwrap();
+    let started = std::time::Instant::now();
+    let stop_after = |after: Duration| move || started.elapsed() >= after;
+    let err = remote.process(&Operation::Controls, &job(TakeFormat::Json, TakeFormat::Json), b"{}", &stop_after(Duration::from_millis(300))).unwrap_err();
+    assert!(matches!(err, JobError::Unreachable(_)), "{err}");
+    assert!(started.elapsed() < Duration::from_secs(2), "stopped within a slice of the stop: {:?}", started.elapsed());
+}
+
+/// A protocol error or an answer that cannot be read is no outage: it is not retried and does
+/// not count towards --outage-takes.
+#[test]
+fn a_garbled_answer_is_permanent_and_no_outage() {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let base = format!("http://{}", listener.local_addr().unwrap());
+    let (tx, rx) = mpsc::channel();
+    thread::spawn(move || {
+        for stream in listener.incoming() {
+            let Ok(stream) = stream else { return };
+            let mut reader = BufReader::new(stream);
+            let _ = tx.send(read_request(&mut reader).0);
+            let _ = reader.get_mut().write_all(b"HTTP/1.1 2x0 garbled\r\ncontent-length: zz\r\n\r\n");
+        }
+    });
+    let remote = Remote::new(&base, None, quick(), Duration::from_secs(5)).unwrap();
+    let err = remote.process(&Operation::Controls, &job(TakeFormat::Json, TakeFormat::Json), b"{}", &|| false).unwrap_err();
+    assert!(matches!(err, JobError::Transport(_)) && !err.is_unreachable(), "{err:?}");
+    assert_eq!(rx.try_iter().count(), 1, "not retried");
+}
+
+/// A 401 says the key was refused when one was given, and that none was given otherwise.
+#[test]
+fn a_401_says_whether_a_key_was_given() {
+    let refused = r#"{"error":{"code":"unauthorized","message":"missing or invalid API key"}}"#;
+    for (key, says) in [(Some("k".to_owned()), "the API key of --api-key / FACEDIT_API_KEY was refused"), (None, "no API key given (--api-key / FACEDIT_API_KEY)")] {
+        let (base, _rx) = scripted(vec![(401, "www-authenticate: Bearer\r\n", refused)]);
+        let remote = Remote::new(&base, key.clone(), quick(), Duration::from_secs(5)).unwrap();
+        let err = remote.process(&Operation::Controls, &job(TakeFormat::Json, TakeFormat::Json), b"{}", &|| false).unwrap_err();
+        assert!(err.key_refused().is_some() && err.to_string().contains(says), "{key:?}: {err}");
+    }
 }
 
 #[test]
@@ -197,7 +244,7 @@ fn a_revoked_key_met_mid_upload_is_final_and_named() {
     let (base, rx) = refusing(vec![(401, "www-authenticate: Bearer\r\n")], (401, "www-authenticate: Bearer\r\n"));
     let remote = Remote::new(&base, Some("revoked".into()), quick(), Duration::from_secs(10)).unwrap();
     let take = big_take();
-    let err = remote.process(&Operation::Clean { strength: 1.0 }, &job(TakeFormat::Json, TakeFormat::Json), take.as_bytes()).unwrap_err();
+    let err = remote.process(&Operation::Clean { strength: 1.0 }, &job(TakeFormat::Json, TakeFormat::Json), take.as_bytes(), &|| false).unwrap_err();
     assert!(err.key_refused().is_some(), "{err}");
     assert!(err.to_string().contains("FACEDIT_API_KEY"), "{err}");
     let asked: Vec<String> = rx.try_iter().collect();
@@ -210,7 +257,7 @@ fn a_rate_limit_met_mid_upload_waits_its_retry_after() {
     let policy = RetryPolicy { max_retries: 3, base: Duration::from_millis(1), cap: Duration::from_secs(5) };
     let remote = Remote::new(&base, Some("busy".into()), policy, Duration::from_secs(10)).unwrap();
     let (take, started) = (big_take(), std::time::Instant::now());
-    let out = remote.process(&Operation::Clean { strength: 1.0 }, &job(TakeFormat::Json, TakeFormat::Json), take.as_bytes()).unwrap();
+    let out = remote.process(&Operation::Clean { strength: 1.0 }, &job(TakeFormat::Json, TakeFormat::Json), take.as_bytes(), &|| false).unwrap();
     assert_eq!(out.bytes.len(), take.len());
     assert!(started.elapsed() >= Duration::from_secs(1), "Retry-After waited: {:?}", started.elapsed());
     let asked: Vec<String> = rx.try_iter().map(|line| line.split(' ').next().unwrap_or_default().to_owned()).collect();
