@@ -179,16 +179,6 @@ pub fn op_error_field(op: &serde_json::Value) -> Option<String> {
     })
 }
 
-/// In a JSON array of edit ops, the first that does not parse, as `[i].field` (`[i]` when no
-/// field can be named); `None` when every op parses or `ops` is not an array.
-pub fn bad_op_path(ops: &serde_json::Value) -> Option<String> {
-    let (i, op) = ops.as_array()?.iter().enumerate().find(|(_, op)| serde_json::from_value::<EditOp>((*op).clone()).is_err())?;
-    Some(match op_error_field(op) {
-        Some(field) => format!("[{i}].{field}"),
-        None => format!("[{i}]"),
-    })
-}
-
 /// Freezes channels, frames, or channels on frames: locked weights are returned unchanged.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]

@@ -25,7 +25,7 @@ pub mod ws;
 mod tests;
 
 pub use anim::{Animation, ControlCurves};
-pub use edit::{bad_op_path, op_error_field, CleanQuery, EditOp, EditRequest, Lock, Mode, NoParams, SessionParams};
+pub use edit::{op_error_field, CleanQuery, EditOp, EditRequest, Lock, Mode, NoParams, SessionParams};
 pub use error::{ErrorBody, ErrorCode, ErrorDetail};
 pub use info::{
     BlinkInfo, BundleVersion, ClosureInfo, ControlInfo, GeometryInfo, Health, LandmarkInfo,

@@ -327,8 +327,4 @@ fn a_bad_edit_op_names_its_field() {
     assert_eq!(field(json!({"start": 0, "end": 9})), Some("op".into()));
     assert_eq!(field(set("value", json!(0.2))), None, "a valid op has no bad field");
     assert_eq!(field(json!(3)), None, "not an object: the caller's path already names it");
-    let ops = json!([{"op": "close_mouth", "start": 1, "end": 2}, set("end", json!("x")), 4]);
-    assert_eq!(crate::bad_op_path(&ops), Some("[1].end".into()), "the first bad op");
-    assert_eq!(crate::bad_op_path(&json!([4])), Some("[0]".into()));
-    assert_eq!(crate::bad_op_path(&json!([])), None);
 }
