@@ -59,6 +59,13 @@ impl ControlRig {
         &self.ids
     }
 
+    /// Whether some channel among `channels` moves a landmark of both control `a` and control
+    /// `b`: moving the one then moves the other.
+    pub(crate) fn share_a_channel(&self, a: usize, b: usize, channels: &[usize]) -> bool {
+        let moves = |k: usize, c: usize| self.pairs[k].iter().any(|gap| gap.deltas.iter().any(|(d, _)| *d == c));
+        channels.iter().any(|&c| moves(a, c) && moves(b, c))
+    }
+
     /// Index of a control id.
     pub fn index(&self, id: &str) -> Option<usize> {
         self.ids.iter().position(|c| c == id)

@@ -113,6 +113,9 @@ pub(crate) struct RegionPlan {
     pub conditioning: Vec<usize>,
     /// Model frames each side an output frame depends on.
     pub receptive_field: usize,
+    /// Per control (bundle order), the controls of this region that share none of its output
+    /// channels with it, as bits: holding them still cannot cost an edit of it.
+    pub independent: Vec<u64>,
 }
 
 /// The editing engine: cheap to clone and share (`Arc` inside), `Send + Sync`. Every call is
@@ -162,10 +165,11 @@ impl Engine {
             let inputs: Vec<Source> = inputs.collect::<Result<_, _>>()?;
             let outputs = r.outputs.iter().map(|o| canonical_index(&bundle.channels, o).ok_or_else(|| mismatch(format!("output {o} unknown"))));
             let outputs: Vec<usize> = outputs.collect::<Result<_, _>>()?;
-            let controls = inputs.iter().filter_map(|s| if let Source::Control(k) = s { Some(*k) } else { None }).collect();
+            let controls: Vec<usize> = inputs.iter().filter_map(|s| if let Source::Control(k) = s { Some(*k) } else { None }).collect();
             let conditioning = inputs.iter().filter_map(|s| if let Source::Channel(c) = s { Some(*c) } else { None }).filter(|c| !written.contains(c)).collect();
             let receptive_field = bundle.receptive_field_of(r);
-            regions.push(RegionPlan { name: r.name.clone(), inputs, outputs, controls, conditioning, receptive_field });
+            let independent = independent_controls(&rig, &controls, &outputs);
+            regions.push(RegionPlan { name: r.name.clone(), inputs, outputs, controls, conditioning, receptive_field, independent });
         }
         Ok(Engine { inner: Arc::new(Inner { bundle, models, rig, regions }) })
     }
@@ -898,16 +902,19 @@ impl EditState {
         (moved || held, scale)
     }
 
-    /// After the edited controls are met, moves the region's other controls back to their
-    /// values too, where that leaves every edited control as close to its goal (within half
-    /// the tolerance): the networks couple a region's controls, so a wink closed both lids
-    /// and a lip-corner offset opened the mouth. Where holding them would cost the edit (a
-    /// closed mouth with its corners held), the edit wins. True when `s.w` changed.
+    /// After the edited controls are met, moves the region's other controls that share no
+    /// channel with them back to their values too (the networks couple them: a wink closed
+    /// both lids), where that leaves every edited control as close to its goal (within half the
+    /// tolerance). Controls that share channels (the lip corners and the lip gap) are left
+    /// to the networks: holding those cost the edit (a closed mouth with its corners held stays
+    /// open) and, tried on every frame of a drag, ten times its time. True when `s.w` changed.
     fn hold_the_others(&self, r: usize, t: usize, s: &mut FrameScratch) -> bool {
         let rig = self.engine.rig();
+        let plan = &self.engine.regions()[r];
+        let free = s.ks.iter().fold(u64::MAX, |bits, &k| bits & plan.independent[k]);
         s.all_ks.clear();
         s.all_ks.extend_from_slice(&s.ks);
-        s.all_ks.extend(self.engine.regions()[r].controls.iter().filter(|k| !s.ks.contains(k)));
+        s.all_ks.extend(plan.controls.iter().filter(|&&k| free & (1 << k) != 0 && !s.ks.contains(&k)));
         if s.all_ks.len() == s.ks.len() {
             return false;
         }
@@ -1149,6 +1156,13 @@ impl FrameScratch {
         let w = ndarray::Array1::zeros(channels);
         FrameScratch { projector: Projector::default(), ks: Vec::new(), free: Vec::new(), goal: Vec::new(), chans: Vec::new(), held: w.clone(), w, all_ks: Vec::new(), all_goal: Vec::new(), before: Vec::new() }
     }
+}
+
+/// [`RegionPlan::independent`] for a region of `controls` writing `outputs`.
+fn independent_controls(rig: &ControlRig, controls: &[usize], outputs: &[usize]) -> Vec<u64> {
+    (0..rig.ids().len())
+        .map(|k| controls.iter().filter(|&&j| j != k && !rig.share_a_channel(k, j, outputs)).fold(0u64, |bits, &j| bits | 1 << j))
+        .collect()
 }
 
 /// Each frame of `targets` (in frame order) with the range of its cells.
