@@ -29,23 +29,12 @@ fn scripted(answers: Vec<(u16, &'static str, &'static str)>) -> (String, mpsc::R
     (base, rx)
 }
 
+/// A request's first line and its body.
 fn read_request(reader: &mut BufReader<std::net::TcpStream>) -> (String, String) {
-    let mut first = String::new();
-    reader.read_line(&mut first).unwrap();
-    let mut length = 0;
-    loop {
-        let mut line = String::new();
-        reader.read_line(&mut line).unwrap();
-        if let Some(v) = line.to_ascii_lowercase().strip_prefix("content-length:") {
-            length = v.trim().parse().unwrap();
-        }
-        if line == "\r\n" || line.is_empty() {
-            break;
-        }
-    }
+    let (first, length) = read_head(reader);
     let mut body = vec![0; length];
     reader.read_exact(&mut body).unwrap();
-    (first.trim().to_string(), String::from_utf8_lossy(&body).into_owned())
+    (first, String::from_utf8_lossy(&body).into_owned())
 }
 
 fn quick() -> RetryPolicy {
