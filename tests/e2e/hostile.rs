@@ -804,7 +804,8 @@ async fn malformed_messages_get_an_error_naming_their_field_and_the_session_keep
     let edit = ClientMessage::Edit { seq: 7, ops: vec![EditOp::CloseMouth { start: 0, end: 4, ramp: 0 }], locks: Some(vec![lock]) };
     let export = ClientMessage::Export { seq: 8, format: ExportFormat::Json };
     let cases: &[MessageCase] = &[
-        (&open, "/animation/fps", Some("\"30\""), None, Some("animation.fps"), "expected f64"),
+        (&open, "/animation/fps", Some("\"30\""), None, Some("animation.fps"), "invalid type: string \"30\", expected a number"),
+        (&edit, "/locks/0/start", Some("\"4\""), Some(7), Some("locks[0].start"), "expected a whole number ≥ 0"),
         (&open, "/animation/fps", None, None, Some("animation.fps"), "missing field `fps`"),
         (&open, "/options/mode", Some("\"fast\""), None, Some("options.mode"), "unknown mode \"fast\"; expected preserve or regenerate"),
         (&open, "/options/binary", Some("\"yes\""), None, Some("options.binary"), "expected a boolean"),

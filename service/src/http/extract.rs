@@ -226,6 +226,11 @@ const SYNTAX_WORDS: &[(&str, &str)] = &[
 /// serde's words for JSON values of the wrong kind, and JSON's.
 const DATA_WORDS: &[(&str, &str)] = &[
     ("variant identifier", "a string"),
+    ("expected usize", "expected a whole number ≥ 0"),
+    ("expected u64", "expected a whole number ≥ 0"),
+    ("expected u32", "expected a whole number ≥ 0"),
+    ("expected f32", "expected a number"),
+    ("expected f64", "expected a number"),
     ("a sequence", "an array"),
     ("invalid type: sequence", "invalid type: array"),
     ("invalid type: map", "invalid type: object"),

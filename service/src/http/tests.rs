@@ -758,6 +758,10 @@ async fn error_messages_say_what_to_fix_in_json_words() {
         ("/v1/edit", edit(r#""edits":[{"op":"foo","start":0,"end":1}]"#), Some("edits[0].op"), r#"unknown op "foo"; expected one of set, offset, scale"#),
         ("/v1/edit", edit(r#""edits":[{"op":5,"start":0,"end":1}]"#), Some("edits[0].op"), "invalid type: integer `5`, expected a string"),
         ("/v1/edit", edit(r#""locks":{}"#), Some("locks"), "invalid type: object, expected an array"),
+        // Numbers in JSON's words, not Rust's types.
+        ("/v1/edit", edit(r#""edits":[{"op":"close_mouth","start":-1,"end":1}]"#), Some("edits[0].start"), "invalid value: integer `-1`, expected a whole number ≥ 0"),
+        ("/v1/controls", r#"{"fps":"30","names":["jawOpen"],"frames":[[0.1]]}"#.into(), Some("fps"), r#"invalid type: string "30", expected a number"#),
+        ("/v1/controls", r#"{"fps":30,"names":["jawOpen"],"frames":[[null]]}"#.into(), Some("frames[0][0]"), "invalid type: null, expected a number"),
     ];
     let mut wrong = Vec::new();
     for (uri, text, field, says) in &cases {
