@@ -106,6 +106,10 @@ pub enum JobError {
     /// The output path holds a file with no facedit record, which is left alone.
     #[error("{0} exists with no facedit record: not overwritten (--adopt takes an older facedit's outputs as done, --force overwrites)")]
     Unrecorded(String),
+    /// With `--adopt`, an output with no record that is older than its take: it may not be
+    /// that take's (or the take's time is ahead of this clock), so it is left alone.
+    #[error("{0} exists with no facedit record and is older than its take (edited since, or stamped ahead by another machine's clock): not adopted (--force redoes it)")]
+    NotAdopted(String),
     /// The output was changed since facedit wrote it (by hand?), and is left alone.
     #[error("{0} was changed since facedit wrote it: not overwritten (--force overwrites)")]
     ChangedSince(String),
@@ -130,7 +134,7 @@ impl JobError {
         match self {
             Self::Unreachable(_) => true,
             Self::Remote { status, .. } => matches!(status, 502..=504),
-            Self::Transport(_) | Self::Io(_) | Self::Input(_) | Self::Pipeline(_) | Self::Unrecorded(_) | Self::ChangedSince(_) => false,
+            Self::Transport(_) | Self::Io(_) | Self::Input(_) | Self::Pipeline(_) | Self::Unrecorded(_) | Self::NotAdopted(_) | Self::ChangedSince(_) => false,
         }
     }
 }

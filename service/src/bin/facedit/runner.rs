@@ -252,6 +252,7 @@ impl Pool {
     fn process(&self, batch: &Batch<'_>, job: &Job, seen: &Inspection) -> Outcome {
         if !batch.force {
             match seen.holder_now(job) {
+                Holder::Unrecorded if batch.adopt => return Err(JobError::NotAdopted(job.output.display().to_string())),
                 Holder::Unrecorded => return Err(JobError::Unrecorded(job.output.display().to_string())),
                 Holder::ChangedSince => return Err(JobError::ChangedSince(job.output.display().to_string())),
                 Holder::Nothing | Holder::Facedit => {}
@@ -447,6 +448,8 @@ mod tests {
         let adopting = Batch { adopt: true, ..batch(&op, &backend, false) };
         let summary = run(&adopting, planned, early);
         assert_eq!((summary.up_to_date, summary.written, summary.failures.len()), (1, 0, 1));
+        // Saying why: "use --adopt" would not help, it was given.
+        assert!(summary.failures[0].reason.contains("older than its take") && !summary.failures[0].reason.contains("--adopt"), "{}", summary.failures[0].reason);
         assert_eq!(backend.calls.load(Ordering::Relaxed), 0, "nothing recomputed");
         let record = fs::read_to_string(record_path(&dir.path().join("out/a.csv"))).unwrap();
         assert!(record.starts_with("test 1\ninput \"a.csv\""), "{record}");
