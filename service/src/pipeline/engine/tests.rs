@@ -287,6 +287,20 @@ fn a_synthesis_reaches_its_curves_closures_included() {
 }
 
 #[test]
+fn a_synthesized_wink_keeps_the_other_eye_at_its_curve() {
+    // Only the right lid given, closed: the left one is held at its neutral value (the
+    // networks alone closed it to 0.22 cm).
+    let Some(e) = default_engine() else { return };
+    let (right, left) = (e.rig().index("eyelid_right").unwrap(), e.rig().index("eyelid_left").unwrap());
+    let closed = e.bundle().closure.eyelid_closed_cm;
+    let curves = ControlCurves { fps: 30.0, names: vec!["eyelid_right".into()], frames: Array2::from_elem((90, 1), closed), timecodes: None };
+    let measured = e.controls(&e.synthesize(&curves).unwrap()).unwrap();
+    let worst = (0..90).map(|t| (measured.frames[[t, left]] - e.rig().neutral(left)).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 0.05, "the left lid moved {worst} cm off neutral");
+    assert!((0..90).all(|t| measured.frames[[t, right]] < e.bundle().closure.eyelid_threshold_cm), "the right lid is closed");
+}
+
+#[test]
 fn a_region_without_curves_is_synthesized_from_neutral_curves() {
     let Some(e) = default_engine() else { return };
     let neutral = |names: Vec<String>| ControlCurves { fps: 30.0, frames: Array2::from_shape_fn((120, names.len()), |(_, i)| e.rig().neutral(e.rig().index(&names[i]).unwrap())), names, timecodes: None };
