@@ -113,9 +113,9 @@ pub(crate) struct RegionPlan {
     pub conditioning: Vec<usize>,
     /// Model frames each side an output frame depends on.
     pub receptive_field: usize,
-    /// Per control (bundle order), the controls of this region that share none of its output
-    /// channels with it, as bits: holding them still cannot cost an edit of it.
-    pub independent: Vec<u64>,
+    /// `[k][j]` (bundle order): whether control `j` of this region shares none of its output
+    /// channels with control `k`, so that holding `j` still cannot cost an edit of `k`.
+    pub independent: Vec<Vec<bool>>,
 }
 
 /// The editing engine: cheap to clone and share (`Arc` inside), `Send + Sync`. Every call is
@@ -627,19 +627,12 @@ impl EditState {
         let regions = 0..self.engine.regions().len();
         self.update(None)?;
         for r in regions.filter(|r| self.clusters[*r].is_empty()) {
-            let mut out = std::mem::take(&mut self.output.frames);
-            self.write_region(&mut out, r, &self.full_original(r)?);
-            self.output.frames = out;
+            let neutral = self.full_original(r)?;
+            for (j, &c) in self.engine.regions()[r].outputs.iter().enumerate() {
+                self.output.frames.column_mut(c).assign(&neutral.column(j).mapv(|v| v.clamp(0.0, 1.0)));
+            }
         }
         Ok(())
-    }
-
-    /// Region `r`'s outputs (`(T, n_out)`, caller rate) clamped to [0, 1] into their canonical
-    /// columns of `frames`.
-    fn write_region(&self, frames: &mut Array2<f32>, r: usize, outputs: &Array2<f32>) {
-        for (j, &c) in self.engine.regions()[r].outputs.iter().enumerate() {
-            frames.column_mut(c).assign(&outputs.column(j).mapv(|v| v.clamp(0.0, 1.0)));
-        }
     }
 
     /// Caller frames where region `r`'s input controls differ from the original.
@@ -710,15 +703,9 @@ impl EditState {
 
     /// f(original) over the whole sequence at the caller's frames, `(T, n_out)`.
     fn full_original(&self, r: usize) -> Result<Array2<f32>, PipelineError> {
-        self.networks_on(r, self.prep.original.view())
-    }
-
-    /// Region `r`'s network on `curves` (caller rate) over the whole sequence, at the caller's
-    /// frames, `(T, n_out)`.
-    fn networks_on(&self, r: usize, curves: ArrayView2<f32>) -> Result<Array2<f32>, PipelineError> {
         let tl = &self.prep.timeline;
-        let model_curves = tl.to_model(curves);
-        let x = self.engine.region_inputs(r, model_curves.view(), self.prep.model_weights.view(), 0, tl.model_len());
+        let om = tl.to_model(self.prep.original.view());
+        let x = self.engine.region_inputs(r, om.view(), self.prep.model_weights.view(), 0, tl.model_len());
         let y = self.engine.run_region(r, x.view())?;
         Ok(tl.to_caller(y.t(), 0, self.input.len()))
     }
@@ -911,10 +898,10 @@ impl EditState {
     fn hold_the_others(&self, r: usize, t: usize, s: &mut FrameScratch) -> bool {
         let rig = self.engine.rig();
         let plan = &self.engine.regions()[r];
-        let free = s.ks.iter().fold(u64::MAX, |bits, &k| bits & plan.independent[k]);
+        let held = |j: usize| s.ks.iter().all(|&k| plan.independent[k][j]);
         s.all_ks.clear();
         s.all_ks.extend_from_slice(&s.ks);
-        s.all_ks.extend(plan.controls.iter().filter(|&&k| free & (1 << k) != 0 && !s.ks.contains(&k)));
+        s.all_ks.extend(plan.controls.iter().copied().filter(|&j| held(j)));
         if s.all_ks.len() == s.ks.len() {
             return false;
         }
@@ -1159,10 +1146,9 @@ impl FrameScratch {
 }
 
 /// [`RegionPlan::independent`] for a region of `controls` writing `outputs`.
-fn independent_controls(rig: &ControlRig, controls: &[usize], outputs: &[usize]) -> Vec<u64> {
-    (0..rig.ids().len())
-        .map(|k| controls.iter().filter(|&&j| j != k && !rig.share_a_channel(k, j, outputs)).fold(0u64, |bits, &j| bits | 1 << j))
-        .collect()
+fn independent_controls(rig: &ControlRig, controls: &[usize], outputs: &[usize]) -> Vec<Vec<bool>> {
+    let n = rig.ids().len();
+    (0..n).map(|k| (0..n).map(|j| j != k && controls.contains(&j) && !rig.share_a_channel(k, j, outputs)).collect()).collect()
 }
 
 /// Each frame of `targets` (in frame order) with the range of its cells.
