@@ -26,23 +26,30 @@ pub struct EditTarget<'a> {
     pub fps: f64,
     /// Most edits (and most locks) in one request.
     pub max_edits: usize,
-    /// Per control, the region it drives when the animation has none of its channels.
-    unwritten: Vec<Option<&'a str>>,
+    engine: &'a Engine,
+    /// Per control, the region it drives when the animation has none of its channels
+    /// ([`Engine::unwritten_regions`]).
+    unwritten: Vec<Option<usize>>,
 }
 
 impl<'a> EditTarget<'a> {
     /// Edits of `anim` on `engine`'s controls, at most `max_edits` of them. Refused on `names`
     /// when none of the animation's names is a channel of the model.
     pub fn of(engine: &'a Engine, anim: &Animation, max_edits: usize) -> Result<Self, PipelineError> {
-        let unwritten = engine.unwritten_regions(&anim.names)?;
-        Ok(EditTarget { rig: engine.rig(), frames: anim.len(), fps: anim.fps, max_edits, unwritten })
+        Ok(Self::with_unwritten(engine, anim, max_edits, engine.unwritten_regions(&anim.names)?))
+    }
+
+    /// [`Self::of`] with `anim`'s unwritten regions already known (a session works them out
+    /// once, not on every edit of a drag).
+    pub(crate) fn with_unwritten(engine: &'a Engine, anim: &Animation, max_edits: usize, unwritten: Vec<Option<usize>>) -> Self {
+        EditTarget { rig: engine.rig(), frames: anim.len(), fps: anim.fps, max_edits, engine, unwritten }
     }
 
     /// Refuses `edits` (one op's) when one drives a region the animation has no channel of:
     /// it could change nothing, and an unchanged answer would read as an edit that worked.
     fn writes(&self, edits: &[Edit]) -> Result<(), PipelineError> {
         let unwritten = edits.iter().find_map(|e| self.rig.index(&e.control).and_then(|k| self.unwritten[k]));
-        match unwritten {
+        match unwritten.map(|r| &self.engine.regions()[r].name) {
             Some(region) => Err(PipelineError::invalid("op", format!("the animation has none of the {region} channels this edit moves (are its names ARKit blendshapes?): it would change nothing"))),
             None => Ok(()),
         }

@@ -121,6 +121,8 @@ struct Opened {
     window: usize,
     binary: bool,
     mode: Mode,
+    /// Per control, the region the take has no channel of ([`Engine::unwritten_regions`]).
+    unwritten: Vec<Option<usize>>,
     /// The `seq` of the last edit accepted: a later edit must carry a greater one, so that each
     /// `done` (and each `folded` entry) names one edit.
     last_seq: Option<u64>,
@@ -418,6 +420,8 @@ impl Session {
             .inference
             .run("session_open", frames, open)
             .await?;
+        // Worked out once, not on every edit of a drag (it maps the take's names).
+        let unwritten = self.engine.unwritten_regions(&names).map_err(|e| e.within(format.body_field()))?;
         // The server's window is the default and the largest: it bounds one message's size.
         let max_window = self.state.config.window_frames;
         let window = options
@@ -432,6 +436,7 @@ impl Session {
             window,
             binary,
             mode,
+            unwritten,
             last_seq: None,
             _frames: frames_permit,
         })
@@ -494,7 +499,7 @@ impl Session {
             .opened
             .as_mut()
             .ok_or_else(|| AppError::invalid("type", "send open first"))?;
-        let target = script::EditTarget::of(&self.engine, opened.edit.animation(), self.state.config.max_edits)?;
+        let target = script::EditTarget::with_unwritten(&self.engine, opened.edit.animation(), self.state.config.max_edits, opened.unwritten.clone());
         if let Some(last) = opened.last_seq.filter(|last| e.seq <= *last) {
             return Err(AppError::invalid("seq", format!("seq {} must be greater than that of the last edit accepted ({last})", e.seq)));
         }

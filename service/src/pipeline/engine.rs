@@ -281,19 +281,19 @@ impl Engine {
         Ok(full)
     }
 
-    /// Per control, the name of the region it drives when an animation named `names` carries
+    /// Per control, the region it drives (its index) when an animation named `names` carries
     /// none of that region's channels (None otherwise): an edit of that control could change
     /// nothing in it, so callers refuse the edit instead of answering it unchanged.
-    pub(crate) fn unwritten_regions(&self, names: &[String]) -> Result<Vec<Option<&str>>, PipelineError> {
+    pub(crate) fn unwritten_regions(&self, names: &[String]) -> Result<Vec<Option<usize>>, PipelineError> {
         let map = self.channel_map(names)?;
         let n = self.rig().ids().len();
         // A control two regions read is written when either of them is.
         let (mut written, mut region) = (vec![false; n], vec![None; n]);
-        for plan in self.regions() {
+        for (r, plan) in self.regions().iter().enumerate() {
             let carried = plan.outputs.iter().any(|&c| map.canonical_to_column[c].is_some());
             for &k in &plan.controls {
                 written[k] |= carried;
-                region[k].get_or_insert(plan.name.as_str());
+                region[k].get_or_insert(r);
             }
         }
         Ok((0..n).map(|k| region[k].filter(|_| !written[k])).collect())

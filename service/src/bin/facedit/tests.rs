@@ -38,33 +38,33 @@ fn facedit(args: &[&str]) -> (i32, String) {
     (code, stderr)
 }
 
-/// [`facedit`], with its stdout too (the test harness's lines among the command's).
-fn facedit_with_stdout(args: &[&str]) -> (i32, String, String) {
-    let exe = std::env::current_exe().expect("test executable");
-    let output = Process::new(exe)
-        .args(["tests::cli_child_process", "--exact", "--nocapture", "--test-threads=1"])
-        .env(CHILD_ARGS, args.join("\u{1f}"))
-        .env(SYNTHETIC, "1")
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("spawn the CLI");
+/// The test executable set to run [`cli_child_process`] on `args`.
+fn child(args: &[&str]) -> Process {
+    let mut child = Process::new(std::env::current_exe().expect("test executable"));
+    child.args(["tests::cli_child_process", "--exact", "--nocapture", "--test-threads=1"]).env(CHILD_ARGS, args.join("\u{1f}"));
+    child
+}
+
+/// `child`'s exit status, stdout and stderr.
+fn finished(mut child: Process) -> (i32, String, String) {
+    let output = child.output().expect("spawn the CLI");
     let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
     (output.status.code().unwrap_or(-1), text(&output.stdout), text(&output.stderr))
 }
 
+/// [`facedit`], with its stdout too (the test harness's lines among the command's).
+fn facedit_with_stdout(args: &[&str]) -> (i32, String, String) {
+    let mut child = child(args);
+    child.env(SYNTHETIC, "1").env("RUST_LOG", "warn");
+    finished(child)
+}
+
 /// [`facedit`] logging at `info` with `envs` set: its exit status and stderr.
 fn facedit_logging(args: &[&str], envs: &[(&str, &str)]) -> (i32, String) {
-    let exe = std::env::current_exe().expect("test executable");
-    let output = Process::new(exe)
-        .args(["tests::cli_child_process", "--exact", "--nocapture", "--test-threads=1"])
-        .env(CHILD_ARGS, args.join("\u{1f}"))
-        .env(SYNTHETIC, "1")
-        .env("RUST_LOG", "info")
-        .env_remove("FACEDIT_LOG_JSON")
-        .envs(envs.iter().copied())
-        .output()
-        .expect("spawn the CLI");
-    (output.status.code().unwrap_or(-1), String::from_utf8_lossy(&output.stderr).into_owned())
+    let mut child = child(args);
+    child.env(SYNTHETIC, "1").env("RUST_LOG", "info").env_remove("FACEDIT_LOG_JSON").envs(envs.iter().copied());
+    let (code, _, stderr) = finished(child);
+    (code, stderr)
 }
 
 /// The summary is told once on stderr: rendered, with plain-text logs; its structured event
@@ -476,15 +476,10 @@ fn facedit_remote(args: &[&str]) -> (i32, String) {
 
 /// [`facedit_remote`] logging at `level` (`RUST_LOG`).
 fn facedit_remote_logging(args: &[&str], level: &str) -> (i32, String) {
-    let exe = std::env::current_exe().expect("test executable");
-    let output = Process::new(exe)
-        .args(["tests::cli_child_process", "--exact", "--nocapture", "--test-threads=1"])
-        .env(CHILD_ARGS, args.join("\u{1f}"))
-        .env_remove(SYNTHETIC)
-        .env("RUST_LOG", level)
-        .output()
-        .expect("spawn the CLI");
-    (output.status.code().unwrap_or(-1), String::from_utf8_lossy(&output.stderr).into_owned())
+    let mut child = child(args);
+    child.env_remove(SYNTHETIC).env("RUST_LOG", level);
+    let (code, _, stderr) = finished(child);
+    (code, stderr)
 }
 
 /// `--server` against the real service (same synthetic engine): every subcommand works, the
