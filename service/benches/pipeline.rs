@@ -12,7 +12,9 @@
 //! inserts blinks across every real take and counts those whose lids close, and how far the
 //! gaze was eased; `mouth-fidelity` (only when named) closes the mouth across every real take and
 //! counts the frames that measure closed; `synth-fidelity` (only when named) synthesizes every
-//! real take from its own control curves and counts the closures that survive.
+//! real take from its own control curves and counts the closures that survive; `coupling` (only
+//! when named) edits one control or preset across every real take and measures how far the
+//! region's other controls moved, on the edited frames and beside them.
 //! Needs the committed bundle (`models/default`, or `$FACEDIT_BUNDLE`); the real take comes
 //! from `$FACEDIT_DATA` (default `../shared/data`), a synthetic animation otherwise.
 
@@ -397,6 +399,9 @@ fn main() {
     if named("synth-fidelity") {
         synth_fidelity(&engine);
     }
+    if named("coupling") {
+        coupling(&engine);
+    }
 }
 
 /// The window lengths `inference` times: `$FACEDIT_LENGTHS` (comma-separated), as
@@ -589,6 +594,72 @@ fn synth_fidelity(engine: &Engine) {
     }
     for (k, (sum, most, n)) in error.iter().enumerate() {
         println!("synth-error {:<22} mean {:.4} cm  max {:.3} cm", ids[k], sum / (*n).max(1) as f64, most);
+    }
+}
+
+/// How far an edit moves the controls it does not edit. On every real take, each edit below
+/// over 30 frames every 150 (ramp 4), all of a take's in one preserve-mode edit; over those
+/// frames, the mean and largest distance between each edited control and its target, and each
+/// other control of the same region and its value measured on the input (the user asked for no
+/// change there). A smile should widen the corners, not open the mouth.
+fn coupling(engine: &Engine) {
+    let takes = real_takes(&data_dir().join("takes"));
+    let rig = engine.rig();
+    let ids = rig.ids().to_vec();
+    let offset = |id: &str, v: f32| (id.to_owned(), vec![(id.to_owned(), EditOp::Offset(v))]);
+    let cases: Vec<(String, Vec<(String, EditOp)>)> = vec![
+        ("smile 0.3".to_owned(), ["lip_corner_left", "lip_corner_right"].map(|c| (c.to_owned(), EditOp::Offset(0.3))).to_vec()),
+        offset("lip_corner_left", 0.3),
+        offset("lips_inner_vertical", 0.5),
+        ("close_mouth".to_owned(), vec![("lips_inner_vertical".to_owned(), EditOp::AtMost(rig.closure().mouth_closed_cm))]),
+        offset("lips_inner_horizontal", -0.4),
+        offset("lower_lip_protrusion", 0.2),
+        offset("brow_inner_left", 0.3),
+        offset("eyelid_left", -0.3),
+    ];
+    println!("## coupling: 30 frames every 150, ramp 4, Preserve, on {} real takes", takes.len());
+    for (label, ops) in &cases {
+        let ks: Vec<usize> = ops.iter().map(|(c, _)| rig.index(c).expect("control")).collect();
+        let region = |k: usize| &engine.bundle().controls[k].region;
+        let others: Vec<usize> = (0..ids.len()).filter(|k| region(*k) == region(ks[0]) && !ks.contains(k)).collect();
+        let mut drift = vec![(0.0f64, 0.0f32); ids.len()];
+        let mut spill = vec![(0.0f64, 0.0f32); ids.len()];
+        let (mut n, mut m) = (0usize, 0usize);
+        for (_, anim) in &takes {
+            let ranges: Vec<FrameRange> = (75..anim.len().saturating_sub(75)).step_by(150).map(|t| FrameRange { start: t, end: t + 30 }).collect();
+            let edits = ranges.iter().flat_map(|&range| ops.iter().map(move |(c, op)| Edit { control: c.clone(), range, op: op.clone(), ramp: 4 })).collect();
+            let req = EditRequest { edits, locks: vec![], mode: Mode::Preserve };
+            let before = engine.controls(anim).expect("controls").frames;
+            // Inside a range (past its ramps) each target is plain.
+            let goal = |t: usize, i: usize| match ops[i].1 {
+                EditOp::Offset(v) => before[[t, ks[i]]] + v,
+                EditOp::AtMost(v) => before[[t, ks[i]]].min(v),
+                _ => unreachable!("the cases offset or cap"),
+            };
+            let after = engine.controls(&engine.edit(anim, &req).expect("edit")).expect("controls").frames;
+            for t in ranges.iter().flat_map(|r| r.start..r.end) {
+                let references = (0..ks.len()).map(|i| (ks[i], goal(t, i))).chain(others.iter().map(|&k| (k, before[[t, k]])));
+                for (k, reference) in references {
+                    let d = (after[[t, k]] - reference).abs();
+                    drift[k] = (drift[k].0 + f64::from(d), drift[k].1.max(d));
+                }
+                n += 1;
+            }
+            // The 30 frames before and after each range's ramps: nothing was asked there.
+            let beside = |r: &FrameRange| (r.start - 34..r.start - 4).chain(r.end + 4..(r.end + 34).min(anim.len()));
+            for t in ranges.iter().flat_map(beside) {
+                for &k in ks.iter().chain(&others) {
+                    let d = (after[[t, k]] - before[[t, k]]).abs();
+                    spill[k] = (spill[k].0 + f64::from(d), spill[k].1.max(d));
+                }
+                m += 1;
+            }
+        }
+        let cell = |k: usize| format!("{} {:.3}/{:.3}", ids[k], drift[k].0 / n.max(1) as f64, drift[k].1);
+        let spill_cell = |k: usize| format!("{} {:.3}/{:.3}", ids[k], spill[k].0 / m.max(1) as f64, spill[k].1);
+        println!("coupling {label:<26} edited: {}", ks.iter().map(|&k| cell(k)).collect::<Vec<_>>().join(", "));
+        println!("coupling {label:<26} others: {}", others.iter().map(|&k| cell(k)).collect::<Vec<_>>().join(", "));
+        println!("coupling {label:<26} beside: {}", ks.iter().chain(&others).map(|&k| spill_cell(k)).collect::<Vec<_>>().join(", "));
     }
 }
 

@@ -59,13 +59,6 @@ impl ControlRig {
         &self.ids
     }
 
-    /// Whether some channel among `channels` moves a landmark of both control `a` and control
-    /// `b`: moving the one then moves the other.
-    pub(crate) fn share_a_channel(&self, a: usize, b: usize, channels: &[usize]) -> bool {
-        let moves = |k: usize, c: usize| self.pairs[k].iter().any(|gap| gap.deltas.iter().any(|(d, _)| *d == c));
-        channels.iter().any(|&c| moves(a, c) && moves(b, c))
-    }
-
     /// Index of a control id.
     pub fn index(&self, id: &str) -> Option<usize> {
         self.ids.iter().position(|c| c == id)
@@ -135,7 +128,17 @@ impl ControlRig {
     ///   where the distance itself, not smooth where lips meet, does not;
     /// - `dist_j`: the derivatives of the controls themselves, `(len ks, len channels)`.
     pub fn linearise(&self, w: ArrayView1<f32>, ks: &[usize], channels: &[usize], goal: &[f64], out: &mut Linearisation) {
-        let rows: usize = ks.iter().map(|&k| 3 * self.pairs[k].len()).sum();
+        self.linearise_as(w, ks, channels, Some(goal), out);
+    }
+
+    /// [`ControlRig::linearise`]'s `dist_j` alone (`gap_j` and `gap_r` left empty).
+    pub fn distance_derivatives(&self, w: ArrayView1<f32>, ks: &[usize], channels: &[usize], out: &mut Linearisation) {
+        self.linearise_as(w, ks, channels, None, out);
+    }
+
+    /// The gap system too when `goal` is given.
+    fn linearise_as(&self, w: ArrayView1<f32>, ks: &[usize], channels: &[usize], goal: Option<&[f64]>, out: &mut Linearisation) {
+        let rows: usize = if goal.is_some() { ks.iter().map(|&k| 3 * self.pairs[k].len()).sum() } else { 0 };
         let Linearisation { gap_j, gap_r, dist_j, gaps } = out;
         zeroed(gap_j, (rows, channels.len()));
         zeroed(dist_j, (ks.len(), channels.len()));
@@ -145,14 +148,17 @@ impl ControlRig {
             gaps.clear();
             gaps.extend(self.pairs[k].iter().map(|gap| gap.at(w)));
             let mean: f64 = gaps.iter().map(norm).sum::<f64>() / n;
-            let scale = goal[i] / mean.max(1e-9);
             for (gap, diff) in self.pairs[k].iter().zip(gaps.iter()) {
-                let row0 = gap_r.len();
-                (0..3).for_each(|x| gap_r.push((scale - 1.0) * diff[x]));
                 let d = norm(diff).max(1e-9);
+                if let Some(goal) = goal {
+                    let (row0, scale) = (gap_r.len(), goal[i] / mean.max(1e-9));
+                    (0..3).for_each(|x| gap_r.push((scale - 1.0) * diff[x]));
+                    for (j, &c) in channels.iter().enumerate() {
+                        (0..3).for_each(|x| gap_j[[row0 + x, j]] = gap.by_channel[c][x]);
+                    }
+                }
                 for (j, &c) in channels.iter().enumerate() {
                     let delta = gap.by_channel[c];
-                    (0..3).for_each(|x| gap_j[[row0 + x, j]] = delta[x]);
                     dist_j[[i, j]] += (diff[0] * delta[0] + diff[1] * delta[1] + diff[2] * delta[2]) / d / n;
                 }
             }

@@ -113,9 +113,6 @@ pub(crate) struct RegionPlan {
     pub conditioning: Vec<usize>,
     /// Model frames each side an output frame depends on.
     pub receptive_field: usize,
-    /// `[k][j]` (bundle order): whether control `j` of this region shares none of its output
-    /// channels with control `k`, so that holding `j` still cannot cost an edit of `k`.
-    pub independent: Vec<Vec<bool>>,
 }
 
 /// The editing engine: cheap to clone and share (`Arc` inside), `Send + Sync`. Every call is
@@ -168,8 +165,7 @@ impl Engine {
             let controls: Vec<usize> = inputs.iter().filter_map(|s| if let Source::Control(k) = s { Some(*k) } else { None }).collect();
             let conditioning = inputs.iter().filter_map(|s| if let Source::Channel(c) = s { Some(*c) } else { None }).filter(|c| !written.contains(c)).collect();
             let receptive_field = bundle.receptive_field_of(r);
-            let independent = independent_controls(&rig, &controls, &outputs);
-            regions.push(RegionPlan { name: r.name.clone(), inputs, outputs, controls, conditioning, receptive_field, independent });
+            regions.push(RegionPlan { name: r.name.clone(), inputs, outputs, controls, conditioning, receptive_field });
         }
         Ok(Engine { inner: Arc::new(Inner { bundle, models, rig, regions }) })
     }
@@ -889,37 +885,22 @@ impl EditState {
         (moved || held, scale)
     }
 
-    /// After the edited controls are met, moves the region's other controls that share no
-    /// channel with them back to their values too (the networks couple them: a wink closed
-    /// both lids), where that leaves every edited control as close to its goal (within half the
-    /// tolerance). Controls that share channels (the lip corners and the lip gap) are left
-    /// to the networks: holding those cost the edit (a closed mouth with its corners held stays
-    /// open) and, tried on every frame of a drag, ten times its time. True when `s.w` changed.
+    /// After the edited controls are met, moves the region's other controls back toward their
+    /// values ([`Projector::hold`]): the networks couple a region's controls (a wink closed
+    /// both lids, a smile opened the mouth), but a control the user did not edit should stay
+    /// where it was. Softly, so that what the edit itself moves (a closed mouth brings its
+    /// corners in) gives way. True when `s.w` changed.
     fn hold_the_others(&self, r: usize, t: usize, s: &mut FrameScratch) -> bool {
-        let rig = self.engine.rig();
         let plan = &self.engine.regions()[r];
-        let held = |j: usize| s.ks.iter().all(|&k| plan.independent[k][j]);
-        s.all_ks.clear();
-        s.all_ks.extend_from_slice(&s.ks);
-        s.all_ks.extend(plan.controls.iter().copied().filter(|&j| held(j)));
-        if s.all_ks.len() == s.ks.len() {
+        s.held_ks.clear();
+        s.held_ks.extend(plan.controls.iter().copied().filter(|j| !s.ks.contains(j)));
+        if s.held_ks.is_empty() {
             return false;
         }
-        s.all_goal.clear();
-        s.all_goal.extend_from_slice(&s.goal);
-        s.all_goal.extend(s.all_ks[s.ks.len()..].iter().map(|&k| f64::from(self.edited[[t, k]])));
-        s.before.resize(s.ks.len(), 0.0);
-        rig.values_into(s.w.view(), &s.ks, &mut s.before);
-        s.held.assign(&s.w);
-        if !s.projector.project(rig, &mut s.held, &s.all_ks, &s.chans, &s.all_goal) {
-            return false;
-        }
-        let slack = f64::from(TOLERANCE_CM) / 2.0;
-        let kept = (0..s.ks.len()).all(|i| (s.projector.values()[i] - s.goal[i]).abs() <= (s.before[i] - s.goal[i]).abs() + slack);
-        if kept {
-            std::mem::swap(&mut s.w, &mut s.held);
-        }
-        kept
+        s.held_goal.clear();
+        s.held_goal.extend(s.held_ks.iter().map(|&k| f64::from(self.edited[[t, k]])));
+        let FrameScratch { projector, ks, goal, chans, w, held_ks, held_goal, all_ks, all_goal, .. } = s;
+        projector.hold(self.engine.rig(), w, (ks, goal), (held_ks, held_goal), chans, (all_ks, all_goal))
     }
 
     /// Writes the own channels of the frame `s` projected into frame `t`'s delta row.
@@ -1130,25 +1111,19 @@ struct FrameScratch {
     goal: Vec<f64>,
     chans: Vec<usize>,
     w: ndarray::Array1<f32>,
-    /// [`EditState::hold_the_others`]: the edited controls, then the region's others; their
-    /// goals; the edited controls' values before; the weights it tries.
+    /// [`EditState::hold_the_others`]: the region's other controls and their goals; the
+    /// hold's scratch.
+    held_ks: Vec<usize>,
+    held_goal: Vec<f64>,
     all_ks: Vec<usize>,
     all_goal: Vec<f64>,
-    before: Vec<f64>,
-    held: ndarray::Array1<f32>,
 }
 
 impl FrameScratch {
     fn new(channels: usize) -> FrameScratch {
         let w = ndarray::Array1::zeros(channels);
-        FrameScratch { projector: Projector::default(), ks: Vec::new(), free: Vec::new(), goal: Vec::new(), chans: Vec::new(), held: w.clone(), w, all_ks: Vec::new(), all_goal: Vec::new(), before: Vec::new() }
+        FrameScratch { projector: Projector::default(), ks: Vec::new(), free: Vec::new(), goal: Vec::new(), chans: Vec::new(), w, held_ks: Vec::new(), held_goal: Vec::new(), all_ks: Vec::new(), all_goal: Vec::new() }
     }
-}
-
-/// [`RegionPlan::independent`] for a region of `controls` writing `outputs`.
-fn independent_controls(rig: &ControlRig, controls: &[usize], outputs: &[usize]) -> Vec<Vec<bool>> {
-    let n = rig.ids().len();
-    (0..n).map(|k| (0..n).map(|j| j != k && controls.contains(&j) && !rig.share_a_channel(k, j, outputs)).collect()).collect()
 }
 
 /// Each frame of `targets` (in frame order) with the range of its cells.

@@ -17,6 +17,19 @@ const ITERATIONS: usize = 12;
 pub(crate) const TOLERANCE_CM: f32 = 0.01;
 /// Step lengths the line search tries, in order.
 const ALPHAS: [f64; 4] = [1.0, 0.5, 0.25, 0.125];
+/// Gauss-Newton steps of a hold ([`Projector::hold`]).
+const HOLD_ITERATIONS: usize = 4;
+/// A hold stops once every held control is within this distance of its goal (cm).
+const HOLD_TOLERANCE_CM: f64 = 0.02;
+/// How softly a hold holds: a held control's squared miss (cm²) weighs as much as this many
+/// times the squared change of the weights (the step solves `J Jᵀ + D` with this on the held
+/// rows of `D`, and 1e-6 on the met ones). Soft, so that a held control the edit cannot leave
+/// where it was (a closed mouth moves its corners) gives way instead of pulling the weights far.
+const HOLD_SOFTNESS: f64 = 0.01;
+/// How far a hold's step may take the met controls from their goals (cm); a last projection
+/// brings them back within half the tolerance. Held to half the tolerance at every step, a
+/// met distance leaves room only for short steps (moving a corner across its gap lengthens it).
+const HOLD_STEP_SLACK_CM: f64 = 4.0 * TOLERANCE_CM as f64;
 
 /// Reusable buffers for projecting frames one after the other.
 #[derive(Debug, Default)]
@@ -44,6 +57,67 @@ struct Step {
 }
 
 impl Projector {
+    /// After controls `ks` met `goal` (or came as close as they can), moves `w[chans]` so that
+    /// the controls `held` come back toward `held_goal` (a smile should not open the mouth):
+    /// Gauss-Newton on the distances, the met controls' rows hard and the held ones' soft
+    /// ([`HOLD_SOFTNESS`]), each step kept only if it brings the held controls closer and
+    /// leaves the met ones within [`HOLD_STEP_SLACK_CM`]; then `project` takes the met ones
+    /// back within the tolerance (or as close as they were). `all_ks` and `all_goal` are
+    /// scratch. Returns whether `w` changed.
+    #[allow(clippy::too_many_arguments)] // buffers passed in so that the hold allocates nothing
+    pub fn hold(&mut self, rig: &ControlRig, w: &mut Array1<f32>, (ks, goal): (&[usize], &[f64]), (held, held_goal): (&[usize], &[f64]), chans: &[usize], (all_ks, all_goal): (&mut Vec<usize>, &mut Vec<f64>)) -> bool {
+        let m = ks.len();
+        all_ks.clear();
+        all_ks.extend(ks.iter().chain(held));
+        all_goal.clear();
+        all_goal.extend(goal.iter().chain(held_goal));
+        self.values.clear();
+        self.values.resize(all_ks.len(), 0.0);
+        rig.values_into(w.view(), all_ks, &mut self.values);
+        let tolerance = f64::from(TOLERANCE_CM);
+        let first = Miss::of(goal, &self.values[..m]).max;
+        let slack = first.max(HOLD_STEP_SLACK_CM);
+        // The met controls are held where they are: one pushed on toward a goal it cannot
+        // reach (a lid already shut) would take every step.
+        all_goal[..m].copy_from_slice(&self.values[..m]);
+        let mut moved = false;
+        for _ in 0..HOLD_ITERATIONS {
+            let now = Miss::of(held_goal, &self.values[m..]);
+            if now.max <= HOLD_TOLERANCE_CM {
+                break;
+            }
+            rig.distance_derivatives(w.view(), all_ks, chans, &mut self.lin);
+            self.dist_r.clear();
+            self.dist_r.extend(all_goal.iter().zip(&self.values).map(|(g, v)| g - v));
+            if !self.steps[1].bounded_soft(w.view(), chans, &self.lin.dist_j, &self.dist_r, m) {
+                break;
+            }
+            let (cand, values) = (&mut self.candidates[1], &mut self.candidate_values[1]);
+            cand.clone_from(w);
+            values.resize(all_ks.len(), 0.0);
+            let step = &self.steps[1].delta;
+            let better = ALPHAS.iter().any(|alpha| {
+                for (j, &c) in chans.iter().enumerate() {
+                    cand[c] = (f64::from(w[c]) + alpha * step[j]).clamp(0.0, 1.0) as f32;
+                }
+                rig.values_into(cand.view(), all_ks, values);
+                Miss::of(goal, &values[..m]).max <= slack && Miss::of(held_goal, &values[m..]).sum_sq < now.sum_sq
+            });
+            if !better {
+                break;
+            }
+            std::mem::swap(w, cand);
+            std::mem::swap(&mut self.values, values);
+            moved = true;
+        }
+        // `values` holds the controls of `w` for `ks` first, as after `project`.
+        self.values.truncate(m);
+        if moved && Miss::of(goal, &self.values).max > first.max(tolerance / 2.0) {
+            self.project(rig, w, ks, chans, goal);
+        }
+        moved
+    }
+
     /// Moves `w[chans]` toward controls `ks` reaching `goal`: damped Gauss-Newton with step
     /// halving (the distances are not smooth where lips meet). Each iteration tries two
     /// directions: scale the gap vectors (linear, fast far from the goal) or follow the
@@ -140,6 +214,12 @@ impl Step {
     /// ever shrinks, so the pinned columns are zeroed in place). False when the system is
     /// singular or no channel is free.
     fn bounded(&mut self, w: ArrayView1<f32>, chans: &[usize], jac: &Array2<f64>, resid: &[f64]) -> bool {
+        self.bounded_soft(w, chans, jac, resid, resid.len())
+    }
+
+    /// [`Self::bounded`] with the rows from `soft` on held softly: `D` in `J Jᵀ + D` is
+    /// [`HOLD_SOFTNESS`] there (the minimiser of `|Δw|² + Σ (J_i Δw − r_i)² / D_i`).
+    fn bounded_soft(&mut self, w: ArrayView1<f32>, chans: &[usize], jac: &Array2<f64>, resid: &[f64], soft: usize) -> bool {
         let (m, n) = (resid.len(), chans.len());
         if n == 0 {
             return false; // every channel locked: no step to take
@@ -155,6 +235,7 @@ impl Step {
         self.delta.resize(n, 0.0);
         for _ in 0..4 {
             self.gram_of_active(m, n);
+            (soft..m).for_each(|d| self.gram[d * m + d] += HOLD_SOFTNESS - 1e-6);
             self.rhs.clear();
             self.rhs.extend_from_slice(resid);
             if !solve(&mut self.gram, &mut self.rhs, &mut self.y) {

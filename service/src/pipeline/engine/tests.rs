@@ -234,7 +234,7 @@ fn control_curves_carry_the_takes_timing_into_a_synthesis() {
 #[test]
 fn a_wink_keeps_the_other_eye_open() {
     // The networks couple the lids: a wink closed the other eye too (S07-001: the right lid
-    // 0.73 cm off its value). Their channels are apart, so the other lid is held.
+    // 0.73 cm off its value). The other lid is held.
     let Some(e) = default_engine() else { return };
     let Some(take) = testutil::real_take("alexdjulin/S07-001.csv") else { return };
     let a = head(&take, 600);
@@ -245,11 +245,42 @@ fn a_wink_keeps_the_other_eye_open() {
             let after = e.controls(&e.edit(&a, &req(vec![set(lid, 300, 320, closed, 3)], mode)).unwrap()).unwrap();
             let (k, o) = (e.rig().index(lid).unwrap(), e.rig().index(other).unwrap());
             let drift = (300..320).map(|t| (after.frames[[t, o]] - before.frames[[t, o]]).abs()).fold(0.0f32, f32::max);
-            // Not to the hundredth: the gaze eased to close one lid is both eyes' (it stays
-            // conjugate), and the other lid follows it a little (0.07 cm closing the right).
-            assert!(drift < 0.1, "{lid} {mode:?}: {other} moved {drift} cm");
+            // The gaze eased to close one lid is both eyes' (it stays conjugate); the other
+            // lid's own channels then hold it, to the hold's tolerance (0.02 cm).
+            assert!(drift < 0.03, "{lid} {mode:?}: {other} moved {drift} cm");
             let shut = (300..320).map(|t| after.frames[[t, k]]).fold(0.0f32, f32::max);
             assert!(shut < e.bundle().closure.eyelid_threshold_cm, "{lid} {mode:?}: not closed ({shut} cm)");
+        }
+    }
+}
+
+#[test]
+fn an_edit_keeps_the_controls_it_does_not_edit() {
+    // The networks couple a region's controls: on S07-001 a smile opened the mouth by 0.17 cm,
+    // one lip corner opened it by 0.39 and pulled the other corner 0.14, one brow raised the
+    // other 0.28. The controls not edited are held (now all under 0.01 cm).
+    let Some(e) = default_engine() else { return };
+    let Some(take) = testutil::real_take("alexdjulin/S07-001.csv") else { return };
+    let a = head(&take, 600);
+    let before = e.controls(&a).unwrap();
+    let offset = |control: &str, v: f32| Edit { control: control.into(), range: FrameRange { start: 300, end: 330 }, op: EditOp::Offset(v), ramp: 4 };
+    let cases = [
+        (vec![offset("lip_corner_left", 0.3), offset("lip_corner_right", 0.3)], "lips_inner_vertical"),
+        (vec![offset("lip_corner_left", 0.3)], "lips_inner_vertical"),
+        (vec![offset("lip_corner_left", 0.3)], "lip_corner_right"),
+        (vec![offset("brow_inner_left", 0.3)], "brow_inner_right"),
+    ];
+    for (edits, held) in cases {
+        for mode in [Mode::Preserve, Mode::Regenerate] {
+            let after = e.controls(&e.edit(&a, &req(edits.clone(), mode)).unwrap()).unwrap();
+            let h = e.rig().index(held).unwrap();
+            let drift = (300..330).map(|t| (after.frames[[t, h]] - before.frames[[t, h]]).abs()).fold(0.0f32, f32::max);
+            assert!(drift < 0.03, "{} {mode:?}: {held} moved {drift} cm", edits[0].control);
+            for edit in &edits {
+                let k = e.rig().index(&edit.control).unwrap();
+                let miss = (300..330).map(|t| (after.frames[[t, k]] - before.frames[[t, k]] - 0.3).abs()).fold(0.0f32, f32::max);
+                assert!(miss < 0.01, "{} {mode:?}: missed by {miss} cm", edit.control);
+            }
         }
     }
 }
