@@ -35,10 +35,14 @@ const HOLD_STEP_SLACK_CM: f64 = 4.0 * TOLERANCE_CM as f64;
 #[derive(Debug, Default)]
 pub(crate) struct Projector {
     lin: Linearisation,
+    /// A hold's own: its shapes differ from the projection's, and a buffer whose shape
+    /// changes is allocated anew.
+    hold_lin: Linearisation,
     values: Vec<f64>,
     dist_r: Vec<f64>,
     /// The two candidate directions' steps, weights and controls after their line search.
     steps: [Step; 2],
+    hold_step: Step,
     candidates: [Array1<f32>; 2],
     candidate_values: [Vec<f64>; 2],
 }
@@ -86,16 +90,16 @@ impl Projector {
             if now.max <= HOLD_TOLERANCE_CM {
                 break;
             }
-            rig.distance_derivatives(w.view(), all_ks, chans, &mut self.lin);
+            rig.distance_derivatives(w.view(), all_ks, chans, &mut self.hold_lin);
             self.dist_r.clear();
             self.dist_r.extend(all_goal.iter().zip(&self.values).map(|(g, v)| g - v));
-            if !self.steps[1].bounded_soft(w.view(), chans, &self.lin.dist_j, &self.dist_r, m) {
+            if !self.hold_step.bounded_soft(w.view(), chans, &self.hold_lin.dist_j, &self.dist_r, m) {
                 break;
             }
             let (cand, values) = (&mut self.candidates[1], &mut self.candidate_values[1]);
             cand.clone_from(w);
             values.resize(all_ks.len(), 0.0);
-            let step = &self.steps[1].delta;
+            let step = &self.hold_step.delta;
             let better = ALPHAS.iter().any(|alpha| {
                 for (j, &c) in chans.iter().enumerate() {
                     cand[c] = (f64::from(w[c]) + alpha * step[j]).clamp(0.0, 1.0) as f32;
