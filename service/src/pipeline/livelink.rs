@@ -183,6 +183,8 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
     let mut values = Vec::new();
     let mut timecodes = Vec::new();
     let mut lost = Vec::new();
+    // Each frame's line in the file, for the errors found once all are read.
+    let mut lines = Vec::new();
     for (t, record) in reader.records().enumerate() {
         let record = record.map_err(|e| PipelineError::invalid(format!("csv row {}", t + 2), e.to_string()))?;
         let t = timecodes.len().max(values.len() / names.len().max(1));
@@ -201,6 +203,7 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
         if record.len() != headers.len() {
             return Err(PipelineError::invalid(format!("frames[{t}]"), format!("line {line}: {} fields, header has {}", record.len(), headers.len())));
         }
+        lines.push(line);
         if let Some(c) = tc_col {
             timecodes.push(record.get(c).unwrap_or_default().to_owned());
         }
@@ -221,13 +224,29 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
     let (fps, timecodes) = match tc_col {
         // One frame has no rate to derive: the fallback, else the timecode rate.
         Some(_) if timecodes.len() == 1 => (fallback_fps.unwrap_or(LIVE_LINK_TIMECODE_RATE), Some(timecodes)),
-        Some(_) => (derived_fps(&timecodes)?, Some(timecodes)),
+        Some(_) => (derived_fps(&timecodes).map_err(|e| at_line(e, &lines, &names))?, Some(timecodes)),
         None => (fallback_fps.ok_or_else(|| PipelineError::invalid("Timecode", "no Timecode column: a Live Link Face take's timecodes give its frame rate (send the take as JSON with fps otherwise)"))?, None),
     };
     let source = Some(std::sync::Arc::new(CsvSource { text: text.to_owned() }));
     let anim = Animation { fps, names, frames, timecodes, lost, source };
-    anim.validate()?;
+    anim.validate().map_err(|e| at_line(e, &lines, &anim.names))?;
     Ok(anim)
+}
+
+/// An error found after the rows were read (a value that is no finite number, a timecode out
+/// of order) with the file's line, and the column for a value, in front of its message: its
+/// field counts frames, which skip tracking-lost rows and the header.
+fn at_line(e: PipelineError, lines: &[u64], names: &[String]) -> PipelineError {
+    let PipelineError::Invalid { field, message } = e else { return e };
+    let index = |prefix: &str| field.strip_prefix(prefix)?.split(']').next()?.parse::<usize>().ok();
+    let frame = index("frames[").or_else(|| index("timecodes["));
+    let Some(line) = frame.and_then(|t| lines.get(t)) else { return PipelineError::Invalid { field, message } };
+    let column = field.strip_prefix("frames[").and_then(|r| r.split_once("][")).and_then(|(_, k)| k.trim_end_matches(']').parse::<usize>().ok());
+    let message = match column.and_then(|k| names.get(k)) {
+        Some(name) => format!("line {line}, column {name}: {message}"),
+        None => format!("line {line}: {message}"),
+    };
+    PipelineError::Invalid { field, message }
 }
 
 /// The frame rate a CSV's timecodes give, refused on `timecodes` when it is no frame rate.
@@ -521,6 +540,20 @@ mod tests {
         assert_eq!((field.as_str(), message.as_str()), ("frames[1][1]", "line 4, column MouthClose: \"x\" is not a number"));
         let err = parse(&format!("{head}00:00:00:02.000,2,0.2\n"), None).unwrap_err();
         assert!(err.to_string().contains("line 4: 3 fields, header has 4"), "{err}");
+    }
+
+    #[test]
+    fn an_error_found_after_reading_names_the_line_too() {
+        // Frame 1 is the file's line 4 (a tracking-lost row before it).
+        let head = "Timecode,BlendShapeCount,JawOpen,MouthClose\n00:00:00:00.000,2,0.1,0\n00:00:00:01.000,0\n";
+        let err = parse(&format!("{head}00:00:00:02.000,2,0.2,1e39\n"), None).unwrap_err();
+        let PipelineError::Invalid { field, message } = err else { panic!("{err:?}") };
+        assert_eq!(field, "frames[1][1]");
+        assert!(message.starts_with("line 4, column MouthClose: inf is not finite"), "{message}");
+        let err = parse(&format!("{head}00:00:00:00.000,2,0.2,0\n"), None).unwrap_err();
+        let PipelineError::Invalid { field, message } = err else { panic!("{err:?}") };
+        assert_eq!(field, "timecodes[1]");
+        assert!(message.starts_with("line 4: "), "{message}");
     }
 
     #[test]
