@@ -339,6 +339,36 @@ mod tests {
     }
 
     #[test]
+    fn a_hold_brings_a_held_control_back_and_keeps_the_met_one() {
+        // On the reference rig: a smile met on the left corner, with the jaw opened too (as
+        // the networks couple them); the lip gap is held at its value without the jaw.
+        let Some((bundle, _)) = crate::pipeline::testutil::default_bundle() else { return };
+        let rig = ControlRig::from_bundle(&bundle);
+        let chan = |name: &str| bundle.channels.iter().position(|c| c == name).unwrap();
+        let (corner, gap) = (rig.index("lip_corner_left").unwrap(), rig.index("lips_inner_vertical").unwrap());
+        let mut w = Array1::zeros(bundle.channels.len());
+        w[chan("mouthSmileLeft")] = 0.6;
+        let mut held_goal = [0.0];
+        rig.values_into(w.view(), &[gap], &mut held_goal);
+        w[chan("jawOpen")] = 0.3;
+        let mut goal = [0.0];
+        rig.values_into(w.view(), &[corner], &mut goal);
+        let mut open = [0.0];
+        rig.values_into(w.view(), &[gap], &mut open);
+        assert!(open[0] - held_goal[0] > 0.1, "the jaw should open the gap: {open:?} vs {held_goal:?}");
+        let chans: Vec<usize> = (0..bundle.channels.len()).collect();
+        let mut p = Projector::default();
+        let (mut all_ks, mut all_goal) = (Vec::new(), Vec::new());
+        assert!(p.hold(&rig, &mut w, (&[corner], &goal), (&[gap], &held_goal), &chans, (&mut all_ks, &mut all_goal)));
+        let (mut now_gap, mut now_corner) = ([0.0], [0.0]);
+        rig.values_into(w.view(), &[gap], &mut now_gap);
+        rig.values_into(w.view(), &[corner], &mut now_corner);
+        assert!((now_gap[0] - held_goal[0]).abs() <= HOLD_TOLERANCE_CM, "gap {now_gap:?}, held at {held_goal:?}");
+        assert!((now_corner[0] - goal[0]).abs() <= f64::from(TOLERANCE_CM) / 2.0, "corner {now_corner:?}, met at {goal:?}");
+        assert!(w.iter().all(|v| (0.0..=1.0).contains(v)));
+    }
+
+    #[test]
     fn a_pinned_channel_takes_no_step_past_its_bound() {
         // Two channels raise one residual equally; the first sits at 1 and may not rise.
         let jac = Array2::from_shape_vec((1, 2), vec![1.0, 1.0]).unwrap();
