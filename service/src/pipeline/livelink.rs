@@ -154,6 +154,8 @@ fn reader(text: &str) -> csv::Reader<&[u8]> {
 /// Where a CSV's columns are: the Timecode column, the value columns, and their names.
 struct Columns {
     timecode: Option<usize>,
+    /// Live Link Face's BlendShapeCount column.
+    count: Option<usize>,
     values: Vec<usize>,
     names: Vec<String>,
 }
@@ -161,10 +163,11 @@ struct Columns {
 impl Columns {
     fn of(headers: &csv::StringRecord) -> Columns {
         let timecode = headers.iter().position(|h| h.eq_ignore_ascii_case("timecode"));
+        let count = headers.iter().position(|h| h.eq_ignore_ascii_case("blendshapecount"));
         let skip = |i: usize, h: &str| Some(i) == timecode || h.eq_ignore_ascii_case("blendshapecount");
         let values: Vec<usize> = headers.iter().enumerate().filter(|(i, h)| !skip(*i, h)).map(|(i, _)| i).collect();
         let names = values.iter().map(|&i| headers[i].to_owned()).collect();
-        Columns { timecode, values, names }
+        Columns { timecode, count, values, names }
     }
 }
 
@@ -175,7 +178,7 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
     if headers.iter().all(str::is_empty) {
         return Err(PipelineError::invalid("csv", "empty: no header row"));
     }
-    let Columns { timecode: tc_col, values: cols, names } = Columns::of(&headers);
+    let Columns { timecode: tc_col, count: count_col, values: cols, names } = Columns::of(&headers);
     // Before any row: a blank header (a trailing comma on every line) is the column's fault.
     if let Some(k) = names.iter().position(|n| n.trim().is_empty()) {
         return Err(PipelineError::invalid(format!("names[{k}]"), "a column needs a name (a trailing comma on each line?)"));
@@ -183,23 +186,28 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
     let mut values = Vec::new();
     let mut timecodes = Vec::new();
     let mut lost = Vec::new();
-    // Each frame's line in the file, for the errors found once all are read.
-    let mut lines = Vec::new();
+    // Each frame's and lost row's line in the file, for the errors found once all are read.
+    let (mut lines, mut lost_lines) = (Vec::new(), Vec::new());
     for (t, record) in reader.records().enumerate() {
         let record = record.map_err(|e| PipelineError::invalid(format!("csv row {}", t + 2), e.to_string()))?;
         let t = timecodes.len().max(values.len() / names.len().max(1));
-        if is_lost_frame(&record, &cols) {
-            // Live Link Face writes `timecode,0` when tracking is lost: a dropped frame, kept
-            // aside to be written back in its place.
-            // One whose timecode is no timecode is dropped, as every lost row used to be.
-            if let Some(tc) = tc_col.and_then(|c| record.get(c)).filter(|tc| parse_timecode(tc).is_some()) {
-                lost.push(LostRow { before: t, timecode: tc.to_owned() });
-            }
-            continue;
-        }
         // The file's own line in every message: frame indices skip tracking-lost rows and value
         // indices skip the Timecode and count columns, so neither finds the line in an editor.
         let line = record.position().map_or(0, csv::Position::line);
+        if is_lost_frame(&record, &cols) {
+            // Live Link Face writes `timecode,0` when tracking is lost: a dropped frame, kept
+            // aside to be written back in its place. A count of values with none is no such
+            // row but a damaged one.
+            if let Some(n) = count_col.and_then(|c| record.get(c)).filter(|n| n.parse::<f64>().is_ok_and(|n| n != 0.0)) {
+                return Err(PipelineError::invalid(format!("frames[{t}]"), format!("line {line}: BlendShapeCount is {n} but the row has no values (a row where tracking was lost has 0)")));
+            }
+            // One whose timecode is no timecode is dropped, as every lost row used to be.
+            if let Some(tc) = tc_col.and_then(|c| record.get(c)).filter(|tc| parse_timecode(tc).is_some()) {
+                lost.push(LostRow { before: t, timecode: tc.to_owned() });
+                lost_lines.push(line);
+            }
+            continue;
+        }
         if record.len() != headers.len() {
             return Err(PipelineError::invalid(format!("frames[{t}]"), format!("line {line}: {} fields, header has {}", record.len(), headers.len())));
         }
@@ -224,23 +232,23 @@ pub fn parse(text: &str, fallback_fps: Option<f64>) -> Result<Animation, Pipelin
     let (fps, timecodes) = match tc_col {
         // One frame has no rate to derive: the fallback, else the timecode rate.
         Some(_) if timecodes.len() == 1 => (fallback_fps.unwrap_or(LIVE_LINK_TIMECODE_RATE), Some(timecodes)),
-        Some(_) => (derived_fps(&timecodes).map_err(|e| at_line(e, &lines, &names))?, Some(timecodes)),
+        Some(_) => (derived_fps(&timecodes).map_err(|e| at_line(e, (&lines, &lost_lines), &names))?, Some(timecodes)),
         None => (fallback_fps.ok_or_else(|| PipelineError::invalid("Timecode", "no Timecode column: a Live Link Face take's timecodes give its frame rate (send the take as JSON with fps otherwise)"))?, None),
     };
     let source = Some(std::sync::Arc::new(CsvSource { text: text.to_owned() }));
     let anim = Animation { fps, names, frames, timecodes, lost, source };
-    anim.validate().map_err(|e| at_line(e, &lines, &anim.names))?;
+    anim.validate().map_err(|e| at_line(e, (&lines, &lost_lines), &anim.names))?;
     Ok(anim)
 }
 
 /// An error found after the rows were read (a value that is no finite number, a timecode out
 /// of order) with the file's line, and the column for a value, in front of its message: its
-/// field counts frames, which skip tracking-lost rows and the header.
-fn at_line(e: PipelineError, lines: &[u64], names: &[String]) -> PipelineError {
+/// field counts frames (or lost rows), which skip the other kind of row and the header.
+fn at_line(e: PipelineError, (lines, lost_lines): (&[u64], &[u64]), names: &[String]) -> PipelineError {
     let PipelineError::Invalid { field, message } = e else { return e };
     let index = |prefix: &str| field.strip_prefix(prefix)?.split(']').next()?.parse::<usize>().ok();
-    let frame = index("frames[").or_else(|| index("timecodes["));
-    let Some(line) = frame.and_then(|t| lines.get(t)) else { return PipelineError::Invalid { field, message } };
+    let line = index("frames[").or_else(|| index("timecodes[")).and_then(|t| lines.get(t));
+    let Some(line) = line.or_else(|| index("lost[").and_then(|i| lost_lines.get(i))) else { return PipelineError::Invalid { field, message } };
     let column = field.strip_prefix("frames[").and_then(|r| r.split_once("][")).and_then(|(_, k)| k.trim_end_matches(']').parse::<usize>().ok());
     let message = match column.and_then(|k| names.get(k)) {
         Some(name) => format!("line {line}, column {name}: {message}"),
@@ -554,6 +562,22 @@ mod tests {
         let PipelineError::Invalid { field, message } = err else { panic!("{err:?}") };
         assert_eq!(field, "timecodes[1]");
         assert!(message.starts_with("line 4: "), "{message}");
+    }
+
+    #[test]
+    fn a_damaged_lost_row_is_refused_by_its_line() {
+        let head = "Timecode,BlendShapeCount,JawOpen,MouthClose\n00:00:00:00.000,2,0.1,0\n";
+        // A count of values and none: read as a lost row, it used to vanish from the take.
+        let err = parse(&format!("{head}00:00:00:01.000,2,,\n00:00:00:02.000,2,0.2,0\n"), None).unwrap_err();
+        assert!(err.to_string().contains("line 3: BlendShapeCount is 2 but the row has no values"), "{err}");
+        // A lost row stamped after the frame that follows it would be written back out of order.
+        let err = parse(&format!("{head}00:00:00:05.000,0\n00:00:00:02.000,2,0.2,0\n00:00:00:03.000,2,0.2,0\n"), None).unwrap_err();
+        let PipelineError::Invalid { field, message } = err else { panic!("{err:?}") };
+        assert_eq!(field, "lost[0]");
+        assert!(message.starts_with("line 3: "), "{message}");
+        // In their places they are taken.
+        let ok = parse(&format!("{head}00:00:00:01.000,0\n00:00:00:02.000,2,0.2,0\n"), None).unwrap();
+        assert_eq!(ok.lost.len(), 1);
     }
 
     #[test]

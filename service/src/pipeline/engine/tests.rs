@@ -638,15 +638,17 @@ fn frame_times_that_would_make_millions_of_model_frames_are_refused() {
     // A take that is mostly tracking lost: its lost rows count, so the gap is accepted.
     let mut gappy = wave_animation(4, 60.0);
     gappy.timecodes = Some(["00:00:00:00.000", "00:00:00:01.000", "00:15:00:00.000", "00:15:00:01.000"].map(String::from).to_vec());
-    gappy.lost = (0..54_000).map(|i| crate::pipeline::LostRow { before: 2, timecode: format!("00:{:02}:{:02}:00.000", i / 3600, i / 60 % 60) }).collect();
+    // Lost rows stamped as Live Link Face does, one per capture frame, between the frames.
+    let stamp = |secs: usize, ff: usize| format!("00:{:02}:{:02}:{ff:02}.000", secs / 60, secs % 60);
+    gappy.lost = (2..53_990).map(|f| crate::pipeline::LostRow { before: 2, timecode: stamp(f / 60, f % 60) }).collect();
     assert_eq!(e.clean(&gappy, 1.0).unwrap().frames.dim(), gappy.frames.dim());
     gappy.lost.clear();
     assert_invalid(e.clean(&gappy, 1.0), "timecodes");
-    // Lost rows spread apart do not buy the slow-take allowance: 2000 of them over ten minutes
+    // Lost rows spread apart do not buy the slow-take allowance: 1990 of them over ten minutes
     // (one per 0.3 s, where Live Link Face writes one per capture frame) are refused.
     let mut spread = wave_animation(4, 60.0);
     spread.timecodes = Some(["00:00:00:00.000", "00:00:00:01.000", "00:10:00:00.000", "00:10:00:01.000"].map(String::from).to_vec());
-    spread.lost = (0..2000).map(|i| crate::pipeline::LostRow { before: 2, timecode: format!("00:{:02}:{:02}:00.000", i * 3 / 600, i * 3 / 10 % 60) }).collect();
+    spread.lost = (0..1990).map(|i| crate::pipeline::LostRow { before: 2, timecode: stamp(1 + i * 3 / 10, i * 3 % 10 * 6) }).collect();
     assert_invalid(e.clean(&spread, 1.0), "timecodes");
     // A timecode jump of an hour in four frames.
     let mut a = wave_animation(4, 60.0);
