@@ -601,7 +601,9 @@ fn synth_fidelity(engine: &Engine) {
 /// over 30 frames every 150 (ramp 4), all of a take's in one preserve-mode edit; over those
 /// frames, the mean and largest distance between each edited control and its target, and each
 /// other control of the same region and its value measured on the input (the user asked for no
-/// change there). A smile should widen the corners, not open the mouth.
+/// change there). A smile should widen the corners, not open the mouth. Also the same beside the
+/// ranges, and across each ramp how much more the other controls step from frame to frame than
+/// on the input (mean of each ramp's largest, and the largest).
 fn coupling(engine: &Engine) {
     let takes = real_takes(&data_dir().join("takes"));
     let rig = engine.rig();
@@ -624,7 +626,8 @@ fn coupling(engine: &Engine) {
         let others: Vec<usize> = (0..ids.len()).filter(|k| region(*k) == region(ks[0]) && !ks.contains(k)).collect();
         let mut drift = vec![(0.0f64, 0.0f32); ids.len()];
         let mut spill = vec![(0.0f64, 0.0f32); ids.len()];
-        let (mut n, mut m) = (0usize, 0usize);
+        let mut jump = vec![(0.0f64, 0.0f32); ids.len()];
+        let (mut n, mut m, mut edges) = (0usize, 0usize, 0usize);
         for (_, anim) in &takes {
             let ranges: Vec<FrameRange> = (75..anim.len().saturating_sub(75)).step_by(150).map(|t| FrameRange { start: t, end: t + 30 }).collect();
             let edits = ranges.iter().flat_map(|&range| ops.iter().map(move |(c, op)| Edit { control: c.clone(), range, op: op.clone(), ramp: 4 })).collect();
@@ -645,6 +648,19 @@ fn coupling(engine: &Engine) {
                 }
                 n += 1;
             }
+            // Across each ramp and a frame either side: how much more an unedited control steps
+            // from one frame to the next than it did on the input (a hold that ends abruptly
+            // where the ramp does makes it jump).
+            for r in &ranges {
+                for span in [r.start - 6..r.start + 1, r.end - 1..(r.end + 6).min(anim.len() - 1)] {
+                    for &k in &others {
+                        let step = |a: &Array2<f32>, t: usize| a[[t + 1, k]] - a[[t, k]];
+                        let most = span.clone().map(|t| (step(&after, t) - step(&before, t)).abs()).fold(0.0f32, f32::max);
+                        jump[k] = (jump[k].0 + f64::from(most), jump[k].1.max(most));
+                    }
+                    edges += 1;
+                }
+            }
             // The 30 frames before and after each range's ramps: nothing was asked there.
             let beside = |r: &FrameRange| (r.start - 34..r.start - 4).chain(r.end + 4..(r.end + 34).min(anim.len()));
             for t in ranges.iter().flat_map(beside) {
@@ -657,9 +673,11 @@ fn coupling(engine: &Engine) {
         }
         let cell = |k: usize| format!("{} {:.3}/{:.3}", ids[k], drift[k].0 / n.max(1) as f64, drift[k].1);
         let spill_cell = |k: usize| format!("{} {:.3}/{:.3}", ids[k], spill[k].0 / m.max(1) as f64, spill[k].1);
+        let jump_cell = |k: usize| format!("{} {:.3}/{:.3}", ids[k], jump[k].0 / edges.max(1) as f64, jump[k].1);
         println!("coupling {label:<26} edited: {}", ks.iter().map(|&k| cell(k)).collect::<Vec<_>>().join(", "));
         println!("coupling {label:<26} others: {}", others.iter().map(|&k| cell(k)).collect::<Vec<_>>().join(", "));
         println!("coupling {label:<26} beside: {}", ks.iter().chain(&others).map(|&k| spill_cell(k)).collect::<Vec<_>>().join(", "));
+        println!("coupling {label:<26} ramp steps: {}", others.iter().map(|&k| jump_cell(k)).collect::<Vec<_>>().join(", "));
     }
 }
 

@@ -71,8 +71,9 @@ impl Animation {
         self.validate_lost_order()
     }
 
-    /// Each lost row's timecode lies after the row before it and before the row after it, in
-    /// the file's order: written back in its place, it must keep the timecodes increasing.
+    /// Each lost row's timecode lies between the rows before and after it in the file's order
+    /// (a stamp equal to a neighbour's passes): written back in its place, it must not turn
+    /// the timecodes back.
     fn validate_lost_order(&self) -> Result<(), PipelineError> {
         let Some(tc) = &self.timecodes else { return Ok(()) };
         let mut rows: Vec<(Option<usize>, &str)> = Vec::with_capacity(tc.len() + self.lost.len());
@@ -88,8 +89,8 @@ impl Animation {
         for pair in rows.windows(2) {
             let [(a, ta), (b, tb)] = [pair[0], pair[1]];
             let Some(i) = b.or(a) else { continue }; // two frames: `validate_timecodes` checks those
-            if !is_after(tb, ta) {
-                return Err(PipelineError::invalid(format!("lost[{i}]"), format!("{tb:?} does not come after {ta:?}: a lost row's timecode lies between the rows around it")));
+            if !is_not_before(tb, ta) {
+                return Err(PipelineError::invalid(format!("lost[{i}]"), format!("{tb:?} comes before {ta:?}: a lost row's timecode lies between the rows around it")));
             }
         }
         Ok(())
@@ -165,18 +166,18 @@ fn validate_timecodes(tc: &[String], frames: usize, fps: f64) -> Result<(), Pipe
     Ok(())
 }
 
-/// A timecode as a CSV field can carry it: `HH:MM:SS:FF.mmm`, no comma, no line break.
-/// Whether timecode `b` is later than `a` (both valid); a step back of more than 12 hours is
-/// the clock passing midnight.
-fn is_after(b: &str, a: &str) -> bool {
+/// Whether timecode `b` is not earlier than `a` (both valid); a step back of more than 12
+/// hours is the clock passing midnight.
+fn is_not_before(b: &str, a: &str) -> bool {
     let (Some((sb, fb)), Some((sa, fa))) = (livelink::parse_timecode(b), livelink::parse_timecode(a)) else { return false };
     match sb - sa {
         d if d < -43_200.0 => true,
         d if d > 43_200.0 => false,
-        d => d > 0.0 || (d == 0.0 && fb > fa),
+        d => d > 0.0 || (d == 0.0 && fb >= fa),
     }
 }
 
+/// A timecode as a CSV field can carry it: `HH:MM:SS:FF.mmm`, no comma, no line break.
 fn is_timecode(t: &str) -> bool {
     !t.contains(|c: char| c == ',' || c.is_control()) && livelink::parse_timecode(t).is_some()
 }

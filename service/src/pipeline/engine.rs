@@ -522,6 +522,10 @@ pub(crate) struct EditState {
     pub prep: Prepared,
     /// `(T, K)` edited control curves at the caller's rate.
     pub edited: Array2<f32>,
+    /// `(T, K)`: per frame and control, the largest ease weight of the edits on it so far (1
+    /// inside their ranges, their ramps between 0 and 1). A frame holds the controls it does
+    /// not edit as much as it edits the others, so the hold fades in and out with the edit.
+    reach: Array2<f32>,
     pub mode: Mode,
     pub locks: Vec<ResolvedLock>,
     pub output: Animation,
@@ -553,6 +557,7 @@ impl EditState {
         let n = engine.regions().len();
         let gaze = (0..n).map(|r| gaze_columns(&engine, r, anim, &prep.map)).collect();
         Ok(EditState {
+            reach: Array2::zeros(prep.original.dim()),
             edited: prep.original.clone(),
             engine,
             input: anim.clone(),
@@ -572,15 +577,18 @@ impl EditState {
     pub fn stage(&mut self, req: &EditRequest) -> Result<Dirty, PipelineError> {
         let len = self.input.len();
         let rig = self.engine.rig();
-        let mut curves = self.edited.clone();
+        let (mut curves, mut reach) = (self.edited.clone(), self.reach.clone());
         for (i, e) in req.edits.iter().enumerate() {
             let k = edit::validate_edit(i, e, len, rig)?;
             edit::apply(&mut curves, k, e, rig.neutral(k));
+            let (a, b) = edit::touched(e, len);
+            (a..b).for_each(|t| reach[[t, k]] = reach[[t, k]].max(edit::ease(t, e.range, e.ramp)));
         }
         let locks = resolve_locks(&self.engine, &req.locks, &self.input, &self.prep.map)?;
         let mut dirty = Dirty { frames: Vec::new(), all: false };
+        let moved = |t: usize, k: usize| curves[[t, k]].to_bits() != self.edited[[t, k]].to_bits() || reach[[t, k]] != self.reach[[t, k]];
         for plan in self.engine.regions() {
-            let frames = (0..len).map(|t| plan.controls.iter().any(|&k| curves[[t, k]].to_bits() != self.edited[[t, k]].to_bits())).collect();
+            let frames = (0..len).map(|t| plan.controls.iter().any(|&k| moved(t, k))).collect();
             dirty.frames.push(frames);
         }
         if locks != self.locks {
@@ -591,7 +599,7 @@ impl EditState {
             self.mode = req.mode;
             dirty.all = true;
         }
-        self.edited = curves;
+        (self.edited, self.reach) = (curves, reach);
         Ok(dirty)
     }
 
@@ -613,6 +621,7 @@ impl EditState {
     pub fn synthesize(&mut self, curves: Array2<f32>) -> Result<(), PipelineError> {
         let rig = self.engine.rig();
         self.prep.original = Array2::from_shape_fn(curves.dim(), |(_, k)| rig.neutral(k));
+        self.reach = Array2::ones(curves.dim());
         self.edited = curves;
         self.mode = Mode::Regenerate;
         // A synthesis has no gaze to ease: it is straight ahead.
@@ -875,30 +884,48 @@ impl EditState {
         s.goal.extend(s.ks.iter().map(|&k| f64::from(self.edited[[t, k]])));
         s.chans.clear();
         s.chans.extend(s.free.iter().map(|f| f.1));
+        let holds = self.held_goals(r, t, s);
         let moved = s.projector.project(self.engine.rig(), &mut s.w, &s.ks, &s.chans, &s.goal);
         let scale = match factor {
             Some(f) => f,
             None if self.easeable(r, t) => self.gaze_scale(r, &mut s.projector, &mut s.w, &s.ks, &s.chans, &s.goal),
             None => 1.0,
         };
-        let held = self.hold_the_others(r, t, s);
+        let held = holds && self.hold_the_others(s);
         (moved || held, scale)
     }
 
-    /// After the edited controls are met, moves the region's other controls back toward their
-    /// values ([`Projector::hold`]): the networks couple a region's controls (a wink closed
-    /// both lids, a smile opened the mouth), but a control the user did not edit should stay
-    /// where it was. Softly, so that what the edit itself moves (a closed mouth brings its
-    /// corners in) gives way. True when `s.w` changed.
-    fn hold_the_others(&self, r: usize, t: usize, s: &mut FrameScratch) -> bool {
+    /// The region's controls that frame `t` does not edit, into `s.held_ks`, and the values
+    /// [`Self::hold_the_others`] holds them at, into `s.held_goal`: their values where the
+    /// frame's edits are whole, and on a ramp part way there from their values on the
+    /// networks' output (`s.w` before the projection), as far as the ramp has come (`reach`).
+    /// Held fully on a ramp, a control would jump where the ramp meets the frames beside it,
+    /// which keep the networks' output. False when nothing is held.
+    fn held_goals(&self, r: usize, t: usize, s: &mut FrameScratch) -> bool {
         let plan = &self.engine.regions()[r];
         s.held_ks.clear();
         s.held_ks.extend(plan.controls.iter().copied().filter(|j| !s.ks.contains(j)));
-        if s.held_ks.is_empty() {
+        let strength = s.ks.iter().map(|&k| f64::from(self.reach[[t, k]])).fold(0.0, f64::max);
+        if s.held_ks.is_empty() || strength == 0.0 {
             return false;
         }
-        s.held_goal.clear();
-        s.held_goal.extend(s.held_ks.iter().map(|&k| f64::from(self.edited[[t, k]])));
+        s.held_goal.resize(s.held_ks.len(), 0.0);
+        if strength < 1.0 {
+            self.engine.rig().values_into(s.w.view(), &s.held_ks, &mut s.held_goal);
+        }
+        for (g, &k) in s.held_goal.iter_mut().zip(&s.held_ks) {
+            let value = f64::from(self.edited[[t, k]]);
+            *g = if strength >= 1.0 { value } else { *g + strength * (value - *g) };
+        }
+        true
+    }
+
+    /// After the edited controls are met, moves the region's other controls back toward the
+    /// goals [`Self::held_goals`] set ([`Projector::hold`]): the networks couple a region's
+    /// controls (a wink closed both lids, a smile opened the mouth), but a control the user did
+    /// not edit should stay where it was. Softly, so that what the edit itself moves (a closed
+    /// mouth brings its corners in) gives way. True when `s.w` changed.
+    fn hold_the_others(&self, s: &mut FrameScratch) -> bool {
         let FrameScratch { projector, ks, goal, chans, w, held_ks, held_goal, all_ks, all_goal, .. } = s;
         projector.hold(self.engine.rig(), w, (ks, goal), (held_ks, held_goal), chans, (all_ks, all_goal))
     }

@@ -21,10 +21,11 @@ const ALPHAS: [f64; 4] = [1.0, 0.5, 0.25, 0.125];
 const HOLD_ITERATIONS: usize = 4;
 /// A hold stops once every held control is within this distance of its goal (cm).
 const HOLD_TOLERANCE_CM: f64 = 0.02;
-/// How softly a hold holds: a held control's squared miss (cm²) weighs as much as this many
-/// times the squared change of the weights (the step solves `J Jᵀ + D` with this on the held
-/// rows of `D`, and 1e-6 on the met ones). Soft, so that a held control the edit cannot leave
-/// where it was (a closed mouth moves its corners) gives way instead of pulling the weights far.
+/// How softly a hold holds: the step minimises `|Δw|² + Σ r_i² / D_i` (it solves `J Jᵀ + D`),
+/// with this as `D` on the held rows (a held control's squared miss in cm² weighs 1/0.01 = 100
+/// times the squared change of the weights) and 1e-6 on the met ones. Soft, so that a held
+/// control the edit cannot leave where it was (a closed mouth moves its corners) gives way
+/// instead of pulling the weights far.
 const HOLD_SOFTNESS: f64 = 0.01;
 /// How far a hold's step may take the met controls from their goals (cm); a last projection
 /// brings them back within half the tolerance. Held to half the tolerance at every step, a
@@ -38,6 +39,9 @@ pub(crate) struct Projector {
     /// A hold's own: its shapes differ from the projection's, and a buffer whose shape
     /// changes is allocated anew.
     hold_lin: Linearisation,
+    /// A hold's met controls' misses before it, and the weights it started from.
+    hold_first: Vec<f64>,
+    hold_start: Array1<f32>,
     values: Vec<f64>,
     dist_r: Vec<f64>,
     /// The two candidate directions' steps, weights and controls after their line search.
@@ -79,8 +83,11 @@ impl Projector {
         self.values.resize(all_ks.len(), 0.0);
         rig.values_into(w.view(), all_ks, &mut self.values);
         let tolerance = f64::from(TOLERANCE_CM);
-        let first = Miss::of(goal, &self.values[..m]).max;
-        let slack = first.max(HOLD_STEP_SLACK_CM);
+        // Per met control, how far it was from its goal: a step may take it no farther than
+        // that or the slack, and the hold ends no farther than that or half the tolerance.
+        self.hold_first.clear();
+        self.hold_first.extend(goal.iter().zip(&self.values).map(|(g, v)| (g - v).abs()));
+        self.hold_start.clone_from(w);
         // The met controls are held where they are: one pushed on toward a goal it cannot
         // reach (a lid already shut) would take every step.
         all_goal[..m].copy_from_slice(&self.values[..m]);
@@ -105,7 +112,7 @@ impl Projector {
                     cand[c] = (f64::from(w[c]) + alpha * step[j]).clamp(0.0, 1.0) as f32;
                 }
                 rig.values_into(cand.view(), all_ks, values);
-                Miss::of(goal, &values[..m]).max <= slack && Miss::of(held_goal, &values[m..]).sum_sq < now.sum_sq
+                within(&values[..m], goal, &self.hold_first, HOLD_STEP_SLACK_CM) && Miss::of(held_goal, &values[m..]).sum_sq < now.sum_sq
             });
             if !better {
                 break;
@@ -116,8 +123,14 @@ impl Projector {
         }
         // `values` holds the controls of `w` for `ks` first, as after `project`.
         self.values.truncate(m);
-        if moved && Miss::of(goal, &self.values).max > first.max(tolerance / 2.0) {
+        if moved && !within(&self.values, goal, &self.hold_first, tolerance / 2.0) {
             self.project(rig, w, ks, chans, goal);
+            if !within(&self.values, goal, &self.hold_first, tolerance / 2.0) {
+                // The projection could not take them back: the hold would cost the edit.
+                w.assign(&self.hold_start);
+                rig.values_into(w.view(), ks, &mut self.values);
+                return false;
+            }
         }
         moved
     }
@@ -174,6 +187,12 @@ impl Projector {
     pub fn left_above(&self, goal: &[f64]) -> bool {
         self.values.iter().zip(goal).any(|(v, g)| v - g > f64::from(TOLERANCE_CM) / 2.0)
     }
+}
+
+/// Whether every control of `values` is within `bound` of its goal, or no farther than it was
+/// (`first`).
+fn within(values: &[f64], goal: &[f64], first: &[f64], bound: f64) -> bool {
+    values.iter().zip(goal).zip(first).all(|((v, g), f)| (v - g).abs() <= f.max(bound))
 }
 
 /// How far a frame's controls are from their goals: the worst miss first, then the sum of

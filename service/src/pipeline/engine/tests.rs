@@ -286,6 +286,23 @@ fn an_edit_keeps_the_controls_it_does_not_edit() {
 }
 
 #[test]
+fn a_held_control_fades_in_and_out_over_the_ramp() {
+    // Held fully on the ramp, the inner mouth width under a smile on S07-001 stepped 0.11 cm
+    // more between two frames than on the input, where the ramp met the frames beside it
+    // (those keep the networks' output); faded in with the ramp, 0.06.
+    let Some(e) = default_engine() else { return };
+    let Some(take) = testutil::real_take("alexdjulin/S07-001.csv") else { return };
+    let a = head(&take, 600);
+    let offset = |control: &str| Edit { control: control.into(), range: FrameRange { start: 300, end: 330 }, op: EditOp::Offset(0.3), ramp: 4 };
+    let before = e.controls(&a).unwrap();
+    let after = e.controls(&e.edit(&a, &req(vec![offset("lip_corner_left"), offset("lip_corner_right")], Mode::Preserve)).unwrap()).unwrap();
+    let k = e.rig().index("lips_inner_horizontal").unwrap();
+    let step = |c: &ControlCurves, t: usize| c.frames[[t + 1, k]] - c.frames[[t, k]];
+    let jump = (290..340).map(|t| (step(&after, t) - step(&before, t)).abs()).fold(0.0f32, f32::max);
+    assert!(jump < 0.08, "lips_inner_horizontal jumped {jump} cm between two frames");
+}
+
+#[test]
 fn a_synthesis_reaches_its_curves_closures_included() {
     // The networks alone left a lid at 0.24 cm for a 0.03 cm curve and a lip gap at 0.29 for
     // 0.10: closed curves came out open. Measured on the synthesis, curves at the bundle's
