@@ -69,9 +69,10 @@ impl Projector {
     /// the controls `held` come back toward `held_goal` (a smile should not open the mouth):
     /// Gauss-Newton on the distances, the met controls' rows hard and the held ones' soft
     /// ([`HOLD_SOFTNESS`]), each step kept only if it brings the held controls closer and
-    /// leaves the met ones within [`HOLD_STEP_SLACK_CM`]; then `project` takes the met ones
-    /// back within the tolerance (or as close as they were). `all_ks` and `all_goal` are
-    /// scratch. Returns whether `w` changed.
+    /// leaves each met one within [`HOLD_STEP_SLACK_CM`] of its goal (or as far as it was);
+    /// then `project` takes them back within half the tolerance (or as far as each was), and
+    /// where it cannot, the hold is undone. `all_ks` and `all_goal` are scratch. Returns
+    /// whether `w` changed.
     #[allow(clippy::too_many_arguments)] // buffers passed in so that the hold allocates nothing
     pub fn hold(&mut self, rig: &ControlRig, w: &mut Array1<f32>, (ks, goal): (&[usize], &[f64]), (held, held_goal): (&[usize], &[f64]), chans: &[usize], (all_ks, all_goal): (&mut Vec<usize>, &mut Vec<f64>)) -> bool {
         let m = ks.len();
