@@ -629,9 +629,8 @@ impl EditState {
         // Each region is corrected on a face whose other regions are at zero. The brows move
         // the lids' landmarks too, but a second pass on the face the first one made closed
         // raised-brow lids only from 0.105 to 0.099 cm (0.06 asked), for twice the work.
-        let regions = 0..self.engine.regions().len();
         self.update(None)?;
-        for r in regions.filter(|r| self.clusters[*r].is_empty()) {
+        for r in (0..self.engine.regions().len()).filter(|r| self.clusters[*r].is_empty()) {
             let neutral = self.full_original(r)?;
             for (j, &c) in self.engine.regions()[r].outputs.iter().enumerate() {
                 self.output.frames.column_mut(c).assign(&neutral.column(j).mapv(|v| v.clamp(0.0, 1.0)));
@@ -926,8 +925,8 @@ impl EditState {
     /// not edit should stay where it was. Softly, so that what the edit itself moves (a closed
     /// mouth brings its corners in) gives way. True when `s.w` changed.
     fn hold_the_others(&self, s: &mut FrameScratch) -> bool {
-        let FrameScratch { projector, ks, goal, chans, w, held_ks, held_goal, all_ks, all_goal, .. } = s;
-        projector.hold(self.engine.rig(), w, (ks, goal), (held_ks, held_goal), chans, (all_ks, all_goal))
+        let FrameScratch { projector, ks, goal, chans, w, held_ks, held_goal, .. } = s;
+        projector.hold(self.engine.rig(), w, (ks, goal), (held_ks, held_goal), chans)
     }
 
     /// Writes the own channels of the frame `s` projected into frame `t`'s delta row.
@@ -1138,18 +1137,14 @@ struct FrameScratch {
     goal: Vec<f64>,
     chans: Vec<usize>,
     w: ndarray::Array1<f32>,
-    /// [`EditState::hold_the_others`]: the region's other controls and their goals; the
-    /// hold's scratch.
+    /// [`EditState::hold_the_others`]: the region's other controls and their goals.
     held_ks: Vec<usize>,
     held_goal: Vec<f64>,
-    all_ks: Vec<usize>,
-    all_goal: Vec<f64>,
 }
 
 impl FrameScratch {
     fn new(channels: usize) -> FrameScratch {
-        let w = ndarray::Array1::zeros(channels);
-        FrameScratch { projector: Projector::default(), ks: Vec::new(), free: Vec::new(), goal: Vec::new(), chans: Vec::new(), w, held_ks: Vec::new(), held_goal: Vec::new(), all_ks: Vec::new(), all_goal: Vec::new() }
+        FrameScratch { projector: Projector::default(), ks: Vec::new(), free: Vec::new(), goal: Vec::new(), chans: Vec::new(), w: ndarray::Array1::zeros(channels), held_ks: Vec::new(), held_goal: Vec::new() }
     }
 }
 

@@ -39,6 +39,9 @@ pub(crate) struct Projector {
     /// A hold's own: its shapes differ from the projection's, and a buffer whose shape
     /// changes is allocated anew.
     hold_lin: Linearisation,
+    /// A hold's controls (the met ones, then the held) and their goals.
+    hold_ks: Vec<usize>,
+    hold_goal: Vec<f64>,
     /// A hold's met controls' misses before it, and the weights it started from.
     hold_first: Vec<f64>,
     hold_start: Array1<f32>,
@@ -71,18 +74,16 @@ impl Projector {
     /// ([`HOLD_SOFTNESS`]), each step kept only if it brings the held controls closer and
     /// leaves each met one within [`HOLD_STEP_SLACK_CM`] of its goal (or as far as it was);
     /// then `project` takes them back within half the tolerance (or as far as each was), and
-    /// where it cannot, the hold is undone. `all_ks` and `all_goal` are scratch. Returns
-    /// whether `w` changed.
-    #[allow(clippy::too_many_arguments)] // buffers passed in so that the hold allocates nothing
-    pub fn hold(&mut self, rig: &ControlRig, w: &mut Array1<f32>, (ks, goal): (&[usize], &[f64]), (held, held_goal): (&[usize], &[f64]), chans: &[usize], (all_ks, all_goal): (&mut Vec<usize>, &mut Vec<f64>)) -> bool {
+    /// where it cannot, the hold is undone. Returns whether `w` changed.
+    pub fn hold(&mut self, rig: &ControlRig, w: &mut Array1<f32>, (ks, goal): (&[usize], &[f64]), (held, held_goal): (&[usize], &[f64]), chans: &[usize]) -> bool {
         let m = ks.len();
-        all_ks.clear();
-        all_ks.extend(ks.iter().chain(held));
-        all_goal.clear();
-        all_goal.extend(goal.iter().chain(held_goal));
+        self.hold_ks.clear();
+        self.hold_ks.extend(ks.iter().chain(held));
+        self.hold_goal.clear();
+        self.hold_goal.extend(goal.iter().chain(held_goal));
         self.values.clear();
-        self.values.resize(all_ks.len(), 0.0);
-        rig.values_into(w.view(), all_ks, &mut self.values);
+        self.values.resize(self.hold_ks.len(), 0.0);
+        rig.values_into(w.view(), &self.hold_ks, &mut self.values);
         let tolerance = f64::from(TOLERANCE_CM);
         // Per met control, how far it was from its goal: a step may take it no farther than
         // that or the slack, and the hold ends no farther than that or half the tolerance.
@@ -91,28 +92,28 @@ impl Projector {
         self.hold_start.clone_from(w);
         // The met controls are held where they are: one pushed on toward a goal it cannot
         // reach (a lid already shut) would take every step.
-        all_goal[..m].copy_from_slice(&self.values[..m]);
+        self.hold_goal[..m].copy_from_slice(&self.values[..m]);
         let mut moved = false;
         for _ in 0..HOLD_ITERATIONS {
             let now = Miss::of(held_goal, &self.values[m..]);
             if now.max <= HOLD_TOLERANCE_CM {
                 break;
             }
-            rig.distance_derivatives(w.view(), all_ks, chans, &mut self.hold_lin);
+            rig.distance_derivatives(w.view(), &self.hold_ks, chans, &mut self.hold_lin);
             self.dist_r.clear();
-            self.dist_r.extend(all_goal.iter().zip(&self.values).map(|(g, v)| g - v));
+            self.dist_r.extend(self.hold_goal.iter().zip(&self.values).map(|(g, v)| g - v));
             if !self.hold_step.bounded_soft(w.view(), chans, &self.hold_lin.dist_j, &self.dist_r, m) {
                 break;
             }
             let (cand, values) = (&mut self.candidates[1], &mut self.candidate_values[1]);
             cand.clone_from(w);
-            values.resize(all_ks.len(), 0.0);
+            values.resize(self.hold_ks.len(), 0.0);
             let step = &self.hold_step.delta;
             let better = ALPHAS.iter().any(|alpha| {
                 for (j, &c) in chans.iter().enumerate() {
                     cand[c] = (f64::from(w[c]) + alpha * step[j]).clamp(0.0, 1.0) as f32;
                 }
-                rig.values_into(cand.view(), all_ks, values);
+                rig.values_into(cand.view(), &self.hold_ks, values);
                 within(&values[..m], goal, &self.hold_first, HOLD_STEP_SLACK_CM) && Miss::of(held_goal, &values[m..]).sum_sq < now.sum_sq
             });
             if !better {
@@ -378,8 +379,7 @@ mod tests {
         assert!(open[0] - held_goal[0] > 0.1, "the jaw should open the gap: {open:?} vs {held_goal:?}");
         let chans: Vec<usize> = (0..bundle.channels.len()).collect();
         let mut p = Projector::default();
-        let (mut all_ks, mut all_goal) = (Vec::new(), Vec::new());
-        assert!(p.hold(&rig, &mut w, (&[corner], &goal), (&[gap], &held_goal), &chans, (&mut all_ks, &mut all_goal)));
+        assert!(p.hold(&rig, &mut w, (&[corner], &goal), (&[gap], &held_goal), &chans));
         let (mut now_gap, mut now_corner) = ([0.0], [0.0]);
         rig.values_into(w.view(), &[gap], &mut now_gap);
         rig.values_into(w.view(), &[corner], &mut now_corner);
