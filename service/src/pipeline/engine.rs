@@ -27,12 +27,13 @@
 //! # Incremental updates
 //! A session's edit that falls inside an existing cluster (same window) does not recompute the
 //! cluster: each network pass is re-run only on a sub-window around the frames whose input
-//! changed and spliced in, misses and projection are redone only on the frames those passes
-//! changed, and everything else is carried over ([`Passes`]). The result is bit for bit the
-//! full recomputation, so a session still equals a one-shot edit. The cost is that of the edit's
-//! reach (edit ± 2 receptive fields of output when the re-run fires), not of the cluster; only
-//! a change of the re-run's trigger (the worst miss over the cluster crossing the threshold)
-//! recomputes the whole second pass.
+//! changed and spliced in, misses are redone only on the frames those passes changed, the
+//! projection only on the frames edited since and those whose start (the networks' delta,
+//! rounded: [`round_starts`]) changed, and everything else is carried over ([`Passes`]). The
+//! result is bit for bit the full recomputation, so a session still equals a one-shot edit.
+//! The cost is that of the edit's reach (edit ± 2 receptive fields of output when the re-run
+//! fires), not of the cluster; only a change of the re-run's trigger (the worst miss over the
+//! cluster crossing the threshold) recomputes the whole second pass.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -449,7 +450,10 @@ struct Cluster {
     changed: (usize, usize),
     /// Caller frames the cluster changes, `a..b`.
     influence: (usize, usize),
-    /// `(influence length, n_out)`: f(edited) − f(original) at the caller's frames.
+    /// `(influence length, n_out)`: f(edited) − f(original) at the caller's frames, the
+    /// target frames' rows rounded ([`round_starts`]): where the projection starts from.
+    network: Array2<f32>,
+    /// `network` projected on the target frames: what is composed.
     delta: Array2<f32>,
     /// Per influence frame, the factor the projection needed on the gaze
     /// ([`EditState::gaze_scale`]; 1 where none).
@@ -459,6 +463,8 @@ struct Cluster {
     factors: Vec<f32>,
     /// What a later edit in the same window needs to recompute only its own reach.
     passes: Passes,
+    /// How many target frames computing it projected (the others were carried).
+    projected: usize,
 }
 
 /// A cluster's intermediate results. An edit inside a long cluster changes the network passes
@@ -537,6 +543,8 @@ pub(crate) struct EditState {
     baselines: Arc<Mutex<BaselineCache>>,
     /// Per region, the caller columns its gaze easing scales ([`gaze_columns`]).
     gaze: Vec<Vec<usize>>,
+    /// How many frames the last [`Self::update`] projected, over every region.
+    pub projected: usize,
 }
 
 /// f(original) per (region, window start, window end), shared by clones of a state.
@@ -569,6 +577,7 @@ impl EditState {
             regen_base: vec![None; n],
             baselines: Arc::default(),
             gaze,
+            projected: 0,
         })
     }
 
@@ -607,6 +616,7 @@ impl EditState {
     /// output changed, in order.
     pub fn update(&mut self, dirty: Option<&Dirty>) -> Result<Vec<usize>, PipelineError> {
         let mut changed = vec![false; self.input.len()];
+        self.projected = 0;
         for r in 0..self.engine.regions().len() {
             let frames = dirty.filter(|d| !d.all).map(|d| d.frames[r].as_slice());
             self.update_region(r, frames, &mut changed)?;
@@ -687,6 +697,7 @@ impl EditState {
             // A reused cluster may have shrunk: the frames it no longer reaches go back to input.
             rows.extend(reuse.as_ref().map(|(c, _)| c.influence));
             let c = self.compute_cluster(r, range, win, reuse)?;
+            self.projected += c.projected;
             rows.push(c.influence);
             new.push(c);
         }
@@ -745,34 +756,29 @@ impl EditState {
         let misses = self.misses(r, &win, &delta_first, &targets, carry.as_ref());
         let rerun = misses.iter().fold(0.0f32, |m, e| m.max(e.abs())) > CORRECTION_RERUN_CM;
         let prev_second = prev.and_then(|p| p.passes.second.as_ref().map(|s| p.passes.prior(s)));
-        let (second, reach) = match (rerun, prev_second) {
-            (true, _) => {
+        let second = match rerun {
+            true => {
                 let curves = self.corrected(&targets, &misses);
                 let input = recheck.map(|(a, b)| tl.caller_to_model_span(a, b));
-                let (second, reach) = self.pass(r, &win, curves.view(), prev_second, input)?;
-                (Some(second), reach)
+                Some(self.pass(r, &win, curves.view(), prev_second, input)?.0)
             }
-            // The re-run no longer fires: every frame's delta falls back to the first pass.
-            (false, Some(_)) => (None, (win.wa, win.wb)),
-            (false, None) => (None, reach),
+            false => None,
         };
         let mut delta = match &second {
             Some(s) => win.delta_at_caller(tl, s - &*fo),
             None => delta_first,
         };
         let mut scales = vec![1.0; delta.nrows()];
-        let network = (!self.gaze[r].is_empty()).then(|| delta.clone());
-        if !targets.is_empty() {
-            let project_span = edited_span.map(|e| union(e, tl.model_to_caller_span(reach.0, reach.1)));
-            let carry = project_span.zip(prev).map(|(span, p)| Carry { span, prev: p });
-            self.project(r, &win, &mut delta, &mut scales, &targets, carry);
-        }
+        round_starts(&mut delta, win.influence.0, &targets);
+        let network = delta.clone();
+        let carry = edited_span.zip(prev).map(|(span, p)| Carry { span, prev: p });
+        let mut projected = self.project(r, &win, &mut delta, &mut scales, &targets, carry);
         let factors = self.gaze_factors(r, &scales, win.influence, &targets);
-        if let Some(network) = network {
-            self.reproject(r, &win, &mut delta, &network, (&scales, &factors), &targets);
+        if !self.gaze[r].is_empty() {
+            projected += self.reproject(r, &win, (&mut delta, &network), (&scales, &factors), &targets, carry);
         }
         let passes = Passes { window: win.clone(), baseline: fo, first, targets, misses, second };
-        Ok(Cluster { changed, influence: win.influence, delta, scales, factors, passes })
+        Ok(Cluster { changed, influence: win.influence, network, delta, scales, factors, passes, projected })
     }
 
     /// The network on `curves` over `win`, `(n_out, window)`, and the model frames whose output
@@ -814,46 +820,62 @@ impl EditState {
     /// the least (minimum norm, Gauss-Newton on the rig's Jacobian) so that the measured
     /// controls reach their targets; weights stay in [0, 1], locked cells are left alone.
     /// Where that leaves a control above its target, the conditioning channels are eased too
-    /// ([`Self::gaze_scale`], per frame into `scales`). Given a span of caller frames and the
-    /// previous cluster, target frames outside the span take their rows of its projected delta
-    /// and its scales instead (their inputs are unchanged), unless [`Self::reproject`] rewrote
-    /// that row there.
-    fn project(&self, r: usize, win: &Window, delta: &mut Array2<f32>, scales: &mut [f32], targets: &[(usize, usize)], carry: Option<Carry<&Cluster>>) {
+    /// ([`Self::gaze_scale`], per frame into `scales`). Given the caller frames edited since
+    /// the previous cluster and that cluster, a target frame edited before and whose start
+    /// (its row of `delta`, [`round_starts`]) is bit for bit the one the previous cluster
+    /// projected from takes its projected row and its scale instead: every input of its
+    /// projection is unchanged. Unless [`Self::reproject`] rewrote that row there. Returns how
+    /// many frames it projected.
+    fn project(&self, r: usize, win: &Window, delta: &mut Array2<f32>, scales: &mut [f32], targets: &[(usize, usize)], carry: Option<Carry<&Cluster>>) -> usize {
         let mut scratch = FrameScratch::new(self.prep.weights.ncols());
+        let mut projected = 0;
         for (t, cells) in frame_groups(targets) {
             let row = t - win.influence.0;
             let prev = carry.filter(|c| c.keeps(t)).map(|c| c.prev).filter(|p| (p.influence.0..p.influence.1).contains(&t));
-            if let Some(prev) = prev.filter(|p| p.factors[t - p.influence.0].to_bits() == p.scales[t - p.influence.0].to_bits()) {
+            let alike = |p: &&Cluster| p.factors[t - p.influence.0].to_bits() == p.scales[t - p.influence.0].to_bits() && same_start(p, t, delta.row(row));
+            if let Some(prev) = prev.filter(alike) {
                 delta.row_mut(row).assign(&prev.delta.row(t - prev.influence.0));
                 scales[row] = prev.scales[t - prev.influence.0];
                 continue;
             }
             let (moved, scale) = self.project_frame(r, t, &targets[cells], delta.row(row), None, &mut scratch);
+            projected += 1;
             scales[row] = scale;
             if moved || scale != 1.0 {
                 self.write_projected(r, t, delta.row_mut(row), &scratch);
             }
         }
+        projected
     }
 
     /// Re-projects the target frames whose gaze is composed with another factor than their own
     /// projection assumed (the ease spread onto them from a neighbour, [`Self::gaze_factors`]):
-    /// from the networks' delta `network`, with the gaze at that factor, so their lids meet
+    /// from the networks' delta `network` (into `delta`), with the gaze at that factor, so their lids meet
     /// their targets with the gaze they will have (a met lid is not left opened by the spread).
-    fn reproject(&self, r: usize, win: &Window, delta: &mut Array2<f32>, network: &Array2<f32>, (scales, factors): (&[f32], &[f32]), targets: &[(usize, usize)]) {
+    /// A frame the previous cluster re-projected alike (edited before, the same start and
+    /// factor) takes its row, as in [`Self::project`]. Returns how many frames it projected.
+    fn reproject(&self, r: usize, win: &Window, (delta, network): (&mut Array2<f32>, &Array2<f32>), (scales, factors): (&[f32], &[f32]), targets: &[(usize, usize)], carry: Option<Carry<&Cluster>>) -> usize {
         let mut scratch = FrameScratch::new(self.prep.weights.ncols());
+        let mut projected = 0;
         for (t, cells) in frame_groups(targets) {
             let row = t - win.influence.0;
             if factors[row].to_bits() == scales[row].to_bits() {
                 continue;
             }
+            let alike = |p: &&Cluster| p.factors[t - p.influence.0].to_bits() == factors[row].to_bits() && same_start(p, t, network.row(row));
+            if let Some(prev) = carry.filter(|c| c.keeps(t)).map(|c| c.prev).filter(|p| (p.influence.0..p.influence.1).contains(&t)).filter(alike) {
+                delta.row_mut(row).assign(&prev.delta.row(t - prev.influence.0));
+                continue;
+            }
             let (moved, _) = self.project_frame(r, t, &targets[cells], network.row(row), Some(factors[row]), &mut scratch);
+            projected += 1;
             if moved {
                 self.write_projected(r, t, delta.row_mut(row), &scratch);
             } else {
                 delta.row_mut(row).assign(&network.row(row));
             }
         }
+        projected
     }
 
     /// Projects frame `t` (its target cells `cells`, its network delta row `net`) into
@@ -1145,6 +1167,28 @@ struct FrameScratch {
 impl FrameScratch {
     fn new(channels: usize) -> FrameScratch {
         FrameScratch { projector: Projector::default(), ks: Vec::new(), free: Vec::new(), goal: Vec::new(), chans: Vec::new(), w: ndarray::Array1::zeros(channels), held_ks: Vec::new(), held_goal: Vec::new() }
+    }
+}
+
+/// Whether `start` is bit for bit the start cluster `p` projected caller frame `t` from.
+fn same_start(p: &Cluster, t: usize, start: ArrayView1<f32>) -> bool {
+    p.network.row(t - p.influence.0).iter().zip(start).all(|(a, b)| a.to_bits() == b.to_bits())
+}
+
+/// Steps a projection's start is rounded to: 2^-13 of a weight (1.2e-4).
+const START_STEP: f32 = 1.0 / 8192.0;
+
+/// Rounds the rows of `delta` (its first row caller frame `first`) at the target frames to
+/// [`START_STEP`], the start of their projection. A drag step changes the networks' output
+/// across their receptive field, but far from the edit by less than the last bits of an f32:
+/// rounded, those frames' starts are the same as before, and a session carries their
+/// projection instead of redoing it ([`EditState::project`]), which a one-shot edit, rounding
+/// alike, computes the same. 6e-5 of a weight at most, below anything the rig shows (a
+/// projection meets its controls to 0.005 cm).
+fn round_starts(delta: &mut Array2<f32>, first: usize, targets: &[(usize, usize)]) {
+    for (t, _) in frame_groups(targets) {
+        // Scaling by a power of two is exact, so the result is a multiple of the step.
+        delta.row_mut(t - first).mapv_inplace(|v| (v / START_STEP).round() * START_STEP);
     }
 }
 

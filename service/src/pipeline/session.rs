@@ -105,6 +105,13 @@ impl EditSession {
         &self.state.output
     }
 
+    /// How many frames the last [`Self::compute`] projected onto their edited controls, the
+    /// costliest part of a step: those edited since, and those whose networks' output moved
+    /// enough to change the projection's start (see `engine`, "Incremental updates").
+    pub fn frames_projected(&self) -> usize {
+        self.state.projected
+    }
+
     fn windows(&self, changed: &[usize], max: usize) -> Vec<FrameWindow> {
         let max = if max == 0 { usize::MAX } else { max };
         let mut out = Vec::new();
@@ -335,6 +342,29 @@ mod tests {
         steps.push(vec![set("lips_inner_vertical", 330, 1300, 0.5)]);
         check_session_equals_full(&engine, &anim, &steps, Mode::Preserve);
         check_session_equals_full(&engine, &anim, &steps, Mode::Regenerate);
+    }
+
+    #[test]
+    fn a_drag_step_projects_only_the_frames_whose_start_moved() {
+        // Every frame edited (a scale end to end), then a 16-frame drag step in the middle: the
+        // networks' output moves across two receptive fields each side (both passes), 400
+        // frames at 30 fps, but far from the edit by less than a projection's start resolves.
+        let Some((engine, anim)) = real_engine_and_take(900) else { return };
+        let mut session = EditSession::open(engine.clone(), anim.clone()).unwrap();
+        let mut all = scaled_end_to_end(anim.len());
+        session.stage(&req(all.clone())).unwrap();
+        session.compute(0).unwrap();
+        assert_eq!(session.frames_projected(), anim.len(), "the first update projects every frame");
+        for (i, start) in [440, 443, 446].into_iter().enumerate() {
+            let edit = set("lips_inner_vertical", start, start + 16, 0.3 + 0.2 * i as f32);
+            session.stage(&req(vec![edit.clone()])).unwrap();
+            session.compute(0).unwrap();
+            let projected = session.frames_projected();
+            assert!((20..=200).contains(&projected), "step {i} projected {projected} frames");
+            all.push(edit);
+            let full = engine.edit(&anim, &req(all.clone())).unwrap();
+            assert_eq!(full, *session.animation(), "session differs from the one-shot edit");
+        }
     }
 
     #[test]
