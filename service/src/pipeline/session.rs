@@ -137,7 +137,7 @@ mod tests {
     use std::sync::Arc;
 
     use super::*;
-    use crate::pipeline::edit::{Edit, EditOp, FrameRange, Mode, Preset, SetValue};
+    use crate::pipeline::edit::{Edit, EditOp, FrameRange, Lock, Mode, Preset, SetValue};
     use crate::pipeline::engine::tests::{synthetic_engine, wave_animation};
 
     fn set(control: &str, start: usize, end: usize, v: f32) -> Edit {
@@ -364,6 +364,55 @@ mod tests {
             all.push(edit);
             let full = engine.edit(&anim, &req(all.clone())).unwrap();
             assert_eq!(full, *session.animation(), "session differs from the one-shot edit");
+        }
+    }
+
+    #[test]
+    fn random_sessions_match_the_one_shot_edit_after_every_step() {
+        // Edits of every kind on every region, overlapping and apart, locks and modes switched:
+        // whatever a session carries (passes, misses, projections, gaze factors), its
+        // animation after each step is the one-shot edit of everything staged so far.
+        let Some((engine, anim)) = real_engine_and_take(600) else { return };
+        let rig = engine.rig();
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move |n: usize| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed % n as u64) as usize
+        };
+        let mut session = EditSession::open(engine.clone(), anim.clone()).unwrap();
+        let (mut all, mut locks, mut mode) = (Vec::new(), Vec::new(), Mode::Preserve);
+        for step in 0..40 {
+            let start = next(anim.len() - 40);
+            let range = FrameRange { start, end: start + 1 + next(36) };
+            let (k, ramp) = (next(rig.ids().len()), next(7));
+            let [lo, hi] = rig.typical_range(k);
+            let value = lo + (hi - lo) * next(101) as f32 / 100.0;
+            let edits = match next(8) {
+                0 => vec![Edit { control: rig.ids()[k].clone(), range, op: EditOp::Offset(value - rig.neutral(k)), ramp }],
+                1 => vec![Edit { control: rig.ids()[k].clone(), range, op: EditOp::Scale(0.5 + next(3) as f32 * 0.4), ramp }],
+                2 => vec![Edit { control: rig.ids()[k].clone(), range, op: EditOp::Smooth { radius: 1 + next(4) }, ramp }],
+                3 => Preset::CloseMouth.expand(range, ramp, rig, anim.fps),
+                4 => Preset::InsertBlink.expand(range, 0, rig, anim.fps),
+                5 => Preset::Smile { amount: 0.3 }.expand(range, ramp, rig, anim.fps),
+                _ => vec![set(&rig.ids()[k], range.start, range.end, value)],
+            };
+            if next(6) == 0 {
+                let channels = [vec!["jawOpen".to_owned()], vec!["eyelids".to_owned()], vec![]][next(3)].clone();
+                locks = vec![Lock { channels, range: Some(FrameRange { start: start / 2, end: start / 2 + 30 }) }];
+            } else if next(6) == 0 {
+                locks.clear();
+            }
+            if next(8) == 0 {
+                mode = if mode == Mode::Preserve { Mode::Regenerate } else { Mode::Preserve };
+            }
+            session.stage(&EditRequest { edits: edits.clone(), locks: locks.clone(), mode }).unwrap();
+            session.compute(64).unwrap();
+            all.extend(edits);
+            let full = engine.edit(&anim, &EditRequest { edits: all.clone(), locks: locks.clone(), mode }).unwrap();
+            let differ = full.frames.iter().zip(session.animation().frames.iter()).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+            assert_eq!(differ, 0, "step {step}: the session differs from the one-shot edit in {differ} cells");
         }
     }
 
