@@ -36,6 +36,10 @@ spec:
         app.kubernetes.io/component: batch
     spec:
       restartPolicy: Never
+      # On SIGTERM facedit finishes the takes in flight, prints its summary and exits 143. In
+      # process a take takes well under a second; with --server a request is answered within
+      # the service's request timeout (30 s), so 60 s leaves the summary time to be written.
+      terminationGracePeriodSeconds: 60
       automountServiceAccountToken: false
       securityContext:
         runAsNonRoot: true

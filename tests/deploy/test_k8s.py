@@ -119,6 +119,10 @@ def test_indexed_job_shards_with_the_completion_index():
     assert main["command"] == ["/usr/local/bin/facedit"] and args[0] == "clean"
     assert args[args.index("--shard") + 1] == "$(JOB_COMPLETION_INDEX)/$(FACEDIT_SHARDS)"
     assert spec["template"]["spec"]["restartPolicy"] == "Never"
+    # A pod told to stop finishes its takes in flight: one sent to the service is answered
+    # within the service's request timeout, which the pod's grace must outlast.
+    service_timeout = int(objects("base")[("ConfigMap", "facedit-config")]["data"]["FACEDIT_REQUEST_TIMEOUT_SECS"])
+    assert spec["template"]["spec"]["terminationGracePeriodSeconds"] > service_timeout
 
 
 def test_production_overlay():
