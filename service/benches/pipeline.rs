@@ -223,18 +223,18 @@ fn edit_step(session: &mut EditSession, edit: Edit) {
     black_box(session.compute(64).expect("compute"));
 }
 
-/// Prints the mean number of frames the next 50 steps of `session`'s drag of control `k` (from
-/// step `i`) project, out of the take's length.
-fn frames_projected(engine: &Engine, session: &mut EditSession, k: usize, i: &mut usize) {
+/// Prints the mean number of frame projections the next 50 steps of `session`'s drag of
+/// control `k` (from step `i`) run, and the take's length.
+fn projections(engine: &Engine, session: &mut EditSession, k: usize, i: &mut usize) {
     let len = session.animation().len();
     let total: usize = (0..50)
         .map(|_| {
             *i += 1;
             edit_step(session, drag_edit(engine, k, *i, len));
-            session.frames_projected()
+            session.projections()
         })
         .sum();
-    println!("  frames projected per step: mean {:.1} of {len}", total as f64 / 50.0);
+    println!("  projections per step: mean {:.1} (take of {len} frames)", total as f64 / 50.0);
 }
 
 /// One step of an editor drag exactly as `facedit-load` sends it (`tests/load/src/session.rs`,
@@ -260,7 +260,7 @@ fn drag(engine: &Engine) {
     // The same pause spent spinning: what is left of the difference is the time away from the
     // step's data (caches refilled), what goes is the CPU's idling (wake-up, the VM's scheduling).
     bench_paced("  same, 28 ms busy-wait after each", Duration::from_secs(2), Pause::Spin(pause), step);
-    frames_projected(engine, &mut session, 0, &mut i);
+    projections(engine, &mut session, 0, &mut i);
     // The same drag of a lid: where it asks for a near-closure the take's gaze holds open, each
     // frame's projection also searches the gaze's ease (`engine`, "Fidelity correction").
     let k = engine.rig().index("eyelid_left").expect("lid control");
@@ -272,7 +272,7 @@ fn drag(engine: &Engine) {
     };
     settle(engine, 300, &mut step);
     bench("EditSession eyelid_left drag step, 600 @60fps", Duration::from_secs(3), &mut step);
-    frames_projected(engine, &mut session, k, &mut i);
+    projections(engine, &mut session, k, &mut i);
     edit_in_a_fully_edited_take(engine);
 }
 

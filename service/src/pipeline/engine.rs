@@ -8,7 +8,8 @@
 //! run) for the edited and the original curves; `delta = f(edited) − f(original)` is kept on the
 //! frames within the receptive field, resampled to the caller's frames and composed:
 //! - preserve: `input + delta`, so detail the networks cannot reproduce survives;
-//! - regenerate: `f(original) + delta`, i.e. the networks' output for the edited curves.
+//! - regenerate: `f(original) + delta`, i.e. the networks' output for the edited curves (on an
+//!   edited frame the projection's start: rounded to [`START_STEP`], see [`round_starts`]).
 //!
 //! Frames outside every cluster's reach are copied from the input, bit for bit.
 //!
@@ -28,8 +29,9 @@
 //! A session's edit that falls inside an existing cluster (same window) does not recompute the
 //! cluster: each network pass is re-run only on a sub-window around the frames whose input
 //! changed and spliced in, misses are redone only on the frames those passes changed, the
-//! projection only on the frames edited since and those whose start (the networks' delta,
-//! rounded: [`round_starts`]) changed, and everything else is carried over ([`Passes`]). The
+//! projection only on the frames edited since, those new to the cluster and those whose start
+//! (the networks' delta, rounded: [`round_starts`]) changed, and everything else is carried
+//! over ([`Passes`]). The
 //! result is bit for bit the full recomputation, so a session still equals a one-shot edit.
 //! The cost is that of the edit's reach (edit ± 2 receptive fields of output when the re-run
 //! fires), not of the cluster; only a change of the re-run's trigger (the worst miss over the
@@ -450,11 +452,16 @@ struct Cluster {
     changed: (usize, usize),
     /// Caller frames the cluster changes, `a..b`.
     influence: (usize, usize),
-    /// `(influence length, n_out)`: f(edited) − f(original) at the caller's frames, the
-    /// target frames' rows rounded ([`round_starts`]): where the projection starts from.
+    /// `(influence length, n_out)`: the networks' delta at the caller's frames (f(edited) −
+    /// f(original), or f(corrected) − f(original) when the re-run fired), the target frames'
+    /// rows rounded ([`round_starts`]): where the projection starts from.
     network: Array2<f32>,
     /// `network` projected on the target frames: what is composed.
     delta: Array2<f32>,
+    /// `delta` before [`EditState::reproject`] rewrote some rows (with the gaze at another
+    /// factor than the frame's own projection found), when it did: the frame's own projection,
+    /// which a later update carries.
+    own: Option<Array2<f32>>,
     /// Per influence frame, the factor the projection needed on the gaze
     /// ([`EditState::gaze_scale`]; 1 where none).
     scales: Vec<f32>,
@@ -463,8 +470,8 @@ struct Cluster {
     factors: Vec<f32>,
     /// What a later edit in the same window needs to recompute only its own reach.
     passes: Passes,
-    /// How many target frames computing it projected (the others were carried).
-    projected: usize,
+    /// How many projections computing it ran (the other target frames were carried).
+    projections: usize,
 }
 
 /// A cluster's intermediate results. An edit inside a long cluster changes the network passes
@@ -543,8 +550,9 @@ pub(crate) struct EditState {
     baselines: Arc<Mutex<BaselineCache>>,
     /// Per region, the caller columns its gaze easing scales ([`gaze_columns`]).
     gaze: Vec<Vec<usize>>,
-    /// How many frames the last [`Self::update`] projected, over every region.
-    pub projected: usize,
+    /// How many frame projections the last [`Self::update`] ran, over every region (a frame
+    /// re-projected for its gaze counts twice).
+    pub projections: usize,
 }
 
 /// f(original) per (region, window start, window end), shared by clones of a state.
@@ -577,7 +585,7 @@ impl EditState {
             regen_base: vec![None; n],
             baselines: Arc::default(),
             gaze,
-            projected: 0,
+            projections: 0,
         })
     }
 
@@ -616,7 +624,7 @@ impl EditState {
     /// output changed, in order.
     pub fn update(&mut self, dirty: Option<&Dirty>) -> Result<Vec<usize>, PipelineError> {
         let mut changed = vec![false; self.input.len()];
-        self.projected = 0;
+        self.projections = 0;
         for r in 0..self.engine.regions().len() {
             let frames = dirty.filter(|d| !d.all).map(|d| d.frames[r].as_slice());
             self.update_region(r, frames, &mut changed)?;
@@ -697,7 +705,7 @@ impl EditState {
             // A reused cluster may have shrunk: the frames it no longer reaches go back to input.
             rows.extend(reuse.as_ref().map(|(c, _)| c.influence));
             let c = self.compute_cluster(r, range, win, reuse)?;
-            self.projected += c.projected;
+            self.projections += c.projections;
             rows.push(c.influence);
             new.push(c);
         }
@@ -772,13 +780,15 @@ impl EditState {
         round_starts(&mut delta, win.influence.0, &targets);
         let network = delta.clone();
         let carry = edited_span.zip(prev).map(|(span, p)| Carry { span, prev: p });
-        let mut projected = self.project(r, &win, &mut delta, &mut scales, &targets, carry);
+        let mut projections = self.project(r, &win, &mut delta, &mut scales, &targets, carry);
         let factors = self.gaze_factors(r, &scales, win.influence, &targets);
-        if !self.gaze[r].is_empty() {
-            projected += self.reproject(r, &win, (&mut delta, &network), (&scales, &factors), &targets, carry);
+        let mut own = None;
+        if factors.iter().zip(&scales).any(|(f, s)| f.to_bits() != s.to_bits()) {
+            own = Some(delta.clone());
+            projections += self.reproject(r, &win, (&mut delta, &network), (&scales, &factors), &targets, carry);
         }
         let passes = Passes { window: win.clone(), baseline: fo, first, targets, misses, second };
-        Ok(Cluster { changed, influence: win.influence, network, delta, scales, factors, passes, projected })
+        Ok(Cluster { changed, influence: win.influence, network, delta, own, scales, factors, passes, projections })
     }
 
     /// The network on `curves` over `win`, `(n_out, window)`, and the model frames whose output
@@ -823,18 +833,17 @@ impl EditState {
     /// ([`Self::gaze_scale`], per frame into `scales`). Given the caller frames edited since
     /// the previous cluster and that cluster, a target frame edited before and whose start
     /// (its row of `delta`, [`round_starts`]) is bit for bit the one the previous cluster
-    /// projected from takes its projected row and its scale instead: every input of its
-    /// projection is unchanged. Unless [`Self::reproject`] rewrote that row there. Returns how
-    /// many frames it projected.
+    /// projected from takes that projection's row (its own, before any [`Self::reproject`])
+    /// and its scale instead: every input of its projection is unchanged. Returns how many
+    /// frames it projected.
     fn project(&self, r: usize, win: &Window, delta: &mut Array2<f32>, scales: &mut [f32], targets: &[(usize, usize)], carry: Option<Carry<&Cluster>>) -> usize {
         let mut scratch = FrameScratch::new(self.prep.weights.ncols());
         let mut projected = 0;
         for (t, cells) in frame_groups(targets) {
             let row = t - win.influence.0;
             let prev = carry.filter(|c| c.keeps(t)).map(|c| c.prev).filter(|p| (p.influence.0..p.influence.1).contains(&t));
-            let alike = |p: &&Cluster| p.factors[t - p.influence.0].to_bits() == p.scales[t - p.influence.0].to_bits() && same_start(p, t, delta.row(row));
-            if let Some(prev) = prev.filter(alike) {
-                delta.row_mut(row).assign(&prev.delta.row(t - prev.influence.0));
+            if let Some(prev) = prev.filter(|p| same_start(p, t, delta.row(row))) {
+                delta.row_mut(row).assign(&prev.own.as_ref().unwrap_or(&prev.delta).row(t - prev.influence.0));
                 scales[row] = prev.scales[t - prev.influence.0];
                 continue;
             }
@@ -850,10 +859,11 @@ impl EditState {
 
     /// Re-projects the target frames whose gaze is composed with another factor than their own
     /// projection assumed (the ease spread onto them from a neighbour, [`Self::gaze_factors`]):
-    /// from the networks' delta `network` (into `delta`), with the gaze at that factor, so their lids meet
-    /// their targets with the gaze they will have (a met lid is not left opened by the spread).
-    /// A frame the previous cluster re-projected alike (edited before, the same start and
-    /// factor) takes its row, as in [`Self::project`]. Returns how many frames it projected.
+    /// from the networks' delta `network` (into `delta`), with the gaze at that factor, so
+    /// their lids meet their targets with the gaze they will have (a met lid is not left
+    /// opened by the spread). A frame the previous cluster re-projected alike (edited before,
+    /// the same start and factor) takes its row, as in [`Self::project`]. Returns how many
+    /// frames it projected.
     fn reproject(&self, r: usize, win: &Window, (delta, network): (&mut Array2<f32>, &Array2<f32>), (scales, factors): (&[f32], &[f32]), targets: &[(usize, usize)], carry: Option<Carry<&Cluster>>) -> usize {
         let mut scratch = FrameScratch::new(self.prep.weights.ncols());
         let mut projected = 0;

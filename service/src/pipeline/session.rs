@@ -105,11 +105,12 @@ impl EditSession {
         &self.state.output
     }
 
-    /// How many frames the last [`Self::compute`] projected onto their edited controls, the
-    /// costliest part of a step: those edited since, and those whose networks' output moved
-    /// enough to change the projection's start (see `engine`, "Incremental updates").
-    pub fn frames_projected(&self) -> usize {
-        self.state.projected
+    /// How many frame projections onto the edited controls the last [`Self::compute`] ran,
+    /// the costliest part of a step: on the frames edited since, those new to a cluster, and
+    /// those whose networks' output moved enough to change the projection's start (see
+    /// `engine`, "Incremental updates"); a frame re-projected for its gaze counts twice.
+    pub fn projections(&self) -> usize {
+        self.state.projections
     }
 
     fn windows(&self, changed: &[usize], max: usize) -> Vec<FrameWindow> {
@@ -354,12 +355,13 @@ mod tests {
         let mut all = scaled_end_to_end(anim.len());
         session.stage(&req(all.clone())).unwrap();
         session.compute(0).unwrap();
-        assert_eq!(session.frames_projected(), anim.len(), "the first update projects every frame");
+        // Every frame is a target of the lower face alone, and no gaze is eased.
+        assert_eq!(session.projections(), anim.len(), "the first update projects every frame once");
         for (i, start) in [440, 443, 446].into_iter().enumerate() {
             let edit = set("lips_inner_vertical", start, start + 16, 0.3 + 0.2 * i as f32);
             session.stage(&req(vec![edit.clone()])).unwrap();
             session.compute(0).unwrap();
-            let projected = session.frames_projected();
+            let projected = session.projections();
             assert!((20..=200).contains(&projected), "step {i} projected {projected} frames");
             all.push(edit);
             let full = engine.edit(&anim, &req(all.clone())).unwrap();
