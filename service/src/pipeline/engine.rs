@@ -841,7 +841,7 @@ impl EditState {
         let mut projected = 0;
         for (t, cells) in frame_groups(targets) {
             let row = t - win.influence.0;
-            let prev = carry.filter(|c| c.keeps(t)).map(|c| c.prev).filter(|p| (p.influence.0..p.influence.1).contains(&t));
+            let prev = carry.filter(|c| c.keeps(t)).map(|c| c.prev);
             if let Some(prev) = prev.filter(|p| same_start(p, t, delta.row(row))) {
                 delta.row_mut(row).assign(&prev.own.as_ref().unwrap_or(&prev.delta).row(t - prev.influence.0));
                 scales[row] = prev.scales[t - prev.influence.0];
@@ -872,8 +872,8 @@ impl EditState {
             if factors[row].to_bits() == scales[row].to_bits() {
                 continue;
             }
-            let alike = |p: &&Cluster| p.factors[t - p.influence.0].to_bits() == factors[row].to_bits() && same_start(p, t, network.row(row));
-            if let Some(prev) = carry.filter(|c| c.keeps(t)).map(|c| c.prev).filter(|p| (p.influence.0..p.influence.1).contains(&t)).filter(alike) {
+            let alike = |p: &&Cluster| same_start(p, t, network.row(row)) && p.factors[t - p.influence.0].to_bits() == factors[row].to_bits();
+            if let Some(prev) = carry.filter(|c| c.keeps(t)).map(|c| c.prev).filter(alike) {
                 delta.row_mut(row).assign(&prev.delta.row(t - prev.influence.0));
                 continue;
             }
@@ -1180,9 +1180,11 @@ impl FrameScratch {
     }
 }
 
-/// Whether `start` is bit for bit the start cluster `p` projected caller frame `t` from.
+/// Whether cluster `p` projected caller frame `t` (one of its targets) from `start`, bit for
+/// bit. Its other rows are the networks' delta unrounded, no projection's start.
 fn same_start(p: &Cluster, t: usize, start: ArrayView1<f32>) -> bool {
-    p.network.row(t - p.influence.0).iter().zip(start).all(|(a, b)| a.to_bits() == b.to_bits())
+    let targeted = (p.influence.0..p.influence.1).contains(&t) && p.passes.targets.binary_search_by_key(&t, |(u, _)| *u).is_ok();
+    targeted && p.network.row(t - p.influence.0).iter().zip(start).all(|(a, b)| a.to_bits() == b.to_bits())
 }
 
 /// Steps a projection's start is rounded to: 2^-13 of a weight (1.2e-4).
