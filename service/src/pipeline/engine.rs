@@ -31,11 +31,10 @@
 //! changed and spliced in, misses are redone only on the frames those passes changed, the
 //! projection only on the frames edited since, those new to the cluster and those whose start
 //! (the networks' delta, rounded: [`round_starts`]) changed, and everything else is carried
-//! over ([`Passes`]). The
-//! result is bit for bit the full recomputation, so a session still equals a one-shot edit.
-//! The cost is that of the edit's reach (edit ± 2 receptive fields of output when the re-run
-//! fires), not of the cluster; only a change of the re-run's trigger (the worst miss over the
-//! cluster crossing the threshold) recomputes the whole second pass.
+//! over ([`Passes`]). The result is bit for bit the full recomputation, so a session still
+//! equals a one-shot edit. The cost is that of the edit's reach (edit ± 2 receptive fields of
+//! output when the re-run fires), not of the cluster; only a change of the re-run's trigger
+//! (the worst miss over the cluster crossing the threshold) recomputes the whole second pass.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
