@@ -56,6 +56,11 @@ use crate::runtime::{Models, RuntimeError};
 const CORRECTION_RERUN_CM: f32 = 0.2;
 /// Largest accepted magnitude of a blendshape weight (nominally in [0, 1]).
 pub const MAX_WEIGHT: f32 = 100.0;
+/// Passes of a synthesis, each region corrected on the face the pass before made
+/// ([`EditState::synthesize`]). Over the real takes (the bench's `synth-fidelity`), three
+/// instead of one took `upper_lip_protrusion`'s mean miss of its curve from 0.042 to 0.002 cm
+/// and the lids' from 0.027 to 0.002, for 2.6 times the work.
+const SYNTHESIS_PASSES: usize = 3;
 /// Most cached f(original) windows per edit state.
 const BASELINE_CACHE: usize = 64;
 
@@ -643,10 +648,22 @@ impl EditState {
         self.mode = Mode::Regenerate;
         // A synthesis has no gaze to ease: it is straight ahead.
         self.gaze.iter_mut().for_each(Vec::clear);
-        // Each region is corrected on a face whose other regions are at zero. The brows move
-        // the lids' landmarks too, but a second pass on the face the first one made closed
-        // raised-brow lids only from 0.105 to 0.099 cm (0.06 asked), for twice the work.
         self.update(None)?;
+        self.neutral_where_unedited()?;
+        // That corrected each region on a face whose other regions are at zero, but other
+        // regions move some of its controls' landmarks (the brows the upper lip's and the
+        // lids', the lids and the nose the brows'): again, each on the face the pass before
+        // made, whose own corrections move the others less each time.
+        for _ in 1..SYNTHESIS_PASSES {
+            self.prep.weights = canonical_weights(&self.prep.map, self.output.frames.view())?;
+            self.update(None)?;
+            self.neutral_where_unedited()?;
+        }
+        Ok(())
+    }
+
+    /// The regions that no curve edits get the networks' output for neutral curves.
+    fn neutral_where_unedited(&mut self) -> Result<(), PipelineError> {
         for r in (0..self.engine.regions().len()).filter(|r| self.clusters[*r].is_empty()) {
             let neutral = self.full_original(r)?;
             for (j, &c) in self.engine.regions()[r].outputs.iter().enumerate() {

@@ -335,6 +335,22 @@ fn a_synthesis_reaches_its_curves_closures_included() {
 }
 
 #[test]
+fn a_synthesis_meets_the_controls_other_regions_move_too() {
+    // The brows move the upper lip's and the lids' landmarks: each region corrected once on
+    // a face whose other regions were at zero missed its curves there by 0.03-0.04 cm on
+    // average once the regions were composed.
+    let Some(e) = default_engine() else { return };
+    let Some(take) = testutil::real_take("alexdjulin/apfel.csv") else { return };
+    let curves = e.controls(&head(&take, 400)).unwrap();
+    let measured = e.controls(&e.synthesize(&curves).unwrap()).unwrap();
+    for control in ["upper_lip_protrusion", "eyelid_left", "eyelid_right", "brow_inner_left"] {
+        let k = e.rig().index(control).unwrap();
+        let mean = (0..400).map(|t| (measured.frames[[t, k]] - curves.frames[[t, k]]).abs()).sum::<f32>() / 400.0;
+        assert!(mean < 0.01, "{control} missed its curve by {mean} cm on average");
+    }
+}
+
+#[test]
 fn a_synthesized_wink_keeps_the_other_eye_at_its_curve() {
     // Only the right lid given, closed: the left one is held at its neutral value (the
     // networks alone closed it to 0.22 cm).
