@@ -687,13 +687,14 @@ fn coupling(engine: &Engine) {
                 m += 1;
             }
         }
-        let cell = |k: usize| format!("{} {:.3}/{:.3}", ids[k], drift[k].0 / n.max(1) as f64, drift[k].1);
-        let spill_cell = |k: usize| format!("{} {:.3}/{:.3}", ids[k], spill[k].0 / m.max(1) as f64, spill[k].1);
-        let jump_cell = |k: usize| format!("{} {:.3}/{:.3}", ids[k], jump[k].0 / edges.max(1) as f64, jump[k].1);
-        println!("coupling {label:<26} edited: {}", ks.iter().map(|&k| cell(k)).collect::<Vec<_>>().join(", "));
-        println!("coupling {label:<26} others: {}", others.iter().map(|&k| cell(k)).collect::<Vec<_>>().join(", "));
-        println!("coupling {label:<26} beside: {}", ks.iter().chain(&others).map(|&k| spill_cell(k)).collect::<Vec<_>>().join(", "));
-        println!("coupling {label:<26} ramp steps: {}", others.iter().map(|&k| jump_cell(k)).collect::<Vec<_>>().join(", "));
+        // `control mean/max` per control of `which`, the sums in `acc` over `count` samples.
+        let cells = |which: &mut dyn Iterator<Item = &usize>, acc: &[(f64, f32)], count: usize| {
+            which.map(|&k| format!("{} {:.3}/{:.3}", ids[k], acc[k].0 / count.max(1) as f64, acc[k].1)).collect::<Vec<_>>().join(", ")
+        };
+        println!("coupling {label:<26} edited: {}", cells(&mut ks.iter(), &drift, n));
+        println!("coupling {label:<26} others: {}", cells(&mut others.iter(), &drift, n));
+        println!("coupling {label:<26} beside: {}", cells(&mut ks.iter().chain(&others), &spill, m));
+        println!("coupling {label:<26} ramp steps: {}", cells(&mut others.iter(), &jump, edges));
     }
 }
 

@@ -171,8 +171,8 @@ fn validate_timecodes(tc: &[String], frames: usize, fps: f64) -> Result<(), Pipe
 fn is_not_before(b: &str, a: &str) -> bool {
     let (Some((sb, fb)), Some((sa, fa))) = (livelink::parse_timecode(b), livelink::parse_timecode(a)) else { return false };
     match sb - sa {
-        d if d < -43_200.0 => true,
-        d if d > 43_200.0 => false,
+        d if d < -livelink::HALF_DAY_SECS => true,
+        d if d > livelink::HALF_DAY_SECS => false,
         d => d > 0.0 || (d == 0.0 && fb >= fa),
     }
 }

@@ -29,6 +29,9 @@ pub struct TimecodeTimes {
 /// to a one-frame take (nothing to derive its fps from), and written into synthesized timecodes.
 const LIVE_LINK_TIMECODE_RATE: f64 = 60.0;
 
+/// A step back of the clock by more than this (seconds) is a take passing midnight.
+pub(crate) const HALF_DAY_SECS: f64 = 43_200.0;
+
 /// Standard timecode rates, used to snap the rate measured at second boundaries.
 const TIMECODE_RATES: [f64; 10] = [24.0, 25.0, 30.0, 48.0, 50.0, 60.0, 72.0, 90.0, 100.0, 120.0];
 
@@ -67,7 +70,7 @@ pub fn timecode_times(timecodes: &[String]) -> Result<TimecodeTimes, PipelineErr
     for (i, (s, ff)) in parsed.iter().enumerate() {
         let t = s + day + ff / rate;
         // A take running past midnight wraps the clock.
-        if i > 0 && t < times[i - 1] - 43_200.0 {
+        if i > 0 && t < times[i - 1] - HALF_DAY_SECS {
             day += 86_400.0;
         }
         times.push(s + day + ff / rate);

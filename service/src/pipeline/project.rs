@@ -108,15 +108,9 @@ impl Projector {
             let (cand, values) = (&mut self.candidates[1], &mut self.candidate_values[1]);
             cand.clone_from(w);
             values.resize(self.hold_ks.len(), 0.0);
-            let step = &self.hold_step.delta;
-            let better = ALPHAS.iter().any(|alpha| {
-                for (j, &c) in chans.iter().enumerate() {
-                    cand[c] = (f64::from(w[c]) + alpha * step[j]).clamp(0.0, 1.0) as f32;
-                }
-                rig.values_into(cand.view(), &self.hold_ks, values);
-                within(&values[..m], goal, &self.hold_first, HOLD_STEP_SLACK_CM) && Miss::of(held_goal, &values[m..]).sum_sq < now.sum_sq
-            });
-            if !better {
+            let first = &self.hold_first;
+            let closer = |values: &[f64]| (within(&values[..m], goal, first, HOLD_STEP_SLACK_CM) && Miss::of(held_goal, &values[m..]).sum_sq < now.sum_sq).then_some(());
+            if line_search(rig, w, (&mut *cand, values.as_mut_slice()), &self.hold_ks, chans, &self.hold_step.delta, closer).is_none() {
                 break;
             }
             std::mem::swap(w, cand);
@@ -166,7 +160,8 @@ impl Projector {
             let mut best: Option<(Miss, usize)> = None;
             for i in (0..2).filter(|i| found[*i]) {
                 let step = &self.steps[i].delta;
-                let tried = line_search(rig, w, (&mut self.candidates[i], &mut self.candidate_values[i]), ks, chans, step, goal, now);
+                let better = |values: &[f64]| Some(Miss::of(goal, values)).filter(|e| e.better_than(&now));
+                let tried = line_search(rig, w, (&mut self.candidates[i], &mut self.candidate_values[i]), ks, chans, step, better);
                 if let Some(e) = tried.filter(|e| best.is_none_or(|(b, _)| e.better_than(&b))) {
                     best = Some((e, i));
                 }
@@ -217,19 +212,17 @@ impl Miss {
     }
 }
 
-/// Writes into `cand` the first of Δw, Δw/2, Δw/4, Δw/8 (clamped to [0, 1]) that lowers the
-/// miss below `now`, and returns its miss; `values` holds the candidate's controls. Only
+/// Writes into `cand` the first of Δw, Δw/2, Δw/4, Δw/8 (clamped to [0, 1]) that `accept`
+/// takes, given its controls `ks` (left in `values`), and returns what `accept` said. Only
 /// `cand[chans]` is written: the other channels equal `w`'s already, since a projection starts
 /// every candidate as a copy of `w` and changes `chans` alone.
-#[allow(clippy::too_many_arguments)] // buffers passed in so that the search allocates nothing
-fn line_search(rig: &ControlRig, w: &Array1<f32>, (cand, values): (&mut Array1<f32>, &mut [f64]), ks: &[usize], chans: &[usize], step: &[f64], goal: &[f64], now: Miss) -> Option<Miss> {
+fn line_search<T>(rig: &ControlRig, w: &Array1<f32>, (cand, values): (&mut Array1<f32>, &mut [f64]), ks: &[usize], chans: &[usize], step: &[f64], accept: impl Fn(&[f64]) -> Option<T>) -> Option<T> {
     ALPHAS.iter().find_map(|alpha| {
         for (j, &c) in chans.iter().enumerate() {
             cand[c] = (f64::from(w[c]) + alpha * step[j]).clamp(0.0, 1.0) as f32;
         }
         rig.values_into(cand.view(), ks, values);
-        let e = Miss::of(goal, values);
-        e.better_than(&now).then_some(e)
+        accept(values)
     })
 }
 

@@ -231,14 +231,20 @@ fn control_curves_carry_the_takes_timing_into_a_synthesis() {
     assert!(worst(&uniform) > 0.02, "without them the timing is lost: off by {}", worst(&uniform));
 }
 
+/// The committed bundle's engine, the first 600 frames of S07-001 and their control curves,
+/// when both exist: the take the hold tests edit.
+fn s07_head() -> Option<(Engine, Animation, ControlCurves)> {
+    let e = default_engine()?;
+    let a = head(&testutil::real_take("alexdjulin/S07-001.csv")?, 600);
+    let before = e.controls(&a).unwrap();
+    Some((e, a, before))
+}
+
 #[test]
 fn a_wink_keeps_the_other_eye_open() {
     // The networks couple the lids: a wink closed the other eye too (S07-001: the right lid
     // 0.73 cm off its value). The other lid is held.
-    let Some(e) = default_engine() else { return };
-    let Some(take) = testutil::real_take("alexdjulin/S07-001.csv") else { return };
-    let a = head(&take, 600);
-    let before = e.controls(&a).unwrap();
+    let Some((e, a, before)) = s07_head() else { return };
     let closed = e.bundle().closure.eyelid_closed_cm;
     for (lid, other) in [("eyelid_left", "eyelid_right"), ("eyelid_right", "eyelid_left")] {
         for mode in [Mode::Preserve, Mode::Regenerate] {
@@ -259,10 +265,7 @@ fn an_edit_keeps_the_controls_it_does_not_edit() {
     // The networks couple a region's controls: on S07-001 a smile opened the mouth by 0.17 cm,
     // one lip corner opened it by 0.39 and pulled the other corner 0.14, one brow raised the
     // other 0.28. The controls not edited are held (now all under 0.01 cm).
-    let Some(e) = default_engine() else { return };
-    let Some(take) = testutil::real_take("alexdjulin/S07-001.csv") else { return };
-    let a = head(&take, 600);
-    let before = e.controls(&a).unwrap();
+    let Some((e, a, before)) = s07_head() else { return };
     let offset = |control: &str, v: f32| Edit { control: control.into(), range: FrameRange { start: 300, end: 330 }, op: EditOp::Offset(v), ramp: 4 };
     let cases = [
         (vec![offset("lip_corner_left", 0.3), offset("lip_corner_right", 0.3)], "lips_inner_vertical"),
@@ -290,11 +293,8 @@ fn a_held_control_fades_in_and_out_over_the_ramp() {
     // Held fully on the ramp, the inner mouth width under a smile on S07-001 stepped 0.11 cm
     // more between two frames than on the input, where the ramp met the frames beside it
     // (those keep the networks' output); faded in with the ramp, 0.06.
-    let Some(e) = default_engine() else { return };
-    let Some(take) = testutil::real_take("alexdjulin/S07-001.csv") else { return };
-    let a = head(&take, 600);
+    let Some((e, a, before)) = s07_head() else { return };
     let offset = |control: &str| Edit { control: control.into(), range: FrameRange { start: 300, end: 330 }, op: EditOp::Offset(0.3), ramp: 4 };
-    let before = e.controls(&a).unwrap();
     let after = e.controls(&e.edit(&a, &req(vec![offset("lip_corner_left"), offset("lip_corner_right")], Mode::Preserve)).unwrap()).unwrap();
     let k = e.rig().index("lips_inner_horizontal").unwrap();
     let step = |c: &ControlCurves, t: usize| c.frames[[t + 1, k]] - c.frames[[t, k]];
