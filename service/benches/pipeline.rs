@@ -223,18 +223,21 @@ fn edit_step(session: &mut EditSession, edit: Edit) {
     black_box(session.compute(64).expect("compute"));
 }
 
-/// Prints the mean number of frame projections the next 50 steps of `session`'s drag of
-/// control `k` (from step `i`) run, and the take's length.
-fn projections(engine: &Engine, session: &mut EditSession, k: usize, i: &mut usize) {
-    let len = session.animation().len();
-    let total: usize = (0..50)
-        .map(|_| {
-            *i += 1;
-            edit_step(session, drag_edit(engine, k, *i, len));
+/// Prints the mean number of frame projections steps 301 to 350 of a drag of control `k` on
+/// the load generator's take run, and the take's length: the same steps whatever the timing
+/// (where a drag is changes what its steps project), so two builds compare.
+fn projections(engine: &Engine, k: usize) {
+    let take = load_take(engine);
+    let len = take.len();
+    let mut session = EditSession::open(engine.clone(), take).expect("open");
+    (1..=300).for_each(|i| edit_step(&mut session, drag_edit(engine, k, i, len)));
+    let total: usize = (301..=350)
+        .map(|i| {
+            edit_step(&mut session, drag_edit(engine, k, i, len));
             session.projections()
         })
         .sum();
-    println!("  projections per step: mean {:.1} (take of {len} frames)", total as f64 / 50.0);
+    println!("  projections per step: mean {:.1} (steps 301-350, take of {len} frames)", total as f64 / 50.0);
 }
 
 /// One step of an editor drag exactly as `facedit-load` sends it (`tests/load/src/session.rs`,
@@ -260,7 +263,7 @@ fn drag(engine: &Engine) {
     // The same pause spent spinning: what is left of the difference is the time away from the
     // step's data (caches refilled), what goes is the CPU's idling (wake-up, the VM's scheduling).
     bench_paced("  same, 28 ms busy-wait after each", Duration::from_secs(2), Pause::Spin(pause), step);
-    projections(engine, &mut session, 0, &mut i);
+    projections(engine, 0);
     // The same drag of a lid: where it asks for a near-closure the take's gaze holds open, each
     // frame's projection also searches the gaze's ease (`engine`, "Fidelity correction").
     let k = engine.rig().index("eyelid_left").expect("lid control");
@@ -272,7 +275,7 @@ fn drag(engine: &Engine) {
     };
     settle(engine, 300, &mut step);
     bench("EditSession eyelid_left drag step, 600 @60fps", Duration::from_secs(3), &mut step);
-    projections(engine, &mut session, k, &mut i);
+    projections(engine, k);
     edit_in_a_fully_edited_take(engine);
 }
 
