@@ -22,8 +22,13 @@
 //! makes the rig measure the target (Gauss-Newton on the landmark gaps, weights kept in [0, 1],
 //! locks respected). Where even that leaves a lid open (the rig's lids follow the gaze), the
 //! gaze (the region's conditioning channels, with the eye rotations) is scaled toward straight
-//! ahead as well, the least that closes it, eased in and out over the edit's ramp. These steps
-//! touch only the edited frames, so the locality above still holds.
+//! ahead as well, the least that closes it, eased in and out over the edit's ramp. The region's
+//! controls an edit does not edit are held at their values, softly. In preserve mode the frames
+//! of a cluster that no edit targets are held on their curves as well: the networks spread an
+//! edit across their receptive field (beside a closed mouth the lip gap moved up to 1.29 cm over
+//! the real takes), so where that moves a control, the region's channels are projected back
+//! onto the curves, which the input's weights meet. These steps touch only the cluster's
+//! frames, so the locality above still holds.
 //!
 //! # Incremental updates
 //! A session's edit that falls inside an existing cluster (same window) does not recompute the
@@ -457,10 +462,11 @@ struct Cluster {
     /// Caller frames the cluster changes, `a..b`.
     influence: (usize, usize),
     /// `(influence length, n_out)`: the networks' delta at the caller's frames (f(edited) −
-    /// f(original), or f(corrected) − f(original) when the re-run fired), the target frames'
-    /// rows rounded ([`round_starts`]): where the projection starts from.
+    /// f(original), or f(corrected) − f(original) when the re-run fired), the rows projected
+    /// rounded ([`round_starts`]): where the projection starts from.
     network: Array2<f32>,
-    /// `network` projected on the target frames: what is composed.
+    /// `network` projected on the target frames (in preserve mode also held on the others,
+    /// [`EditState::hold_frame`]): what is composed.
     delta: Array2<f32>,
     /// `delta` before [`EditState::reproject`] rewrote some rows (with the gaze at another
     /// factor than the frame's own projection found), when it did: the frame's own projection,
@@ -793,7 +799,7 @@ impl EditState {
             None => delta_first,
         };
         let mut scales = vec![1.0; delta.nrows()];
-        round_starts(&mut delta, win.influence.0, &targets);
+        round_starts(&mut delta, win.influence.0, &targets, self.holds_beside());
         let network = delta.clone();
         let carry = edited_span.zip(prev).map(|(span, p)| Carry { span, prev: p });
         let mut projections = self.project(r, &win, &mut delta, &mut scales, &targets, carry);
@@ -846,24 +852,34 @@ impl EditState {
     /// the least (minimum norm, Gauss-Newton on the rig's Jacobian) so that the measured
     /// controls reach their targets; weights stay in [0, 1], locked cells are left alone.
     /// Where that leaves a control above its target, the conditioning channels are eased too
-    /// ([`Self::gaze_scale`], per frame into `scales`). Given the caller frames edited since
-    /// the previous cluster and that cluster, a target frame edited before and whose start
-    /// (its row of `delta`, [`round_starts`]) is bit for bit the one the previous cluster
-    /// projected from takes that projection's row (its own, before any [`Self::reproject`])
-    /// and its scale instead: every input of its projection is unchanged. Returns how many
-    /// frames it projected.
+    /// ([`Self::gaze_scale`], per frame into `scales`). In preserve mode every other frame of
+    /// the cluster is held on its curves ([`Self::hold_frame`]). Given the caller frames
+    /// edited since the previous cluster and that cluster, a frame edited before and whose
+    /// start (its row of `delta`, [`round_starts`]) is bit for bit the one the previous
+    /// cluster projected from takes that projection's row (its own, before any
+    /// [`Self::reproject`]) and its scale instead: every input of its projection is
+    /// unchanged. Returns how many frames it projected (held frames included).
     fn project(&self, r: usize, win: &Window, delta: &mut Array2<f32>, scales: &mut [f32], targets: &[(usize, usize)], carry: Option<Carry<&Cluster>>) -> usize {
         let mut scratch = FrameScratch::new(self.prep.weights.ncols());
         let mut projected = 0;
-        for (t, cells) in frame_groups(targets) {
+        let beside = self.holds_beside();
+        let mut groups = frame_groups(targets).peekable();
+        for t in win.influence.0..win.influence.1 {
+            let cells = groups.next_if(|(u, _)| *u == t).map(|(_, cells)| cells);
+            if cells.is_none() && !beside {
+                continue;
+            }
             let row = t - win.influence.0;
             let prev = carry.filter(|c| c.keeps(t)).map(|c| c.prev);
-            if let Some(prev) = prev.filter(|p| same_start(p, t, delta.row(row))) {
+            if let Some(prev) = prev.filter(|p| same_start(p, t, delta.row(row), beside)) {
                 delta.row_mut(row).assign(&prev.own.as_ref().unwrap_or(&prev.delta).row(t - prev.influence.0));
                 scales[row] = prev.scales[t - prev.influence.0];
                 continue;
             }
-            let (moved, scale) = self.project_frame(r, t, &targets[cells], delta.row(row), None, &mut scratch);
+            let (moved, scale) = match cells {
+                Some(cells) => self.project_frame(r, t, &targets[cells], delta.row(row), None, &mut scratch),
+                None => (self.hold_frame(r, t, delta.row(row), &mut scratch), 1.0),
+            };
             projected += 1;
             scales[row] = scale;
             if moved || scale != 1.0 {
@@ -888,7 +904,7 @@ impl EditState {
             if factors[row].to_bits() == scales[row].to_bits() {
                 continue;
             }
-            let alike = |p: &&Cluster| same_start(p, t, network.row(row)) && p.factors[t - p.influence.0].to_bits() == factors[row].to_bits();
+            let alike = |p: &&Cluster| same_start(p, t, network.row(row), self.holds_beside()) && p.factors[t - p.influence.0].to_bits() == factors[row].to_bits();
             if let Some(prev) = carry.filter(|c| c.keeps(t)).map(|c| c.prev).filter(alike) {
                 delta.row_mut(row).assign(&prev.delta.row(t - prev.influence.0));
                 continue;
@@ -912,6 +928,39 @@ impl EditState {
         let plan = &self.engine.regions()[r];
         s.ks.clear();
         s.ks.extend(cells.iter().map(|(_, k)| *k));
+        self.start_projection(r, t, net, s);
+        if let Some(f) = factor {
+            plan.conditioning.iter().for_each(|&c| s.w[c] *= f);
+        }
+        let holds = self.held_goals(r, t, s);
+        let moved = s.projector.project(self.engine.rig(), &mut s.w, &s.ks, &s.chans, &s.goal);
+        let scale = match factor {
+            Some(f) => f,
+            None if self.easeable(r, t) => self.gaze_scale(r, &mut s.projector, &mut s.w, &s.ks, &s.chans, &s.goal),
+            None => 1.0,
+        };
+        let held = holds && self.hold_the_others(s);
+        (moved || held, scale)
+    }
+
+    /// Holds frame `t`, which no edit targets, on the curves (preserve mode): where the networks'
+    /// spread of an edit nearby (its delta row `net`) moves one of the region's controls off
+    /// its value, the region's own channels are projected back onto them, the least that meets
+    /// them to half the tolerance. The input's weights meet them, so that is always in reach;
+    /// what the controls do not measure of the spread (the networks' coarticulation) stays.
+    /// Without this, a closed mouth's networks opened the lips up to 1.29 cm wider just after
+    /// its ramp, on frames no edit asked to change. True when the channels moved.
+    fn hold_frame(&self, r: usize, t: usize, net: ArrayView1<f32>, s: &mut FrameScratch) -> bool {
+        s.ks.clone_from(&self.engine.regions()[r].controls);
+        self.start_projection(r, t, net, s);
+        s.projector.project(self.engine.rig(), &mut s.w, &s.ks, &s.chans, &s.goal)
+    }
+
+    /// Frame `t` composed with the networks' delta row `net` into `s.w`, its unlocked own
+    /// channels into `s.free` and `s.chans`, and the edited values of the controls `s.ks` into
+    /// `s.goal`: where a projection starts.
+    fn start_projection(&self, r: usize, t: usize, net: ArrayView1<f32>, s: &mut FrameScratch) {
+        let plan = &self.engine.regions()[r];
         s.free.clear();
         s.free.extend(
             plan.outputs
@@ -924,35 +973,35 @@ impl EditState {
         for &(j, c, col) in &s.free {
             s.w[c] = self.compose_value(r, t, j, col, net[j]);
         }
-        if let Some(f) = factor {
-            plan.conditioning.iter().for_each(|&c| s.w[c] *= f);
-        }
         s.goal.clear();
         s.goal.extend(s.ks.iter().map(|&k| f64::from(self.edited[[t, k]])));
         s.chans.clear();
         s.chans.extend(s.free.iter().map(|f| f.1));
-        let holds = self.held_goals(r, t, s);
-        let moved = s.projector.project(self.engine.rig(), &mut s.w, &s.ks, &s.chans, &s.goal);
-        let scale = match factor {
-            Some(f) => f,
-            None if self.easeable(r, t) => self.gaze_scale(r, &mut s.projector, &mut s.w, &s.ks, &s.chans, &s.goal),
-            None => 1.0,
-        };
-        let held = holds && self.hold_the_others(s);
-        (moved || held, scale)
+    }
+
+    /// Whether the frames of a cluster that no edit targets are held on the curves too
+    /// ([`Self::hold_frame`]): in preserve mode, where the frames beyond every cluster keep
+    /// the input and so its controls; regenerate mode gives the networks' output there.
+    fn holds_beside(&self) -> bool {
+        self.mode == Mode::Preserve
     }
 
     /// The region's controls that frame `t` does not edit, into `s.held_ks`, and the values
-    /// [`Self::hold_the_others`] holds them at, into `s.held_goal`: their values where the
-    /// frame's edits are whole, and on a ramp part way there from their values on the
-    /// networks' output (`s.w` before the projection), as far as the ramp has come (`reach`).
-    /// Held fully on a ramp, a control would jump where the ramp meets the frames beside it,
-    /// which keep the networks' output. False when nothing is held.
+    /// [`Self::hold_the_others`] holds them at, into `s.held_goal`: their values. In
+    /// regenerate mode, where the frames beside the edits keep the networks' output, only
+    /// where the frame's edits are whole: on a ramp part way there from their values on the
+    /// networks' output (`s.w` before the projection), as far as the ramp has come (`reach`),
+    /// since held fully they would jump where the ramp meets the frames beside it. In
+    /// preserve mode those frames are held on the curves too ([`Self::hold_frame`]), so a
+    /// ramp holds fully. False when nothing is held.
     fn held_goals(&self, r: usize, t: usize, s: &mut FrameScratch) -> bool {
         let plan = &self.engine.regions()[r];
         s.held_ks.clear();
         s.held_ks.extend(plan.controls.iter().copied().filter(|j| !s.ks.contains(j)));
-        let strength = s.ks.iter().map(|&k| f64::from(self.reach[[t, k]])).fold(0.0, f64::max);
+        let strength = match self.holds_beside() {
+            true => 1.0,
+            false => s.ks.iter().map(|&k| f64::from(self.reach[[t, k]])).fold(0.0, f64::max),
+        };
         if s.held_ks.is_empty() || strength == 0.0 {
             return false;
         }
@@ -1196,27 +1245,32 @@ impl FrameScratch {
     }
 }
 
-/// Whether cluster `p` projected caller frame `t` (one of its targets) from `start`, bit for
-/// bit. Its other rows are the networks' delta unrounded, no projection's start.
-fn same_start(p: &Cluster, t: usize, start: ArrayView1<f32>) -> bool {
-    let targeted = (p.influence.0..p.influence.1).contains(&t) && p.passes.targets.binary_search_by_key(&t, |(u, _)| *u).is_ok();
-    targeted && p.network.row(t - p.influence.0).iter().zip(start).all(|(a, b)| a.to_bits() == b.to_bits())
+/// Whether cluster `p` projected caller frame `t` from `start`, bit for bit: one of its
+/// targets, or with `every_row` (preserve mode, [`EditState::holds_beside`]) any frame it
+/// reaches. Its other rows are the networks' delta unrounded, no projection's start.
+fn same_start(p: &Cluster, t: usize, start: ArrayView1<f32>, every_row: bool) -> bool {
+    let reached = (p.influence.0..p.influence.1).contains(&t);
+    let projected = reached && (every_row || p.passes.targets.binary_search_by_key(&t, |(u, _)| *u).is_ok());
+    projected && p.network.row(t - p.influence.0).iter().zip(start).all(|(a, b)| a.to_bits() == b.to_bits())
 }
 
 /// Steps a projection's start is rounded to: 2^-13 of a weight (1.2e-4).
 const START_STEP: f32 = 1.0 / 8192.0;
 
-/// Rounds the rows of `delta` (its first row caller frame `first`) at the target frames to
-/// [`START_STEP`], the start of their projection. A drag step changes the networks' output
+/// Rounds the rows of `delta` (its first row caller frame `first`) at the target frames, or
+/// with `every_row` all of them (preserve mode, where each is projected or checked:
+/// [`EditState::hold_frame`]), to [`START_STEP`], the start of their projection. A drag step changes the networks' output
 /// across their receptive field, but far from the edit by less than the last bits of an f32:
 /// rounded, those frames' starts are the same as before, and a session carries their
 /// projection instead of redoing it ([`EditState::project`]), which a one-shot edit, rounding
 /// alike, computes the same. 6e-5 of a weight at most, below anything the rig shows (a
 /// projection meets its controls to 0.005 cm).
-fn round_starts(delta: &mut Array2<f32>, first: usize, targets: &[(usize, usize)]) {
-    for (t, _) in frame_groups(targets) {
-        // Scaling by a power of two is exact, so the result is a multiple of the step.
-        delta.row_mut(t - first).mapv_inplace(|v| (v / START_STEP).round() * START_STEP);
+fn round_starts(delta: &mut Array2<f32>, first: usize, targets: &[(usize, usize)], every_row: bool) {
+    // Scaling by a power of two is exact, so the result is a multiple of the step.
+    let round = |v: f32| (v / START_STEP).round() * START_STEP;
+    match every_row {
+        true => delta.mapv_inplace(round),
+        false => frame_groups(targets).for_each(|(t, _)| delta.row_mut(t - first).mapv_inplace(round)),
     }
 }
 

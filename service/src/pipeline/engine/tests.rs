@@ -289,17 +289,41 @@ fn an_edit_keeps_the_controls_it_does_not_edit() {
 }
 
 #[test]
-fn a_held_control_fades_in_and_out_over_the_ramp() {
-    // Held fully on the ramp, the inner mouth width under a smile on S07-001 stepped 0.11 cm
-    // more between two frames than on the input, where the ramp met the frames beside it
-    // (those keep the networks' output); faded in with the ramp, 0.06.
+fn frames_beside_an_edit_keep_their_controls() {
+    // The networks spread an edit across their receptive field: beside a closed mouth on
+    // S07-001, on frames no edit asked to change, the lip gap moved by up to 0.107 cm. In
+    // preserve mode those frames are held on their curves, to half the projection's
+    // tolerance; farther than the receptive field they are the input's.
+    let Some((e, a, before)) = s07_head() else { return };
+    let after = e.controls(&e.edit(&a, &req(vec![set("lips_inner_vertical", 300, 330, 0.0, 4)], Mode::Preserve)).unwrap()).unwrap();
+    let ks: Vec<&String> = e.bundle().region("lower_face").unwrap().inputs.iter().filter(|i| e.rig().index(i).is_some()).collect();
+    assert_eq!(ks.len(), 6);
+    let mut worst = (0.0f32, "");
+    for t in (200..296).chain(334..430) {
+        for k in &ks {
+            let i = e.rig().index(k).unwrap();
+            let moved = (after.frames[[t, i]] - before.frames[[t, i]]).abs();
+            if moved > worst.0 {
+                worst = (moved, k);
+            }
+        }
+    }
+    assert!(worst.0 <= 0.0051, "{} moved {} cm beside the edit", worst.1, worst.0);
+}
+
+#[test]
+fn a_held_control_does_not_jump_where_the_ramp_meets_the_frames_beside() {
+    // Held fully on the ramp while the frames beside it kept the networks' output, the inner
+    // mouth width under a smile on S07-001 stepped 0.11 cm more between two frames than on the
+    // input, where the two met; faded in with the ramp, 0.06. Now the frames beside are held
+    // on the curves too, and the ramp holds fully: 0.035.
     let Some((e, a, before)) = s07_head() else { return };
     let offset = |control: &str| Edit { control: control.into(), range: FrameRange { start: 300, end: 330 }, op: EditOp::Offset(0.3), ramp: 4 };
     let after = e.controls(&e.edit(&a, &req(vec![offset("lip_corner_left"), offset("lip_corner_right")], Mode::Preserve)).unwrap()).unwrap();
     let k = e.rig().index("lips_inner_horizontal").unwrap();
     let step = |c: &ControlCurves, t: usize| c.frames[[t + 1, k]] - c.frames[[t, k]];
     let jump = (290..340).map(|t| (step(&after, t) - step(&before, t)).abs()).fold(0.0f32, f32::max);
-    assert!(jump < 0.08, "lips_inner_horizontal jumped {jump} cm between two frames");
+    assert!(jump < 0.05, "lips_inner_horizontal jumped {jump} cm between two frames");
 }
 
 #[test]
