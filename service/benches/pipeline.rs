@@ -643,6 +643,9 @@ fn coupling(engine: &Engine) {
         let ks: Vec<usize> = ops.iter().map(|(c, _)| rig.index(c).expect("control")).collect();
         let region = |k: usize| &engine.bundle().controls[k].region;
         let others: Vec<usize> = (0..ids.len()).filter(|k| region(*k) == region(ks[0]) && !ks.contains(k)).collect();
+        // The other regions' controls: their channels are not edited, but the edited region's
+        // move some of their landmarks on the rig (the brows the lids').
+        let elsewhere: Vec<usize> = (0..ids.len()).filter(|k| region(*k) != region(ks[0])).collect();
         let mut drift = vec![(0.0f64, 0.0f32); ids.len()];
         let mut spill = vec![(0.0f64, 0.0f32); ids.len()];
         let mut jump = vec![(0.0f64, 0.0f32); ids.len()];
@@ -660,7 +663,7 @@ fn coupling(engine: &Engine) {
             };
             let after = engine.controls(&engine.edit(anim, &req).expect("edit")).expect("controls").frames;
             for t in ranges.iter().flat_map(|r| r.start..r.end) {
-                let references = (0..ks.len()).map(|i| (ks[i], goal(t, i))).chain(others.iter().map(|&k| (k, before[[t, k]])));
+                let references = (0..ks.len()).map(|i| (ks[i], goal(t, i))).chain(others.iter().chain(&elsewhere).map(|&k| (k, before[[t, k]])));
                 for (k, reference) in references {
                     let d = (after[[t, k]] - reference).abs();
                     drift[k] = (drift[k].0 + f64::from(d), drift[k].1.max(d));
@@ -696,6 +699,7 @@ fn coupling(engine: &Engine) {
         };
         println!("coupling {label:<26} edited: {}", cells(&mut ks.iter(), &drift, n));
         println!("coupling {label:<26} others: {}", cells(&mut others.iter(), &drift, n));
+        println!("coupling {label:<26} other regions: {}", cells(&mut elsewhere.iter(), &drift, n));
         println!("coupling {label:<26} beside: {}", cells(&mut ks.iter().chain(&others), &spill, m));
         println!("coupling {label:<26} ramp steps: {}", cells(&mut others.iter(), &jump, edges));
     }
