@@ -14,7 +14,8 @@
 //! counts the frames that measure closed; `synth-fidelity` (only when named) synthesizes every
 //! real take from its own control curves and counts the closures that survive; `coupling` (only
 //! when named) edits one control or preset across every real take and measures how far the
-//! region's other controls moved, on the edited frames and beside them.
+//! region's other controls moved, on the edited frames and beside them, and the other regions'
+//! controls on the edited frames.
 //! Needs the committed bundle (`models/default`, or `$FACEDIT_BUNDLE`); the real take comes
 //! from `$FACEDIT_DATA` (default `../shared/data`), a synthetic animation otherwise.
 
