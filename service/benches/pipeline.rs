@@ -15,7 +15,7 @@
 //! real take from its own control curves and counts the closures that survive; `coupling` (only
 //! when named) edits one control or preset across every real take and measures how far the
 //! region's other controls moved, on the edited frames and beside them, and the other regions'
-//! controls on the edited frames.
+//! controls on the edited frames and beside them.
 //! Needs the committed bundle (`models/default`, or `$FACEDIT_BUNDLE`); the real take comes
 //! from `$FACEDIT_DATA` (default `../shared/data`), a synthetic animation otherwise.
 
@@ -622,7 +622,7 @@ fn synth_fidelity(engine: &Engine) {
 /// frames, the mean and largest distance between each edited control and its target, and each
 /// other control of the same region and its value measured on the input (the user asked for no
 /// change there). A smile should widen the corners, not open the mouth. Also the same beside the
-/// ranges, and across each ramp how much more the other controls step from frame to frame than
+/// ranges (every control, the other regions' on a line of their own), and across each ramp how much more the other controls step from frame to frame than
 /// on the input (mean of each ramp's largest, and the largest).
 fn coupling(engine: &Engine) {
     let takes = real_takes(&data_dir().join("takes"));
@@ -687,7 +687,7 @@ fn coupling(engine: &Engine) {
             // The 30 frames before and after each range's ramps: nothing was asked there.
             let beside = |r: &FrameRange| (r.start - 34..r.start - 4).chain(r.end + 4..(r.end + 34).min(anim.len()));
             for t in ranges.iter().flat_map(beside) {
-                for &k in ks.iter().chain(&others) {
+                for &k in ks.iter().chain(&others).chain(&elsewhere) {
                     let d = (after[[t, k]] - before[[t, k]]).abs();
                     spill[k] = (spill[k].0 + f64::from(d), spill[k].1.max(d));
                 }
@@ -702,6 +702,7 @@ fn coupling(engine: &Engine) {
         println!("coupling {label:<26} others: {}", cells(&mut others.iter(), &drift, n));
         println!("coupling {label:<26} other regions: {}", cells(&mut elsewhere.iter(), &drift, n));
         println!("coupling {label:<26} beside: {}", cells(&mut ks.iter().chain(&others), &spill, m));
+        println!("coupling {label:<26} beside, other regions: {}", cells(&mut elsewhere.iter(), &spill, m));
         println!("coupling {label:<26} ramp steps: {}", cells(&mut others.iter(), &jump, edges));
     }
 }

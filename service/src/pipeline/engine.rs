@@ -7,7 +7,8 @@
 //! around it (start aligned to the padding multiple, so the pooling grid matches a whole-sequence
 //! run) for the edited and the original curves; `delta = f(edited) − f(original)` is kept on the
 //! frames within the receptive field, resampled to the caller's frames and composed:
-//! - preserve: `input + delta`, so detail the networks cannot reproduce survives;
+//! - preserve: `input + delta`, so detail the networks cannot reproduce survives (every row of
+//!   the cluster the projection's start, rounded, then held on the curves: see below);
 //! - regenerate: `f(original) + delta`, i.e. the networks' output for the edited curves (on an
 //!   edited frame the projection's start: rounded to [`START_STEP`], see [`round_starts`]).
 //!
@@ -480,7 +481,8 @@ struct Cluster {
     factors: Vec<f32>,
     /// What a later edit in the same window needs to recompute only its own reach.
     passes: Passes,
-    /// How many projections computing it ran (the other target frames were carried).
+    /// How many projections computing it ran, frames held beside an edit included (the
+    /// others were carried).
     projections: usize,
 }
 
@@ -946,14 +948,20 @@ impl EditState {
     /// Holds frame `t`, which no edit targets, on the curves (preserve mode): where the networks'
     /// spread of an edit nearby (its delta row `net`) moves one of the region's controls off
     /// its value, the region's own channels are projected back onto them, the least that meets
-    /// them to half the tolerance. The input's weights meet them, so that is always in reach;
+    /// them to half the tolerance. The input's weights meet them, so that is in reach (but
+    /// for a weight above 1, which real takes carry up to 1.076 and composition clamps);
     /// what the controls do not measure of the spread (the networks' coarticulation) stays.
     /// Without this, a closed mouth's networks opened the lips up to 1.29 cm wider just after
     /// its ramp, on frames no edit asked to change. True when the channels moved.
+    ///
+    /// The projection follows the distances alone ([`Projector::project_distances`]): with
+    /// the gap vectors' direction too, beside a mouth opened at once it met the curves with
+    /// channels they barely measure pushed to their bounds (both `cheekSquint` at 1 for one
+    /// frame, a reviewer's find).
     fn hold_frame(&self, r: usize, t: usize, net: ArrayView1<f32>, s: &mut FrameScratch) -> bool {
         s.ks.clone_from(&self.engine.regions()[r].controls);
         self.start_projection(r, t, net, s);
-        s.projector.project(self.engine.rig(), &mut s.w, &s.ks, &s.chans, &s.goal)
+        s.projector.project_distances(self.engine.rig(), &mut s.w, &s.ks, &s.chans, &s.goal)
     }
 
     /// Frame `t` composed with the networks' delta row `net` into `s.w`, its unlocked own
@@ -1259,12 +1267,12 @@ const START_STEP: f32 = 1.0 / 8192.0;
 
 /// Rounds the rows of `delta` (its first row caller frame `first`) at the target frames, or
 /// with `every_row` all of them (preserve mode, where each is projected or checked:
-/// [`EditState::hold_frame`]), to [`START_STEP`], the start of their projection. A drag step changes the networks' output
-/// across their receptive field, but far from the edit by less than the last bits of an f32:
-/// rounded, those frames' starts are the same as before, and a session carries their
-/// projection instead of redoing it ([`EditState::project`]), which a one-shot edit, rounding
-/// alike, computes the same. 6e-5 of a weight at most, below anything the rig shows (a
-/// projection meets its controls to 0.005 cm).
+/// [`EditState::hold_frame`]), to [`START_STEP`], the start of their projection. A drag step
+/// changes the networks' output across their receptive field, but far from the edit by less
+/// than the last bits of an f32: rounded, those frames' starts are the same as before, and a
+/// session carries their projection instead of redoing it ([`EditState::project`]), which a
+/// one-shot edit, rounding alike, computes the same. 6e-5 of a weight at most, below anything
+/// the rig shows (a projection meets its controls to 0.005 cm).
 fn round_starts(delta: &mut Array2<f32>, first: usize, targets: &[(usize, usize)], every_row: bool) {
     // Scaling by a power of two is exact, so the result is a multiple of the step.
     let round = |v: f32| (v / START_STEP).round() * START_STEP;

@@ -137,6 +137,21 @@ impl Projector {
     /// distances themselves (finishes where a gap direction cannot be held); the better after
     /// its line search wins, the first on a tie. Returns false when nothing changed.
     pub fn project(&mut self, rig: &ControlRig, w: &mut Array1<f32>, ks: &[usize], chans: &[usize], goal: &[f64]) -> bool {
+        self.descend(rig, w, (ks, chans, goal), true)
+    }
+
+    /// [`Self::project`] following the distances alone, for a frame whose controls are near
+    /// their goals (held beside an edit): the gap vectors' direction asks for the start's
+    /// gap directions too, and from a start the networks moved a little it met them with
+    /// channels the distances barely measure pushed to their bounds (`cheekSquint` at 1 on
+    /// one frame, `noseSneer` at 0.3 on the next).
+    pub fn project_distances(&mut self, rig: &ControlRig, w: &mut Array1<f32>, ks: &[usize], chans: &[usize], goal: &[f64]) -> bool {
+        self.descend(rig, w, (ks, chans, goal), false)
+    }
+
+    /// The Gauss-Newton iterations of [`Self::project`], with or without the gap vectors'
+    /// direction.
+    fn descend(&mut self, rig: &ControlRig, w: &mut Array1<f32>, (ks, chans, goal): (&[usize], &[usize], &[f64]), gaps: bool) -> bool {
         self.values.clear();
         self.values.resize(ks.len(), 0.0);
         for (c, v) in self.candidates.iter_mut().zip(&mut self.candidate_values) {
@@ -154,7 +169,7 @@ impl Projector {
             self.dist_r.clear();
             self.dist_r.extend(goal.iter().zip(&self.values).map(|(g, v)| g - v));
             let found = [
-                self.steps[0].bounded(w.view(), chans, &self.lin.gap_j, &self.lin.gap_r),
+                gaps && self.steps[0].bounded(w.view(), chans, &self.lin.gap_j, &self.lin.gap_r),
                 self.steps[1].bounded(w.view(), chans, &self.lin.dist_j, &self.dist_r),
             ];
             let mut best: Option<(Miss, usize)> = None;

@@ -105,10 +105,11 @@ impl EditSession {
         &self.state.output
     }
 
-    /// How many frame projections onto the edited controls the last [`Self::compute`] ran,
-    /// the costliest part of a step: on the frames edited since, those new to a cluster, and
+    /// How many frame projections the last [`Self::compute`] ran, the costliest part of a
+    /// step: onto the edited controls on the frames edited since, those new to a cluster, and
     /// those whose networks' output moved enough to change the projection's start (see
-    /// `engine`, "Incremental updates"); a frame re-projected for its gaze counts twice.
+    /// `engine`, "Incremental updates"), and in preserve mode the holds of the frames beside
+    /// the edits alike; a frame re-projected for its gaze counts twice.
     pub fn projections(&self) -> usize {
         self.state.projections
     }

@@ -713,3 +713,26 @@ fn frame_times_that_would_make_millions_of_model_frames_are_refused() {
     assert_invalid(e.clean(&a, 1.0), "timecodes");
 }
 
+
+#[test]
+fn a_frame_held_beside_an_edit_does_not_pop() {
+    // Beside a mouth opened at once (testset, ramp 0), the hold's projection once met a
+    // frame's curves with both cheekSquint channels pushed to 1 (frame 946 beside 950..970,
+    // 925 beside 900..920), a one-frame flash. Beside an opening every 50 frames, no channel
+    // may step from one frame to the next by more than 0.08 more than on the input: 0.046 at
+    // most now, at least 0.056 with the networks' spread unheld, 1.0 before.
+    let Some(e) = default_engine() else { return };
+    let Some(a) = testutil::real_take("neurosync-trainer/testset.csv") else { return };
+    for start in (100..a.len() - 100).step_by(50) {
+        let range = FrameRange { start, end: start + 20 };
+        let edits = Preset::OpenMouth { value: 2.0 }.expand(range, 0, e.rig(), a.fps);
+        let out = e.edit(&a, &req(edits, Mode::Preserve)).unwrap();
+        let beside = (1..a.len()).filter(|t| *t < start || *t > range.end);
+        let step = |f: &Array2<f32>, t: usize, c: usize| f[[t, c]] - f[[t - 1, c]];
+        let (jump, t, c) = beside
+            .flat_map(|t| (0..a.names.len()).map(move |c| (t, c)))
+            .map(|(t, c)| ((step(&out.frames, t, c) - step(&a.frames, t, c)).abs(), t, c))
+            .fold((0.0f32, 0, 0), |m, x| if x.0 > m.0 { x } else { m });
+        assert!(jump <= 0.08, "{} stepped {jump} more than on the input at frame {t} (edit at {start})", a.names[c]);
+    }
+}
