@@ -201,8 +201,8 @@ pub struct Lock {
 #[serde(rename_all = "snake_case")]
 pub enum Mode {
     /// original + f(edited) − f(original): detail the networks cannot reproduce survives, frames
-    /// far from every edit are bit-identical, frames near one keep their control values (to
-    /// 0.005 cm), no edits returns the input exactly.
+    /// far from every edit are bit-identical, frames near one keep the edited region's control
+    /// values (to 0.005 cm), no edits returns the input exactly.
     #[default]
     Preserve,
     /// The networks' output for the edited controls (the paper's system).

@@ -57,6 +57,7 @@ pub struct SessionOptions {
     /// Most frames per `frames` message, at least 1 (the server's largest when more); the
     /// server's default when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(range(min = 1))]
     pub window_frames: Option<usize>,
 }
 

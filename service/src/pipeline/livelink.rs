@@ -16,7 +16,8 @@ use super::engine::PipelineError;
 pub struct TimecodeTimes {
     /// Seconds from the first frame.
     pub times: Vec<f64>,
-    /// Frame rate from the median step over the steps that are not gaps, rounded to 0.01.
+    /// Frame rate: the mean over the steps that are not gaps (at most 1.5 median steps),
+    /// rounded to 0.01.
     pub fps: f64,
     /// Some step is longer than 1.5 median steps (dropped frames).
     pub has_gaps: bool,

@@ -226,7 +226,7 @@ impl Pool {
         progress.advance(job, finished, failed);
         let (take, ms) = (job.rel.display(), started.elapsed().as_millis() as u64);
         match outcome {
-            Ok(frames) if !progress.visible() => tracing::info!(%take, ?frames, ms, "written"),
+            Ok(frames) if !progress.visible() => tracing::info!(%take, frames = *frames, ms, "written"),
             Ok(_) => {}
             Err(err) => {
                 progress.note(&format!("FAILED {}: {err}", job.input.display()));
