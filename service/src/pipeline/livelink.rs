@@ -348,9 +348,9 @@ pub fn synthesized_take(anim: Animation) -> Animation {
 }
 
 /// `anim` written over the CSV it was read from: every record whose cells all hold the
-/// animation's values is copied as it was (line ending, quoting, digits), the others are
-/// rebuilt from their own fields with only the changed cells rewritten. `None` when the
-/// animation no longer fits its source (other columns, frames or timecodes).
+/// animation's values is copied as it was (line ending, quoting, digits), the others with
+/// only the changed cells rewritten (the others' text as it was, quotes and spaces kept).
+/// `None` when the animation no longer fits its source (other columns, frames or timecodes).
 fn rewrite(src: &CsvSource, anim: &Animation) -> Option<String> {
     let mut reader = reader(&src.text);
     let columns = Columns::of(reader.headers().ok()?);
@@ -379,15 +379,31 @@ fn rewrite(src: &CsvSource, anim: &Animation) -> Option<String> {
         if changed.is_empty() {
             out.push_str(raw);
         } else {
-            let mut fields: Vec<String> = record.iter().map(str::to_owned).collect();
-            for (k, c) in changed {
-                fields[c] = format!("{}", row[k]);
-            }
             // The blank lines before it and its line ending, as they were.
             let body = raw.trim_start_matches(['\r', '\n']);
+            let line = body.trim_end_matches(['\r', '\n']);
             out.push_str(&raw[..raw.len() - body.len()]);
-            push_record(&mut out, &fields);
-            out.push_str(&body[body.trim_end_matches(['\r', '\n']).len()..]);
+            let cells = raw_fields(line);
+            match cells.len() == record.len() {
+                true => {
+                    let mut cells: Vec<std::borrow::Cow<str>> = cells.into_iter().map(Into::into).collect();
+                    for (k, c) in changed {
+                        // A number never needs quotes.
+                        cells[c] = format!("{}", row[k]).into();
+                    }
+                    out.push_str(&cells.join(","));
+                }
+                // Not split as the reader split it (a quote inside an unquoted field):
+                // rebuilt from its fields.
+                false => {
+                    let mut fields: Vec<String> = record.iter().map(str::to_owned).collect();
+                    for (k, c) in changed {
+                        fields[c] = format!("{}", row[k]);
+                    }
+                    push_record(&mut out, &fields);
+                }
+            }
+            out.push_str(&body[line.len()..]);
         }
         t += 1;
     }
@@ -395,6 +411,24 @@ fn rewrite(src: &CsvSource, anim: &Animation) -> Option<String> {
     // trailing blank lines.
     out.push_str(src.text.get(start..)?);
     (t == anim.len()).then_some(out)
+}
+
+/// The fields of one CSV record's text (no line ending) as written, quotes and spaces kept:
+/// split at the commas outside quotes.
+fn raw_fields(line: &str) -> Vec<&str> {
+    let (mut fields, mut start, mut quoted) = (Vec::new(), 0, false);
+    for (i, b) in line.bytes().enumerate() {
+        match b {
+            b'"' => quoted = !quoted,
+            b',' if !quoted => {
+                fields.push(&line[start..i]);
+                start = i + 1;
+            }
+            _ => {}
+        }
+    }
+    fields.push(&line[start..]);
+    fields
 }
 
 /// `fields` as one CSV record (no line ending), quoted where a field needs it.
@@ -620,6 +654,11 @@ mod tests {
         a.frames[[1, 0]] = 0.75;
         let expected = text.replace("00:00:00:02.000,2,0.2,0.0000000000", "00:00:00:02.000,2,0.75,0.0000000000");
         assert_eq!(write(&a).unwrap(), expected, "only the changed cell is rewritten");
+        // The other cells of a changed row keep their text: quotes, spaces, digits.
+        let quoted = "Timecode,BlendShapeCount,JawOpen,HeadYaw\n\"00:00:00:00.000\", 1 ,0.1,\"-0.50\"\n";
+        let mut q = parse(quoted, None).unwrap();
+        q.frames[[0, 0]] = 0.25;
+        assert_eq!(write(&q).unwrap(), quoted.replace(",0.1,", ",0.25,"));
         // An animation that no longer fits its source is written in the standard layout.
         let other = Animation { names: vec!["jawOpen".into(), "HeadYaw".into()], ..a };
         assert!(write(&other).unwrap().starts_with("Timecode,BlendShapeCount,jawOpen,HeadYaw\n"));
