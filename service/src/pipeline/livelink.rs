@@ -6,6 +6,8 @@
 //! rate, `.mmm` the sub-frame fraction), never assumed. Rotations and any unknown numeric columns
 //! are kept as columns; timecodes are written back unchanged.
 
+use std::borrow::Cow;
+
 use ndarray::Array2;
 
 use super::anim::{Animation, LostRow};
@@ -383,26 +385,18 @@ fn rewrite(src: &CsvSource, anim: &Animation) -> Option<String> {
             let body = raw.trim_start_matches(['\r', '\n']);
             let line = body.trim_end_matches(['\r', '\n']);
             out.push_str(&raw[..raw.len() - body.len()]);
-            let cells = raw_fields(line);
-            match cells.len() == record.len() {
-                true => {
-                    let mut cells: Vec<std::borrow::Cow<str>> = cells.into_iter().map(Into::into).collect();
-                    for (k, c) in changed {
-                        // A number never needs quotes.
-                        cells[c] = format!("{}", row[k]).into();
-                    }
-                    out.push_str(&cells.join(","));
-                }
-                // Not split as the reader split it (a quote inside an unquoted field):
-                // rebuilt from its fields.
-                false => {
-                    let mut fields: Vec<String> = record.iter().map(str::to_owned).collect();
-                    for (k, c) in changed {
-                        fields[c] = format!("{}", row[k]);
-                    }
-                    push_record(&mut out, &fields);
-                }
+            let raw_cells = raw_fields(line);
+            let mut cells: Vec<Cow<str>> = match raw_cells.len() == record.len() {
+                true => raw_cells.into_iter().map(Cow::Borrowed).collect(),
+                // Not split as the reader split it (a quote inside an unquoted field): its
+                // fields, quoted where they need it.
+                false => record.iter().map(quoted).collect(),
+            };
+            for (k, c) in changed {
+                // A number never needs quotes.
+                cells[c] = format!("{}", row[k]).into();
             }
+            out.push_str(&cells.join(","));
             out.push_str(&body[line.len()..]);
         }
         t += 1;
@@ -431,19 +425,11 @@ fn raw_fields(line: &str) -> Vec<&str> {
     fields
 }
 
-/// `fields` as one CSV record (no line ending), quoted where a field needs it.
-fn push_record(out: &mut String, fields: &[String]) {
-    for (i, f) in fields.iter().enumerate() {
-        if i > 0 {
-            out.push(',');
-        }
-        if f.contains([',', '"', '\n', '\r']) {
-            out.push('"');
-            out.push_str(&f.replace('"', "\"\""));
-            out.push('"');
-        } else {
-            out.push_str(f);
-        }
+/// A CSV field's text: quoted where it needs it.
+fn quoted(field: &str) -> Cow<'_, str> {
+    match field.contains([',', '"', '\n', '\r']) {
+        true => format!("\"{}\"", field.replace('"', "\"\"")).into(),
+        false => field.into(),
     }
 }
 
@@ -631,9 +617,8 @@ mod tests {
 
     #[test]
     fn a_rebuilt_record_quotes_what_needs_it() {
-        let mut out = String::new();
-        push_record(&mut out, &["a".into(), "b,c".into(), "d\"e".into(), "".into()]);
-        assert_eq!(out, "a,\"b,c\",\"d\"\"e\",");
+        let fields: Vec<Cow<str>> = ["a", "b,c", "d\"e", ""].into_iter().map(quoted).collect();
+        assert_eq!(fields.join(","), "a,\"b,c\",\"d\"\"e\",");
     }
 
     #[test]

@@ -713,7 +713,6 @@ fn frame_times_that_would_make_millions_of_model_frames_are_refused() {
     assert_invalid(e.clean(&a, 1.0), "timecodes");
 }
 
-
 #[test]
 fn a_frame_held_beside_an_edit_does_not_pop() {
     // Beside a mouth opened at once (testset, ramp 0), the hold's projection once met a
