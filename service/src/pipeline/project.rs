@@ -140,11 +140,9 @@ impl Projector {
         self.descend(rig, w, (ks, chans, goal), true)
     }
 
-    /// [`Self::project`] following the distances alone, for a frame whose controls are near
-    /// their goals (held beside an edit): the gap vectors' direction asks for the start's
-    /// gap directions too, and from a start the networks moved a little it met them with
-    /// channels the distances barely measure pushed to their bounds (`cheekSquint` at 1 on
-    /// one frame, `noseSneer` at 0.3 on the next).
+    /// [`Self::project`] following the distances alone: the gap vectors' direction asks for
+    /// the start's gap directions too, which a frame held beside an edit need not keep (why:
+    /// `EditState::hold_frame`).
     pub fn project_distances(&mut self, rig: &ControlRig, w: &mut Array1<f32>, ks: &[usize], chans: &[usize], goal: &[f64]) -> bool {
         self.descend(rig, w, (ks, chans, goal), false)
     }
