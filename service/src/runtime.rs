@@ -5,7 +5,7 @@
 //! which lets tract unify the U-Net's skip concatenations, then decluttered once. Running a
 //! symbolic plan re-derives shapes and picks kernels on every call, so for each padded length a
 //! *concretised* plan (`k` bound, then optimised) is built on first use and cached (the most
-//! recently used [`MAX_PLANS`] per region). Plans are immutable and shared across threads
+//! recently used `MAX_PLANS` per region). Plans are immutable and shared across threads
 //! (`Arc`); every call spawns its own cheap state, so `RegionModel` is `Send + Sync` and can run
 //! inside `spawn_blocking` from any thread.
 //!

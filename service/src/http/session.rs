@@ -1,6 +1,6 @@
 //! The WebSocket editing session at `/v1/session` (messages in `facedit_proto::ws`).
 //!
-//! One task per connection runs [`session`]: it waits for `open`, then handles `edit` and
+//! One task per connection runs `session`: it waits for `open`, then handles `edit` and
 //! `export` in order. Edits that arrive while one is being computed wait in the socket; when the
 //! loop comes back it reads every edit already there, stages them all (cheap) and computes once
 //! (inference), so a burst is folded and the server never falls behind without bound. Session

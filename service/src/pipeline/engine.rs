@@ -10,7 +10,7 @@
 //! - preserve: `input + delta`, so detail the networks cannot reproduce survives (every row of
 //!   the cluster the projection's start, rounded, then held on the curves: see below);
 //! - regenerate: `f(original) + delta`, i.e. the networks' output for the edited curves (on an
-//!   edited frame the projection's start: rounded to [`START_STEP`], see [`round_starts`]).
+//!   edited frame the projection's start: rounded to `START_STEP`, see `round_starts`).
 //!
 //! Frames outside every cluster's reach are copied from the input, bit for bit.
 //!
@@ -36,8 +36,8 @@
 //! cluster: each network pass is re-run only on a sub-window around the frames whose input
 //! changed and spliced in, misses are redone only on the frames those passes changed, the
 //! projection only on the frames edited since, those new to the cluster and those whose start
-//! (the networks' delta, rounded: [`round_starts`]) changed, and everything else is carried
-//! over ([`Passes`]). The result is bit for bit the full recomputation, so a session still
+//! (the networks' delta, rounded: `round_starts`) changed, and everything else is carried
+//! over (`Passes`). The result is bit for bit the full recomputation, so a session still
 //! equals a one-shot edit. The cost is that of the edit's reach (edit ± 2 receptive fields of
 //! output when the re-run fires), not of the cluster; only a change of the re-run's trigger
 //! (the worst miss over the cluster crossing the threshold) recomputes the whole second pass.

@@ -7,7 +7,7 @@
 //! - [`shard`]: `--shard i/N`, the split of a library across an Indexed Job's pods.
 //! - [`runner`]: the worker pool over takes, one failure never stopping the others.
 //! - [`atomic`]: temp file + fsync + rename, so no output is ever half written.
-//! - [`backend`]: the `Backend` seam and `Operation`; [`local`] (in-process engine, with
+//! - [`backend`](mod@backend): the `Backend` seam and `Operation`; [`local`] (in-process engine, with
 //!   [`convert`] for the JSON files and edit scripts) and [`remote`] (`--server`, with [`retry`]).
 //! - [`progress`]: the progress bar and the end-of-run summary.
 //! - [`signals`]: SIGINT / SIGTERM stop the batch gracefully, a second one at once.
