@@ -15,7 +15,8 @@
 //! real take from its own control curves and counts the closures that survive; `coupling` (only
 //! when named) edits one control or preset across every real take and measures how far the
 //! region's other controls moved, on the edited frames and beside them, and the other regions'
-//! controls on the edited frames and beside them.
+//! controls on the edited frames and beside them; `pops` (only when named) makes strong edits
+//! across every real take and counts the one-frame pops they put on the blendshape channels.
 //! Needs the committed bundle (`models/default`, or `$FACEDIT_BUNDLE`); the real take comes
 //! from `$FACEDIT_DATA` (default `../shared/data`), a synthetic animation otherwise.
 
@@ -422,6 +423,9 @@ fn main() {
     if named("coupling") {
         coupling(&engine);
     }
+    if named("pops") {
+        pops(&engine);
+    }
 }
 
 /// The window lengths `inference` times: `$FACEDIT_LENGTHS` (comma-separated), as
@@ -704,6 +708,61 @@ fn coupling(engine: &Engine) {
         println!("coupling {label:<26} beside: {}", cells(&mut ks.iter().chain(&others), &spill, m));
         println!("coupling {label:<26} beside, other regions: {}", cells(&mut elsewhere.iter(), &spill, m));
         println!("coupling {label:<26} ramp steps: {}", cells(&mut others.iter(), &jump, edges));
+    }
+}
+
+/// One-frame pops: strong but legal edits (the kind a user drags to) over 30 frames every 150
+/// on every real take, all of a take's in one edit, in both modes. On each edited span (its
+/// range, ramps and a frame either side) a channel pops at frame t when it leaves both its
+/// neighbours in the same direction: by the smaller of the two steps. Counted is how much more
+/// a cell pops on the output than on the input; per case, the edited frames with a cell over
+/// 0.1 and over 0.3, the mean of each frame's largest, and the largest, with where it is.
+fn pops(engine: &Engine) {
+    let takes = real_takes(&data_dir().join("takes"));
+    let rig = engine.rig();
+    fn plain(control: &'static str, op: EditOp, ramp: usize) -> impl Fn(FrameRange, f64) -> Vec<Edit> {
+        move |range, _fps| vec![Edit { control: control.to_owned(), range, op: op.clone(), ramp }]
+    }
+    let preset = |p: Preset, ramp: usize| move |range: FrameRange, fps: f64| p.expand(range, ramp, rig, fps);
+    type Cases<'a> = Vec<(&'static str, Box<dyn Fn(FrameRange, f64) -> Vec<Edit> + 'a>)>;
+    let cases: Cases = vec![
+        ("open_mouth 4.5, ramp 4", Box::new(preset(Preset::OpenMouth { value: 4.5 }, 4))),
+        ("close_mouth, ramp 0", Box::new(preset(Preset::CloseMouth, 0))),
+        ("close_mouth, ramp 4", Box::new(preset(Preset::CloseMouth, 4))),
+        ("smile 1.0, ramp 4", Box::new(preset(Preset::Smile { amount: 1.0 }, 4))),
+        ("upper_lip_protrusion -0.4, ramp 3", Box::new(plain("upper_lip_protrusion", EditOp::Offset(-0.4), 3))),
+        ("brow_inner_right +0.5, ramp 3", Box::new(plain("brow_inner_right", EditOp::Offset(0.5), 3))),
+        ("raise_brows -0.3, ramp 4", Box::new(preset(Preset::RaiseBrows { amount: -0.3 }, 4))),
+        ("eyelid_left 0.05 (wink), ramp 3", Box::new(plain("eyelid_left", EditOp::Set(SetValue::Constant(0.05)), 3))),
+    ];
+    println!("## pops: 30 frames every 150, on {} real takes; pop = excess over the input's", takes.len());
+    for mode in [Mode::Preserve, Mode::Regenerate] {
+        for (label, edits_at) in &cases {
+            let (mut frames, mut over_01, mut over_03, mut sum) = (0usize, 0usize, 0usize, 0.0f64);
+            let mut worst = (0.0f32, String::new());
+            for (name, anim) in &takes {
+                let ranges: Vec<FrameRange> = (75..anim.len().saturating_sub(75)).step_by(150).map(|t| FrameRange { start: t, end: t + 30 }).collect();
+                let edits: Vec<Edit> = ranges.iter().flat_map(|r| edits_at(*r, anim.fps)).collect();
+                let reach = edits.iter().map(|e| e.ramp).max().unwrap_or(0) + 1;
+                let out = engine.edit(anim, &EditRequest { edits, locks: vec![], mode }).expect("edit").frames;
+                let pop = |a: &Array2<f32>, t: usize, c: usize| {
+                    let (before, after) = (a[[t, c]] - a[[t - 1, c]], a[[t, c]] - a[[t + 1, c]]);
+                    if before * after > 0.0 { before.abs().min(after.abs()) } else { 0.0 }
+                };
+                for t in ranges.iter().flat_map(|r| r.start - reach..(r.end + reach).min(anim.len() - 1)) {
+                    let (c, most) = (0..anim.names.len()).map(|c| (c, pop(&out, t, c) - pop(&anim.frames, t, c))).fold((0, 0.0f32), |m, x| if x.1 > m.1 { x } else { m });
+                    frames += 1;
+                    over_01 += usize::from(most > 0.1);
+                    over_03 += usize::from(most > 0.3);
+                    sum += f64::from(most);
+                    if most > worst.0 {
+                        worst = (most, format!("{name} frame {t} {}", anim.names[c]));
+                    }
+                }
+            }
+            let mode = format!("{mode:?}");
+            println!("pops {mode:<10} {label:<34} {over_01:>4} frames over 0.1, {over_03:>4} over 0.3 of {frames}; mean {:.4}, max {:.3} ({})", sum / frames.max(1) as f64, worst.0, worst.1);
+        }
     }
 }
 
