@@ -995,6 +995,99 @@ const tests = [
     },
   },
   {
+    name: 'a take without some regions: their lanes and presets are not offered; a refused edit (live, after a mode change, after a reconnect) keeps the others and says so',
+    fn: async (ctx) => {
+      const page = await newPage(ctx.context, ctx.base);
+      try {
+        await page.waitForFunction(() => window.facedit?.model, null, { timeout: 20000 });
+        // The demo with its mouth, jaw, cheek and tongue channels only (no eyes, no brows), as an
+        // audio-driven generator writes takes.
+        const demo = generateDemo(DEMOS.find((d) => d.id === 'talk-8s'));
+        const keep = demo.names.map((n, i) => i).filter((i) => /^(jaw|mouth|cheek|tongue)/i.test(demo.names[i]));
+        const C = demo.names.length, T = demo.frames.length / C;
+        const frames = new Float32Array(T * keep.length);
+        for (let t = 0; t < T; t++) keep.forEach((c, j) => { frames[t * keep.length + j] = demo.frames[t * C + c]; });
+        const part = { ...demo, names: keep.map((i) => demo.names[i]), frames };
+        const text = toCSV(part);
+        await openTake(page, { name: 'mouth-only.csv', mimeType: 'text/csv', buffer: Buffer.from(text) });
+        const offered = await page.evaluate(() => ({
+          lanes: window.facedit.timeline.lanes.map((l) => window.facedit.doc.ids[l.k]),
+          presets: Object.fromEntries([...document.querySelectorAll('[data-preset]')].map((b) => [b.dataset.preset, b.disabled ? b.title : 'enabled'])),
+          info: [...document.querySelectorAll('.msg.info')].map((m) => m.textContent).join(' | '),
+        }));
+        check(offered.lanes.length === 6 && offered.lanes.every((id) => /lip/.test(id)), `lanes offered: ${offered.lanes}`);
+        check(/eyelids channels/.test(offered.presets.insert_blink) && /upper_face channels/.test(offered.presets.raise_brows)
+          && offered.presets.smile === 'enabled' && offered.presets.close_mouth === 'enabled', `presets: ${JSON.stringify(offered.presets)}`);
+        check(/no channels of the .*eyelids/.test(offered.info), `no note on the regions left out: ${offered.info}`);
+        // A lip edit the service accepts.
+        const from = await lanePoint(page, 'lip_corner_left', 100);
+        await drag(page, from, { x: from.x, y: from.y - 30 });
+        await idle(page);
+        // A page that did not know (a service without `regions` in GET /v1/model): an eyelid
+        // edit goes in one message with a lip one. The service refuses that message; the lip edit
+        // goes again and stays, the eyelid one is taken back and named.
+        const sneak = (f, alsoLip) => page.evaluate(({ f, alsoLip }) => {
+          const { doc, session } = window.facedit;
+          doc.unwritable.delete('eyelid_left');
+          const k = doc.ids.indexOf('eyelid_left');
+          const before = doc.snapshot(k, f, f + 20);
+          doc.write(k, f, new Float32Array(20).fill(0.05));
+          const changes = [{ k, start: f, before }];
+          if (alsoLip) {
+            const r = doc.ids.indexOf('lip_corner_right');
+            const b = doc.snapshot(r, f, f + 20);
+            doc.write(r, f, Array.from(b, (v) => v + 0.5));
+            changes.push({ k: r, start: f, before: b });
+          }
+          doc.commit(changes, 'test');
+          if (alsoLip) session.flush();
+          else doc.dirty.clear(); // not sent: only a replay carries it
+        }, { f, alsoLip });
+        const lipsMoved = (id, f) => page.evaluate(({ id, f }) => {
+          const { doc } = window.facedit;
+          const k = doc.ids.indexOf(id);
+          let w = 0;
+          for (let t = f - 20; t < f + 20; t++) for (let c = 0; c < doc.C; c++) w = Math.max(w, Math.abs(doc.weights[t * doc.C + c] - doc.anim.frames[t * doc.C + c]));
+          return { weights: w, target: doc.target[f * doc.K + k] - doc.original[f * doc.K + k],
+            lid: doc.target[(f + 5) * doc.K + doc.ids.indexOf('eyelid_left')] === doc.original[(f + 5) * doc.K + doc.ids.indexOf('eyelid_left')],
+            lidOffered: !doc.unwritable.has('eyelid_left') };
+        }, { id, f });
+        await sneak(200, true);
+        await errorShown(page, /refused the edit of eyelid_left \(frames 200–219\): the animation has none of the eyelids channels.*taken back; your other edits stay/);
+        await idle(page);
+        let st = await lipsMoved('lip_corner_right', 210);
+        check(st.weights > 1e-3 && st.target > 0.4 && st.lid && !st.lidOffered, `the lip edit sent with the refused one: ${JSON.stringify(st)}`);
+        // A replay (mode change, then a lost connection) that carries a refused edit: the other
+        // edits are in the new session, and the page names what was refused instead of "re-applied".
+        const exported = async (file) => {
+          const out = await exportCSV(page, file);
+          const rows = Array.from({ length: T }, (_, t) => Array.from(frames.subarray(t * keep.length, (t + 1) * keep.length)));
+          return new Set(differingFrames(part.names, rows, out.names, out.rows, 1e-6));
+        };
+        for (const [how, re, f] of [
+          ['mode', /^Mode regenerate: session re-opened, but the service refused the edit of eyelid_left \(frames 300–319\).*Your other edits are re-applied/, 300],
+          ['reconnect', /^Reconnected: session re-opened, but the service refused the edit of eyelid_left \(frames 150–169\).*Your other edits are re-applied/, 150],
+        ]) {
+          await page.evaluate(() => document.querySelectorAll('.msg').forEach((m) => m.remove()));
+          await sneak(f, false);
+          if (how === 'mode') await page.selectOption('#mode', 'regenerate');
+          else await page.evaluate(() => window.facedit.session.ws.close());
+          await errorShown(page, re, 30000);
+          await idle(page);
+          const said = await page.$$eval('.msg', (ms) => ms.map((m) => m.textContent));
+          check(!said.some((m) => /and edits re-applied/.test(m)), `${how}: the page claims success: ${said}`);
+          const changed = await exported(`mouth-only-after-${how}.csv`);
+          check(changed.has(100) && changed.has(210), `${how}: the lip edits are not in the export (changed frames ${[...changed].slice(0, 10)}…)`);
+          st = await lipsMoved('lip_corner_left', 100);
+          check(st.lid && !st.lidOffered, `${how}: the refused eyelid edit: ${JSON.stringify(st)}`);
+        }
+        check(page.errors.length === 0, `page errors: ${page.errors}`);
+      } finally {
+        await page.close();
+      }
+    },
+  },
+  {
     name: 'real take from ../shared/data: close the mouth, export',
     skip: fs.existsSync(REAL_TAKE) ? null : `${REAL_TAKE} not found`,
     fn: async (ctx) => {

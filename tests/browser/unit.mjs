@@ -136,6 +136,53 @@ export const unitTests = [
     },
   },
   {
+    name: 'unit: a refused edit message: its other ops go again, the refused one is taken back to what the service holds',
+    fn: () => {
+      const doc = docOf(new Array(40).fill(1));
+      // An accepted edit of control 0, then one message with edits of both controls.
+      doc.write(0, 0, new Float32Array(5).fill(2));
+      doc.takePending();
+      doc.accept();
+      doc.write(0, 10, new Float32Array(5).fill(3));
+      doc.write(1, 20, new Float32Array(5).fill(4));
+      const sent = doc.takePending();
+      check(sent.ops.length === 2 && sent.ops[1].control === 'lip_corner_left', `sent ${JSON.stringify(sent.ops.map((o) => o.control))}`);
+      const r = doc.refuse('ops[1].op', 'the animation has none of the … channels');
+      check(r && r.control === 'lip_corner_left' && r.start === 20 && r.end === 25, `refused ${JSON.stringify(r)}`);
+      check(col(doc, 1).every((v) => v === 3) && col(doc)[0] === 2 && col(doc)[10] === 3, 'the refused stretch is not back to what the service holds');
+      const again = doc.takePending();
+      check(again.ops.length === 1 && again.ops[0].control === 'lips_inner_vertical' && again.ops[0].start === 10, `re-sent ${JSON.stringify(again.ops)}`);
+      // Not offered any more: a replay and later edits leave it out.
+      check(doc.locked(1, 0), 'the refused control can still be edited');
+      doc.target[30 * doc.K + 1] = 9;
+      doc.replay();
+      const rep = doc.takePending();
+      check(rep.ops.every((o) => o.control === 'lips_inner_vertical'), `replay ${JSON.stringify(rep.ops.map((o) => o.control))}`);
+      // A replay refused on its first op: the rest goes again.
+      const d2 = docOf(new Array(40).fill(1));
+      d2.target[2 * d2.K] = 2;
+      d2.target[5 * d2.K + 1] = 2;
+      d2.replay();
+      d2.takePending();
+      check(d2.refuse('ops[0].values[0]', 'no') !== null, 'not refused');
+      const rest = d2.takePending();
+      check(rest.ops.length === 1 && rest.ops[0].control === 'lip_corner_left', `after the refusal ${JSON.stringify(rest.ops)}`);
+    },
+  },
+  {
+    name: "unit: the controls a take cannot be edited on, from GET /v1/model's regions",
+    fn: () => {
+      const model = new Model({ fps: 30, controls: ['lips_inner_vertical', 'eyelid_left', 'brow_inner_left'].map((id) => ({ id })),
+        regions: [{ name: 'lower_face', inputs: ['lips_inner_vertical'], outputs: ['jawOpen'] },
+          { name: 'eyelids', inputs: ['eyelid_left', 'eyeLookInLeft'], outputs: ['eyeBlinkLeft'] },
+          { name: 'upper_face', inputs: ['brow_inner_left'], outputs: ['browInnerUp'] }] });
+      const u = model.unwritten(['JawOpen', ' BROWINNERUP ', 'eyeLookInLeft']);
+      check([...u].join() === 'eyelid_left,eyelids', `unwritten ${[...u]}`);
+      check(model.unwritten(['jawOpen', 'eyeBlinkLeft', 'browInnerUp']).size === 0, 'a whole take has unwritten controls');
+      check(new Model({ controls: [{ id: 'eyelid_left' }] }).unwritten(['jawOpen']).size === 0, 'without regions nothing is known');
+    },
+  },
+  {
     name: 'unit: a replay after a reconnect goes in messages of at most max_ops, re-sent when busy',
     fn: () => {
       // 1500 edited stretches (every other frame), more than one message may carry.

@@ -10,7 +10,7 @@ import { FacePreview } from './face.js';
 import { MeshPreview } from './mesh.js';
 import { loadRig } from './rig.js';
 import { AuthError, apiFetch, apiKey, setApiKey, wsUrl } from './api.js';
-import { Brush, preset, rangeOp } from './tools.js';
+import { Brush, PRESET_CONTROLS, preset, rangeOp } from './tools.js';
 import { DEMOS, generateDemo } from '../demo/generate.js';
 import { ICONS } from './icons.js';
 
@@ -111,7 +111,8 @@ async function openAnimation(anim, name, csv = null, agreed = discardable()) {
   session.addEventListener('done', (e) => { if (current()) onDone(e.detail); });
   session.addEventListener('error', (e) => onServerError(e.detail, session));
   session.addEventListener('busy', () => { app.stats.busy = (app.stats.busy ?? 0) + 1; });
-  session.addEventListener('sent', () => {
+  session.addEventListener('sent', (e) => {
+    if (current() && app.doc?.lastSent) app.doc.lastSent.seq = e.detail.seq;
     app.stats.sent++;
     app.sentAt = performance.now();
     if (session.state === 'open') setConn('open', 'connected · updating…');
@@ -211,14 +212,30 @@ function onOpened(msg, model, session) {
     timeline.invalidate();
     channelsDirty = true;
     faceDirty = true;
-    if (msg.modelChanged) {
-      say('Reconnected to a service running another model: edits re-applied, but their result may differ from before.', 'warn', 12000);
-    } else {
-      say(app.modeChange ? `Mode ${$('mode').value}: session re-opened and edits re-applied.`
-        : 'Reconnected: session re-opened and edits re-applied.', 'info');
-    }
+    // Said once the service has answered every re-sent edit (`replayAnswered`), not before: a
+    // refused one is named then, the others stay.
+    app.replaying = { session, why: app.modeChange ? `Mode ${$('mode').value}: session re-opened` : 'Reconnected: session re-opened',
+      modelChanged: msg.modelChanged, refused: [], failed: [] };
     app.modeChange = false;
+    // The session queues the replay (`restore`) and sends its first part right after this event.
+    setTimeout(replayAnswered, 0);
   }
+}
+
+/** The re-sent edits are all answered: say what the new session holds (every edit, or which not). */
+function replayAnswered() {
+  const r = app.replaying, doc = app.doc;
+  if (!r || r.session !== app.session || !doc) return;
+  if (r.session.state !== 'open' || r.session.inFlight !== null || doc.replayQueue.length > 0 || doc.lastSent) return;
+  app.replaying = null;
+  const names = r.refused.map((x) => `${x.control} (frames ${x.start}–${x.end - 1})`);
+  if (r.refused.length || r.failed.length) {
+    const what = [names.length ? `refused the edit of ${names.join(', ')}: ${r.refused[0].why}; taken back on the curves` : '',
+      r.failed.length ? `refused a re-sent edit: ${r.failed.join('; ')}` : ''].filter(Boolean).join('; it also ');
+    say(`${r.why}, but the service ${what}. Your other edits are re-applied.`, 'error', 20000);
+  } else if (r.modelChanged) {
+    say('Reconnected to a service running another model: edits re-applied, but their result may differ from before.', 'warn', 12000);
+  } else say(`${r.why} and edits re-applied.`, 'info');
 }
 
 /** The session of a take being opened is open: check how the service read it, then edit it. */
@@ -247,6 +264,12 @@ function openedPending(msg, model) {
   const frames = new Float32Array(T * K);
   for (let t = 0; t < T; t++) for (let k = 0; k < K; k++) frames[t * K + k] = c.frames[t][k];
   app.doc = new Doc(anim, model, { names: c.names, frames });
+  // Controls of regions the take carries no channel of: not offered (the service refuses them).
+  const absent = model.unwritten(msg.names ?? anim.names);
+  app.doc.absent = new Set(absent.keys());
+  for (const [id, region] of absent) app.doc.unwritable.set(id, `${name} has none of the ${region} channels`);
+  const regions = [...new Set(absent.values())];
+  if (regions.length) say(`${name} has no channels of the ${regions.join(' or ')} region: ${[...absent.keys()].join(', ')} cannot be edited, so their lanes and presets are not offered.`, 'info', 10000);
   app.doc.windowFrames = msg.window_frames;
   if (msg.max_ops) app.doc.maxOps = msg.max_ops;
   // Edited weights measured from the geometry; without it the page shows the requested curves.
@@ -258,7 +281,8 @@ function openedPending(msg, model) {
   updateSelection(null);
   lockInfo();
   showBrushWidth();
-  timeline.setActive(Math.max(0, app.doc.ids.indexOf('lips_inner_vertical')));
+  const lips = app.doc.ids.indexOf('lips_inner_vertical');
+  timeline.setActive(timeline.lanes.some((l) => l.k === lips) ? lips : timeline.lanes[0]?.k ?? 0);
   face.setGeometry(model.geometry);
   if (!model.geometry) say('The service does not expose the rig geometry: the face preview is off.', 'warn');
   updateButtons();
@@ -288,6 +312,9 @@ function onFrames({ start, end, rows, flat, channels }) {
 
 function onDone(msg) {
   app.stats.done++;
+  const doc = app.doc;
+  if (doc?.lastSent && doc.lastSent.seq !== null && msg.seq >= doc.lastSent.seq) doc.accept();
+  if (app.replaying) replayAnswered();
   if (app.session?.state === 'open' && app.session.inFlight === null) {
     // Edit → last window round trip, as the user feels it.
     const ms = app.sentAt ? Math.round(performance.now() - app.sentAt) : null;
@@ -305,7 +332,24 @@ function onServerError({ seq, error }, session) {
     return;
   }
   if (session !== app.session) return;
-  say(`The service refused edit ${seq ?? ''}: ${error?.message ?? 'unknown error'}${where}`, 'error');
+  const doc = app.doc, why = error?.message ?? 'unknown error';
+  // An edit refused changes nothing in the session: its other ops go again, the refused one is
+  // taken back on the curves and its control is no longer offered.
+  const refused = doc && seq !== null && seq === doc.lastSent?.seq ? doc.refuse(error?.field, why) : null;
+  if (refused) {
+    timeline.refreshLabels();
+    timeline.refit();
+    updatePresets();
+    scheduleSend();
+  }
+  if (app.replaying?.session === session) {
+    if (refused) app.replaying.refused.push({ ...refused, why });
+    else app.replaying.failed.push(`${why}${where}`);
+    replayAnswered();
+    return;
+  }
+  if (refused) say(`The service refused the edit of ${refused.control} (frames ${refused.start}–${refused.end - 1}): ${why}. It is taken back; your other edits stay.`, 'error');
+  else say(`The service refused edit ${seq ?? ''}: ${why}${where}`, 'error');
 }
 
 /** The open take as it is now: what opening another one would throw away (see `mayReplace`). */
@@ -363,12 +407,19 @@ function scheduleSend() {
   }, 30);
 }
 
+/** May control k be edited? Says why not (locked, or not editable on this take). */
+function editable(k, ms = 4000) {
+  const doc = app.doc, id = doc.ids[k];
+  const why = doc.unwritable.get(id);
+  if (why !== undefined) say(`${id} cannot be edited: ${why}.`, 'warn', ms);
+  else if (doc.lockedControls.has(id)) say(`${id} is locked: unlock it to edit.`, 'warn', ms);
+  else return true;
+  return false;
+}
+
 timeline.addEventListener('brush-start', ({ detail: { k, f, v } }) => {
   const doc = app.doc;
-  if (doc.lockedControls.has(doc.ids[k])) {
-    say(`${doc.ids[k]} is locked: unlock it to edit.`, 'warn');
-    return;
-  }
+  if (!editable(k)) return;
   stop();
   // Grab the curve where it is (the requested value at that frame), not where the pointer is.
   const v0 = doc.target[f * doc.K + k];
@@ -439,7 +490,7 @@ $('apply-op').addEventListener('click', () => {
   const sel = needSelection();
   if (!sel) return;
   const k = timeline.active;
-  if (app.doc.lockedControls.has(app.doc.ids[k])) return say(`${app.doc.ids[k]} is locked.`, 'warn');
+  if (!editable(k)) return;
   const op = $('op').value;
   const value = Number($('op-value').value);
   if (!Number.isFinite(value)) return say('Enter a number for the operation.', 'warn');
@@ -742,7 +793,20 @@ function updateButtons() {
   $('export-json').disabled = !connected;
   $('undo').disabled = !(app.doc?.undoStack.length);
   $('redo').disabled = !(app.doc?.redoStack.length);
+  updatePresets();
   syncScroll();
+}
+
+/** A preset none of whose controls can be edited on this take is disabled, saying why. */
+function updatePresets() {
+  const doc = app.doc;
+  if (!doc) return;
+  for (const btn of document.querySelectorAll('[data-preset]')) {
+    const ids = PRESET_CONTROLS[btn.dataset.preset] ?? [];
+    const why = ids.every((id) => doc.unwritable.has(id) || !doc.ids.includes(id)) ? doc.unwritable.get(ids[0]) : undefined;
+    btn.disabled = why !== undefined;
+    btn.title = why !== undefined ? `Not available: ${why}` : '';
+  }
 }
 
 // Keyboard ---------------------------------------------------------------------------------------
@@ -817,7 +881,7 @@ function shortcut(e) {
 /** Keyboard editing: nudges the active control at the cursor with the brush (`big`: shift). */
 function nudge(sign, big) {
   const doc = app.doc, k = timeline.active, f = Math.round(timeline.cursor);
-  if (doc.lockedControls.has(doc.ids[k])) return say(`${doc.ids[k]} is locked.`, 'warn', 2000);
+  if (!editable(k, 2000)) return;
   stop();
   const v0 = doc.target[f * doc.K + k];
   const brush = new Brush(doc, k, f, v0, Number($('brush-width').value));

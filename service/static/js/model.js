@@ -103,6 +103,26 @@ export class Model {
     return this.controls.findIndex((c) => c.id === id);
   }
 
+  /**
+   * The controls an animation with channels `names` cannot be edited on: id → the region they
+   * drive, of whose outputs (GET /v1/model's `regions`) it carries none. The service refuses an
+   * edit of one (`the animation has none of the … channels`), as Engine::unwritten_regions: names
+   * match case-insensitively, and a control two regions read is written when either of them is.
+   */
+  unwritten(names) {
+    const have = new Set(names.map((n) => n.trim().toLowerCase()));
+    const written = new Set(), region = new Map();
+    for (const r of this.info.regions ?? []) {
+      const carried = (r.outputs ?? []).some((o) => have.has(o.toLowerCase()));
+      for (const id of r.inputs ?? []) {
+        if (this.index(id) < 0) continue;
+        if (carried) written.add(id);
+        if (!region.has(id)) region.set(id, r.name);
+      }
+    }
+    return new Map([...region].filter(([id]) => !written.has(id)));
+  }
+
   /** Receptive field in an animation's own frames (what an edit can reach on either side). */
   reach(fps) {
     return Math.ceil(((this.receptiveField + this.paddingMultiple) * fps) / this.fps);

@@ -26,6 +26,9 @@ export class Doc {
     this.lockedControls = new Set(); // control ids the tools leave alone
     this.lockedChannels = new Set(); // blendshape names the service freezes
     this.lockedRanges = []; // [{start, end}] frozen for every channel
+    // Controls no tool may edit: id → why (the take carries none of the channels of the region
+    // they drive, see `Model.unwritten`, or the service refused an edit of them).
+    this.unwritable = new Map();
     this.locksDirty = false;
     this.undoStack = [];
     this.redoStack = [];
@@ -36,6 +39,9 @@ export class Doc {
     this.replayQueue = []; // [k, start, end) stretches a fresh session still has to be sent
     this.maxOps = DEFAULT_MAX_OPS; // most ops per edit message (the session's `max_ops`)
     this.lastSent = null;
+    // What the session holds: the target as of the last edit the service accepted (a refused
+    // edit is taken back to it). A fresh session (`replay`) starts from the original.
+    this.accepted = this.original.slice();
     // Largest |edited − original| per block of frames and channel, so the blendshape list costs
     // O(blocks × C) instead of O(T × C) on a long take.
     this.blocks = Math.ceil(this.T / BLOCK);
@@ -63,7 +69,7 @@ export class Doc {
 
   /** Is frame t of control k protected by a lock? */
   locked(k, t) {
-    if (this.lockedControls.has(this.ids[k])) return true;
+    if (this.lockedControls.has(this.ids[k]) || this.unwritable.has(this.ids[k])) return true;
     return this.lockedRanges.some((r) => t >= r.start && t < r.end);
   }
 
@@ -116,6 +122,31 @@ export class Doc {
     this.revision++;
   }
 
+  /** Every lock (ranges, blendshapes, control padlocks) as a value, for `commitLocks` and undo. */
+  lockState() {
+    return { ranges: this.lockedRanges.map((r) => ({ ...r })), channels: [...this.lockedChannels], controls: [...this.lockedControls] };
+  }
+
+  setLockState(s) {
+    this.lockedRanges = s.ranges.map((r) => ({ ...r }));
+    this.lockedChannels = new Set(s.channels);
+    this.lockedControls = new Set(s.controls);
+  }
+
+  /**
+   * Records a change of the locks made since `before` (a `lockState()`) as one undo step, like an
+   * edit: undo puts the locks back as they were (and sends them), redo as they are now.
+   */
+  commitLocks(before, label) {
+    const after = this.lockState();
+    if (JSON.stringify(before) === JSON.stringify(after)) return false;
+    this.undoStack.push({ label, entry: [], locks: { before, after } });
+    if (this.undoStack.length > 200) this.undoStack.shift();
+    this.redoStack = [];
+    this.changeLocks();
+    return true;
+  }
+
   /**
    * Are there edits or locks that were not exported since the last change? (Nothing to lose once
    * every edit is undone and every lock cleared: the take is the file again.) Locks count alone:
@@ -142,6 +173,7 @@ export class Doc {
     const e = this.undoStack.pop();
     if (!e) return null;
     this.restoreValues(e.entry, 'before');
+    if (e.locks) this.restoreLocks(e.locks.before);
     this.redoStack.push(e);
     this.revision++;
     return e.label;
@@ -151,9 +183,15 @@ export class Doc {
     const e = this.redoStack.pop();
     if (!e) return null;
     this.restoreValues(e.entry, 'after');
+    if (e.locks) this.restoreLocks(e.locks.after);
     this.undoStack.push(e);
     this.revision++;
     return e.label;
+  }
+
+  restoreLocks(state) {
+    this.setLockState(state);
+    this.locksDirty = true;
   }
 
   /** The service's lock list (see proto Lock), sent with every edit: it replaces the session's, `[]` clears them. */
@@ -173,29 +211,69 @@ export class Doc {
   /**
    * Ops + locks waiting to be sent (and clears them), or null. A replay goes first, at most
    * `maxOps` stretches per message; its values are read now, so an edit made meanwhile is never
-   * overwritten by an older copy.
+   * overwritten by an older copy. What went is kept in `lastSent` (op by op, in the message's
+   * order) until the service answers it: `accept` on its `done`, `refuse` on its `error`,
+   * `requeue` on `busy`.
    */
   takePending() {
     if (this.dirty.size === 0 && !this.locksDirty && this.replayQueue.length === 0) return null;
-    let ops;
+    let sent;
     if (this.replayQueue.length > 0) {
-      const stretches = this.replayQueue.splice(0, this.maxOps);
-      ops = stretches.map(([k, s, e]) => this.setOp(k, s, e));
-      this.lastSent = { stretches, dirty: new Map(), locksDirty: this.locksDirty };
+      sent = this.replayQueue.splice(0, this.maxOps).map(([k, s, e]) => ({ k, s, e, replay: true }));
     } else {
-      ops = [...this.dirty].map(([k, [s, e]]) => this.setOp(k, s, e));
-      this.lastSent = { stretches: [], dirty: new Map(this.dirty), locksDirty: this.locksDirty };
+      sent = [...this.dirty].map(([k, [s, e]]) => ({ k, s, e, replay: false }));
       this.dirty.clear();
     }
+    // A control no edit can reach never goes (the service would refuse the whole message).
+    sent = sent.filter(({ k }) => !this.unwritable.has(this.ids[k]));
+    const ops = sent.map(({ k, s, e }) => this.setOp(k, s, e));
+    sent.forEach((o, i) => { o.values = ops[i].values; });
+    this.lastSent = { sent, locksDirty: this.locksDirty, seq: null };
     this.locksDirty = false;
     return { ops, locks: this.wireLocks() };
+  }
+
+  /** The service accepted the last sent edit (its `done`): the session holds its values now. */
+  accept() {
+    if (!this.lastSent) return;
+    for (const { k, s, values } of this.lastSent.sent) values.forEach((v, i) => { this.accepted[(s + i) * this.K + k] = Math.fround(v); });
+    this.lastSent = null;
+  }
+
+  /**
+   * The service refused the last sent edit (an `error` naming `field`, e.g. `ops[1].op`): it
+   * changed nothing, so the other ops of that message are queued again, and the refused one's
+   * control is taken back to what the session holds (its requested curve shows what the service
+   * has) and is not offered any more (`why`). Returns what was refused, `{control, start, end}`,
+   * or null when the error names no op of it (the page then shows the service's message).
+   */
+  refuse(field, why) {
+    const last = this.lastSent;
+    if (!last) return null;
+    this.lastSent = null;
+    const i = Number(/^ops\[(\d+)\]/.exec(field ?? '')?.[1] ?? -1);
+    const bad = last.sent[i];
+    if (!bad) return null;
+    for (const o of last.sent) {
+      if (o === bad) continue;
+      if (o.replay) this.replayQueue.unshift([o.k, o.s, o.e]);
+      else this.markDirty(o.k, o.s, o.e);
+    }
+    if (last.locksDirty) this.locksDirty = true;
+    const id = this.ids[bad.k];
+    for (let t = 0; t < this.T; t++) this.target[t * this.K + bad.k] = this.accepted[t * this.K + bad.k];
+    this.dirty.delete(bad.k);
+    this.replayQueue = this.replayQueue.filter(([k]) => k !== bad.k);
+    this.unwritable.set(id, why);
+    this.revision++;
+    return { control: id, start: bad.s, end: bad.e };
   }
 
   /** The last sent edit was refused (busy): mark its stretches to be sent again. */
   requeue() {
     if (!this.lastSent) return;
-    this.replayQueue.unshift(...this.lastSent.stretches);
-    for (const [k, [s, e]] of this.lastSent.dirty) this.markDirty(k, s, e);
+    this.replayQueue.unshift(...this.lastSent.sent.filter((o) => o.replay).map(({ k, s, e }) => [k, s, e]));
+    for (const o of this.lastSent.sent) if (!o.replay) this.markDirty(o.k, o.s, o.e);
     if (this.lastSent.locksDirty) this.locksDirty = true;
     this.lastSent = null;
   }
@@ -208,6 +286,7 @@ export class Doc {
   replay() {
     this.replayQueue = [];
     for (let k = 0; k < this.K; k++) {
+      if (this.unwritable.has(this.ids[k])) continue;
       let s = -1;
       for (let t = 0; t <= this.T; t++) {
         const diff = t < this.T && this.target[t * this.K + k] !== this.original[t * this.K + k];
@@ -220,6 +299,7 @@ export class Doc {
     }
     this.dirty.clear();
     this.lastSent = null;
+    this.accepted.set(this.original);
     this.locksDirty = this.wireLocks().length > 0;
   }
 

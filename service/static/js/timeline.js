@@ -93,7 +93,8 @@ export class Timeline extends EventTarget {
     spacer.className = 'lane-spacer';
     this.labels.append(spacer);
     for (const region of REGIONS) {
-      const ks = doc.ids.map((_, k) => k).filter((k) => doc.control(k).region === region.id);
+      // A control the take carries no channel of is not offered (the service would refuse its edits).
+      const ks = doc.ids.map((_, k) => k).filter((k) => doc.control(k).region === region.id && !doc.absent?.has(doc.ids[k]));
       if (ks.length === 0) continue;
       const h = document.createElement('div');
       h.className = 'region-header';
@@ -154,8 +155,11 @@ export class Timeline extends EventTarget {
     const doc = this.doc;
     for (const el of this.labels.querySelectorAll('.lane-label')) {
       const k = doc.ids.indexOf(el.dataset.control);
-      const locked = doc.lockedControls.has(el.dataset.control);
+      const why = doc.unwritable.get(el.dataset.control);
+      const locked = doc.lockedControls.has(el.dataset.control) || why !== undefined;
       const btn = el.querySelector('.lane-lock');
+      btn.disabled = why !== undefined;
+      if (why !== undefined) btn.title = `Not editable: ${why}`;
       btn.setAttribute('aria-pressed', String(locked));
       btn.innerHTML = locked ? ICONS.lockClosed : ICONS.lockOpen;
       btn.setAttribute('aria-label', `${locked ? 'Unlock' : 'Lock'} control ${el.dataset.control}`);
@@ -495,7 +499,7 @@ export class Timeline extends EventTarget {
     ctx.lineTo(width, lane.y + lane.h - 0.5);
     ctx.stroke();
     // Locks: hatched ranges, or the whole lane.
-    const locked = doc.lockedControls.has(doc.ids[k]);
+    const locked = doc.lockedControls.has(doc.ids[k]) || doc.unwritable.has(doc.ids[k]);
     const hatch = (x0, x1) => {
       ctx.fillStyle = 'rgba(134, 142, 150, 0.18)';
       ctx.fillRect(x0, lane.y, x1 - x0, lane.h);

@@ -118,6 +118,15 @@ export function rangeOp(doc, k, sel, op, param, ramp) {
   }
 }
 
+/** The controls each preset edits (as the service's presets). */
+export const PRESET_CONTROLS = {
+  close_mouth: ['lips_inner_vertical'],
+  open_mouth: ['lips_inner_vertical'],
+  smile: ['lip_corner_left', 'lip_corner_right'],
+  raise_brows: ['brow_inner_left', 'brow_outer_left', 'brow_inner_right', 'brow_outer_right'],
+  insert_blink: ['eyelid_left', 'eyelid_right'],
+};
+
 /** A blink profile on [0, 1]: closes fast, holds, opens slower (like the demo takes' blinks). */
 const blinkShape = (x) => (x <= 0 || x >= 1 ? 0 : x < 0.3 ? ease(x / 0.3) : x < 0.45 ? 1 : 1 - ease((x - 0.45) / 0.55));
 
@@ -133,13 +142,13 @@ export function preset(doc, name, sel, p) {
   switch (name) {
     case 'close_mouth':
       // At most the target, as the service's preset: a mouth already closer stays as it is.
-      return ks(['lips_inner_vertical']).map((k) => applyRange(doc, k, start, end, ramp, (v) => Math.min(v, m.closure.mouth_closed_cm)));
+      return ks(PRESET_CONTROLS.close_mouth).map((k) => applyRange(doc, k, start, end, ramp, (v) => Math.min(v, m.closure.mouth_closed_cm)));
     case 'open_mouth':
-      return ks(['lips_inner_vertical']).map((k) => applyRange(doc, k, start, end, ramp, () => p.value));
+      return ks(PRESET_CONTROLS.open_mouth).map((k) => applyRange(doc, k, start, end, ramp, () => p.value));
     case 'smile':
-      return ks(['lip_corner_left', 'lip_corner_right']).map((k) => applyRange(doc, k, start, end, ramp, (v) => v + p.amount));
+      return ks(PRESET_CONTROLS.smile).map((k) => applyRange(doc, k, start, end, ramp, (v) => v + p.amount));
     case 'raise_brows':
-      return ks(['brow_inner_left', 'brow_outer_left', 'brow_inner_right', 'brow_outer_right'])
+      return ks(PRESET_CONTROLS.raise_brows)
         .map((k) => applyRange(doc, k, start, end, ramp, (v) => v + p.amount));
     case 'insert_blink': {
       // The bundle's blink length (at the model rate) in the take's frames, apex at the middle.
@@ -147,7 +156,7 @@ export function preset(doc, name, sel, p) {
       const mid = (start + end) / 2;
       const a = Math.max(0, Math.floor(mid - len / 2)), b = Math.min(doc.T, a + len);
       const closed = m.closure.eyelid_closed_cm;
-      return ks(['eyelid_left', 'eyelid_right']).map((k) =>
+      return ks(PRESET_CONTROLS.insert_blink).map((k) =>
         applyRange(doc, k, a, b, 0, (v, _tc, t) => v + blinkShape((t - a + 0.5) / (b - a)) * (Math.min(closed, v) - v)));
     }
     default:
