@@ -183,6 +183,15 @@ export const unitTests = [
     },
   },
   {
+    name: 'unit: CSV variants: quoted cells (RFC 4180) are read, a trailing comma is named',
+    fn: () => {
+      const a = parseCSV('"Timecode","BlendShapeCount","JawOpen","Say ""hi"", then"\n"00:00:00:00.000",2,0.1,0.2\n00:00:00:01.000,2,"0.3",0.4\n');
+      check(a.names.join('|') === 'JawOpen|Say "hi", then' && a.frames[2] === Math.fround(0.3) && a.timecodes[0] === '00:00:00:00.000', `quoted: ${a.names} ${Array.from(a.frames)}`);
+      throws(() => parseCSV('Timecode,BlendShapeCount,JawOpen,\n00:00:00:00.000,1,0.1,\n00:00:00:01.000,1,0.2,\n'), /^CSV line 1 ends with a comma: the header has a column without a name after JawOpen \(a trailing comma/);
+      throws(() => parseCSV('Timecode,,JawOpen\n00:00:00:00.000,1,0.1\n00:00:00:01.000,1,0.2\n'), /^CSV line 1, column 2: the header has a column without a name/);
+    },
+  },
+  {
     name: 'unit: a replay after a reconnect goes in messages of at most max_ops, re-sent when busy',
     fn: () => {
       // 1500 edited stretches (every other frame), more than one message may carry.

@@ -194,7 +194,14 @@ export function parseCSV(text) {
   if (first < 0 || lines.filter((l) => l.trim() !== '').length < 3) {
     throw new BadFile('CSV has no data rows (need a header and at least two frames)');
   }
-  const header = lines[first].split(',').map((h) => h.trim());
+  const header = csvFields(lines[first]).map((h) => h.trim());
+  // A comma at the end of every line (some spreadsheets write one): a column without a name.
+  const blank = header.findIndex((h) => h === '');
+  if (blank >= 0) {
+    throw new BadFile(blank === header.length - 1
+      ? `CSV line ${first + 1} ends with a comma: the header has a column without a name after ${header[blank - 1] || 'the last one'} (a trailing comma on each line? remove it)`
+      : `CSV line ${first + 1}, column ${blank + 1}: the header has a column without a name`);
+  }
   const tcCol = header.findIndex((h) => h.toLowerCase() === 'timecode');
   const skip = new Set(header.map((h, i) => (/^blendshapecount$/i.test(h) || i === tcCol ? i : -1)));
   const keep = header.map((_, i) => i).filter((i) => !skip.has(i));
@@ -205,7 +212,7 @@ export function parseCSV(text) {
   const countCol = header.findIndex((h) => /^blendshapecount$/i.test(h));
   for (let i = first + 1; i < lines.length; i++) {
     if (lines[i].trim() === '') continue;
-    const cells = lines[i].split(',');
+    const cells = csvFields(lines[i]);
     if (cells.length !== header.length) {
       // Live Link Face writes `timecode,0` for frames the tracker lost: no values to edit. The
       // service reads them the same way (frame indices skip them) and writes them back on export.
@@ -224,6 +231,28 @@ export function parseCSV(text) {
   anim.csv = text;
   anim.dropped = dropped;
   return anim;
+}
+
+/**
+ * The fields of one CSV line, RFC 4180 quotes read (`"JawOpen"` is JawOpen, `"a,b"` one field,
+ * `""` a quote inside one); a line without quotes is split at its commas.
+ */
+export function csvFields(line) {
+  if (!line.includes('"')) return line.split(',');
+  const out = [];
+  let field = '', quoted = false;
+  for (let i = 0; i < line.length; i++) {
+    const ch = line[i];
+    if (quoted) {
+      if (ch === '"' && line[i + 1] === '"') { field += '"'; i++; }
+      else if (ch === '"') quoted = false;
+      else field += ch;
+    } else if (ch === '"') quoted = true;
+    else if (ch === ',') { out.push(field); field = ''; }
+    else field += ch;
+  }
+  out.push(field);
+  return out;
 }
 
 /** A CSV cell as a number; refused with its line and column, as the service would refuse it. */
