@@ -373,6 +373,13 @@ const tests = [
       check(/Cannot open notes\.csv/.test(text) && /Live Link Face/.test(text), `message: ${text}`);
       await page.setInputFiles('#file-input', { name: 'broken.json', mimeType: 'application/json', buffer: Buffer.from('{"fps": 30, "names": ["jawOpen"], "frames": [[0.1], [0.2, 0.3]]}') });
       await page.waitForFunction(() => [...document.querySelectorAll('.msg.error')].some((m) => /frame 1 has 2 values/.test(m.textContent)), null, { timeout: 5000 });
+      // Two common CSV variants: a comma at the end of each line is named as such; a header with
+      // quoted names (RFC 4180) is read, and the service opens the file.
+      const lines = toCSV(generateDemo(DEMOS.find((d) => d.id === 'talk-8s'))).trim().split('\n');
+      await page.setInputFiles('#file-input', { name: 'trailing.csv', mimeType: 'text/csv', buffer: Buffer.from(lines.map((l) => `${l},`).join('\n')) });
+      await errorShown(page, /Cannot open trailing\.csv: CSV line 1 ends with a comma: the header has a column without a name after \w+ \(a trailing comma on each line\? remove it\)/, 5000);
+      const quoted = [lines[0].split(',').map((h) => `"${h}"`).join(','), ...lines.slice(1)].join('\n');
+      await openTake(page, { name: 'quoted-header.csv', mimeType: 'text/csv', buffer: Buffer.from(quoted) });
     },
   },
   {
@@ -728,10 +735,11 @@ const tests = [
     },
   },
   {
-    name: 'Space and the arrows reach the editor after a click on a button or with a select focused',
+    name: "keys: after a click they are the editor's, a focused control keeps its own; Shift+arrows select; lock changes undo",
     fn: async ({ page, sel }) => {
       const st = () => page.evaluate(() => ({ undo: window.facedit.doc.undoStack.length, playing: window.facedit.playing,
-        cursor: window.facedit.timeline.cursor, mode: document.getElementById('mode').value, sameSocket: window.facedit.session.ws === window.__ws }));
+        cursor: window.facedit.timeline.cursor, mode: document.getElementById('mode').value, sameSocket: window.facedit.session.ws === window.__ws,
+        sel: window.facedit.timeline.selection, locks: window.facedit.doc.lockedRanges.length, tool: window.facedit.timeline.tool }));
       await page.evaluate((s) => { window.facedit.timeline.setSelection(s); window.__ws = window.facedit.session.ws; }, sel);
       const u0 = (await st()).undo;
       await page.click('button[data-preset="smile"]');
@@ -742,24 +750,130 @@ const tests = [
       check(s.playing && s.undo === u0 + 1, `Space after a click on Smile: ${JSON.stringify(s)} (it applied Smile again)`);
       await page.keyboard.press(' ');
       check(!(await st()).playing, 'Space did not pause');
-      // A button focused from the keyboard: Space plays there too (Enter activates the button).
+      // A button focused from the keyboard: Space presses it (Undo), it does not play.
       await page.focus('#undo');
       await page.keyboard.press(' ');
+      await idle(page);
       s = await st();
-      check(s.playing && s.undo === u0 + 1, `Space on the focused Undo button: ${JSON.stringify(s)}`);
-      await page.keyboard.press(' ');
-      // The Mode select focused: ← → move the cursor, ↑ nudges; the mode stays and the session too.
+      check(!s.playing && s.undo === u0, `Space on the focused Undo button: ${JSON.stringify(s)}`);
+      await page.keyboard.press('Control+Shift+z');
+      await idle(page);
+      check((await st()).undo === u0 + 1, 'ctrl+shift+z on the Undo button did not redo');
+      // Boxes, sliders, selects and radios keep their keys: nothing plays, moves or is nudged.
       await page.evaluate(() => window.facedit.timeline.setCursor(100));
-      await page.focus('#mode');
+      const c0 = await page.evaluate(() => ({ loop: document.getElementById('loop-sel').checked, width: document.getElementById('brush-width').value }));
+      await page.focus('#loop-sel');
+      await page.keyboard.press(' ');
+      const loop = await page.evaluate(() => document.getElementById('loop-sel').checked);
+      await page.keyboard.press(' ');
+      await page.focus('#brush-width');
       await page.keyboard.press('ArrowRight');
+      await page.keyboard.press('ArrowUp');
+      const width = await page.evaluate(() => document.getElementById('brush-width').value);
+      await page.focus('#op');
       await page.keyboard.press('ArrowDown');
-      await sleep(300);
+      const op = await page.evaluate(() => ({ op: document.getElementById('op').value, focused: document.activeElement.id }));
+      await page.focus('input[name="tool"][value="brush"]');
+      await page.keyboard.press('ArrowDown');
+      const tool = (await st()).tool;
+      await page.keyboard.press('ArrowUp');
       s = await st();
-      check(s.cursor === 101 && s.mode === 'preserve' && s.sameSocket && s.undo === u0 + 2, `arrows on the Mode select: ${JSON.stringify(s)}`);
+      check(loop === !c0.loop && Number(width) === Number(c0.width) + 2 && op.op === 'offset' && op.focused === 'op' && tool === 'select' && s.tool === 'brush',
+        `focused controls' own keys: loop ${loop}, width ${c0.width} → ${width}, op ${JSON.stringify(op)}, tool ${tool}/${s.tool}`);
+      check(!s.playing && s.cursor === 100 && s.undo === u0 + 1 && s.sameSocket && s.mode === 'preserve', `the editor took a control's keys: ${JSON.stringify(s)}`);
+      await page.selectOption('#op', 'set');
+      await page.evaluate(() => { const el = document.getElementById('brush-width'); el.value = '20'; el.dispatchEvent(new Event('input')); });
+      // The file input (first Tab stop): Space opens the file chooser, and its label shows the focus.
+      await page.evaluate(() => { document.body.tabIndex = -1; document.body.focus(); document.body.removeAttribute('tabindex'); });
+      await page.keyboard.press('Tab');
+      const ring = await page.evaluate(() => ({ focused: document.activeElement.id, outline: getComputedStyle(document.querySelector('label[for="file-input"]')).outlineStyle }));
+      check(ring.focused === 'file-input' && ring.outline === 'solid', `the first Tab stop: ${JSON.stringify(ring)}`);
+      const [chooser] = await Promise.all([page.waitForEvent('filechooser', { timeout: 5000 }).catch(() => null), page.keyboard.press(' ')]);
+      check(chooser !== null && !(await st()).playing, 'Space on the focused file input did not open the chooser');
+      // On the timeline: Shift+→ selects frames from the cursor, PageDown moves 10 frames; a
+      // preset then reaches the selection from the keyboard.
+      await page.evaluate(() => window.facedit.timeline.setCursor(100));
+      await page.focus('#curves');
+      for (let i = 0; i < 4; i++) await page.keyboard.press('Shift+ArrowRight');
+      s = await st();
+      check(s.sel?.start === 100 && s.sel.end === 105 && s.cursor === 104, `Shift+→ ×4 from 100: ${JSON.stringify(s)}`);
+      await page.keyboard.press('Shift+ArrowLeft');
+      s = await st();
+      const info = await page.textContent('#selection-info');
+      check(s.sel.start === 100 && s.sel.end === 104 && /Frames 100–103/.test(info), `Shift+←: ${JSON.stringify(s.sel)}, ${info}`);
+      await page.keyboard.press('PageDown');
+      check((await st()).cursor === 113, 'PageDown did not move 10 frames');
+      // Lock selection and Clear locks are undo steps, like an edit.
+      await page.click('#lock-range');
+      s = await st();
+      check(s.locks === 1 && s.undo === u0 + 2, `Lock selection: ${JSON.stringify(s)}`);
+      await page.click('#clear-locks');
+      check((await st()).locks === 0, 'Clear locks left a lock');
       await page.keyboard.press('Control+z');
+      check((await st()).locks === 1, 'ctrl+z did not bring the cleared lock back');
+      await page.keyboard.press('Control+z');
+      s = await st();
+      check(s.locks === 0 && s.undo === u0 + 1, `ctrl+z after Lock selection: ${JSON.stringify(s)} (the smile must stay)`);
       await page.keyboard.press('Control+z');
       await idle(page);
-      check((await st()).undo === u0, 'ctrl+z did not take the nudge and the smile back');
+      check((await st()).undo === u0, 'ctrl+z did not take the smile back');
+      await page.evaluate((s) => window.facedit.timeline.setSelection(s), sel);
+    },
+  },
+  {
+    name: 'number fields: an empty or out-of-range one warns and changes nothing',
+    fn: async ({ page, sel }) => {
+      await page.evaluate((s) => window.facedit.timeline.setSelection(s), sel);
+      const u0 = await page.evaluate(() => window.facedit.doc.undoStack.length);
+      const target0 = await curve(page, 'lips_inner_vertical', 'target');
+      for (const [field, value, button, re] of [
+        ['#op-value', '', '#apply-op', /Enter a number for the operation/],
+        ['#open-value', '', 'button[data-preset="open_mouth"]', /Enter a number for open to \(cm\)/],
+        ['#open-value', '-1', 'button[data-preset="open_mouth"]', /Open to \(cm\) must be at least 0/],
+        ['#amount', '', 'button[data-preset="smile"]', /Enter a number for the amount \(cm\)/],
+        ['#ramp', '-5', '#apply-op', /The ease \(frames\) must be between 0 and 120/],
+        ['#ramp', '', 'button[data-preset="close_mouth"]', /Enter a number for the ease/],
+      ]) {
+        await page.evaluate(() => document.querySelectorAll('.msg').forEach((m) => m.remove()));
+        const old = await page.inputValue(field);
+        await page.fill(field, value);
+        await page.click(button);
+        await page.waitForFunction((src) => [...document.querySelectorAll('.msg.warn')].some((m) => new RegExp(src).test(m.textContent)), re.source, { timeout: 3000 })
+          .catch(async () => { throw new Error(`${field} = '${value}', ${button}: messages ${await page.$$eval('.msg', (ms) => ms.map((m) => m.textContent))}`); });
+        await page.fill(field, old);
+      }
+      const target = await curve(page, 'lips_inner_vertical', 'target');
+      const u = await page.evaluate(() => window.facedit.doc.undoStack.length);
+      check(u === u0 && target.every((v, t) => v === target0[t]), `an invalid field changed the curve (undo ${u0} → ${u})`);
+      await page.evaluate(() => document.querySelectorAll('.msg').forEach((m) => m.remove())); // the next test waits for a warning of its own
+    },
+  },
+  {
+    name: 'blendshape list: a row stays where it is when locked, and in place while playing',
+    fn: async ({ page, sel }) => {
+      await page.evaluate((s) => window.facedit.timeline.setCursor(Math.round((s.start + s.end) / 2)), sel);
+      await page.check('#changed-only');
+      await sleep(400);
+      const rows = () => page.$$eval('#channels li', (ls) => ls.map((l) => ({ name: l.children[1].textContent, locked: l.children[0].checked })));
+      const before = await rows();
+      check(before.length > 3, `only ${before.length} changed rows`);
+      const box = page.locator('#channels li').first().locator('input');
+      await box.click();
+      await sleep(600);
+      let after = await rows();
+      check(after[0].name === before[0].name && after[0].locked && after.length === before.length, `after locking ${before[0].name}: ${JSON.stringify(after.slice(0, 3))}`);
+      await box.click();
+      await sleep(600);
+      after = await rows();
+      const locked = await page.evaluate(() => window.facedit.doc.lockedChannels.size);
+      check(after[0].name === before[0].name && !after[0].locked && locked === 0, `a second click on the same place: ${JSON.stringify(after.slice(0, 3))}, ${locked} locked`);
+      // Playing: the rows are the same elements all along (a click lands where it was aimed).
+      await page.evaluate(() => { [...document.querySelectorAll('#channels li')].forEach((l, i) => { l.__mark = i + 1; }); });
+      await page.evaluate(() => document.getElementById('play').click());
+      await sleep(1200);
+      const kept = await page.evaluate(() => [...document.querySelectorAll('#channels li')].every((l, i) => l.__mark === i + 1));
+      await page.evaluate(() => document.getElementById('play').click());
+      check(kept, 'the list was rebuilt during playback');
     },
   },
   {
@@ -989,6 +1103,48 @@ const tests = [
         await sleep(300);
         check((await st()).name === `demo: ${A.label}`, 'a cancelled take opened anyway');
         check(page.errors.length === 0, `page errors: ${page.errors}`);
+      } finally {
+        await page.close();
+      }
+    },
+  },
+  {
+    name: 'service down: the pill counts down to the next try, and Export saves the page\'s copy',
+    fn: async (ctx) => {
+      const page = await newPage(ctx.context, ctx.base);
+      try {
+        await page.waitForFunction(() => window.facedit?.model, null, { timeout: 20000 });
+        // The session sockets through the test: while `down`, each new one is closed at once.
+        let down = false;
+        await page.routeWebSocket(/\/v1\/session/, (ws) => {
+          if (down) ws.close({ code: 1011, reason: 'down' });
+          else ws.connectToServer();
+        });
+        await loadDemo(page, 'talk-8s');
+        const from = await lanePoint(page, 'lips_inner_vertical', 120);
+        await drag(page, from, { x: from.x, y: from.y - 25 });
+        await idle(page);
+        down = true;
+        await page.evaluate(() => window.facedit.session.ws.close());
+        // The waits grow to 4 s and more: the number shown goes down while one runs.
+        const pill = await page.waitForFunction(() => {
+          const m = /retrying in (\d+) s/.exec(document.getElementById('conn').textContent);
+          return m && Number(m[1]) >= 4 ? Number(m[1]) : false;
+        }, null, { timeout: 30000 });
+        const first = await pill.jsonValue();
+        await sleep(1100);
+        const later = Number(/retrying in (\d+) s/.exec(await page.textContent('#conn'))?.[1]);
+        check(later < first, `the pill stays at ${first} s (then ${later} s)`);
+        check(!(await page.isDisabled('#export-csv')), 'Export is disabled while the service is down');
+        const [dl] = await Promise.all([page.waitForEvent('download', { timeout: 10000 }), page.click('#export-csv')]);
+        const file = path.join(ARTIFACTS, 'demo-saved-while-down.csv');
+        await dl.saveAs(file);
+        const out = readCSV(fs.readFileSync(file, 'utf8'));
+        const weights = await page.evaluate(() => { const { doc } = window.facedit; return Array.from(doc.weights.subarray(120 * doc.C, 121 * doc.C)); });
+        check(out.rows.length === 480 && out.rows[120].every((v, c) => Math.abs(v - weights[c]) < 1e-6), `the saved file is not the page's copy (${out.rows.length} rows)`);
+        const said = await page.$$eval('.msg.warn', (ms) => ms.map((m) => m.textContent));
+        check(said.some((m) => /service is unreachable: saved demo-Talking_8_s_at_60_fps-edited\.csv from the page's copy/.test(m)), `messages: ${said}`);
+        check(await page.evaluate(() => window.facedit.doc.unsaved()), 'the local copy counts as an export');
       } finally {
         await page.close();
       }
@@ -1404,13 +1560,12 @@ tests.push({
       if (display && !RIG_SKIP) check(st.view === 'mesh', `Firefox on ${display} did not show the 3-D face: ${JSON.stringify(st)}`);
       await page.screenshot({ path: path.join(ARTIFACTS, 'firefox-after-drag.png') });
       check(st.undo === 1 && st.sent >= 2 && st.frames > 0, `Firefox: ${JSON.stringify(st)}`);
-      // Space on a focused button is play/pause here too (Firefox activates buttons on keyup).
+      // Space on a focused button presses it (Firefox activates buttons on keyup), it does not play.
       await page.focus('#undo');
       await page.keyboard.press(' ');
       await sleep(100);
       const sp = await page.evaluate(() => ({ playing: window.facedit.playing, undo: window.facedit.doc.undoStack.length }));
-      await page.keyboard.press(' ');
-      check(sp.playing && sp.undo === 1, `Firefox, Space on the focused Undo button: ${JSON.stringify(sp)}`);
+      check(!sp.playing && sp.undo === 0, `Firefox, Space on the focused Undo button: ${JSON.stringify(sp)}`);
       check(errors.length === 0, `Firefox page errors: ${errors}`);
     } finally {
       await browser.close();

@@ -1,7 +1,7 @@
 // The editor page: wires the model, the session, the document, the timeline, the tools and the
 // face preview together. Everything the end-to-end tests inspect is reachable as `window.facedit`.
 
-import { BadFile, duration, frameCount, frameShownAt, openBody, openNote, parseFile, selectionSeconds, timeAt } from './anim.js';
+import { BadFile, duration, frameCount, frameShownAt, openBody, openNote, parseFile, selectionSeconds, timeAt, toCSV, toJSON } from './anim.js';
 import { loadModel } from './model.js';
 import { Session } from './session.js';
 import { Doc } from './state.js';
@@ -187,13 +187,27 @@ function mayReplace({ name, agreed }) {
   return window.confirm(`${name} is ready to open, but ${app.name} has edits that were not exported, made while ${name} was opening. Open ${name} and discard them?`);
 }
 
+/** The lost pill counts down to the next try, second by second. */
+function countdown(ms) {
+  clearInterval(app.countdown);
+  const at = performance.now() + ms;
+  const show = () => {
+    const left = Math.ceil((at - performance.now()) / 1000);
+    setConn('lost', left > 0 ? `connection lost — retrying in ${left} s` : 'connection lost — retrying now…');
+    if (left <= 0) clearInterval(app.countdown);
+  };
+  show();
+  app.countdown = setInterval(show, 250);
+}
+
 function onState({ state, retryIn, code }) {
+  if (state !== 'lost') clearInterval(app.countdown);
   if (state === 'connecting') setConn('connecting', app.doc ? 'reconnecting…' : 'connecting…');
   else if (state === 'open') {
     setConn('open', 'connected');
     app.wasOpen = true;
   } else if (state === 'lost') {
-    setConn('lost', `connection lost — retrying in ${Math.round(retryIn / 1000)} s`);
+    countdown(retryIn);
     // Once per outage, not at every retry.
     if (app.doc && app.wasOpen) say(`Lost the connection to the service (code ${code}). Reconnecting; your edits are kept and will be re-applied.`, 'warn');
     app.wasOpen = false;
@@ -447,12 +461,9 @@ timeline.addEventListener('cursor', () => render());
 timeline.addEventListener('view', () => syncScroll());
 timeline.addEventListener('lock-control', ({ detail: { k } }) => {
   const id = app.doc.ids[k];
-  const set = app.doc.lockedControls;
-  if (set.has(id)) set.delete(id);
-  else set.add(id);
-  say(set.has(id) ? `Locked ${id}: the tools leave it alone.` : `Unlocked ${id}.`, 'info', 2000);
-  timeline.refreshLabels();
-  timeline.invalidate();
+  const locking = !app.doc.lockedControls.has(id);
+  changeLocks(locking ? `lock ${id}` : `unlock ${id}`, (d) => (locking ? d.lockedControls.add(id) : d.lockedControls.delete(id)));
+  say(locking ? `Locked ${id}: the tools leave it alone.` : `Unlocked ${id}.`, 'info', 2000);
 });
 
 function needSelection() {
@@ -486,50 +497,82 @@ function act(label, fn) {
 }
 app.act = act;
 
+/**
+ * The number in field `id` (`what`, for the user), or null after saying why: empty or not a number
+ * (never read as 0), or outside the field's min/max.
+ */
+function numberIn(id, what) {
+  const el = $(id);
+  const v = el.value.trim() === '' ? NaN : Number(el.value);
+  const min = el.min === '' ? -Infinity : Number(el.min), max = el.max === '' ? Infinity : Number(el.max);
+  if (!Number.isFinite(v)) say(`Enter a number for ${what}.`, 'warn');
+  else if (v < min || v > max) say(`${what[0].toUpperCase()}${what.slice(1)} must be ${max === Infinity ? `at least ${min}` : `between ${min} and ${max}`} (it is ${v}).`, 'warn');
+  else return v;
+  return null;
+}
+
 $('apply-op').addEventListener('click', () => {
   const sel = needSelection();
   if (!sel) return;
   const k = timeline.active;
   if (!editable(k)) return;
   const op = $('op').value;
-  const value = Number($('op-value').value);
-  if (!Number.isFinite(value)) return say('Enter a number for the operation.', 'warn');
-  act(op, () => [rangeOp(app.doc, k, sel, op, value, Number($('ramp').value) || 0)]);
+  const value = numberIn('op-value', 'the operation');
+  const ramp = value === null ? null : numberIn('ramp', 'the ease (frames)');
+  if (ramp === null) return;
+  act(op, () => [rangeOp(app.doc, k, sel, op, value, ramp)]);
 });
 $('op').addEventListener('change', () => {
   const defaults = { set: 0.5, offset: 0.2, scale: 1.5, smooth: 4 };
   $('op-value').value = defaults[$('op').value];
   $('op-value').step = $('op').value === 'smooth' ? '1' : '0.05';
 });
+// Each preset's own number (none for close mouth and blink) and the ease, checked before it runs.
+const PRESET_FIELDS = { open_mouth: ['open-value', 'open to (cm)'], smile: ['amount', 'the amount (cm)'], raise_brows: ['amount', 'the amount (cm)'] };
 for (const btn of document.querySelectorAll('[data-preset]')) {
   btn.addEventListener('click', () => {
     const sel = needSelection();
     if (!sel) return;
     const name = btn.dataset.preset;
-    const p = { ramp: Number($('ramp').value) || 0, value: Number($('open-value').value), amount: Number($('amount').value) };
+    const field = PRESET_FIELDS[name];
+    const param = field ? numberIn(...field) : 0;
+    const ramp = param === null ? null : name === 'insert_blink' ? 0 : numberIn('ramp', 'the ease (frames)');
+    if (ramp === null) return;
+    const p = { ramp, value: param, amount: param };
     act(name, () => preset(app.doc, name, sel, p));
   });
+}
+/** Changes the locks with `fn` as one undo step (`label`), and shows and sends them. */
+function changeLocks(label, fn) {
+  const d = app.doc;
+  if (!d) return false;
+  const before = d.lockState();
+  fn(d);
+  if (!d.commitLocks(before, label)) return false;
+  locksShown();
+  scheduleSend();
+  return true;
+}
+/** The locks changed (a tool, undo or redo): the padlocks, the list, the note. */
+function locksShown() {
+  lockInfo();
+  timeline.refreshLabels();
+  timeline.invalidate();
+  refreshChannels();
 }
 $('lock-range').addEventListener('click', () => {
   const sel = needSelection();
   if (!sel) return;
-  app.doc.lockedRanges.push({ start: sel.start, end: sel.end });
-  app.doc.changeLocks();
-  say(`Locked frames ${sel.start}–${sel.end - 1}: they keep their original weights.`, 'info', 2500);
-  lockInfo();
-  scheduleSend();
+  changeLocks('lock selection', (d) => d.lockedRanges.push({ start: sel.start, end: sel.end }));
+  say(`Locked frames ${sel.start}–${sel.end - 1}: they keep their original weights (Ctrl+Z takes the lock back).`, 'info', 2500);
 });
 $('clear-locks').addEventListener('click', () => {
-  const d = app.doc;
-  if (!d) return;
-  d.lockedRanges = [];
-  d.lockedControls.clear();
-  d.lockedChannels.clear();
-  d.changeLocks();
-  lockInfo();
-  timeline.refreshLabels();
-  refreshChannels();
-  scheduleSend();
+  const cleared = changeLocks('clear locks', (d) => {
+    d.lockedRanges = [];
+    d.lockedControls.clear();
+    d.lockedChannels.clear();
+  });
+  if (cleared) say('Cleared every lock (Ctrl+Z brings them back).', 'info', 2500);
 });
 function lockInfo() {
   const d = app.doc;
@@ -542,11 +585,11 @@ function lockInfo() {
 
 function undo() {
   const label = app.doc?.undo();
-  if (label) { say(`Undid ${label}`, 'info', 1500); timeline.refit(); scheduleSend(); }
+  if (label) { say(`Undid ${label}`, 'info', 1500); locksShown(); timeline.refit(); scheduleSend(); }
 }
 function redo() {
   const label = app.doc?.redo();
-  if (label) { say(`Redid ${label}`, 'info', 1500); timeline.refit(); scheduleSend(); }
+  if (label) { say(`Redid ${label}`, 'info', 1500); locksShown(); timeline.refit(); scheduleSend(); }
 }
 $('undo').addEventListener('click', undo);
 $('redo').addEventListener('click', redo);
@@ -555,27 +598,49 @@ $('redo').addEventListener('click', redo);
 async function exportAs(format) {
   // The take as it is at the click: another one opening meanwhile does not change what goes out.
   const { session, doc, name } = app;
-  if (!session || session.state !== 'open') return say('Not connected to the service: cannot export now.', 'error');
+  if (!doc) return;
+  if (!session || session.state !== 'open') return exportLocal(format);
   try {
     await waitIdle(session, doc);
     const revision = doc.revision;
     const msg = await session.export(format);
-    const base = name.replace(/^demo: /, 'demo-').replace(/[^\w.-]+/g, '_').replace(/\.(csv|json)$/i, '');
-    const text = format === 'csv' ? msg.csv : JSON.stringify(msg.animation);
-    const blob = new Blob([text], { type: format === 'csv' ? 'text/csv' : 'application/json' });
-    const a = document.createElement('a');
-    a.href = URL.createObjectURL(blob);
-    a.download = `${base}-edited.${format}`;
-    document.body.append(a);
-    a.click();
-    a.remove();
-    setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+    const file = exportName(name, format);
+    download(format === 'csv' ? msg.csv : JSON.stringify(msg.animation), format, file);
     doc.exported = revision;
-    say(`Exported ${a.download}`, 'info', 2500);
+    say(`Exported ${file}`, 'info', 2500);
   } catch (e) {
     say(`Export of ${name} failed: ${e.message}.`, 'error');
   }
 }
+/** The file name of an export of the take `name`. */
+const exportName = (name, format) => `${name.replace(/^demo: /, 'demo-').replace(/[^\w.-]+/g, '_').replace(/\.(csv|json)$/i, '')}-edited.${format}`;
+
+function download(text, format, file) {
+  const blob = new Blob([text], { type: format === 'csv' ? 'text/csv' : 'application/json' });
+  const a = document.createElement('a');
+  a.href = URL.createObjectURL(blob);
+  a.download = file;
+  document.body.append(a);
+  a.click();
+  a.remove();
+  setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+}
+
+/**
+ * The service is unreachable: saves the page's own copy, the edited weights the service last
+ * streamed back (written by `toCSV` / `toJSON`: every cell rewritten, rows where tracking was lost
+ * left out), saying what it lacks. The edits still count as unexported.
+ */
+function exportLocal(format) {
+  const { doc, name } = app;
+  const anim = { ...doc.anim, frames: doc.weights };
+  const file = exportName(name, format);
+  download(format === 'csv' ? toCSV(anim) : JSON.stringify(toJSON(anim)), format, file);
+  const unsent = doc.dirty.size > 0 || doc.locksDirty || doc.replayQueue.length > 0 || doc.lastSent || app.replaying;
+  say(`The service is unreachable: saved ${file} from the page's copy of the edited animation${doc.anim.dropped ? ' (without the rows where tracking was lost)' : ''}.`
+    + (unsent ? ' Edits made since the connection was lost are not in it yet: export again once it is back.' : ''), 'warn', 12000);
+}
+
 /**
  * Resolves once every edit of `doc` has been sent on `session` and answered (so an export includes
  * them); fails when the session is closed meanwhile (another take opened in its place).
@@ -697,51 +762,62 @@ function clock(s) {
 let channelsDirty = false;
 let faceDirty = false;
 let lastChannels = 0;
-/** The blendshape list: channels sorted by how much they changed, each with a lock box. */
+/**
+ * The blendshape list: the take's channels in its own column order (a row never moves under the
+ * pointer: locking one brings its change to 0, playback changes the values), each with a lock box.
+ * Rows are made once per take and updated in place; the list's children change only when which
+ * rows are shown does ("changed only").
+ */
+const channelRows = { doc: null, rows: new Map() };
 function refreshChannels() {
   channelsDirty = false;
   lastChannels = performance.now();
   const doc = app.doc;
   if (!doc) return;
+  if (channelRows.doc !== doc) channelRows.doc = doc, channelRows.rows = new Map();
   const t = Math.min(doc.T - 1, Math.round(timeline.cursor));
   const rows = doc.changes(t).filter((r) => !/^(head|lefteye|righteye)/i.test(r.name));
-  rows.sort((a, b) => b.max - a.max || a.c - b.c);
   const changedOnly = $('changed-only').checked;
   const changed = rows.filter((r) => r.max > 1e-4);
+  const largest = changed.reduce((a, r) => (!a || r.max > a.max ? r : a), null);
   $('changed-summary').textContent = changed.length
-    ? `${changed.length} channel(s) changed (largest: ${changed[0].name}, ${changed[0].max.toFixed(3)}); values at frame ${t}: original → edited`
+    ? `${changed.length} channel(s) changed (largest: ${largest.name}, ${largest.max.toFixed(3)}); values at frame ${t}: original → edited`
     : 'No channel changed yet.';
-  const list = $('channels');
   const shown = changedOnly ? rows.filter((r) => r.max > 1e-4 || doc.lockedChannels.has(r.name)) : rows;
-  list.replaceChildren(...shown.map((r) => channelRow(r)));
+  const want = shown.map((r) => channelRow(r).li);
+  const list = $('channels');
+  if (want.length !== list.children.length || want.some((li, i) => li !== list.children[i])) list.replaceChildren(...want);
 }
+/** The row of channel `r.name` (made on first use), updated to `r`. */
 function channelRow(r) {
-  const li = document.createElement('li');
-  const box = document.createElement('input');
-  box.type = 'checkbox';
-  box.checked = app.doc.lockedChannels.has(r.name);
-  box.title = `Lock ${r.name}: the service returns it unchanged`;
-  box.setAttribute('aria-label', `Lock blendshape ${r.name}`);
-  box.addEventListener('change', () => {
-    if (box.checked) app.doc.lockedChannels.add(r.name);
-    else app.doc.lockedChannels.delete(r.name);
-    app.doc.changeLocks();
-    lockInfo();
-    scheduleSend();
-  });
-  const name = document.createElement('span');
-  name.textContent = r.name;
-  const bar = document.createElement('span');
-  bar.className = 'bar';
-  bar.title = `largest change ${r.max.toFixed(3)}`;
-  const fill = document.createElement('span');
-  fill.style.width = `${Math.min(100, r.max * 100)}%`;
-  bar.append(fill);
-  const vals = document.createElement('span');
-  vals.className = 'vals';
-  vals.textContent = `${r.orig.toFixed(2)} → ${r.edited.toFixed(2)}`;
-  li.append(box, name, bar, vals);
-  return li;
+  let row = channelRows.rows.get(r.name);
+  if (!row) {
+    const li = document.createElement('li');
+    const box = document.createElement('input');
+    box.type = 'checkbox';
+    box.title = `Lock ${r.name}: the service returns it unchanged`;
+    box.setAttribute('aria-label', `Lock blendshape ${r.name}`);
+    box.addEventListener('change', () => {
+      const locking = box.checked;
+      changeLocks(`${locking ? 'lock' : 'unlock'} ${r.name}`, (d) => (locking ? d.lockedChannels.add(r.name) : d.lockedChannels.delete(r.name)));
+    });
+    const name = document.createElement('span');
+    name.textContent = r.name;
+    const bar = document.createElement('span');
+    bar.className = 'bar';
+    const fill = document.createElement('span');
+    bar.append(fill);
+    const vals = document.createElement('span');
+    vals.className = 'vals';
+    li.append(box, name, bar, vals);
+    row = { li, box, bar, fill, vals };
+    channelRows.rows.set(r.name, row);
+  }
+  row.box.checked = app.doc.lockedChannels.has(r.name);
+  row.bar.title = `largest change ${r.max.toFixed(3)}`;
+  row.fill.style.width = `${Math.min(100, r.max * 100)}%`;
+  row.vals.textContent = `${r.orig.toFixed(2)} → ${r.edited.toFixed(2)}`;
+  return row;
 }
 $('changed-only').addEventListener('change', refreshChannels);
 $('mode').addEventListener('change', () => {
@@ -788,9 +864,9 @@ function updateButtons() {
   const open = !!app.doc;
   for (const el of document.querySelectorAll('.tools input, .tools button, .tools select')) el.disabled = !open;
   for (const id of ['play', 'zoom-in', 'zoom-out', 'zoom-fit']) $(id).disabled = !open;
-  const connected = app.session?.state === 'open' && open;
-  $('export-csv').disabled = !connected;
-  $('export-json').disabled = !connected;
+  // Without the service the page saves its own copy (see `exportLocal`).
+  $('export-csv').disabled = !open;
+  $('export-json').disabled = !open;
   $('undo').disabled = !(app.doc?.undoStack.length);
   $('redo').disabled = !(app.doc?.redoStack.length);
   updatePresets();
@@ -810,13 +886,19 @@ function updatePresets() {
 }
 
 // Keyboard ---------------------------------------------------------------------------------------
-// The shortcuts work wherever the focus is except in a text field: a button or a select that keeps
-// the focus after a click would otherwise take Space (clicking the button again) and the arrows
-// (changing the select, e.g. re-opening the session in another mode).
+// The editor's keys act only where the focus is on the timeline or on nothing (the page): a focused
+// form control keeps its own keys (Space toggles a box or presses a button, the arrows move a slider,
+// a radio group or a select). A control used with the pointer gives the focus back to the page, so
+// the next key goes to the editor again; one reached with the keyboard keeps it. Ctrl+Z / Ctrl+Shift+Z
+// work everywhere but in a text field (which has its own undo).
 const isTextField = (el) => (el.tagName === 'INPUT' && !['checkbox', 'radio', 'range', 'file', 'button', 'submit', 'reset'].includes(el.type))
   || el.tagName === 'TEXTAREA' || el.isContentEditable;
+const isFormControl = (el) => !!el?.matches?.('button, input, select, textarea, summary, a[href]') || !!el?.isContentEditable;
+/** The element the last key went to (cleared by the pointer): a control changed by a key keeps the focus. */
+let keyed = null;
 
 document.addEventListener('keydown', (e) => {
+  keyed = e.target;
   const typing = isTextField(e.target);
   const mod = e.ctrlKey || e.metaKey;
   if (mod && e.key.toLowerCase() === 'z') {
@@ -827,19 +909,20 @@ document.addEventListener('keydown', (e) => {
     return;
   }
   if (mod && e.key.toLowerCase() === 'y' && !typing) { e.preventDefault(); redo(); return; }
-  if (typing || mod || e.altKey || !app.doc) return;
+  if (mod || e.altKey || !app.doc || isFormControl(e.target)) return;
   if (shortcut(e)) e.preventDefault();
 });
-// A button activates on Space's keyup (Firefox even when keydown was cancelled): Space is play/pause.
-document.addEventListener('keyup', (e) => {
-  if (e.key === ' ' && app.doc && !isTextField(e.target) && e.target.closest?.('button')) e.preventDefault();
-});
-// Pointer clicks leave no focus on buttons and selects, so the next key goes to the editor.
+document.addEventListener('pointerdown', () => { keyed = null; }, true);
+// Pointer clicks leave no focus on buttons, boxes, sliders and selects, so the next key goes to the editor.
 document.addEventListener('click', (e) => {
   const b = e.target.closest?.('button');
   if (b && e.detail > 0) b.blur();
 });
-document.addEventListener('change', (e) => { if (e.target.tagName === 'SELECT') e.target.blur(); });
+document.addEventListener('change', (e) => {
+  const el = e.target;
+  // Changed by a key on a control (the arrows in a radio group move to another radio): it keeps the focus.
+  if (!isFormControl(keyed) && el.matches?.('select, input[type="checkbox"], input[type="radio"], input[type="range"], input[type="file"]')) el.blur();
+});
 
 /** Runs the shortcut of `e` (no modifier but shift); false when the key is not one. */
 function shortcut(e) {
@@ -848,11 +931,17 @@ function shortcut(e) {
       app.playing ? stop() : play();
       return true;
     case 'ArrowLeft':
-    case 'ArrowRight': {
-      const step = (e.shiftKey ? 10 : 1) * (e.key === 'ArrowLeft' ? -1 : 1);
+    case 'ArrowRight':
+    case 'PageUp':
+    case 'PageDown': {
+      // One frame, or ten (PageUp / PageDown); with Shift the selection grows or shrinks with it.
+      const step = (e.key.startsWith('Page') ? 10 : 1) * (e.key === 'ArrowLeft' || e.key === 'PageUp' ? -1 : 1);
       stop();
-      timeline.setCursor(Math.max(0, Math.min(app.doc.T - 1, Math.round(timeline.cursor) + step)));
-      timeline.follow(timeline.cursor);
+      const from = Math.round(timeline.cursor);
+      const to = Math.max(0, Math.min(app.doc.T - 1, from + step));
+      if (e.shiftKey) selectByKey(from, to);
+      timeline.setCursor(to);
+      timeline.follow(to);
       return true;
     }
     case 'ArrowUp':
@@ -876,6 +965,20 @@ function shortcut(e) {
     case 'Escape': timeline.setSelection(null); updateSelection(null); return true;
     default: return false;
   }
+}
+
+/**
+ * Shift+arrows: the selection from the frame the cursor left (`from`, or the selection's other end
+ * when the cursor is on one of its ends) to the frame it reaches (`to`), both included.
+ */
+function selectByKey(from, to) {
+  const sel = timeline.selection;
+  let anchor = from;
+  if (sel && from === sel.end - 1) anchor = sel.start;
+  else if (sel && from === sel.start) anchor = sel.end - 1;
+  const next = { start: Math.min(anchor, to), end: Math.max(anchor, to) + 1 };
+  timeline.setSelection(next);
+  updateSelection(next);
 }
 
 /** Keyboard editing: nudges the active control at the cursor with the brush (`big`: shift). */

@@ -80,6 +80,7 @@ export function applyRange(doc, k, start, end, ramp, fn) {
  * without shortening it, as the service does.
  */
 function rampFrames(anim, edge, ramp, dir) {
+  ramp = Math.max(0, ramp); // a negative ease would start the edit inside the range
   const n = framesWithin(anim, edge, ramp, dir);
   const next = edge + dir * (n + 1);
   return next < 0 || next >= frameCount(anim) ? ramp : n;
