@@ -50,7 +50,7 @@ use ndarray::{s, Array2, ArrayView1, ArrayView2, Axis};
 use super::anim::{validate_fps, Animation, ControlCurves};
 use super::controls::ControlRig;
 use super::edit::{self, EditRequest, Lock, Mode};
-use super::project::{Projector, TOLERANCE_CM};
+use super::project::{Projector, HOLD_REACH_WHOLE, TOLERANCE_CM};
 use super::livelink::CAPTURE_COLUMNS;
 use super::names::{canonical_index, ChannelMap};
 use super::resample::{Timeline, MAX_EXTRA_MODEL_FRAMES, MAX_UPSAMPLING, MODEL_FRAMES_PER_LOST_ROW};
@@ -69,6 +69,14 @@ pub const MAX_WEIGHT: f32 = 100.0;
 const SYNTHESIS_PASSES: usize = 3;
 /// Most cached f(original) windows per edit state.
 const BASELINE_CACHE: usize = 64;
+/// The region whose holds are bounded ([`EditState::hold_the_others`]): the mouth's.
+const MOUTH_REGION: &str = "lower_face";
+/// How far a hold may move one of the mouth region's weights from where the frame's
+/// projection left it: measured with `-- pops` and `-- coupling` (BENCHMARKS.md), 0.3 keeps
+/// most of what the holds hold (smile 0.3 moves the lip gap 0.006 cm on average, 0.004
+/// unbounded; 0.15 let it move 0.032) and takes the one-frame pops over 0.3 of a strong
+/// smile from 404 frames to 4.
+const MOUTH_HOLD_REACH: f64 = 0.3;
 
 /// Why a pipeline call failed.
 #[derive(Debug, thiserror::Error)]
@@ -126,6 +134,9 @@ pub(crate) struct RegionPlan {
     pub conditioning: Vec<usize>,
     /// Model frames each side an output frame depends on.
     pub receptive_field: usize,
+    /// How far a hold of the controls a frame does not edit may move one of the region's
+    /// weights ([`EditState::hold_the_others`]).
+    pub hold_reach: f64,
 }
 
 /// The editing engine: cheap to clone and share (`Arc` inside), `Send + Sync`. Every call is
@@ -178,7 +189,8 @@ impl Engine {
             let controls: Vec<usize> = inputs.iter().filter_map(|s| if let Source::Control(k) = s { Some(*k) } else { None }).collect();
             let conditioning = inputs.iter().filter_map(|s| if let Source::Channel(c) = s { Some(*c) } else { None }).filter(|c| !written.contains(c)).collect();
             let receptive_field = bundle.receptive_field_of(r);
-            regions.push(RegionPlan { name: r.name.clone(), inputs, outputs, controls, conditioning, receptive_field });
+            let hold_reach = if r.name == MOUTH_REGION { MOUTH_HOLD_REACH } else { HOLD_REACH_WHOLE };
+            regions.push(RegionPlan { name: r.name.clone(), inputs, outputs, controls, conditioning, receptive_field, hold_reach });
         }
         Ok(Engine { inner: Arc::new(Inner { bundle, models, rig, regions }) })
     }
@@ -941,7 +953,7 @@ impl EditState {
             None if self.easeable(r, t) => self.gaze_scale(r, &mut s.projector, &mut s.w, &s.ks, &s.chans, &s.goal),
             None => 1.0,
         };
-        let held = holds && self.hold_the_others(s);
+        let held = holds && self.hold_the_others(r, s);
         (moved || held, scale)
     }
 
@@ -1029,9 +1041,18 @@ impl EditState {
     /// controls (a wink closed both lids, a smile opened the mouth), but a control the user did
     /// not edit should stay where it was. Softly, so that what the edit itself moves (a closed
     /// mouth brings its corners in) gives way. True when `s.w` changed.
-    fn hold_the_others(&self, s: &mut FrameScratch) -> bool {
+    ///
+    /// In the mouth's region no weight moves more than [`MOUTH_HOLD_REACH`] in a hold: its
+    /// many channels meet the held distances with combinations far from where the frame was
+    /// (`mouthStretch*` at 1, `mouthPress*` at 0.8, `noseSneer*` at 0.7 on one frame of a
+    /// closed mouth whose neighbours gave way; `cheekPuff` at 1 inside an opened one, a
+    /// reviewer's finds), and which frames find one flips from frame to frame. The lids and
+    /// the brows keep their whole reach: they have few channels, and a hold must undo much of
+    /// the networks' coupling there (a wink's other lid reopened, one inner brow held against
+    /// the shared `browInnerUp`).
+    fn hold_the_others(&self, r: usize, s: &mut FrameScratch) -> bool {
         let FrameScratch { projector, ks, goal, chans, w, held_ks, held_goal, .. } = s;
-        projector.hold(self.engine.rig(), w, (ks, goal), (held_ks, held_goal), chans)
+        projector.hold(self.engine.rig(), w, (ks, goal), (held_ks, held_goal), (chans, self.engine.regions()[r].hold_reach))
     }
 
     /// Writes the own channels of the frame `s` projected into frame `t`'s delta row.

@@ -31,6 +31,9 @@ const HOLD_SOFTNESS: f64 = 0.01;
 /// brings them back within half the tolerance. Held to half the tolerance at every step, a
 /// met distance leaves room only for short steps (moving a corner across its gap lengthens it).
 const HOLD_STEP_SLACK_CM: f64 = 4.0 * TOLERANCE_CM as f64;
+/// How far a hold may move a weight from where it started when the caller bounds it
+/// ([`Projector::hold`]'s `reach`): no bound.
+pub(crate) const HOLD_REACH_WHOLE: f64 = 1.0;
 
 /// Reusable buffers for projecting frames one after the other.
 #[derive(Debug, Default)]
@@ -45,6 +48,9 @@ pub(crate) struct Projector {
     /// A hold's met controls' misses before it, and the weights it started from.
     hold_first: Vec<f64>,
     hold_start: Array1<f32>,
+    /// Per channel moved, the bounds its steps keep it in: [0, 1], and for a hold within its
+    /// reach of where it started.
+    bounds: Vec<(f64, f64)>,
     values: Vec<f64>,
     dist_r: Vec<f64>,
     /// The two candidate directions' steps, weights and controls after their line search.
@@ -74,8 +80,9 @@ impl Projector {
     /// ([`HOLD_SOFTNESS`]), each step kept only if it brings the held controls closer and
     /// leaves each met one within [`HOLD_STEP_SLACK_CM`] of its goal (or as far as it was);
     /// then `project` takes them back within half the tolerance (or as far as each was), and
-    /// where it cannot, the hold is undone. Returns whether `w` changed.
-    pub fn hold(&mut self, rig: &ControlRig, w: &mut Array1<f32>, (ks, goal): (&[usize], &[f64]), (held, held_goal): (&[usize], &[f64]), chans: &[usize]) -> bool {
+    /// where it cannot, the hold is undone. No weight moves more than `reach` from where the
+    /// hold found it (why: `EditState::hold_the_others`). Returns whether `w` changed.
+    pub fn hold(&mut self, rig: &ControlRig, w: &mut Array1<f32>, (ks, goal): (&[usize], &[f64]), (held, held_goal): (&[usize], &[f64]), (chans, reach): (&[usize], f64)) -> bool {
         let m = ks.len();
         self.hold_ks.clear();
         self.hold_ks.extend(ks.iter().chain(held));
@@ -90,6 +97,8 @@ impl Projector {
         self.hold_first.clear();
         self.hold_first.extend(goal.iter().zip(&self.values).map(|(g, v)| (g - v).abs()));
         self.hold_start.clone_from(w);
+        self.bounds.clear();
+        self.bounds.extend(chans.iter().map(|&c| ((f64::from(w[c]) - reach).max(0.0), (f64::from(w[c]) + reach).min(1.0))));
         // The met controls are held where they are: one pushed on toward a goal it cannot
         // reach (a lid already shut) would take every step.
         self.hold_goal[..m].copy_from_slice(&self.values[..m]);
@@ -102,7 +111,7 @@ impl Projector {
             rig.distance_derivatives(w.view(), &self.hold_ks, chans, &mut self.hold_lin);
             self.dist_r.clear();
             self.dist_r.extend(self.hold_goal.iter().zip(&self.values).map(|(g, v)| g - v));
-            if !self.hold_step.bounded_soft(w.view(), chans, &self.hold_lin.dist_j, &self.dist_r, m) {
+            if !self.hold_step.bounded_soft((w.view(), chans, &self.bounds), &self.hold_lin.dist_j, &self.dist_r, m) {
                 break;
             }
             let (cand, values) = (&mut self.candidates[1], &mut self.candidate_values[1]);
@@ -110,7 +119,7 @@ impl Projector {
             values.resize(self.hold_ks.len(), 0.0);
             let first = &self.hold_first;
             let closer = |values: &[f64]| (within(&values[..m], goal, first, HOLD_STEP_SLACK_CM) && Miss::of(held_goal, &values[m..]).sum_sq < now.sum_sq).then_some(());
-            if line_search(rig, w, (&mut *cand, values.as_mut_slice()), &self.hold_ks, chans, &self.hold_step.delta, closer).is_none() {
+            if line_search(rig, w, (&mut *cand, values.as_mut_slice()), (&self.hold_ks, chans, &self.bounds), &self.hold_step.delta, closer).is_none() {
                 break;
             }
             std::mem::swap(w, cand);
@@ -132,16 +141,27 @@ impl Projector {
     }
 
     /// Moves `w[chans]` toward controls `ks` reaching `goal`: damped Gauss-Newton with step
-    /// halving (the distances are not smooth where lips meet). Each iteration tries two
-    /// directions: scale the gap vectors (linear, fast far from the goal) or follow the
-    /// distances themselves (finishes where a gap direction cannot be held); the better after
-    /// its line search wins, the first on a tie. Returns false when nothing changed.
+    /// halving (the distances are not smooth where lips meet), following the distances
+    /// themselves; where that leaves a goal unmet, on from there with each iteration trying
+    /// two directions: scale the gap vectors (linear, fast far from the goal) or follow the
+    /// distances; the better after its line search wins, the first on a tie. Returns false
+    /// when nothing changed.
+    ///
+    /// The distances come first because the gap vectors' direction asks for the start's gap
+    /// directions too, and meeting those takes channels the distances barely measure: one
+    /// frame met a raised inner brow with `browDownLeft` at 1 where its neighbours, a hair
+    /// apart, kept it at 0 (a reviewer's find). It stays for the goals the distances alone
+    /// miss (a mouth closing through the lips' meeting point).
     pub fn project(&mut self, rig: &ControlRig, w: &mut Array1<f32>, ks: &[usize], chans: &[usize], goal: &[f64]) -> bool {
-        self.descend(rig, w, (ks, chans, goal), true)
+        let moved = self.descend(rig, w, (ks, chans, goal), false);
+        if Miss::of(goal, &self.values).max <= f64::from(TOLERANCE_CM) / 2.0 {
+            return moved;
+        }
+        self.descend(rig, w, (ks, chans, goal), true) || moved
     }
 
-    /// [`Self::project`] following the distances alone: the gap vectors' direction asks for
-    /// the start's gap directions too, which a frame held beside an edit need not keep (why:
+    /// [`Self::project`] following the distances alone, even where they leave a goal unmet:
+    /// a frame held beside an edit need not keep the start's gap directions (why:
     /// `EditState::hold_frame`).
     pub fn project_distances(&mut self, rig: &ControlRig, w: &mut Array1<f32>, ks: &[usize], chans: &[usize], goal: &[f64]) -> bool {
         self.descend(rig, w, (ks, chans, goal), false)
@@ -157,6 +177,8 @@ impl Projector {
             v.clone_from(&self.values);
         }
         rig.values_into(w.view(), ks, &mut self.values);
+        self.bounds.clear();
+        self.bounds.resize(chans.len(), (0.0, 1.0));
         let mut moved = false;
         for _ in 0..ITERATIONS {
             let now = Miss::of(goal, &self.values);
@@ -167,14 +189,14 @@ impl Projector {
             self.dist_r.clear();
             self.dist_r.extend(goal.iter().zip(&self.values).map(|(g, v)| g - v));
             let found = [
-                gaps && self.steps[0].bounded(w.view(), chans, &self.lin.gap_j, &self.lin.gap_r),
-                self.steps[1].bounded(w.view(), chans, &self.lin.dist_j, &self.dist_r),
+                gaps && self.steps[0].bounded((w.view(), chans, &self.bounds), &self.lin.gap_j, &self.lin.gap_r),
+                self.steps[1].bounded((w.view(), chans, &self.bounds), &self.lin.dist_j, &self.dist_r),
             ];
             let mut best: Option<(Miss, usize)> = None;
             for i in (0..2).filter(|i| found[*i]) {
                 let step = &self.steps[i].delta;
                 let better = |values: &[f64]| Some(Miss::of(goal, values)).filter(|e| e.better_than(&now));
-                let tried = line_search(rig, w, (&mut self.candidates[i], &mut self.candidate_values[i]), ks, chans, step, better);
+                let tried = line_search(rig, w, (&mut self.candidates[i], &mut self.candidate_values[i]), (ks, chans, &self.bounds), step, better);
                 if let Some(e) = tried.filter(|e| best.is_none_or(|(b, _)| e.better_than(&b))) {
                     best = Some((e, i));
                 }
@@ -225,14 +247,15 @@ impl Miss {
     }
 }
 
-/// Writes into `cand` the first of Δw, Δw/2, Δw/4, Δw/8 (clamped to [0, 1]) that `accept`
-/// takes, given its controls `ks` (left in `values`), and returns what `accept` said. Only
+/// Writes into `cand` the first of Δw, Δw/2, Δw/4, Δw/8 (each channel clamped to its
+/// `bounds`) that `accept` takes, given its controls `ks` (left in `values`), and returns what
+/// `accept` said. Only
 /// `cand[chans]` is written: the other channels equal `w`'s already, since a projection starts
 /// every candidate as a copy of `w` and changes `chans` alone.
-fn line_search<T>(rig: &ControlRig, w: &Array1<f32>, (cand, values): (&mut Array1<f32>, &mut [f64]), ks: &[usize], chans: &[usize], step: &[f64], accept: impl Fn(&[f64]) -> Option<T>) -> Option<T> {
+fn line_search<T>(rig: &ControlRig, w: &Array1<f32>, (cand, values): (&mut Array1<f32>, &mut [f64]), (ks, chans, bounds): (&[usize], &[usize], &[(f64, f64)]), step: &[f64], accept: impl Fn(&[f64]) -> Option<T>) -> Option<T> {
     ALPHAS.iter().find_map(|alpha| {
-        for (j, &c) in chans.iter().enumerate() {
-            cand[c] = (f64::from(w[c]) + alpha * step[j]).clamp(0.0, 1.0) as f32;
+        for ((j, &c), &(lo, hi)) in chans.iter().enumerate().zip(bounds) {
+            cand[c] = (f64::from(w[c]) + alpha * step[j]).clamp(lo, hi) as f32;
         }
         rig.values_into(cand.view(), ks, values);
         accept(values)
@@ -241,16 +264,16 @@ fn line_search<T>(rig: &ControlRig, w: &Array1<f32>, (cand, values): (&mut Array
 
 impl Step {
     /// The minimum-norm step `Δw = Jᵀ (J Jᵀ + λI)⁻¹ r` into `self.delta`, over the channels not
-    /// pinned at a bound they would be pushed past (an active set, refined a few times; it only
-    /// ever shrinks, so the pinned columns are zeroed in place). False when the system is
-    /// singular or no channel is free.
-    fn bounded(&mut self, w: ArrayView1<f32>, chans: &[usize], jac: &Array2<f64>, resid: &[f64]) -> bool {
-        self.bounded_soft(w, chans, jac, resid, resid.len())
+    /// pinned at a bound (of `free`'s, per channel) they would be pushed past (an active set,
+    /// refined a few times; it only ever shrinks, so the pinned columns are zeroed in place).
+    /// False when the system is singular or no channel is free.
+    fn bounded(&mut self, free: (ArrayView1<f32>, &[usize], &[(f64, f64)]), jac: &Array2<f64>, resid: &[f64]) -> bool {
+        self.bounded_soft(free, jac, resid, resid.len())
     }
 
     /// [`Self::bounded`] with the rows from `soft` on held softly: `D` in `J Jᵀ + D` is
     /// [`HOLD_SOFTNESS`] there (the minimiser of `|Δw|² + Σ (J_i Δw − r_i)² / D_i`).
-    fn bounded_soft(&mut self, w: ArrayView1<f32>, chans: &[usize], jac: &Array2<f64>, resid: &[f64], soft: usize) -> bool {
+    fn bounded_soft(&mut self, (w, chans, bounds): (ArrayView1<f32>, &[usize], &[(f64, f64)]), jac: &Array2<f64>, resid: &[f64], soft: usize) -> bool {
         let (m, n) = (resid.len(), chans.len());
         if n == 0 {
             return false; // every channel locked: no step to take
@@ -278,8 +301,9 @@ impl Step {
                 self.delta.iter_mut().zip(row).for_each(|(d, j)| *d += j * y);
             }
             let mut changed = false;
-            for (j, &c) in chans.iter().enumerate() {
-                let pinned = (w[c] <= 0.0 && self.delta[j] < 0.0) || (w[c] >= 1.0 && self.delta[j] > 0.0);
+            for ((j, &c), &(lo, hi)) in chans.iter().enumerate().zip(bounds) {
+                let v = f64::from(w[c]);
+                let pinned = (v <= lo && self.delta[j] < 0.0) || (v >= hi && self.delta[j] > 0.0);
                 if self.active[j] && pinned {
                     self.active[j] = false;
                     self.j_act.iter_mut().skip(j).step_by(n).for_each(|v| *v = 0.0);
@@ -385,7 +409,7 @@ mod tests {
         assert!(open[0] - held_goal[0] > 0.1, "the jaw should open the gap: {open:?} vs {held_goal:?}");
         let chans: Vec<usize> = (0..bundle.channels.len()).collect();
         let mut p = Projector::default();
-        assert!(p.hold(&rig, &mut w, (&[corner], &goal), (&[gap], &held_goal), &chans));
+        assert!(p.hold(&rig, &mut w, (&[corner], &goal), (&[gap], &held_goal), (&chans, HOLD_REACH_WHOLE)));
         let (mut now_gap, mut now_corner) = ([0.0], [0.0]);
         rig.values_into(w.view(), &[gap], &mut now_gap);
         rig.values_into(w.view(), &[corner], &mut now_corner);
@@ -400,7 +424,7 @@ mod tests {
         let jac = Array2::from_shape_vec((1, 2), vec![1.0, 1.0]).unwrap();
         let w = Array1::from_vec(vec![1.0f32, 0.5]);
         let mut step = Step::default();
-        assert!(step.bounded(w.view(), &[0, 1], &jac, &[0.2]));
+        assert!(step.bounded((w.view(), &[0, 1], &[(0.0, 1.0); 2]), &jac, &[0.2]));
         assert_eq!(step.delta[0], 0.0);
         assert!((step.delta[1] - 0.2).abs() < 1e-5, "{:?}", step.delta);
     }

@@ -735,3 +735,36 @@ fn a_frame_held_beside_an_edit_does_not_pop() {
         assert!(jump <= 0.08, "{} stepped {jump} more than on the input at frame {t} (edit at {start})", a.names[c]);
     }
 }
+
+#[test]
+fn strong_mouth_edits_put_no_one_frame_pop_on_their_frames() {
+    // A reviewer's finds: a channel the edit does not aim at left both its neighbours for one
+    // frame, by up to 0.74 (cheekPuff 0.46 → 1.0 → 0.33 inside a mouth opened to 4.5 cm;
+    // mouthPress 0.04 → 0.82 → 0.08 in a closed one; the dimples in a strong smile). On the
+    // edited frames and a frame either side, no channel may pop more than 0.35 above the
+    // input's pop there (a pop: the smaller of its two steps, when both go the same way): a
+    // hold moves no mouth weight more than 0.3 (`MOUTH_HOLD_REACH`). Measured 0.104, 0.156,
+    // 0.300 and 0.062 on these four; before the bound and the distances-first projection
+    // 0.54 to 0.74.
+    let Some(e) = default_engine() else { return };
+    let cases = [
+        ("alexdjulin/S07-001.csv", Preset::OpenMouth { value: 4.5 }, 660, 0),
+        ("alexdjulin/S07-001.csv", Preset::CloseMouth, 420, 0),
+        ("alexdjulin/S07-001.csv", Preset::CloseMouth, 420, 8),
+        ("neurosync-trainer/testset.csv", Preset::Smile { amount: 1.0 }, 400, 4),
+    ];
+    for (take, preset, start, ramp) in cases {
+        let Some(a) = testutil::real_take(take) else { return };
+        let range = FrameRange { start, end: start + 20 };
+        let out = e.edit(&a, &req(preset.expand(range, ramp, e.rig(), a.fps), Mode::Preserve)).unwrap();
+        let pop = |f: &Array2<f32>, t: usize, c: usize| {
+            let (before, after) = (f[[t, c]] - f[[t - 1, c]], f[[t, c]] - f[[t + 1, c]]);
+            if before * after > 0.0 { before.abs().min(after.abs()) } else { 0.0 }
+        };
+        let (excess, t, c) = (start - ramp - 1..range.end + ramp + 1)
+            .flat_map(|t| (0..a.names.len()).map(move |c| (t, c)))
+            .map(|(t, c)| (pop(&out.frames, t, c) - pop(&a.frames, t, c), t, c))
+            .fold((0.0f32, 0, 0), |m, x| if x.0 > m.0 { x } else { m });
+        assert!(excess <= 0.35, "{take} {preset:?} ramp {ramp}: {} popped {excess} more than on the input at frame {t}", a.names[c]);
+    }
+}
