@@ -30,8 +30,8 @@ spec:
     spec:
       serviceAccountName: facedit
       automountServiceAccountToken: false
-      # preStop 5 s + HTTP drain (requests time out at 30 s) + WebSocket drain
-      # (FACEDIT_SHUTDOWN_GRACE_SECS, 10 s) = 45 s, under the 60 s before SIGKILL.
+      # preStop 5 s + drain, capped at the request timeout (30 s) + FACEDIT_SHUTDOWN_GRACE_SECS
+      # (10 s; then open connections are dropped) = 45 s, under the 60 s before SIGKILL.
       terminationGracePeriodSeconds: 60
       securityContext:
         runAsNonRoot: true

@@ -112,7 +112,8 @@ pub struct Config {
     pub header_read_timeout_secs: u64,
 
     /// On shutdown, how long to wait for sessions to close after sending them Close 1001, in
-    /// seconds.
+    /// seconds; the whole shutdown ends after the request timeout plus this, dropping any
+    /// connection still open (a client that stopped reading its answer must not hold it).
     #[arg(long, env = "FACEDIT_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
     pub shutdown_grace_secs: u64,
 

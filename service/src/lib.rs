@@ -152,7 +152,8 @@ pub fn router(state: AppState) -> Router {
 /// Serves `listener` until `shutdown` completes (or `state.shutdown` is cancelled), then shuts
 /// down in two steps: HTTP requests drain through the accept loop's graceful shutdown, which
 /// does not wait for WebSockets; so the token tells every session to send Close 1001, and this
-/// waits for them (at most the configured grace) through the tracker.
+/// waits for them through the tracker. The whole shutdown takes at most the request timeout
+/// plus the shutdown grace: connections still open then are dropped.
 pub async fn run(
     listener: TcpListener,
     state: AppState,
@@ -164,20 +165,29 @@ pub async fn run(
         state.config.shutdown_grace(),
         state.config.header_read_timeout(),
     );
+    // A request admitted just before shutdown may compute for the request timeout, then has the
+    // grace to be written; past that its connection is dropped (see serve::serve).
+    let drain = state.config.request_timeout() + grace;
+    let stopping = Arc::new(OnceLock::new());
     {
-        let token = token.clone();
+        let (token, stopping) = (token.clone(), stopping.clone());
         tokio::spawn(async move {
             tokio::select! {
                 _ = shutdown => {}
                 _ = token.cancelled() => {}
             }
             info!("shutting down: readiness off, draining requests, closing sessions");
+            let _ = stopping.set(tokio::time::Instant::now());
             token.cancel();
         });
     }
-    serve::serve(listener, router(state), header_timeout, token).await;
+    serve::serve(listener, router(state), header_timeout, drain, token).await;
     tracker.close();
-    if tokio::time::timeout(grace, tracker.wait()).await.is_err() {
+    // Sessions were sent Close 1001 when shutdown started; they get at least the grace from
+    // then, and the whole shutdown ends by `drain` after it (the budget k8s/README.md counts).
+    let started = stopping.get().copied().unwrap_or_else(tokio::time::Instant::now);
+    let sessions_until = started + drain.max(grace);
+    if tokio::time::timeout_at(sessions_until, tracker.wait()).await.is_err() {
         warn!(
             open = tracker.len(),
             "sessions still open after the shutdown grace"

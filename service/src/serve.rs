@@ -21,13 +21,23 @@ use tracing::{debug, warn};
 const ACCEPT_BACKOFF: Duration = Duration::from_millis(50);
 
 /// Accepts and serves connections until `stop` is cancelled, then stops accepting, lets every
-/// connection finish its request in flight (idle ones close at once) and returns when all have.
-/// Upgraded connections (WebSockets) are no longer hyper's once upgraded: the caller waits
-/// for those itself.
-pub async fn serve(listener: TcpListener, app: Router, header_read_timeout: Duration, stop: CancellationToken) {
+/// connection finish its request in flight (idle ones close at once) and returns when all have,
+/// or when `drain` has passed since `stop`: connections still open then (a client that stopped
+/// reading its answer holds one for as long as it likes) are dropped, so shutdown stays within
+/// its budget. Upgraded connections (WebSockets) are no longer hyper's once upgraded: the caller
+/// waits for those itself.
+pub async fn serve(
+    listener: TcpListener,
+    app: Router,
+    header_read_timeout: Duration,
+    drain: Duration,
+    stop: CancellationToken,
+) {
     let mut http = http1::Builder::new();
     http.timer(TokioTimer::new()).header_read_timeout(header_read_timeout);
     let connections = TaskTracker::new();
+    // Cancelled once the drain limit has passed: every connection still open is dropped.
+    let abort = CancellationToken::new();
     loop {
         let stream = tokio::select! {
             _ = stop.cancelled() => break,
@@ -40,16 +50,30 @@ pub async fn serve(listener: TcpListener, app: Router, header_read_timeout: Dura
                 }
             },
         };
-        connections.spawn(serve_connection(stream, http.clone(), app.clone(), stop.clone()));
+        connections.spawn(serve_connection(stream, http.clone(), app.clone(), stop.clone(), abort.clone()));
     }
     drop(listener);
     connections.close();
-    connections.wait().await;
+    if tokio::time::timeout(drain, connections.wait()).await.is_err() {
+        warn!(
+            open = connections.len(),
+            drain_secs = drain.as_secs_f64(),
+            "connections still open after the drain limit: dropping them"
+        );
+        abort.cancel();
+        connections.wait().await;
+    }
 }
 
-/// One connection: HTTP/1 with upgrades, until the peer closes, a header read times out, or
-/// `stop` asks for a graceful close.
-async fn serve_connection(stream: TcpStream, http: http1::Builder, app: Router, stop: CancellationToken) {
+/// One connection: HTTP/1 with upgrades, until the peer closes, a header read times out,
+/// `stop` asks for a graceful close, or `abort` drops it (the drain limit passed).
+async fn serve_connection(
+    stream: TcpStream,
+    http: http1::Builder,
+    app: Router,
+    stop: CancellationToken,
+    abort: CancellationToken,
+) {
     if let Err(err) = stream.set_nodelay(true) {
         debug!(cause = %err, "cannot set TCP_NODELAY");
     }
@@ -60,7 +84,14 @@ async fn serve_connection(stream: TcpStream, http: http1::Builder, app: Router, 
         result = conn.as_mut() => result,
         _ = stop.cancelled() => {
             conn.as_mut().graceful_shutdown();
-            conn.await
+            tokio::select! {
+                result = conn.as_mut() => result,
+                // Dropping `conn` closes the socket, whatever the peer is doing.
+                _ = abort.cancelled() => {
+                    debug!("connection dropped at the drain limit");
+                    return;
+                }
+            }
         }
     };
     if let Err(err) = result {

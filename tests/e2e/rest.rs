@@ -297,3 +297,41 @@ fn csv_files(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
         .flat_map(|p| if p.is_dir() { csv_files(&p) } else { vec![p].into_iter().filter(|p| p.extension().is_some_and(|x| x == "csv")).collect() })
         .collect()
 }
+
+/// A client that asks for a large answer and then stops reading holds its connection; shutdown
+/// must not wait for it past the request timeout plus the grace (k8s counts on that budget).
+#[tokio::test]
+async fn shutdown_drops_a_client_that_stopped_reading_after_the_drain_limit() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let config = facedit_service::config::Config {
+        request_timeout_secs: 8,
+        shutdown_grace_secs: 1,
+        ..facedit_service::config::Config::from_defaults()
+    };
+    let server = Server::start_with(config).await;
+    let info = model(&server).await;
+    // Curves for a long take; their synthesis answers every channel (about 5 MB of JSON).
+    let reply = server
+        .post_json("/v1/controls", &animation(&info.channels, 10_000, info.fps), wire::JSON)
+        .await;
+    assert_eq!(reply.status, 200, "{}", reply.text());
+    let body = reply.body.to_vec();
+    let socket = tokio::net::TcpSocket::new_v4().expect("socket");
+    socket.set_recv_buffer_size(4096).expect("rcvbuf");
+    let mut tcp = socket.connect(server.addr).await.expect("connect");
+    let head = format!(
+        "POST /v1/synthesize HTTP/1.1\r\nHost: x\r\ncontent-type: application/json\r\ncontent-length: {}\r\n\r\n",
+        body.len()
+    );
+    tcp.write_all(head.as_bytes()).await.expect("write head");
+    tcp.write_all(&body).await.expect("write body");
+    // The answer starts, then this client reads no more of it (the socket stays open).
+    let mut start = [0u8; 200];
+    tcp.read_exact(&mut start).await.expect("read");
+    assert!(start.starts_with(b"HTTP/1.1 200"), "{}", String::from_utf8_lossy(&start));
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    let began = std::time::Instant::now();
+    server.stop(std::time::Duration::from_secs(20)).await.expect("stop");
+    assert!(began.elapsed() < std::time::Duration::from_secs(11), "shutdown took {:?}", began.elapsed());
+    drop(tcp);
+}
