@@ -14,7 +14,7 @@ spec:
   completions: 4
   parallelism: 4
   # Each shard may be retried twice (facedit exits 1 when a take failed; the retry redoes only
-  # the failed takes; 3 when it stopped because the service was down, and the retry resumes).
+  # the failed takes; 3 when the service was down, at start or mid-batch, and the retry resumes).
   # A usage error or a refused API key (exit 2) will not fix itself: that shard fails at once.
   backoffLimitPerIndex: 2
   podFailurePolicy:

@@ -14,7 +14,7 @@ use crate::shard::Shard;
 /// mirrored tree of outputs, skips outputs that are complete and made the same way from the
 /// input as it is (recorded in .facedit/ beside them), never overwrites a file it did not write,
 /// and exits non-zero naming every take that failed (1), on a setup error (2), when the server
-/// is down (3) or on SIGINT / SIGTERM (130 / 143, after the takes in flight). Runs the pipeline in-process on a bundle by default, or
+/// is down, at start or mid-batch (3) or on SIGINT / SIGTERM (130 / 143, after the takes in flight). Runs the pipeline in-process on a bundle by default, or
 /// against a running service with --server.
 #[derive(Debug, Parser)]
 #[command(name = "facedit", version, propagate_version = true)]

@@ -35,7 +35,7 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 use clap::Parser;
 
-use backend::{Backend, ModelFacts, Operation};
+use backend::{Backend, JobError, ModelFacts, Operation};
 use cli::{BatchArgs, Cli, Command, EngineArgs, FormatArg};
 use progress::Summary;
 use retry::RetryPolicy;
@@ -49,7 +49,8 @@ fn main() -> ExitCode {
 }
 
 /// The whole command: parse, run, print the summary; returns the exit status (0 ok, 1 some
-/// takes failed, 2 usage or setup error or a refused API key, 3 the service unreachable,
+/// takes failed, 2 usage or setup error or a refused API key, 3 the service unreachable (at
+/// setup or mid-batch),
 /// 130 / 143 stopped by SIGINT / SIGTERM).
 fn run_cli(args: impl IntoIterator<Item = std::ffi::OsString>) -> u8 {
     let cli = match Cli::try_parse_from(args) {
@@ -78,9 +79,22 @@ fn run_cli(args: impl IntoIterator<Item = std::ffi::OsString>) -> u8 {
             Err(err) => {
                 tracing::error!(cause = %format!("{err:#}"), "facedit failed before processing takes");
                 eprintln!("facedit: {err:#}");
-                SETUP_ERROR
+                setup_exit_code(&err)
             }
         },
+    }
+}
+
+/// The exit status of a batch that failed at setup: 3 when the service could not be reached or
+/// only answered that it is unavailable (a rollout, no ready endpoint: transient, and a Job
+/// retries exit 3), otherwise 2 (a usage error, a refused key, a bad answer: retrying will not
+/// fix it).
+fn setup_exit_code(err: &anyhow::Error) -> u8 {
+    let outage = err.chain().any(|cause| cause.downcast_ref::<JobError>().is_some_and(JobError::is_unreachable));
+    if outage {
+        runner::SERVICE_DOWN
+    } else {
+        SETUP_ERROR
     }
 }
 

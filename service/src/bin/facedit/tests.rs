@@ -529,7 +529,7 @@ fn server_mode_matches_in_process_and_reports_an_unreachable_server() {
     drop(service);
     let args = ["controls", &path("in"), "-o", &path("gone"), "--server", &base, "--retries", "1"];
     let (code, stderr) = facedit_remote(&args);
-    assert_eq!(code, 2, "no server to ask which model it runs is a setup error: {stderr}");
+    assert_eq!(code, 3, "no server to ask which model it runs is an outage, retried by a Job: {stderr}");
     assert!(stderr.contains("cannot reach the server"), "{stderr}");
     assert!(!dir.path().join("gone").exists(), "nothing written");
 }
