@@ -96,6 +96,10 @@ pub enum JobError {
     /// The service answered with an error status.
     #[error("server answered {status}: {message}")]
     Remote { status: u16, message: String },
+    /// The service answered that the take took longer than its request timeout (503
+    /// `timeout`): the take is too heavy for it, not a sign of an outage, and not retried.
+    #[error("{0} (not retried: the take needs more than the server's request timeout)")]
+    TimedOut(String),
     /// The service could not be reached: no connection, a reset, a timeout (after the retries).
     #[error("cannot reach the server: {0}")]
     Unreachable(String),
@@ -134,7 +138,7 @@ impl JobError {
         match self {
             Self::Unreachable(_) => true,
             Self::Remote { status, .. } => matches!(status, 502..=504),
-            Self::Transport(_) | Self::Io(_) | Self::Input(_) | Self::Pipeline(_) | Self::Unrecorded(_) | Self::NotAdopted(_) | Self::ChangedSince(_) => false,
+            Self::TimedOut(_) | Self::Transport(_) | Self::Io(_) | Self::Input(_) | Self::Pipeline(_) | Self::Unrecorded(_) | Self::NotAdopted(_) | Self::ChangedSince(_) => false,
         }
     }
 }

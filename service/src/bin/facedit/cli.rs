@@ -126,7 +126,8 @@ pub struct EngineArgs {
     pub retries: u32,
     /// Stop the batch after this many takes in a row found the server unreachable or
     /// overloaded (no connection, or only 502 / 503 / 504 until their retries were spent), and
-    /// exit 3: a service outage, not bad takes. 0 never stops.
+    /// exit 3: a service outage, not bad takes. A 503 `timeout` (the take outlasted the
+    /// server's request timeout) fails its take unretried and does not count. 0 never stops.
     #[arg(long, env = "FACEDIT_OUTAGE_TAKES", default_value_t = 3)]
     pub outage_takes: usize,
     /// Per-request timeout, seconds.

@@ -135,6 +135,11 @@ fn answer(mut response: ureq::http::Response<ureq::Body>, keyed: bool) -> Result
         .map_err(classify_transport)?;
     match status {
         200..=299 => Ok(Answer { body, bundle_sha256 }),
+        // The service gave up on this take after its request timeout, and computes on: a retry
+        // only adds the same work again, so the take fails (and is no sign of an outage).
+        503 if error_code(&body).as_deref() == Some("timeout") => {
+            Err(Attempt::Permanent(JobError::TimedOut(remote_error(status, &body, keyed).to_string())))
+        }
         s if is_transient_status(s) => Err(Attempt::Transient(remote_error(s, &body, keyed), retry_after)),
         s => Err(Attempt::Permanent(remote_error(s, &body, keyed))),
     }
@@ -221,6 +226,12 @@ fn classify_transport(err: ureq::Error) -> Attempt<JobError> {
         E::ConnectionFailed | E::HostNotFound | E::Io(_) | E::Timeout(_) => Attempt::Transient(JobError::Unreachable(err.to_string()), None),
         permanent => Attempt::Permanent(JobError::Transport(permanent.to_string())),
     }
+}
+
+/// The `code` of the service's JSON error body, if the body is one.
+fn error_code(body: &[u8]) -> Option<String> {
+    let ErrorBody { error } = serde_json::from_slice(body).ok()?;
+    serde_json::to_value(error.code).ok()?.as_str().map(str::to_owned)
 }
 
 /// The service's JSON error body as a message (`code: message (field)`), or the raw text; a

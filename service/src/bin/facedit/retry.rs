@@ -1,7 +1,8 @@
 //! Retry policy for `--server` mode: capped exponential backoff with jitter.
 //!
 //! Connection failures and "try again" answers (503 overloaded / not ready, 429, and the 502 / 504
-//! a proxy gives while a replica restarts) are retried; anything else fails the take at once.
+//! a proxy gives while a replica restarts) are retried; anything else, a 503 `timeout` included
+//! (the take outlasted the server's request timeout: see `remote.rs`), fails the take at once.
 //! Jitter keeps a farm of clients that all saw the same outage from retrying in lock-step.
 //! A batch asked to stop (a signal, a refused key, an outage) retries no more: the waits are
 //! slept in slices so that a stop is seen within [`SLICE`], and the last error is returned.

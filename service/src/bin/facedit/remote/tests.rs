@@ -252,3 +252,19 @@ fn a_rate_limit_met_mid_upload_waits_its_retry_after() {
     let asked: Vec<String> = rx.try_iter().map(|line| line.split(' ').next().unwrap_or_default().to_owned()).collect();
     assert_eq!(asked, ["POST", "GET", "POST"]);
 }
+
+/// A 503 `timeout` means the take outlasted the server's request timeout (which computes on):
+/// it fails the take at once, with no retry adding the same work, and is no sign of an outage.
+#[test]
+fn a_server_timeout_fails_the_take_without_retry_and_is_no_outage() {
+    let timeout = r#"{"error":{"code":"timeout","message":"the request took longer than 1 s","field":null}}"#;
+    let (base, rx) = scripted(vec![(503, "retry-after: 0\r\n", timeout), (200, "", TAKE)]);
+    let remote = Remote::new(&base, None, quick(), Duration::from_secs(5)).unwrap();
+    let err = remote
+        .process(&Operation::Clean { strength: 0.5 }, &job(TakeFormat::Csv, TakeFormat::Csv), TAKE.as_bytes(), &|| false)
+        .unwrap_err();
+    assert!(!err.is_unreachable(), "{err}");
+    assert!(err.to_string().contains("503: timeout"), "{err}");
+    assert!(rx.recv().is_ok(), "the first attempt reached the server");
+    assert!(rx.recv_timeout(Duration::from_millis(500)).is_err(), "no retry was sent");
+}
