@@ -10,6 +10,7 @@ use super::error::AppError;
 use crate::bundle::Bundle;
 use crate::pipeline::anim::{validate_fps, Animation, ControlCurves};
 use crate::pipeline::controls::ControlRig;
+use crate::pipeline::names::ChannelMap;
 use crate::script::PRESETS;
 
 /// A wire animation → a pipeline animation, checking shape, values and the frame limit.
@@ -35,6 +36,9 @@ pub fn animation_in(wire: wire::Animation, max_frames: usize) -> Result<Animatio
         source: None,
     };
     anim.validate()?;
+    // Blank and duplicate names are the pipeline's refusals too, but there only after a full
+    // inference pass: refused here, before a slot is taken or any frame counted.
+    ChannelMap::new(&[], &anim.names)?;
     Ok(anim)
 }
 

@@ -7,6 +7,8 @@
 //! - [`Query`]: a query string, rejected with the field's name.
 //! - [`AnimationReply`]: an animation answered as JSON or CSV, after the request's `Accept`.
 
+use std::collections::HashMap;
+
 use axum::body::Bytes;
 use axum::extract::{FromRequest, FromRequestParts, Request};
 use axum::http::request::Parts;
@@ -379,7 +381,28 @@ pub fn csv_animation(bytes: &[u8], max_frames: usize) -> Result<Animation, AppEr
             limit: max_frames,
         });
     }
+    check_csv_header(&anim.names)?;
     Ok(anim)
+}
+
+/// Refuses a CSV header that names one channel twice (case and spaces aside), naming the
+/// column as the header spells it: the pipeline would refuse it too, but only after a full
+/// inference pass, and by `names[i]`, which names no CSV column.
+fn check_csv_header(names: &[String]) -> Result<(), AppError> {
+    let mut seen: HashMap<String, &str> = HashMap::new();
+    for name in names {
+        let key = name.trim().to_ascii_lowercase();
+        if key.is_empty() {
+            continue; // a blank column is livelink's and the pipeline's to name
+        }
+        if let Some(first) = seen.insert(key, name) {
+            return Err(AppError::invalid(
+                name.trim(),
+                format!("duplicate column {name:?} in the CSV header (the same channel as {first:?})"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The animation of a body that carries it either as JSON (`animation`) or as CSV text

@@ -784,3 +784,26 @@ async fn error_messages_say_what_to_fix_in_json_words() {
     }
     assert!(wrong.is_empty(), "{} of {}:\n{}", wrong.len(), cases.len(), wrong.join("\n"));
 }
+
+/// A duplicate column is refused before inference (no slot taken, no frame counted), and for a
+/// CSV body named by its header spelling, not by a `names[i]` no CSV has.
+#[tokio::test]
+async fn duplicate_columns_are_refused_before_inference_naming_the_header() {
+    let state = state_with(Config::from_defaults());
+    let csv = "Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen,eyeblinkleft\n\
+               00:00:00:00.000,3,0.1,0.2,0.3\n00:00:00:01.000,3,0.1,0.2,0.3\n";
+    let req = Request::post("/v1/controls")
+        .header(header::CONTENT_TYPE, wire::CSV)
+        .body(Body::from(csv))
+        .expect("request");
+    let field = Some("eyeblinkleft");
+    expect_error(crate::router(state.clone()), req, StatusCode::UNPROCESSABLE_ENTITY, wire::ErrorCode::Invalid, field).await;
+    let mut anim = animation(4);
+    anim.names[1] = anim.names[0].clone();
+    let req = post("/v1/controls", &anim);
+    expect_error(crate::router(state.clone()), req, StatusCode::UNPROCESSABLE_ENTITY, wire::ErrorCode::Invalid, Some("names[1]")).await;
+    let res = send(crate::router(state), get("/metrics")).await;
+    let text = String::from_utf8(to_bytes(res.into_body(), usize::MAX).await.expect("body").to_vec()).expect("utf-8");
+    let counted = text.lines().any(|l| l.starts_with("facedit_frames_processed_total{") || l.starts_with("facedit_inference_duration_seconds_count{"));
+    assert!(!counted, "no inference ran: {text}");
+}
