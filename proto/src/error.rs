@@ -56,6 +56,9 @@ pub enum ErrorCode {
     TooManySessions,
     /// 503: the request took longer than the configured timeout.
     Timeout,
+    /// 408: the client took longer than the request timeout to send its body (its own
+    /// slowness, not the server's: no Retry-After).
+    RequestTimeout,
     /// 500: a server error; details are in the server log only.
     Internal,
 }

@@ -82,7 +82,8 @@ pub struct Config {
     #[arg(long, env = "FACEDIT_QUEUE_TIMEOUT_MS", default_value_t = 1000)]
     pub queue_timeout_ms: u64,
 
-    /// Longest a REST request may take before it is answered 503 timeout, in seconds.
+    /// Longest a REST request may take before it is answered 503 timeout (408 request_timeout
+    /// when its body was still arriving: the client's slowness), in seconds.
     #[arg(long, env = "FACEDIT_REQUEST_TIMEOUT_SECS", default_value_t = 30,
         value_parser = clap::value_parser!(u64).range(1..))]
     pub request_timeout_secs: u64,

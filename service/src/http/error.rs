@@ -57,6 +57,8 @@ pub enum AppError {
     SessionFramesBudget { frames: usize, budget: u32 },
     #[error("the request took longer than {secs} s")]
     Timeout { secs: u64 },
+    #[error("the request body took longer than {secs} s to arrive")]
+    RequestTimeout { secs: u64 },
     #[error("internal error")]
     Internal(#[source] Cause),
 }
@@ -93,6 +95,7 @@ impl AppError {
             | Self::TooManySessions { .. }
             | Self::SessionFramesBudget { .. }
             | Self::Timeout { .. } => StatusCode::SERVICE_UNAVAILABLE,
+            Self::RequestTimeout { .. } => StatusCode::REQUEST_TIMEOUT,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -114,6 +117,7 @@ impl AppError {
             Self::TooManySessions { .. } => (ErrorCode::TooManySessions, None),
             Self::SessionFramesBudget { .. } => (ErrorCode::TooManySessions, None),
             Self::Timeout { .. } => (ErrorCode::Timeout, None),
+            Self::RequestTimeout { .. } => (ErrorCode::RequestTimeout, None),
             Self::Internal(_) => (ErrorCode::Internal, None),
         };
         ErrorDetail {

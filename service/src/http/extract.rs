@@ -147,7 +147,11 @@ async fn body_bytes(req: Request, state: &AppState) -> Result<Bytes, AppError> {
         let found = encoding.to_str().unwrap_or("?").to_owned();
         return Err(AppError::UnsupportedMediaType { found: format!("content-encoding {found}"), accepted: "uncompressed bodies only" });
     }
-    Bytes::from_request(req, state).await.map_err(|rejection| {
+    let reading = req.extensions().get::<super::BodyReading>().cloned().unwrap_or_default();
+    reading.start();
+    let read = Bytes::from_request(req, state).await;
+    reading.done();
+    read.map_err(|rejection| {
         if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
             AppError::PayloadTooLarge {
                 limit: state.config.max_body_bytes,

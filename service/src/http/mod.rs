@@ -115,16 +115,45 @@ async fn name_the_model(axum::extract::State(state): axum::extract::State<AppSta
     response
 }
 
-/// Answers 503 `timeout` when a request takes longer than the configured limit. The session
-/// route is not affected: its upgrade answers at once and the session runs on its own task.
+/// Whether a request's body is still being read, so that a timeout can tell the client's
+/// slowness (408) from the server's (503).
+#[derive(Clone, Default)]
+pub(crate) struct BodyReading(std::sync::Arc<std::sync::atomic::AtomicU8>);
+
+impl BodyReading {
+    const READING: u8 = 1;
+    const READ: u8 = 2;
+
+    /// The body started to arrive.
+    pub(crate) fn start(&self) {
+        self.0.store(Self::READING, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// The body is in (or was refused).
+    pub(crate) fn done(&self) {
+        self.0.store(Self::READ, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    fn reading(&self) -> bool {
+        self.0.load(std::sync::atomic::Ordering::Relaxed) == Self::READING
+    }
+}
+
+/// Answers 503 `timeout` when a request takes longer than the configured limit, or 408
+/// `request_timeout` when the time ran out while its body was still arriving (a slow client
+/// must not read as an overloaded server, nor be invited to retry). The session route is not
+/// affected: its upgrade answers at once and the session runs on its own task.
 async fn request_timeout(
     axum::extract::State(state): axum::extract::State<AppState>,
-    req: Request,
+    mut req: Request,
     next: Next,
 ) -> Response {
     let limit = state.config.request_timeout();
+    let reading = BodyReading::default();
+    req.extensions_mut().insert(reading.clone());
     match tokio::time::timeout(limit, next.run(req)).await {
         Ok(response) => response,
+        Err(_) if reading.reading() => AppError::RequestTimeout { secs: limit.as_secs() }.into_response(),
         Err(_) => AppError::Timeout {
             secs: limit.as_secs(),
         }

@@ -807,3 +807,23 @@ async fn duplicate_columns_are_refused_before_inference_naming_the_header() {
     let counted = text.lines().any(|l| l.starts_with("facedit_frames_processed_total{") || l.starts_with("facedit_inference_duration_seconds_count{"));
     assert!(!counted, "no inference ran: {text}");
 }
+
+/// A body that does not arrive within the request timeout is the client's slowness: 408
+/// `request_timeout`, with no Retry-After (that is for overload), not 503 `timeout`.
+#[tokio::test]
+async fn a_body_still_arriving_at_the_timeout_is_408_not_503() {
+    let config = Config { request_timeout_secs: 1, ..Config::from_defaults() };
+    let (mut tx, rx) = futures::channel::mpsc::channel::<Result<axum::body::Bytes, std::io::Error>>(1);
+    tx.try_send(Ok(axum::body::Bytes::from_static(b"{"))).expect("send");
+    let req = Request::post("/v1/controls")
+        .header(header::CONTENT_TYPE, wire::JSON)
+        .header(header::CONTENT_LENGTH, "100")
+        .body(Body::from_stream(rx))
+        .expect("request");
+    let res = send(crate::router(state_with(config)), req).await;
+    drop(tx);
+    assert_eq!(res.status(), StatusCode::REQUEST_TIMEOUT);
+    assert!(res.headers().get(header::RETRY_AFTER).is_none());
+    let err: wire::ErrorBody = body(res).await;
+    assert_eq!(err.error.code, wire::ErrorCode::RequestTimeout, "{}", err.error.message);
+}
