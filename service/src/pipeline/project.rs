@@ -17,6 +17,12 @@ const ITERATIONS: usize = 12;
 pub(crate) const TOLERANCE_CM: f32 = 0.01;
 /// Step lengths the line search tries, in order.
 const ALPHAS: [f64; 4] = [1.0, 0.5, 0.25, 0.125];
+/// Step lengths a hold's line search tries: down to 1/64, since a held control coupled to a
+/// met one through a shared landmark (the lip gap to the upper lip's protrusion) may improve
+/// only on a short step; with 1/8 the shortest, three frames of a mouth held shut under an
+/// upper-lip edit found none and opened 0.77 cm between neighbours held at 0.37 (a
+/// reviewer's find).
+const HOLD_ALPHAS: [f64; 7] = [1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125, 0.015625];
 /// Gauss-Newton steps of a hold ([`Projector::hold`]).
 const HOLD_ITERATIONS: usize = 4;
 /// A hold stops once every held control is within this distance of its goal (cm).
@@ -119,7 +125,7 @@ impl Projector {
             values.resize(self.hold_ks.len(), 0.0);
             let first = &self.hold_first;
             let closer = |values: &[f64]| (within(&values[..m], goal, first, HOLD_STEP_SLACK_CM) && Miss::of(held_goal, &values[m..]).sum_sq < now.sum_sq).then_some(());
-            if line_search(rig, w, (&mut *cand, values.as_mut_slice()), (&self.hold_ks, chans, &self.bounds), &self.hold_step.delta, closer).is_none() {
+            if line_search(rig, w, (&mut *cand, values.as_mut_slice()), (&self.hold_ks, chans, &self.bounds), (&self.hold_step.delta, &HOLD_ALPHAS), closer).is_none() {
                 break;
             }
             std::mem::swap(w, cand);
@@ -196,7 +202,7 @@ impl Projector {
             for i in (0..2).filter(|i| found[*i]) {
                 let step = &self.steps[i].delta;
                 let better = |values: &[f64]| Some(Miss::of(goal, values)).filter(|e| e.better_than(&now));
-                let tried = line_search(rig, w, (&mut self.candidates[i], &mut self.candidate_values[i]), (ks, chans, &self.bounds), step, better);
+                let tried = line_search(rig, w, (&mut self.candidates[i], &mut self.candidate_values[i]), (ks, chans, &self.bounds), (step, &ALPHAS), better);
                 if let Some(e) = tried.filter(|e| best.is_none_or(|(b, _)| e.better_than(&b))) {
                     best = Some((e, i));
                 }
@@ -247,13 +253,12 @@ impl Miss {
     }
 }
 
-/// Writes into `cand` the first of Δw, Δw/2, Δw/4, Δw/8 (each channel clamped to its
-/// `bounds`) that `accept` takes, given its controls `ks` (left in `values`), and returns what
-/// `accept` said. Only
-/// `cand[chans]` is written: the other channels equal `w`'s already, since a projection starts
-/// every candidate as a copy of `w` and changes `chans` alone.
-fn line_search<T>(rig: &ControlRig, w: &Array1<f32>, (cand, values): (&mut Array1<f32>, &mut [f64]), (ks, chans, bounds): (&[usize], &[usize], &[(f64, f64)]), step: &[f64], accept: impl Fn(&[f64]) -> Option<T>) -> Option<T> {
-    ALPHAS.iter().find_map(|alpha| {
+/// Writes into `cand` the first of `alphas` · Δw (each channel clamped to its `bounds`) that
+/// `accept` takes, given its controls `ks` (left in `values`), and returns what `accept` said.
+/// Only `cand[chans]` is written: the other channels equal `w`'s already, since a projection
+/// starts every candidate as a copy of `w` and changes `chans` alone.
+fn line_search<T>(rig: &ControlRig, w: &Array1<f32>, (cand, values): (&mut Array1<f32>, &mut [f64]), (ks, chans, bounds): (&[usize], &[usize], &[(f64, f64)]), (step, alphas): (&[f64], &[f64]), accept: impl Fn(&[f64]) -> Option<T>) -> Option<T> {
+    alphas.iter().find_map(|alpha| {
         for ((j, &c), &(lo, hi)) in chans.iter().enumerate().zip(bounds) {
             cand[c] = (f64::from(w[c]) + alpha * step[j]).clamp(lo, hi) as f32;
         }

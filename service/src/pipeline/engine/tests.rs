@@ -768,3 +768,21 @@ fn strong_mouth_edits_put_no_one_frame_pop_on_their_frames() {
         assert!(excess <= 0.35, "{take} {preset:?} ramp {ramp}: {} popped {excess} more than on the input at frame {t}", a.names[c]);
     }
 }
+
+#[test]
+fn an_upper_lip_edit_keeps_a_nearly_shut_mouth_shut() {
+    // A reviewer's find: the upper lip's protrusion offset by -0.4 cm over 400..440 of testset
+    // (ramp 3) held the lip gap near its value (0.37 cm against 0.29–0.32 on the input) but
+    // for three frames, 408–410, where the hold found no step and the gap opened to 0.77.
+    // The held gap may not step from one frame to the next by more than 0.1 cm more than on
+    // the input anywhere in the edit.
+    let Some(e) = default_engine() else { return };
+    let Some(a) = testutil::real_take("neurosync-trainer/testset.csv") else { return };
+    let edit = Edit { control: "upper_lip_protrusion".into(), range: FrameRange { start: 400, end: 440 }, op: EditOp::Offset(-0.4), ramp: 3 };
+    let out = e.edit(&a, &req(vec![edit], Mode::Preserve)).unwrap();
+    let gap = e.rig().index("lips_inner_vertical").unwrap();
+    let (before, after) = (e.controls(&a).unwrap().frames, e.controls(&out).unwrap().frames);
+    let step = |f: &Array2<f32>, t: usize| f[[t, gap]] - f[[t - 1, gap]];
+    let (jump, t) = (397..444).map(|t| ((step(&after, t) - step(&before, t)).abs(), t)).fold((0.0f32, 0), |m, x| if x.0 > m.0 { x } else { m });
+    assert!(jump <= 0.1, "the lip gap stepped {jump} cm more than on the input at frame {t}");
+}
