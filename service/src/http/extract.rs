@@ -22,6 +22,7 @@ use super::convert;
 use super::error::AppError;
 use crate::pipeline::anim::Animation;
 use crate::pipeline::livelink;
+use crate::pipeline::names::column_key;
 use crate::AppState;
 
 /// A body format: JSON or Live Link Face CSV.
@@ -389,13 +390,13 @@ pub fn csv_animation(bytes: &[u8], max_frames: usize) -> Result<Animation, AppEr
     Ok(anim)
 }
 
-/// Refuses a CSV header that names one channel twice (case and spaces aside), naming the
-/// column as the header spells it: the pipeline would refuse it too, but only after a full
-/// inference pass, and by `names[i]`, which names no CSV column.
+/// Refuses a CSV header that names one channel twice (by [`column_key`], as `ChannelMap`
+/// does), naming the column as the header spells it: the pipeline would refuse it too, but
+/// only after a full inference pass, and by `names[i]`, which names no CSV column.
 fn check_csv_header(names: &[String]) -> Result<(), AppError> {
     let mut seen: HashMap<String, &str> = HashMap::new();
     for name in names {
-        let key = name.trim().to_ascii_lowercase();
+        let key = column_key(name);
         if key.is_empty() {
             continue; // a blank column is livelink's and the pipeline's to name
         }

@@ -12,6 +12,12 @@ pub fn canonical_index(channels: &[String], name: &str) -> Option<usize> {
     channels.iter().position(|c| c.eq_ignore_ascii_case(name.trim()))
 }
 
+/// What two columns of an animation may not share: the channel they name, case and the spaces
+/// around it aside (`EyeBlinkLeft` and ` eyeblinkleft` are one column twice).
+pub fn column_key(name: &str) -> String {
+    name.trim().to_ascii_lowercase()
+}
+
 /// How an animation's columns relate to the canonical channels.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ChannelMap {
@@ -29,7 +35,7 @@ impl ChannelMap {
         let mut column_to_canonical = Vec::with_capacity(names.len());
         let mut seen: HashMap<String, usize> = HashMap::new();
         for (i, name) in names.iter().enumerate() {
-            let key = name.trim().to_ascii_lowercase();
+            let key = column_key(name);
             if key.is_empty() {
                 return Err(PipelineError::invalid(format!("names[{i}]"), "a column needs a name"));
             }

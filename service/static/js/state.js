@@ -109,11 +109,16 @@ export class Doc {
       .map(({ k, start, before }) => ({ k, start, before, after: this.snapshot(k, start, start + before.length) }))
       .filter((c) => c.before.some((v, i) => v !== c.after[i]));
     if (entry.length === 0) return false;
-    this.undoStack.push({ label, entry });
-    if (this.undoStack.length > 200) this.undoStack.shift();
-    this.redoStack = [];
+    this.pushUndo({ label, entry });
     this.revision++;
     return true;
+  }
+
+  /** A new undo step (edits or locks): the oldest goes past `MAX_UNDO`, redo is cleared. */
+  pushUndo(step) {
+    this.undoStack.push(step);
+    if (this.undoStack.length > MAX_UNDO) this.undoStack.shift();
+    this.redoStack = [];
   }
 
   /** The locks changed: send them, and count it as a change. */
@@ -140,9 +145,7 @@ export class Doc {
   commitLocks(before, label) {
     const after = this.lockState();
     if (JSON.stringify(before) === JSON.stringify(after)) return false;
-    this.undoStack.push({ label, entry: [], locks: { before, after } });
-    if (this.undoStack.length > 200) this.undoStack.shift();
-    this.redoStack = [];
+    this.pushUndo({ label, entry: [], locks: { before, after } });
     this.changeLocks();
     return true;
   }
@@ -347,3 +350,5 @@ export class Doc {
 const BLOCK = 256;
 // Most ops per edit message until the session says (`opened.max_ops`; the service's default).
 const DEFAULT_MAX_OPS = 1000;
+/** Undo steps kept; the oldest goes first. */
+const MAX_UNDO = 200;
